@@ -1,0 +1,58 @@
+"""The ``navsofe`` command line: a thin layer over the Python API.
+
+Each subcommand lives in its own module ``navsofe.cli.<name>`` that defines
+``register(subparsers)``; the module adds its parser and sets ``func`` to a function
+taking the parsed arguments and returning the exit status. User errors
+(:class:`navsofe.errors.UserError`) print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from navsofe.errors import UserError
+
+#: Subcommand modules, in the order ``navsofe --help`` lists them.
+COMMAND_MODULES = ["run", "scenarios", "plot", "info", "profile", "spp", "process"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from navsofe import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="navsofe",
+        description="GPS/INS Kalman filter design and evaluation (covariance and Monte Carlo).",
+    )
+    parser.add_argument("--version", action="version", version=f"navsofe {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"navsofe.cli.{name}")
+        except ModuleNotFoundError as exc:  # a subcommand not installed in this build
+            if exc.name == f"navsofe.cli.{name}":
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"navsofe: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("navsofe: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
