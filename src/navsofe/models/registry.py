@@ -1,0 +1,83 @@
+"""Registry of model and measurement factories that scenario files can name.
+
+A *model factory* builds a :class:`~navsofe.models.base.Dynamics` from the scenario's
+trajectory (an ``xarray.Dataset`` or None) and an options mapping (already unit-converted
+where the factory asked for it)::
+
+    @register_model("ln93")
+    def build(trajectory, options) -> Dynamics: ...
+
+A *measurement factory* builds a :class:`~navsofe.models.base.Measurement` from the
+system's state space, the trajectory and the options of one ``[[measurements]]`` table::
+
+    @register_measurement("state")
+    def build(states, trajectory, options) -> Measurement: ...
+
+Factories raise :class:`navsofe.errors.ScenarioError` naming the offending key.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+
+MODEL_FACTORIES: dict[str, Callable] = {}
+MEASUREMENT_FACTORIES: dict[str, Callable] = {}
+
+#: Modules imported on first lookup so that their factories register themselves.
+PLUGIN_MODULES = [
+    "navsofe.models.demo",
+    "navsofe.models.generic",
+    "navsofe.models.ln93",
+    "navsofe.models.gps",
+]
+_loaded = False
+
+
+def register_model(name: str) -> Callable[[Callable], Callable]:
+    def deco(fn: Callable) -> Callable:
+        MODEL_FACTORIES[name] = fn
+        return fn
+
+    return deco
+
+
+def register_measurement(name: str) -> Callable[[Callable], Callable]:
+    def deco(fn: Callable) -> Callable:
+        MEASUREMENT_FACTORIES[name] = fn
+        return fn
+
+    return deco
+
+
+def _load_plugins() -> None:
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    for mod in PLUGIN_MODULES:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+
+
+def model_factory(name: str) -> Callable:
+    _load_plugins()
+    return MODEL_FACTORIES[name]
+
+
+def measurement_factory(name: str) -> Callable:
+    _load_plugins()
+    return MEASUREMENT_FACTORIES[name]
+
+
+def model_names() -> list[str]:
+    _load_plugins()
+    return sorted(MODEL_FACTORIES)
+
+
+def measurement_names() -> list[str]:
+    _load_plugins()
+    return sorted(MEASUREMENT_FACTORIES)
