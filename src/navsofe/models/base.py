@@ -236,8 +236,8 @@ class CompositeDynamics(Dynamics):
 class Schedule:
     """When a measurement type occurs: every ``period`` seconds from ``start`` to ``stop``.
 
-    ``times`` (explicit list) overrides the periodic rule. ``outages`` removes
-    measurements inside [a, b) windows.
+    ``times`` (explicit list) overrides the periodic rule. ``windows`` keeps only times
+    inside one of the closed [a, b] windows (stages); ``outages`` removes those in [a, b).
     """
 
     period: float | None = None
@@ -245,6 +245,7 @@ class Schedule:
     stop: float = float("inf")
     times: Sequence[float] | None = None
     outages: Sequence[tuple[float, float]] = field(default_factory=list)
+    windows: Sequence[tuple[float, float]] | None = None
 
     def times_in(self, t0: float, t1: float) -> np.ndarray:
         """Measurement times in the closed interval [t0, t1]."""
@@ -259,6 +260,11 @@ class Schedule:
             k1 = np.floor((hi - self.start) / self.period + 1e-9)
             t = self.start + self.period * np.arange(k0, k1 + 1)
         t = t[(t >= t0 - 1e-9) & (t <= t1 + 1e-9) & (t >= self.start - 1e-9) & (t <= self.stop + 1e-9)]
+        if self.windows is not None:
+            keep = np.zeros(t.shape, dtype=bool)
+            for a, b in self.windows:
+                keep |= (t >= a - 1e-9) & (t <= b + 1e-9)
+            t = t[keep]
         for a, b in self.outages:
             t = t[(t < a) | (t >= b)]
         return np.round(t, 9)

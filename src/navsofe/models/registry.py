@@ -8,10 +8,12 @@ where the factory asked for it)::
     def build(trajectory, options) -> Dynamics: ...
 
 A *measurement factory* builds a :class:`~navsofe.models.base.Measurement` from the
-system's state space, the trajectory and the options of one ``[[measurements]]`` table::
+system's dynamics (its ``states`` give the names), the trajectory, the options of one
+``[[measurements]]`` table, the parsed :class:`~navsofe.models.base.Schedule` and the
+measurement's name::
 
     @register_measurement("state")
-    def build(states, trajectory, options) -> Measurement: ...
+    def build(dynamics, trajectory, options, schedule, name) -> Measurement: ...
 
 Factories raise :class:`navsofe.errors.ScenarioError` naming the offending key.
 """

@@ -1,0 +1,47 @@
+"""``navsofe run SCENARIO``: covariance or Monte Carlo analysis of a scenario."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run a scenario (covariance or Monte Carlo analysis)",
+                       description="Run a scenario: a TOML file or the name of a shipped scenario.")
+    p.add_argument("scenario", help="scenario TOML file or shipped scenario name (see 'navsofe scenarios')")
+    p.add_argument("--mode", choices=["covariance", "montecarlo"], help="analysis mode (default: the scenario's)")
+    p.add_argument("--runs", type=int, help="Monte Carlo runs")
+    p.add_argument("--seed", type=int, help="random seed of the study")
+    p.add_argument("--batch", type=int, help="runs per block (vectorised together; the checkpoint unit)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: CPUs)")
+    p.add_argument("--out", type=Path, help="output netCDF file (default: <scenario>-<mode>.nc)")
+    p.add_argument("--scheduler", help="Dask distributed scheduler address, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted Monte Carlo study")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="also write PNG plots into DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from navsofe.errors import UserError
+    from navsofe.runner.api import run
+    from navsofe.scenarios.loader import load_scenario
+
+    sc = load_scenario(args.scenario)
+    mode = args.mode or sc.run.mode
+    out = args.out or Path(f"{sc.name}-{mode}.nc")
+    for name in ("runs", "batch", "workers"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise UserError(f"--{name} must be a positive integer, got {v}")
+    ds = run(sc, mode=mode, runs=args.runs, seed=args.seed, scheduler=args.scheduler, out=out,
+             resume=args.resume, workers=args.workers, batch=args.batch,
+             progress=False if args.no_progress else None)
+    print(f"wrote {out} ({ds.attrs['mode']}, {ds.sizes['time']} outputs, {ds.attrs['run_time_s']:.3f} s)")
+    if args.plots:
+        from navsofe.plotting.results import plot_results
+
+        files = plot_results(ds, args.plots)
+        print(f"wrote {len(files)} plots to {args.plots}")
+    return 0

@@ -1,0 +1,347 @@
+"""Discretisation of dx/dt = F x + w, E[w w^T] = Qc delta: the transition Phi and noise Qd.
+
+Reference (dense): Van Loan (1978). With M = [[-F, Qc], [0, F^T]] dt and E = expm(M),
+Phi = E22^T and Qd = Phi E12.
+
+Navigation error models are mostly biases and first-order Markov processes that drive a
+small coupled core. The states are split into
+
+* the *coupled* set C: every state whose row of F or Qc has an off-diagonal entry;
+* the *diagonal* set D: the rest. A D state obeys dx_i/dt = lambda_i x_i + w_i
+  (a bias when lambda_i = 0) and may drive C through F[C, D].
+
+In the internal order (C first, then D) Phi = [[Phi_cc, Phi_cd], [0, diag(exp(lambda dt))]].
+Exact formulas:
+
+* Phi_cc = expm(F_cc dt);
+* Phi_cd[:, j] = Psi(lambda_j) F_cd[:, j], with
+  Psi(lambda) = int_0^dt expm(F_cc (dt - s)) exp(lambda s) ds, the top-right block of
+  expm([[F_cc, I], [0, lambda I]] dt), computed once for each distinct lambda;
+* Qd on S = C + {noisy D states that drive C} by Van Loan on that subsystem only;
+* Qd_ii = q_i (exp(2 lambda_i dt) - 1) / (2 lambda_i) (q_i dt for a random walk) for the
+  other noisy D states.
+
+The results equal the dense Van Loan reference to rounding; the tests check 1e-9 relative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class Structure:
+    """Partition of the states into the coupled set (first ``nc`` of ``order``) and the rest."""
+
+    order: np.ndarray  # internal position -> model state index
+    nc: int
+
+    @property
+    def n(self) -> int:
+        return len(self.order)
+
+    @property
+    def inverse(self) -> np.ndarray:
+        inv = np.empty_like(self.order)
+        inv[self.order] = np.arange(len(self.order))
+        return inv
+
+    @staticmethod
+    def detect(F: np.ndarray, Qc: np.ndarray, force_coupled: np.ndarray | None = None) -> Structure:
+        n = F.shape[0]
+        off = ~np.eye(n, dtype=bool)
+        coupled = np.any((F != 0) & off, axis=1) | np.any((Qc != 0) & off, axis=1)
+        coupled |= np.any((Qc != 0) & off, axis=0)
+        if force_coupled is not None:
+            coupled |= force_coupled
+        c = np.flatnonzero(coupled)
+        d = np.flatnonzero(~coupled)
+        return Structure(np.concatenate([c, d]).astype(int), int(len(c)))
+
+    @staticmethod
+    def dense(n: int) -> Structure:
+        return Structure(np.arange(n), n)
+
+    def permute(self, A: np.ndarray) -> np.ndarray:
+        """A model-ordered matrix (n, n) in internal order."""
+        return A[np.ix_(self.order, self.order)]
+
+    def check(self, F: np.ndarray, Qc: np.ndarray) -> bool:
+        """True when F and Qc (model order) still fit this structure."""
+        Fi = self.permute(F)
+        Qi = self.permute(Qc)
+        dd = Fi[self.nc :, :]
+        off = dd.copy()
+        off[:, self.nc :] -= np.diag(np.diagonal(Fi[self.nc :, self.nc :]))
+        if np.any(off != 0):
+            return False
+        qd = Qi[self.nc :, :].copy()
+        qd[:, self.nc :] -= np.diag(np.diagonal(Qi[self.nc :, self.nc :]))
+        return not np.any(qd != 0)
+
+
+class Transition:
+    """Phi and Qd of one step in internal order, in block form, with fast products.
+
+    Attributes: ``phi_cc`` (nc, nc), ``phi_cd`` (nc, nd), ``lam`` (nd,) = diagonal of Phi_dd,
+    ``qd_cc`` (nc, nc), ``qd_cd`` (nc, nd), ``qd_dd`` (nd,) diagonal of Qd_dd.
+    """
+
+    def __init__(self, nc, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd):
+        self.nc = nc
+        self.phi_cc = phi_cc
+        self.phi_cd = phi_cd
+        self.lam = lam
+        self.qd_cc = qd_cc
+        self.qd_cd = qd_cd
+        self.qd_dd = qd_dd
+        self.has_cd = bool(np.any(phi_cd))
+        self.has_qcd = bool(np.any(qd_cd))
+        self._sqrt = None
+        self._phi_c = None
+
+    @property
+    def n(self) -> int:
+        return self.nc + len(self.lam)
+
+    def phi(self) -> np.ndarray:
+        """Dense Phi (internal order)."""
+        n, c = self.n, self.nc
+        P = np.zeros((n, n))
+        P[:c, :c] = self.phi_cc
+        P[:c, c:] = self.phi_cd
+        P[c:, c:] = np.diag(self.lam)
+        return P
+
+    def qd(self) -> np.ndarray:
+        """Dense Qd (internal order)."""
+        n, c = self.n, self.nc
+        Q = np.zeros((n, n))
+        Q[:c, :c] = self.qd_cc
+        Q[:c, c:] = self.qd_cd
+        Q[c:, :c] = self.qd_cd.T
+        Q[c:, c:] = np.diag(self.qd_dd)
+        return Q
+
+    def left(self, X: np.ndarray) -> np.ndarray:
+        """Phi @ X for X (n, k)."""
+        c = self.nc
+        out = np.empty_like(X)
+        out[:c] = self.phi_cc @ X[:c]
+        if self.has_cd:
+            out[:c] += self.phi_cd @ X[c:]
+        out[c:] = self.lam[:, None] * X[c:]
+        return out
+
+    def right_t(self, X: np.ndarray) -> np.ndarray:
+        """X @ Phi^T for X (k, n)."""
+        c = self.nc
+        out = np.empty_like(X)
+        out[:, :c] = X[:, :c] @ self.phi_cc.T
+        if self.has_cd:
+            out[:, :c] += X[:, c:] @ self.phi_cd.T
+        out[:, c:] = X[:, c:] * self.lam[None, :]
+        return out
+
+    def add_qd(self, P: np.ndarray) -> np.ndarray:
+        c = self.nc
+        P[:c, :c] += self.qd_cc
+        if self.has_qcd:
+            P[:c, c:] += self.qd_cd
+            P[c:, :c] += self.qd_cd.T
+        idx = np.arange(c, self.n)
+        P[idx, idx] += self.qd_dd
+        return P
+
+    def _prepare(self) -> None:
+        if self._phi_c is None:
+            self._phi_c = np.hstack([self.phi_cc, self.phi_cd])
+            self._lamlam = np.outer(self.lam, self.lam)
+            self._qd_full = self.qd()
+
+    def sandwich(self, P: np.ndarray) -> np.ndarray:
+        """Phi P Phi^T for symmetric P (n, n) or a batch (..., n, n), block by block.
+
+        With Phi_c = [Phi_cc, Phi_cd] (the coupled rows) and R = Phi_c P:
+        P'_cc = R Phi_c^T, P'_cd = R_d diag(lam), P'_dd = P_dd * (lam lam^T).
+        """
+        self._prepare()
+        c = self.nc
+        out = np.empty_like(P)
+        R = self._phi_c @ P
+        pcc = R @ self._phi_c.T
+        out[..., :c, :c] = 0.5 * (pcc + np.swapaxes(pcc, -1, -2))
+        pcd = R[..., c:] * self.lam
+        out[..., :c, c:] = pcd
+        out[..., c:, :c] = np.swapaxes(pcd, -1, -2)
+        np.multiply(P[..., c:, c:], self._lamlam, out=out[..., c:, c:])
+        return out
+
+    def propagate_cov(self, P: np.ndarray) -> np.ndarray:
+        """Phi P Phi^T + Qd (P symmetric, (n, n) or a batch (..., n, n))."""
+        out = self.sandwich(P)
+        out += self._qd_full
+        return out
+
+    def astype(self, dtype) -> Transition:
+        """A copy with every array cast to ``dtype`` (single-precision filters)."""
+        return Transition(
+            self.nc, *(np.asarray(a, dtype=dtype) for a in (
+                self.phi_cc, self.phi_cd, self.lam, self.qd_cc, self.qd_cd, self.qd_dd))
+        )
+
+    def propagate_states(self, X: np.ndarray) -> np.ndarray:
+        """Batch of state vectors X (runs, n) -> X Phi^T."""
+        return self.right_t(X)
+
+    def noise_sqrt(self) -> tuple[np.ndarray, np.ndarray]:
+        """(L_cc, sqrt_dd): a square root of Qd for drawing exact process noise.
+
+        Qd_S (S = C and the noisy drivers, which is where qd_cd is nonzero) is factored as a
+        whole; the other diagonal states use sqrt(qd_dd). Returns L (nS, nS), the internal
+        indices S, and the remaining diagonal states with their standard deviations.
+        """
+        if self._sqrt is None:
+            c = self.nc
+            nz_cd = np.flatnonzero(np.any(self.qd_cd != 0, axis=0))
+            S = np.concatenate([np.arange(c), c + nz_cd]).astype(int)
+            Q = self.qd()
+            QS = Q[np.ix_(S, S)]
+            L = _psd_sqrt(QS)
+            rest = np.setdiff1d(np.arange(c, self.n), S)
+            sd = np.sqrt(np.maximum(self.qd_dd[rest - c], 0.0))
+            self._sqrt = (L, S, rest, sd)
+        return self._sqrt
+
+    def draw_noise(self, xi: np.ndarray) -> np.ndarray:
+        """Process noise samples (runs, n) from standard normals xi (runs, n)."""
+        L, S, rest, sd = self.noise_sqrt()
+        w = np.zeros_like(xi)
+        w[:, S] = xi[:, S] @ L.T
+        w[:, rest] = xi[:, rest] * sd
+        return w
+
+
+def _psd_sqrt(Q: np.ndarray) -> np.ndarray:
+    """A matrix L with L L^T = Q for symmetric positive semi-definite Q."""
+    if Q.size == 0:
+        return Q.copy()
+    active = np.diagonal(Q) > 0
+    L = np.zeros_like(Q)
+    if not np.any(active):
+        return L
+    idx = np.flatnonzero(active)
+    Qa = Q[np.ix_(idx, idx)]
+    try:
+        La = np.linalg.cholesky(Qa)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(0.5 * (Qa + Qa.T))
+        La = V * np.sqrt(np.clip(w, 0.0, None))
+    L[np.ix_(idx, idx)] = La
+    return L
+
+
+def van_loan(F: np.ndarray, Qc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dense Van Loan reference: (Phi, Qd) for a step dt."""
+    n = F.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -F
+    M[:n, n:] = Qc
+    M[n:, n:] = F.T
+    E = expm(M * dt)
+    Phi = E[n:, n:].T
+    Qd = Phi @ E[:n, n:]
+    return Phi, 0.5 * (Qd + Qd.T)
+
+
+def discretize(F: np.ndarray, Qc: np.ndarray, dt: float, structure: Structure) -> Transition:
+    """Exact block discretisation of (F, Qc) over dt (model-ordered inputs), see module doc."""
+    Fi = structure.permute(np.asarray(F, dtype=float))
+    Qi = structure.permute(np.asarray(Qc, dtype=float))
+    c = structure.nc
+    n = structure.n
+    A = Fi[:c, :c]
+    B = Fi[:c, c:]
+    lam_c = np.diagonal(Fi[c:, c:]).copy()
+    q_d = np.diagonal(Qi[c:, c:]).copy()
+    lam = np.exp(lam_c * dt)
+
+    # Diagonal-state noise, closed form.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = 2.0 * lam_c * dt
+        factor = np.where(np.abs(x) > 1e-8, np.expm1(x) / np.where(lam_c != 0, 2.0 * lam_c, 1.0),
+                          dt * (1.0 + x / 2.0 + x * x / 6.0))
+    qd_dd = q_d * factor
+
+    drives = np.any(B != 0, axis=0)
+    noisy_drivers = np.flatnonzero(drives & (q_d != 0))
+    phi_cd = np.zeros((c, n - c))
+    qd_cd = np.zeros((c, n - c))
+
+    if c == 0:
+        return Transition(0, np.zeros((0, 0)), phi_cd, lam, np.zeros((0, 0)), qd_cd, qd_dd)
+
+    # Van Loan on S = C + noisy drivers gives Phi_SS and Qd_SS exactly.
+    S = np.concatenate([np.arange(c), c + noisy_drivers]).astype(int)
+    Phi_S, Qd_S = van_loan(Fi[np.ix_(S, S)], Qi[np.ix_(S, S)], dt)
+    phi_cc = Phi_S[:c, :c]
+    qd_cc = Qd_S[:c, :c]
+    if len(noisy_drivers):
+        phi_cd[:, noisy_drivers] = Phi_S[:c, c:]
+        qd_cd[:, noisy_drivers] = Qd_S[:c, c:]
+        qd_dd[noisy_drivers] = np.diagonal(Qd_S)[c:]
+
+    # Noise-free drivers: group by lambda, Psi(lambda) from one (2c x 2c) exponential each.
+    quiet = np.flatnonzero(drives & (q_d == 0))
+    if len(quiet):
+        keys = np.round(lam_c[quiet] * dt, 14)
+        eye = np.eye(c)
+        for key in np.unique(keys):
+            cols = quiet[keys == key]
+            lam_j = lam_c[cols[0]]
+            M = np.zeros((2 * c, 2 * c))
+            M[:c, :c] = A
+            M[:c, c:] = eye
+            M[c:, c:] = lam_j * eye
+            psi = expm(M * dt)[:c, c:]
+            phi_cd[:, cols] = psi @ B[:, cols]
+    return Transition(c, phi_cc, phi_cd, lam, 0.5 * (qd_cc + qd_cc.T), qd_cd, qd_dd)
+
+
+class Discretizer:
+    """Discretises a model step by step, reusing the last result when F, Qc and dt repeat."""
+
+    def __init__(self, structure: Structure, time_invariant: bool = False) -> None:
+        self.structure = structure
+        self.time_invariant = time_invariant
+        self._cache: dict[float, Transition] = {}
+        self._last_key: tuple | None = None
+        self._last: Transition | None = None
+
+    def __call__(self, F: np.ndarray, Qc: np.ndarray, dt: float) -> Transition:
+        dt = float(round(dt, 12))
+        if self.time_invariant:
+            tr = self._cache.get(dt)
+            if tr is None:
+                tr = discretize(F, Qc, dt, self.structure)
+                self._cache[dt] = tr
+            return tr
+        if (
+            self._last is not None
+            and self._last_key[0] == dt
+            and np.array_equal(self._last_key[1], F)
+            and np.array_equal(self._last_key[2], Qc)
+        ):
+            return self._last
+        if not self.structure.check(F, Qc):
+            raise RuntimeError(
+                "the model's F/Qc gained couplings outside the structure detected at the start; "
+                "declare them with a coupled_states() method on the Dynamics"
+            )
+        tr = discretize(F, Qc, dt, self.structure)
+        self._last_key = (dt, np.array(F, copy=True), np.array(Qc, copy=True))
+        self._last = tr
+        return tr

@@ -1,0 +1,219 @@
+"""The evaluation problem the engine solves: a truth system, a filter design, a time line.
+
+The filter's states are mapped onto the truth's by a matrix T (n_f x n_t): the filter
+estimates T x_truth. Its estimation error is e = T x - x_hat (seed §2.6 sign: the error
+states are "true minus indicated"; the estimation error is "true minus estimated").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from navsofe.estimation.discretize import Discretizer, Structure, Transition
+from navsofe.models.base import Measurement, System
+
+
+@dataclass
+class FilterDesign:
+    """The Kalman filter under evaluation.
+
+    ``system``: the filter's own dynamics and measurement models (same measurement names
+    as the truth's). ``mapping``: T (n_f x n_t). ``matched``: the filter *is* the truth
+    model (full order, same F, Q, R, H), so its computed covariance is the true one.
+    ``update``: "ud" (Bierman, the seed's choice) or "joseph". ``dtype``: float64 or float32.
+    ``linearization`` (Monte Carlo): "estimate" (extended Kalman filter, covariance and H
+    per run about each run's estimate) or "nominal" (one gain sequence about the nominal,
+    as MSOFE's covariance mode analyses it).
+    """
+
+    system: System
+    mapping: np.ndarray
+    matched: bool = False
+    update: str = "ud"
+    dtype: type = np.float64
+    linearization: str = "estimate"
+
+
+@dataclass
+class InitialCondition:
+    """Joint initial statistics, for restarts: truth mean/covariance, error cross terms.
+
+    ``p_tt`` (n_t, n_t), ``p_te`` (n_t, n_f), ``p_ee`` (n_f, n_f) true covariances of
+    [x; e]; ``p_filter`` the filter's own covariance; ``x_mean`` the truth mean.
+    """
+
+    p_tt: np.ndarray
+    p_te: np.ndarray
+    p_ee: np.ndarray
+    p_filter: np.ndarray
+    x_mean: np.ndarray | None = None
+
+
+@dataclass
+class Problem:
+    truth: System
+    filter: FilterDesign
+    t0: float
+    t_end: float
+    dt: float
+    output_interval: float
+    measurement_names: list[str] | None = None
+    initial: InitialCondition | None = None
+    name: str = "scenario"
+    keep_truth: bool = False  # also propagate the truth covariance (for restart files)
+    stages: list[tuple[str, float, float]] = field(default_factory=list)
+
+    def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
+        """(truth, filter) measurement pairs in processing order."""
+        names = self.measurement_names
+        if names is None:
+            names = [m.name for m in self.filter.system.measurements]
+        pairs = []
+        for n in names:
+            pairs.append((self.truth.measurement(n), self.filter.system.measurement(n)))
+        return pairs
+
+    def output_times(self) -> np.ndarray:
+        k = int(np.floor((self.t_end - self.t0) / self.output_interval + 1e-9))
+        t = self.t0 + self.output_interval * np.arange(k + 1)
+        if t[-1] < self.t_end - 1e-9:
+            t = np.append(t, self.t_end)
+        return np.round(t, 9)
+
+
+@dataclass
+class Event:
+    """Everything that happens at one time: resets, scalar updates, an output record."""
+
+    time: float
+    updates: list[tuple[int, list[str]]] = field(default_factory=list)  # (measurement idx, components)
+    output: int | None = None
+    reset: bool = False
+
+
+@dataclass
+class ScalarEvent:
+    """One scalar measurement in the study's fixed order."""
+
+    time: float
+    mtype: str
+    component: str
+
+
+class Prepared:
+    """Internal orders, discretisers and the event time line of a problem."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        tdyn = problem.truth.dynamics
+        fdyn = problem.filter.system.dynamics
+        self.nt = len(tdyn.states)
+        self.nf = len(fdyn.states)
+        t0 = problem.t0
+        Ft, Qt = tdyn.matrices(t0)
+        Ff, Qf = fdyn.matrices(t0)
+        self.st = Structure.detect(Ft, Qt, _force(tdyn))
+        self.sf = Structure.detect(Ff, Qf, _force(fdyn))
+        self.disc_t = Discretizer(self.st, tdyn.time_invariant)
+        self.disc_f = Discretizer(self.sf, fdyn.time_invariant)
+        T = np.asarray(problem.filter.mapping, dtype=float)
+        if T.shape != (self.nf, self.nt):
+            raise ValueError(f"filter mapping must be {self.nf}x{self.nt}, got {T.shape}")
+        self.T = T[np.ix_(self.sf.order, self.st.order)]  # internal orders
+        self.matched = problem.filter.matched
+        self.pairs = problem.active_measurements()
+        self.output_times = problem.output_times()
+        self.events, self.scalars = self._timeline()
+
+    # ----- time line -----------------------------------------------------------------
+    def _timeline(self) -> tuple[list[Event], list[ScalarEvent]]:
+        p = self.problem
+        table: dict[float, Event] = {}
+
+        def ev(t: float) -> Event:
+            t = float(np.round(t, 9))
+            if t not in table:
+                table[t] = Event(t)
+            return table[t]
+
+        for k, t in enumerate(self.output_times):
+            ev(t).output = k
+        for i, (mt, _mf) in enumerate(self.pairs):
+            for t in mt.schedule.times_in(p.t0, p.t_end):
+                if t <= p.t0 + 1e-9 and t < p.t_end:  # no update at the initial instant
+                    continue
+                comps = mt.components(float(t))
+                if comps:
+                    ev(t).updates.append((i, comps))
+        resets = set(p.truth.dynamics.reset_times()) | set(p.filter.system.dynamics.reset_times())
+        for t in resets:
+            if p.t0 < t <= p.t_end:
+                ev(t).reset = True
+        events = [table[t] for t in sorted(table)]
+        scalars = [
+            ScalarEvent(e.time, self.pairs[i][0].name, c) for e in events for i, comps in e.updates for c in comps
+        ]
+        return events, scalars
+
+    # ----- model evaluation in internal order ----------------------------------------
+    def transitions(self, t: float, h: float) -> tuple[Transition, Transition]:
+        """Truth and filter transitions over [t, t+h], models evaluated at the midpoint."""
+        tm = t + 0.5 * h
+        Ft, Qt = self.problem.truth.dynamics.matrices(tm)
+        tr_t = self.disc_t(Ft, Qt, h)
+        if self.matched:
+            return tr_t, tr_t
+        Ff, Qf = self.problem.filter.system.dynamics.matrices(tm)
+        return tr_t, self.disc_f(Ff, Qf, h)
+
+    def truth_initial(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.problem.truth.dynamics
+        P0 = d.initial_covariance()
+        return d.initial_mean()[self.st.order], self.st.permute(P0)
+
+    def filter_initial(self) -> np.ndarray:
+        return self.sf.permute(self.problem.filter.system.dynamics.initial_covariance())
+
+    def measurement_rows(self, i: int, t: float, x_t=None, x_f=None):
+        """Internal-order H rows of truth and filter, and R of each, for pair i at t.
+
+        ``x_t``/``x_f``: model-ordered linearisation points (None: nominal).
+        Returns (Ht (m, nt) or (B, m, nt), Rt (m, m), Hf, Rf).
+        """
+        mt, mf = self.pairs[i]
+        Ht = mt.jacobian(x_t, t)[..., self.st.order]
+        Hf = mf.jacobian(x_f, t)[..., self.sf.order]
+        return Ht, np.atleast_2d(mt.noise(t)), Hf, np.atleast_2d(mf.noise(t))
+
+    def derived_rows(self, t: float, which: str = "filter") -> list[tuple[str, str, np.ndarray]]:
+        dyn = self.problem.filter.system.dynamics if which == "filter" else self.problem.truth.dynamics
+        order = self.sf.order if which == "filter" else self.st.order
+        return [(n, u, np.asarray(r)[order]) for n, u, r in dyn.derived_outputs(t)]
+
+    def resets(self, t: float):
+        """Reset maps for truth and filter at time t, in internal order."""
+        rt = [(self.st.inverse[np.asarray(idx)], cov) for idx, cov in self.problem.truth.dynamics.reset(t)]
+        rf = [(self.sf.inverse[np.asarray(idx)], cov) for idx, cov in self.problem.filter.system.dynamics.reset(t)]
+        return rt, rf
+
+
+def substeps(t: float, t_next: float, dt: float) -> list[tuple[float, float]]:
+    """Split [t, t_next] into equal steps no longer than dt: [(start, length), ...]."""
+    span = t_next - t
+    if span <= 1e-12:
+        return []
+    n = max(1, int(np.ceil(span / dt - 1e-9)))
+    h = span / n
+    return [(t + k * h, h) for k in range(n)]
+
+
+def _force(dyn) -> np.ndarray | None:
+    """States a model declares coupled even if F(t0) shows no coupling yet."""
+    f = getattr(dyn, "coupled_states", None)
+    if f is None:
+        return None
+    mask = np.zeros(len(dyn.states), dtype=bool)
+    mask[list(f() if callable(f) else f)] = True
+    return mask

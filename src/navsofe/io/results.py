@@ -1,0 +1,163 @@
+"""Results as ``xarray.Dataset`` and netCDF files (h5netcdf engine); restart files.
+
+Layout (see docs/user-guide.md, "Output files"):
+
+* dimension ``time`` [s]; coordinate ``state`` (filter state names) with ``state_units``;
+* covariance mode: ``sigma_filter(time, state)``, ``sigma_true(time, state)``,
+  derived ``sigma_<name>(time)`` (true) and ``sigma_filter_<name>(time)``;
+* Monte Carlo: ``error_mean``, ``error_std``, ``sigma_filter`` (time, state), ``nees_mean(time)``,
+  derived ``mean_<name>``, ``std_<name>``, ``sigma_filter_<name>``;
+* residuals on dimension ``update`` (one entry per scalar measurement, coordinates
+  ``update_time``, ``update_type``, ``update_component``): ``residual_sigma`` (filter
+  predicted), ``rejected``; covariance mode adds ``residual_sigma_true``; Monte Carlo adds
+  ``residual_mean``, ``residual_std``, ``nis_mean``;
+* restart: ``restart_p_filter``, ``restart_p_ee`` (state, state_b), and when available
+  ``restart_p_tt`` (truth_state, truth_state_b) and ``restart_p_te`` (truth_state, state).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from navsofe.errors import UserError
+from navsofe.estimation.problem import InitialCondition
+from navsofe.models.base import StateSpace
+
+STATE_UNITS_NOTE = "per state: see the state_units coordinate"
+
+
+def _base(times, names, units, groups=None) -> xr.Dataset:
+    groups = list(groups) if groups is not None else [n.rsplit(".", 1)[0] for n in names]
+    ds = xr.Dataset(coords={
+        "state_group": ("state", groups, {"long_name": "state group"}),
+        "time": ("time", np.asarray(times, float), {"units": "s", "long_name": "time since scenario start"}),
+        "state": ("state", list(names), {"long_name": "filter state"}),
+        "state_units": ("state", list(units), {"long_name": "unit of each state"}),
+    })
+    return ds
+
+
+def _updates(ds: xr.Dataset, res) -> xr.Dataset:
+    ds = ds.assign_coords(
+        update_time=("update", np.asarray(res.scalar_times, float), {"units": "s"}),
+        update_type=("update", list(res.scalar_types)),
+        update_component=("update", list(res.scalar_components)),
+    )
+    return ds
+
+
+def covariance_dataset(res, truth_states: StateSpace | None = None) -> xr.Dataset:
+    """Dataset of a :class:`~navsofe.estimation.covariance.CovarianceResult`."""
+    ds = _base(res.times, res.state_names, res.state_units, res.state_groups)
+    ds["sigma_filter"] = (("time", "state"), res.sigma_filter,
+                          {"units": STATE_UNITS_NOTE, "long_name": "filter-computed standard deviation"})
+    ds["sigma_true"] = (("time", "state"), res.sigma_true,
+                        {"units": STATE_UNITS_NOTE, "long_name": "true estimation-error standard deviation"})
+    for name, (unit, s_true, s_filt) in res.derived.items():
+        ds[f"sigma_{name}"] = ("time", s_true, {"units": unit, "long_name": f"true sigma of {name}"})
+        ds[f"sigma_filter_{name}"] = ("time", s_filt, {"units": unit, "long_name": f"filter sigma of {name}"})
+    ds = _updates(ds, res)
+    ds["residual_sigma"] = ("update", res.residual_sigma, {"long_name": "filter-predicted residual sigma sqrt(HPH'+R)",
+                                                            "units": "measurement units"})
+    ds["residual_sigma_true"] = ("update", res.residual_sigma_true,
+                                 {"long_name": "true residual sigma", "units": "measurement units"})
+    ds["rejected"] = ("update", np.zeros(len(res.scalar_times), dtype=np.int64), {"units": "1", "long_name": "rejected count"})
+    _restart_vars(ds, res.final, truth_states)
+    return ds
+
+
+def montecarlo_dataset(res) -> xr.Dataset:
+    """Dataset of a :class:`~navsofe.estimation.montecarlo.MonteCarloResult`."""
+    ds = _base(res.times, res.state_names, res.state_units, res.state_groups)
+    u = STATE_UNITS_NOTE
+    ds["error_mean"] = (("time", "state"), res.error_mean, {"units": u, "long_name": "ensemble mean estimation error"})
+    ds["error_std"] = (("time", "state"), res.error_std, {"units": u, "long_name": "ensemble std of the estimation error"})
+    ds["sigma_filter"] = (("time", "state"), res.sigma_filter, {"units": u, "long_name": "mean filter-computed sigma"})
+    ds["nees_mean"] = ("time", res.nees_mean, {"units": "1", "long_name": "mean normalised estimation error squared"})
+    for name, (unit, m, s, sf) in res.derived.items():
+        ds[f"mean_{name}"] = ("time", m, {"units": unit, "long_name": f"ensemble mean of {name}"})
+        ds[f"std_{name}"] = ("time", s, {"units": unit, "long_name": f"ensemble std of {name}"})
+        ds[f"sigma_filter_{name}"] = ("time", sf, {"units": unit, "long_name": f"filter sigma of {name}"})
+    ds = _updates(ds, res)
+    mu = "measurement units"
+    ds["residual_mean"] = ("update", res.residual_mean, {"units": mu, "long_name": "ensemble mean residual"})
+    ds["residual_std"] = ("update", res.residual_std, {"units": mu, "long_name": "ensemble std of the residual"})
+    ds["residual_sigma"] = ("update", res.residual_sigma, {"units": mu, "long_name": "mean filter-predicted residual sigma"})
+    ds["nis_mean"] = ("update", res.nis_mean, {"units": "1", "long_name": "mean normalised innovation squared"})
+    ds["rejected"] = ("update", np.asarray(res.rejected, dtype=np.int64), {"units": "1", "long_name": "runs rejecting"})
+    ds.attrs["runs"] = int(res.n_runs)
+    return ds
+
+
+def _restart_vars(ds: xr.Dataset, final: dict, truth_states: StateSpace | None) -> None:
+    if not final:
+        return
+    ds.coords["state_b"] = ("state_b", list(ds["state"].values))
+    ds["restart_p_filter"] = (("state", "state_b"), final["p_filter"], {"units": "state units squared",
+                                                                         "long_name": "final filter covariance"})
+    ds["restart_p_ee"] = (("state", "state_b"), final["p_ee"], {"units": "state units squared",
+                                                                 "long_name": "final true error covariance"})
+    if "p_tt" in final and truth_states is not None:
+        ds.coords["truth_state"] = ("truth_state", list(truth_states.names))
+        ds.coords["truth_state_b"] = ("truth_state_b", list(truth_states.names))
+        ds["restart_p_tt"] = (("truth_state", "truth_state_b"), final["p_tt"],
+                              {"units": "state units squared", "long_name": "final truth covariance"})
+        ds["restart_p_te"] = (("truth_state", "state"), final["p_te"],
+                              {"units": "state units squared", "long_name": "final truth/error cross covariance"})
+
+
+def write_results(ds: xr.Dataset, path: str | Path) -> Path:
+    """Write to netCDF atomically (a temporary file renamed into place)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    out = ds.copy()
+    for k, v in list(out.attrs.items()):
+        if isinstance(v, dict | list):
+            out.attrs[k] = json.dumps(v)
+        elif isinstance(v, bool):
+            out.attrs[k] = int(v)
+        elif v is None:
+            out.attrs[k] = ""
+    out.to_netcdf(tmp, engine="h5netcdf")
+    tmp.replace(path)
+    return path
+
+
+def read_results(path: str | Path) -> xr.Dataset:
+    """Open a results file written by :func:`write_results` (loaded into memory)."""
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: no such file")
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            return ds.load()
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path}: not a navsofe netCDF file ({exc})") from None
+
+
+def read_restart(path: str | Path, truth_states: StateSpace, filter_states: StateSpace) -> InitialCondition:
+    """Initial statistics for a new run from the final covariances saved in ``path``."""
+    ds = read_results(path)
+    if "restart_p_filter" not in ds:
+        raise UserError(f"{path}: has no restart covariances (was it a covariance-mode run?)")
+    names = [str(s) for s in ds["state"].values]
+    if names != list(filter_states.names):
+        raise UserError(f"{path}: its filter states differ from this scenario's")
+    pf = ds["restart_p_filter"].values
+    pee = ds["restart_p_ee"].values
+    if "restart_p_tt" in ds:
+        tn = [str(s) for s in ds["truth_state"].values]
+        if tn != list(truth_states.names):
+            raise UserError(f"{path}: its truth states differ from this scenario's")
+        ptt = ds["restart_p_tt"].values
+        pte = ds["restart_p_te"].values
+    else:
+        if list(truth_states.names) != names:
+            raise UserError(f"{path}: saved without the truth covariance; set [run] save_restart = true there")
+        ptt, pte = pee.copy(), pee.copy()
+    return InitialCondition(p_tt=ptt, p_te=pte, p_ee=pee, p_filter=pf)

@@ -1,0 +1,148 @@
+"""``navsofe.run``: run a scenario in covariance or Monte Carlo mode and return the Dataset."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from navsofe.errors import UserError
+from navsofe.estimation.covariance import run_covariance
+from navsofe.estimation.montecarlo import combine_blocks
+from navsofe.estimation.problem import Prepared
+from navsofe.io.results import covariance_dataset, montecarlo_dataset, write_results
+from navsofe.runner.checkpoint import Checkpoint
+from navsofe.runner.executors import run_dask, run_processes, run_serial
+from navsofe.scenarios.loader import Scenario, load_scenario
+
+
+def _progress_enabled(progress: bool | None) -> bool:
+    if progress is not None:
+        return progress
+    return sys.stderr.isatty()
+
+
+def run(
+    scenario: str | Path | Scenario,
+    mode: str | None = None,
+    runs: int | None = None,
+    seed: int | None = None,
+    scheduler=None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    workers: int | None = None,
+    batch: int | None = None,
+    progress: bool | None = None,
+) -> xr.Dataset:
+    """Run ``scenario`` (a shipped name, a TOML path or a loaded :class:`Scenario`).
+
+    mode: "covariance" or "montecarlo" (default: the scenario's ``[run] mode``);
+    runs, seed, batch: Monte Carlo size, seed and block size; workers: local processes
+    (default: the number of CPUs, 1 for a single block); scheduler: a Dask scheduler address
+    or ``distributed.Client``; out: write the netCDF file there (Monte Carlo blocks are
+    checkpointed beside it, and ``resume=True`` continues an interrupted study).
+    """
+    sc = load_scenario(scenario)
+    mode = mode or sc.run.mode
+    if mode not in ("covariance", "montecarlo"):
+        raise UserError(f"mode must be 'covariance' or 'montecarlo', got {mode!r}")
+    seed = sc.run.seed if seed is None else int(seed)
+    runs = sc.run.runs if runs is None else int(runs)
+    batch = sc.run.batch if batch is None else int(batch)
+    if runs < 1 or batch < 1:
+        raise UserError("runs and batch must be positive")
+    problem = sc.problem()
+    t_start = time.perf_counter()
+    show = _progress_enabled(progress)
+
+    if mode == "covariance":
+        bar = None
+        if show:
+            from tqdm import tqdm
+
+            bar = tqdm(total=round(sc.t_end - sc.t0), unit="s", desc=f"{sc.name} covariance", leave=False)
+            last = [sc.t0]
+
+            def tick(t: float) -> None:
+                step = round(t - last[0])
+                if step >= 1:
+                    bar.update(step)
+                    last[0] = t
+        res = run_covariance(problem, progress=tick if show else None)
+        if bar is not None:
+            bar.close()
+        ds = covariance_dataset(res, problem.truth.states)
+    else:
+        prep = Prepared(problem)
+        blocks = [(b, a, min(a + batch, runs)) for b, a in enumerate(range(0, runs, batch))]
+        ck = None
+        finished = {}
+        if out is not None:
+            manifest = {"scenario": sc.name, "source": sc.source, "seed": seed, "runs": runs, "batch": batch,
+                        "spec": json.dumps(sc.spec, sort_keys=True, default=str),
+                        "filter": f"{problem.filter.update}/{np.dtype(problem.filter.dtype).name}/{problem.filter.linearization}"}
+            ck = Checkpoint(out, manifest, resume)
+            finished = ck.done() if resume else {}
+        todo = [b for b in blocks if b[0] not in finished]
+        if scheduler is not None:
+            it = run_dask(problem, seed, todo, scheduler)
+        else:
+            nw = workers if workers is not None else (sc.run.workers or os.cpu_count() or 1)
+            nw = max(1, min(nw, len(todo)))
+            it = run_serial(problem, seed, todo) if nw == 1 else run_processes(problem, seed, todo, nw)
+        bar = None
+        if show:
+            from tqdm import tqdm
+
+            bar = tqdm(total=runs, initial=sum(r.n_runs for r in finished.values()), unit="run",
+                       desc=f"{sc.name} Monte Carlo", leave=False)
+        for res in it:
+            finished[res.block] = res
+            if ck is not None:
+                ck.save(res)
+            if bar is not None:
+                bar.update(res.n_runs)
+        if bar is not None:
+            bar.close()
+        mc = combine_blocks(prep, list(finished.values()))
+        ds = montecarlo_dataset(mc)
+        if ck is not None:
+            ck_finish = ck
+        else:
+            ck_finish = None
+
+    elapsed = time.perf_counter() - t_start
+    from navsofe import __version__
+
+    ds.attrs.update({
+        "title": f"navsofe {mode} analysis of {sc.name}",
+        "scenario": sc.name,
+        "scenario_description": sc.description,
+        "scenario_source": sc.source,
+        "scenario_spec": json.dumps(sc.spec, sort_keys=True, default=str),
+        "mode": mode,
+        "seed": seed,
+        "runs": runs if mode == "montecarlo" else 1,
+        "batch": batch,
+        "filter_update": problem.filter.update,
+        "filter_precision": np.dtype(problem.filter.dtype).name,
+        "filter_linearization": problem.filter.linearization,
+        "filter_matched": int(problem.filter.matched),
+        "stages": json.dumps([list(s) for s in sc.stages]),
+        "navsofe_version": __version__,
+        "run_time_s": round(elapsed, 4),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.node()} {platform.machine()} ({os.cpu_count()} CPUs)",
+    })
+    if out is not None:
+        write_results(ds, out)
+        if mode == "montecarlo" and ck_finish is not None:
+            ck_finish.finish()
+    return ds

@@ -1,0 +1,70 @@
+"""Where Monte Carlo blocks run: in this process, in local worker processes, or on Dask.
+
+Every executor yields finished :class:`~navsofe.estimation.montecarlo.BlockResult` objects
+as they complete; the caller combines them in block order, so the numbers do not depend
+on the executor.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import cloudpickle
+
+from navsofe.estimation.montecarlo import BlockResult, run_block
+from navsofe.estimation.problem import Prepared, Problem
+
+_WORKER: dict = {}
+
+
+def _init_worker(payload: bytes) -> None:
+    problem = cloudpickle.loads(payload)
+    _WORKER["problem"] = problem
+    _WORKER["prepared"] = Prepared(problem)
+
+
+def _worker_block(seed: int, block: int, start: int, stop: int) -> BlockResult:
+    return run_block(_WORKER["problem"], seed, range(start, stop), block, _WORKER["prepared"])
+
+
+def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]]) -> Iterator[BlockResult]:
+    prep = Prepared(problem)
+    for b, a, z in blocks:
+        yield run_block(problem, seed, range(a, z), b, prep)
+
+
+def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], workers: int) -> Iterator[BlockResult]:
+    payload = cloudpickle.dumps(problem)
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(payload,)) as pool:
+        futs = [pool.submit(_worker_block, seed, b, a, z) for b, a, z in blocks]
+        try:
+            for f in as_completed(futs):
+                yield f.result()
+        finally:
+            for f in futs:
+                f.cancel()
+
+
+def _dask_block(payload: bytes, seed: int, block: int, start: int, stop: int) -> BlockResult:
+    problem = cloudpickle.loads(payload)
+    return run_block(problem, seed, range(start, stop), block)
+
+
+def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], scheduler) -> Iterator[BlockResult]:
+    """Run blocks on a Dask distributed cluster (``scheduler``: an address or a Client)."""
+    from distributed import Client, as_completed as das_completed
+
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler) if own else scheduler
+    try:
+        payload = client.scatter(cloudpickle.dumps(problem), broadcast=True)
+        futs = [client.submit(_dask_block, payload, seed, b, a, z, pure=False) for b, a, z in blocks]
+        for f in das_completed(futs):
+            yield f.result()
+    finally:
+        if own:
+            client.close()
