@@ -1,0 +1,154 @@
+"""Smooth piecewise-polynomial kinematic channels for the profile generator.
+
+A flight is described by four scalar functions of time (see ``docs/profgen.md``):
+
+* ``speed`` V(t) [m/s], the magnitude of the Earth-referenced velocity;
+* ``gamma`` gamma(t) [rad], the flight-path angle (positive up);
+* ``course`` chi(t) [rad], the heading of the velocity from north toward east;
+* ``roll_extra`` [rad], roll about the velocity vector added to the coordinated bank
+  (aileron rolls).
+
+Each channel is a list of pieces ``(t_start, c)`` meaning q(t) = sum_n c[n] (t - t_start)^n on
+[t_start, next t_start). Changes are built from the *smooth rate profile* of
+:func:`rate_profile`: the rate of the quantity rises from zero along the quintic smoothstep
+S(x) = 10x^3 - 15x^4 + 6x^5, is held, and falls back the same way. The rate is then C^2 and
+the quantity C^3, so attitude rates, angular accelerations and specific force are continuous
+(PROFGEN's "smooth transitions", AFAL-TR-76-247).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Quintic smoothstep S(x) = 10 x^3 - 15 x^4 + 6 x^5, ascending powers of x.
+SMOOTHSTEP = np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
+#: Integral of the smoothstep, I(x) = int_0^x S = 5/2 x^4 - 3 x^5 + x^6; I(1) = 1/2.
+SMOOTHSTEP_INT = np.array([0.0, 0.0, 0.0, 0.0, 2.5, -3.0, 1.0])
+#: Peak slope of the smoothstep, max S'(x) = S'(1/2) = 15/8.
+SMOOTHSTEP_PEAK = 15.0 / 8.0
+
+MAX_DEGREE = 6
+
+
+def _scaled(c_x: np.ndarray, duration: float) -> np.ndarray:
+    """Coefficients in tau = x * duration from coefficients in x."""
+    return c_x / duration ** np.arange(len(c_x))
+
+
+def _padded(c: np.ndarray) -> np.ndarray:
+    out = np.zeros(MAX_DEGREE + 1)
+    out[: len(c)] = c
+    return out
+
+
+@dataclass
+class Channel:
+    """A piecewise polynomial in time, built by appending pieces in time order."""
+
+    name: str
+    starts: list[float] = field(default_factory=list)
+    coefs: list[np.ndarray] = field(default_factory=list)
+
+    @classmethod
+    def constant(cls, name: str, value: float, t0: float = 0.0) -> Channel:
+        ch = cls(name)
+        ch.append(t0, [value])
+        return ch
+
+    def append(self, t0: float, coefs) -> None:
+        if self.starts and t0 < self.starts[-1] - 1e-12:
+            raise ValueError("pieces must be appended in time order")
+        if self.starts and abs(t0 - self.starts[-1]) <= 1e-12:
+            self.starts.pop()
+            self.coefs.pop()
+        self.starts.append(float(t0))
+        self.coefs.append(_padded(np.asarray(coefs, dtype=float)))
+
+    def state(self, t: float) -> tuple[float, float]:
+        """Value and first derivative at scalar t."""
+        v, d, _ = self.evaluate(np.array([t]), 2)
+        return float(v[0]), float(d[0])
+
+    def value(self, t: float) -> float:
+        return self.state(t)[0]
+
+    def knots(self) -> np.ndarray:
+        return np.asarray(self.starts, dtype=float)
+
+    def evaluate(self, t: np.ndarray, nderiv: int = 2) -> list[np.ndarray]:
+        """Value and derivatives 1..nderiv at times t (vectorised Horner)."""
+        t = np.asarray(t, dtype=float)
+        starts = np.asarray(self.starts)
+        table = np.asarray(self.coefs)
+        idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(starts) - 1)
+        tau = t - starts[idx]
+        c = table[idx]  # (n, D+1)
+        out = []
+        for k in range(nderiv + 1):
+            # k-th derivative coefficients: c_n * n!/(n-k)! for n >= k
+            acc = np.zeros_like(tau)
+            for n in range(MAX_DEGREE, k - 1, -1):
+                fac = 1.0
+                for j in range(k):
+                    fac *= n - j
+                acc = acc * tau + fac * c[:, n]
+            out.append(acc)
+        return out
+
+
+def rate_profile(q0: float, rate: float, ramp: float, hold: float) -> list[tuple[float, np.ndarray]]:
+    """Pieces (relative start, coefficients) of a smooth rate profile starting at q0.
+
+    The rate q' rises as ``rate * S(tau/ramp)`` over ``ramp`` seconds, stays at ``rate`` for
+    ``hold`` seconds and falls as ``rate * (1 - S(tau/ramp))``. The total change is
+    ``rate * (ramp + hold)`` over ``2 ramp + hold`` seconds. The last piece is the constant
+    final value, starting at the end.
+    """
+    pieces: list[tuple[float, np.ndarray]] = []
+    t = 0.0
+    q = q0
+    if ramp > 0:
+        pieces.append((t, _scaled(SMOOTHSTEP_INT, ramp) * rate * ramp + np.eye(MAX_DEGREE + 1)[0] * q))
+        q += 0.5 * rate * ramp
+        t += ramp
+    if hold > 0:
+        pieces.append((t, np.array([q, rate])))
+        q += rate * hold
+        t += hold
+    if ramp > 0:
+        c = -_scaled(SMOOTHSTEP_INT, ramp) * rate * ramp
+        c = _padded(c)
+        c[0] += q
+        c[1] += rate
+        pieces.append((t, c))
+        q += 0.5 * rate * ramp
+        t += ramp
+    pieces.append((t, np.array([q])))
+    return pieces
+
+
+def ramp_for(rate: float, rate_dot: float) -> float:
+    """Ramp time so that the peak of |q''| is ``rate_dot`` for a rate change of ``rate``."""
+    return SMOOTHSTEP_PEAK * abs(rate) / abs(rate_dot)
+
+
+def smooth_change(change: float, rate: float, rate_dot: float) -> tuple[float, float, float]:
+    """(rate, ramp, hold) of a smooth rate profile making ``change`` at most ``rate``.
+
+    The ramp time follows the rate-of-rate limit. When the change is too small to reach the
+    requested rate, the rate is lowered so that the profile is two ramps with no hold.
+    """
+    if change == 0.0:
+        return 0.0, 0.0, 0.0
+    sign = np.sign(change)
+    r = abs(rate)
+    ramp = ramp_for(r, rate_dot)
+    hold = abs(change) / r - ramp
+    if hold < 0.0:
+        # change = r * ramp = r^2 * peak / rate_dot
+        r = np.sqrt(abs(change) * abs(rate_dot) / SMOOTHSTEP_PEAK)
+        ramp = abs(change) / r
+        hold = 0.0
+    return float(sign * r), float(ramp), float(hold)
