@@ -1,0 +1,155 @@
+"""UD factorisation, Bierman update and Thornton propagation against the covariance forms."""
+
+import numpy as np
+import pytest
+
+from navsofe.estimation import ud
+
+
+def random_cov(rng, n, cond=None):
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    if cond is None:
+        w = rng.uniform(0.5, 2.0, n)
+    else:
+        w = np.logspace(0, -np.log10(cond), n)
+        rng.shuffle(w)
+    P = (Q * w) @ Q.T
+    return 0.5 * (P + P.T)
+
+
+def rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+@pytest.mark.parametrize("n", [20, 57, 120])
+@pytest.mark.parametrize("cond", [None, 1e12])
+def test_factor_roundtrip(n, cond):
+    rng = np.random.default_rng(n)
+    P = random_cov(rng, n, cond)
+    U, d = ud.ud_factor(P)
+    assert np.allclose(np.tril(U, -1), 0.0)
+    assert np.allclose(np.diag(U), 1.0)
+    assert np.all(d > 0)
+    assert rel(ud.ud_to_cov(U, d), P) < 1e-12
+
+
+def test_factor_recursion_matches_cholesky_path_and_handles_semidefinite():
+    rng = np.random.default_rng(3)
+    P = random_cov(rng, 30)
+    U1, d1 = ud.ud_factor(P)
+    U2, d2 = ud._ud_factor_recursive(P)
+    assert rel(U2, U1) < 1e-10 and rel(d2, d1) < 1e-10
+    # a zero-variance state (a bias known exactly) makes P semi-definite
+    Ps = P.copy()
+    Ps[5, :] = 0.0
+    Ps[:, 5] = 0.0
+    U, d = ud.ud_factor(Ps)
+    assert d[5] == 0.0
+    assert rel(ud.ud_to_cov(U, d), Ps) < 1e-12
+
+
+@pytest.mark.parametrize("n", [20, 64, 120])
+@pytest.mark.parametrize("cond", [None, 1e12])
+def test_bierman_update_equals_joseph(n, cond):
+    rng = np.random.default_rng(100 + n)
+    P = random_cov(rng, n, cond)
+    U, d = ud.ud_factor(P)
+    for trial in range(5):
+        h = rng.standard_normal(n) * (rng.random(n) < 0.3)
+        h[rng.integers(n)] = 1.0
+        r = float(rng.uniform(1e-3, 1.0))
+        U, d, k = ud.ud_update(U, d, h, r)
+        P, kj = ud.joseph_update(P, h, r)
+        assert rel(ud.ud_to_cov(U, d), P) < 1e-10
+        assert rel(k, kj) < 1e-10
+
+
+def test_bierman_equals_loop_form_of_seed_eqs_2_37_to_2_42():
+    """The vectorised update against a literal transcription of the seed's loop."""
+    rng = np.random.default_rng(7)
+    n = 25
+    P = random_cov(rng, n)
+    U, d = ud.ud_factor(P)
+    h = rng.standard_normal(n)
+    r = 0.7
+    # literal loop (Maybeck 1979 eqs 7-60..7-66, seed eqs 2.37-2.42)
+    Ul, dl = U.copy(), d.copy()
+    f = Ul.T @ h
+    v = dl * f
+    a_prev = r
+    b = np.zeros(n)
+    for k in range(n):
+        a_k = a_prev + f[k] * v[k]
+        dl[k] = dl[k] * a_prev / a_k
+        b[k] = v[k]
+        p = -f[k] / a_prev
+        for j in range(k):
+            u_old = Ul[j, k]
+            Ul[j, k] = u_old + b[j] * p
+            b[j] = b[j] + u_old * v[k]
+        a_prev = a_k
+    K = b / a_prev
+    U2, d2, k2 = ud.ud_update(U, d, h, r)
+    assert np.abs(U2 - Ul).max() < 1e-13
+    assert np.abs(d2 - dl).max() < 1e-13 * np.abs(dl).max()
+    assert np.abs(k2 - K).max() < 1e-13
+
+
+def test_batched_update_equals_single():
+    rng = np.random.default_rng(11)
+    n = 15
+    Ps = [random_cov(rng, n) for _ in range(4)]
+    hs = rng.standard_normal((4, n))
+    rs = rng.uniform(0.1, 1.0, 4)
+    Ub, db = ud.ud_factor(np.stack(Ps))
+    U2, d2, k2 = ud.ud_update(Ub, db, hs, rs)
+    for i in range(4):
+        U, d = ud.ud_factor(Ps[i])
+        U1, d1, k1 = ud.ud_update(U, d, hs[i], rs[i])
+        assert np.allclose(U2[i], U1, rtol=0, atol=1e-14)
+        assert np.allclose(k2[i], k1, rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("n", [20, 50, 120])
+def test_thornton_propagation_equals_phi_p_phit_plus_q(n):
+    rng = np.random.default_rng(200 + n)
+    P = random_cov(rng, n, 1e12)
+    Phi = np.eye(n) + 0.05 * rng.standard_normal((n, n))
+    Qd = random_cov(rng, n) * 1e-3
+    Qd[: n // 3, :] = 0.0  # noise-free states (biases): Qd semi-definite
+    Qd[:, : n // 3] = 0.0
+    U, d = ud.ud_factor(P)
+    U2, d2 = ud.ud_propagate(U, d, Phi, Qd)
+    ref = Phi @ P @ Phi.T + Qd
+    assert rel(ud.ud_to_cov(U2, d2), ref) < 1e-10
+    assert np.allclose(np.tril(U2, -1), 0.0)
+
+
+def test_single_precision_update_is_close_but_not_exact():
+    rng = np.random.default_rng(5)
+    n = 40
+    P = random_cov(rng, n)
+    h = rng.standard_normal(n)
+    U, d = ud.ud_factor(P.astype(np.float32))
+    U2, d2, _ = ud.ud_update(U, d, h, 0.5)
+    assert U2.dtype == np.float32
+    ref, _ = ud.joseph_update(P, h, 0.5)
+    err = rel(ud.ud_to_cov(U2, d2).astype(float), ref)
+    assert 1e-9 < err < 1e-4
+
+
+def test_decorrelate_full_R():
+    rng = np.random.default_rng(9)
+    n, m = 8, 3
+    P = random_cov(rng, n)
+    H = rng.standard_normal((m, n))
+    A = rng.standard_normal((m, m))
+    R = A @ A.T + np.eye(m)
+    # batch update P+ = P - P H^T (H P H^T + R)^-1 H P
+    S = H @ P @ H.T + R
+    ref = P - P @ H.T @ np.linalg.solve(S, H @ P)
+    Hs, rs, _ = ud.decorrelate(H, R)
+    U, d = ud.ud_factor(P)
+    for j in range(m):
+        U, d, _ = ud.ud_update(U, d, Hs[j], rs[j])
+    assert rel(ud.ud_to_cov(U, d), ref) < 1e-10
