@@ -54,7 +54,7 @@ def test_bierman_update_equals_joseph(n, cond):
     rng = np.random.default_rng(100 + n)
     P = random_cov(rng, n, cond)
     U, d = ud.ud_factor(P)
-    for trial in range(5):
+    for _ in range(5):
         h = rng.standard_normal(n) * (rng.random(n) < 0.3)
         h[rng.integers(n)] = 1.0
         r = float(rng.uniform(1e-3, 1.0))

@@ -41,7 +41,7 @@ def test_same_numbers_with_one_and_two_workers_and_any_block_grouping():
     c = run_block(prob, 5, range(20, 25), 0, prep)
     d = run_block(prob, 5, range(26, 30), 0, prep)
     # the mean of block b equals the combination of c, a and d (Chan merge) to rounding
-    merged = combine_blocks(prep, [c, a, d] and [_renumber(c, 0), _renumber(a, 1), _renumber(d, 2)])
+    merged = combine_blocks(prep, [_renumber(c, 0), _renumber(a, 1), _renumber(d, 2)])
     assert np.allclose(merged.error_mean, b.err_mean, rtol=1e-12, atol=1e-12)
 
 
