@@ -56,7 +56,8 @@ def _dask_block(payload: bytes, seed: int, block: int, start: int, stop: int) ->
 
 def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], scheduler) -> Iterator[BlockResult]:
     """Run blocks on a Dask distributed cluster (``scheduler``: an address or a Client)."""
-    from distributed import Client, as_completed as das_completed
+    from distributed import Client
+    from distributed import as_completed as das_completed
 
     own = not isinstance(scheduler, Client)
     client = Client(scheduler) if own else scheduler

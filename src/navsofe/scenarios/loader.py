@@ -20,7 +20,12 @@ from navsofe.errors import ScenarioError
 from navsofe.estimation.problem import FilterDesign, InitialCondition, Problem
 from navsofe.models.base import CompositeDynamics, Dynamics, Schedule, System
 from navsofe.models.generic import ReducedFilter, ReducedMeasurement
-from navsofe.models.registry import measurement_factory, measurement_names, model_factory, model_names
+from navsofe.models.registry import (
+    measurement_factory,
+    measurement_names,
+    model_factory,
+    model_names,
+)
 from navsofe.units import power_per_second, to_si
 
 TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial"}
