@@ -512,3 +512,39 @@ def _baro_window(z0, vz_guess, delta0, a_up, h_ref, baro_lag, dt):
     cp, cu = _prefix_affine(phi, u)
     z = np.concatenate([z0[None, :], np.einsum("nij,j->ni", cp, z0) + cu])
     return z, None
+
+
+def mechanize_trajectory(ds: xr.Dataset, vertical: str = "reference",
+                         errors: ImuErrors | None = None, alt_ref: np.ndarray | None = None,
+                         **kwargs) -> StrapdownResult:
+    """Run :func:`strapdown` on a generated trajectory's increments from its initial state.
+
+    For the ``"reference"`` and ``"baro"`` modes the reference altitude defaults to the
+    trajectory's true altitude at the IMU interval boundaries: taken directly when the
+    trajectory rate equals the IMU rate, otherwise by cubic Hermite interpolation of ``alt``
+    with its derivative ``vel_up`` (vertical velocity likewise from ``vel_up``).
+    """
+    from scipy.interpolate import CubicHermiteSpline
+
+    t_imu = ds["time_imu"].values
+    dt = float(t_imu[1] - t_imu[0]) if len(t_imu) > 1 else 1.0 / float(ds.attrs["imu_rate_hz"])
+    bounds = np.concatenate([[t_imu[0] - dt], t_imu])
+    d0 = ds.isel(time=0)
+    vel_up_ref = kwargs.pop("vel_up_ref", None)
+    if vertical != "free" and alt_ref is None:
+        t = ds["time"].values
+        if len(t) == len(bounds) and np.allclose(t, bounds, atol=1e-9):
+            alt_ref = ds["alt"].values
+            vel_up_ref = ds["vel_up"].values if vel_up_ref is None else vel_up_ref
+        else:
+            spline = CubicHermiteSpline(t, ds["alt"].values, ds["vel_up"].values)
+            alt_ref = spline(bounds)
+            if vel_up_ref is None:
+                vel_up_ref = CubicHermiteSpline(
+                    t, ds["vel_up"].values, np.gradient(ds["vel_up"].values, t))(bounds)
+    return strapdown(
+        ds["dtheta"].values, ds["dv"].values, dt, float(d0["lat"]), float(d0["lon"]),
+        float(d0["alt"]), float(d0["wander_angle"]), d0["vel_t"].values, float(d0["roll"]),
+        float(d0["pitch"]), float(d0["yaw"]), vertical=vertical, alt_ref=alt_ref,
+        vel_up_ref=vel_up_ref if vertical == "reference" else None, errors=errors,
+        t0=float(bounds[0]), **kwargs)
