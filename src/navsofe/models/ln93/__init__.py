@@ -1,0 +1,116 @@
+"""Litton LN-93/LN-94 93-state INS error truth model (seed ch. III, Appendices A-D, F).
+
+Scenario files name it ``model = "ln93"``. Options (all optional):
+
+* ``p0``: ``"static"`` (default) or ``"fighter"`` -- the Appendix B initial-σ column;
+* ``vertical_cycle``: period of the vertical-channel Δ0 algorithm (eq 3.14), s, default 1;
+* ``latitude_deg``, ``longitude_deg``, ``altitude_m``, ``yaw_deg``: a static position, used
+  only when the scenario gives no trajectory.
+
+Public names: :class:`LN93Dynamics`, :func:`build`, :func:`static_trajectory`,
+:func:`state_space`, ``NAMES`` (local state names in seed order).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from navsofe import earth
+from navsofe.errors import ScenarioError
+from navsofe.models.registry import register_model
+
+from .model import LN93Dynamics, trajectory_terms
+from .parameters import P0_SETS
+from .states import NAMES, SEED_SYMBOLS, SUBVECTORS, state_space
+
+__all__ = [
+    "LN93Dynamics",
+    "NAMES",
+    "SEED_SYMBOLS",
+    "SUBVECTORS",
+    "build",
+    "state_space",
+    "static_trajectory",
+    "trajectory_terms",
+]
+
+_OPTIONS = {"p0", "vertical_cycle", "latitude_deg", "longitude_deg", "altitude_m", "yaw_deg"}
+
+
+def static_trajectory(
+    lat: float, lon: float = 0.0, alt: float = 0.0, yaw: float = 0.0, wander_angle: float = 0.0
+) -> xr.Dataset:
+    """A one-sample stationary trajectory (SI: rad, m) with the generator's variable names.
+
+    The body is level; it rotates with the Earth (ω_ib^b = C_t^b Ω^t) and senses
+    f^t = (0, 0, g) with g the WGS-84 normal gravity.
+    """
+    from navsofe import frames
+
+    c_tl = frames.dcm_litton_from_true(lat, lon, wander_angle)
+    c_tb = frames.dcm_body_from_true(0.0, 0.0, yaw)
+    g = float(earth.normal_gravity(lat, alt))
+    omega_t = earth.OMEGA * c_tl[1, :]
+    f_t = np.array([0.0, 0.0, g])
+    one = np.ones(1)
+    ds = xr.Dataset(
+        {
+            "lat": ("time", lat * one), "lon": ("time", lon * one), "alt": ("time", alt * one),
+            "wander_angle": ("time", wander_angle * one),
+            "vel_east": ("time", 0 * one), "vel_north": ("time", 0 * one), "vel_up": ("time", 0 * one),
+            "vel_t": (("time", "axis"), np.zeros((1, 3))),
+            "roll": ("time", 0 * one), "pitch": ("time", 0 * one), "yaw": ("time", yaw * one),
+            "roll_rate": ("time", 0 * one), "pitch_rate": ("time", 0 * one), "yaw_rate": ("time", 0 * one),
+            "omega_ib_b": (("time", "axis"), (c_tb @ omega_t)[None, :]),
+            "f_b": (("time", "axis"), (c_tb @ f_t)[None, :]),
+            "f_t": (("time", "axis"), f_t[None, :]),
+            "gravity": ("time", g * one),
+        },
+        coords={"time": np.zeros(1), "axis": ["x", "y", "z"]},
+    )
+    return ds
+
+
+@register_model("ln93")
+def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> LN93Dynamics:
+    """Model factory for scenario files (see the module docstring for the options)."""
+    options = dict(options or {})
+    unknown = sorted(set(options) - _OPTIONS)
+    if unknown:
+        raise ScenarioError(
+            f"ln93: unknown option {unknown[0]!r}; options are {', '.join(sorted(_OPTIONS))}"
+        )
+    p0 = options.get("p0", "static")
+    if p0 not in P0_SETS:
+        raise ScenarioError(f"ln93: option 'p0' must be one of {', '.join(P0_SETS)}, got {p0!r}")
+    try:
+        cycle = float(options.get("vertical_cycle", 1.0))
+    except (TypeError, ValueError):
+        raise ScenarioError("ln93: option 'vertical_cycle' must be a number of seconds") from None
+    if not cycle > 0:
+        raise ScenarioError("ln93: option 'vertical_cycle' must be positive")
+    if trajectory is None:
+        if "latitude_deg" not in options:
+            raise ScenarioError(
+                "ln93: needs a trajectory, or option 'latitude_deg' (with optional "
+                "'longitude_deg', 'altitude_m', 'yaw_deg') for a static position"
+            )
+        try:
+            trajectory = static_trajectory(
+                np.radians(float(options["latitude_deg"])),
+                np.radians(float(options.get("longitude_deg", 0.0))),
+                float(options.get("altitude_m", 0.0)),
+                np.radians(float(options.get("yaw_deg", 0.0))),
+            )
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(f"ln93: static position options must be numbers ({exc})") from None
+    elif any(k in options for k in ("latitude_deg", "longitude_deg", "altitude_m", "yaw_deg")):
+        raise ScenarioError("ln93: option 'latitude_deg' etc. only apply without a trajectory")
+    try:
+        return LN93Dynamics(trajectory, p0=p0, vertical_cycle=cycle)
+    except (KeyError, ValueError) as exc:
+        raise ScenarioError(f"ln93: bad trajectory: {exc}") from None
