@@ -1,0 +1,108 @@
+"""Satellite orbits from a GPS almanac, and the :class:`Constellation` used by the GPS error model.
+
+Almanac orbit: IS-GPS-200N §20.3.3.5.2.1 and Table 20-VI -- the Table 20-IV ephemeris equations
+with the harmonic corrections, Delta n and IDOT set to zero, toe replaced by toa and the
+inclination i0 = 0.30 semicircles + delta-i (the readers already store the total inclination).
+Clock: af0 + af1 (t - toa) (§20.3.3.5.2.3). Typical almanac-vs-ephemeris differences are a few km
+within days of the time of applicability.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from numpy.typing import ArrayLike
+
+from navsofe.gnss.ephemeris import kepler_orbit
+from navsofe.gnss.geometry import elevation_azimuth, gps_to_litton
+
+__all__ = ["almanac_state", "Constellation", "DEFAULT_ALMANAC"]
+
+#: The YUMA almanac shipped with navsofe (NAVCEN week 2086 = 38 mod 1024, toa 503808 s; see gnss/data/SOURCE.md)
+DEFAULT_ALMANAC = "almyuma_01jan2020.txt"
+
+
+def almanac_state(alm: xr.Dataset, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ECEF position (..., nsat, 3) [m], velocity [m/s] and clock offset (..., nsat) [s] at GPS times.
+
+    ``alm`` from :func:`navsofe.io.almanac.read_yuma` / :func:`~navsofe.io.almanac.read_sem`;
+    ``t_gps`` any shape (seconds since the GPS epoch); satellites along the last axis.
+    """
+    t = np.asarray(t_gps, dtype=float)[..., None]
+    z = np.zeros(alm.sizes["prn"])
+    eph = {
+        "sqrtA": alm["sqrtA"].values, "DeltaN": z, "M0": alm["M0"].values,
+        "Eccentricity": alm["Eccentricity"].values, "omega": alm["omega"].values,
+        "Cus": z, "Cuc": z, "Crs": z, "Crc": z, "Cis": z, "Cic": z,
+        "Io": alm["Io"].values, "IDOT": z, "Omega0": alm["Omega0"].values,
+        "OmegaDot": alm["OmegaDot"].values, "Toe": alm["Toa"].values,
+    }
+    tk = t - alm["t_toa"].values
+    shape = tk.shape
+    eph = {k: np.broadcast_to(v, shape) for k, v in eph.items()}
+    pos, vel, _, _ = kepler_orbit(eph, tk)
+    clock = alm["af0"].values + alm["af1"].values * tk
+    return pos, vel, clock
+
+
+class Constellation:
+    """All satellites of a YUMA/SEM almanac, vectorised over time.
+
+    ``Constellation.from_yuma()`` loads the almanac shipped with navsofe. ``state(t)`` gives
+    positions and velocities of shape (nt, nsat, 3) in GPS ECEF; ``litton_state(t)`` the same in
+    the Litton ECEF frame of seed §2.2.1; ``elevation_azimuth`` and ``visible`` for a receiver.
+    Unhealthy satellites are left out unless ``healthy_only=False``.
+    """
+
+    def __init__(self, almanac: xr.Dataset, *, healthy_only: bool = True):
+        if healthy_only:
+            almanac = almanac.isel(prn=np.nonzero(almanac["health"].values == 0)[0])
+        self.almanac = almanac
+        self.prns = np.asarray(almanac["prn"].values, dtype=int)
+        self.svs = np.array([f"G{p:02d}" for p in self.prns])
+
+    @classmethod
+    def from_yuma(cls, path: str | Path | None = None, *, week_reference=None, healthy_only: bool = True) -> Constellation:
+        """Build from a YUMA file (default: the almanac shipped in ``navsofe/gnss/data``)."""
+        from navsofe.io.almanac import read_yuma
+
+        if path is None:
+            ref = resources.files("navsofe.gnss").joinpath("data", DEFAULT_ALMANAC)
+            with resources.as_file(ref) as p:
+                alm = read_yuma(p, week_reference=week_reference)
+        else:
+            alm = read_yuma(path, week_reference=week_reference)
+        return cls(alm, healthy_only=healthy_only)
+
+    @property
+    def t_toa(self) -> float:
+        """The almanac's time of applicability [GPS s] (median over satellites)."""
+        return float(np.median(self.almanac["t_toa"].values))
+
+    def state(self, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (nt, nsat, 3) in GPS ECEF at GPS times ``t_gps`` (nt,)."""
+        pos, vel, _ = almanac_state(self.almanac, np.atleast_1d(np.asarray(t_gps, dtype=float)))
+        return pos, vel
+
+    def positions(self, t_gps: ArrayLike) -> np.ndarray:
+        return self.state(t_gps)[0]
+
+    def litton_state(self, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (nt, nsat, 3) in the Litton ECEF frame (seed §2.2.1)."""
+        pos, vel = self.state(t_gps)
+        return gps_to_litton(pos), gps_to_litton(vel)
+
+    def elevation_azimuth(self, r_rx: ArrayLike, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Elevation, azimuth (nt, nsat) [rad] seen from receiver positions r_rx (3,) or (nt, 3)."""
+        pos = self.positions(t_gps)
+        r = np.asarray(r_rx, dtype=float)
+        r = np.broadcast_to(r if r.ndim == 2 else r[None, :], (pos.shape[0], 3))
+        return elevation_azimuth(r[:, None, :], pos)
+
+    def visible(self, r_rx: ArrayLike, t_gps: ArrayLike, mask_angle: float = np.deg2rad(5.0)) -> np.ndarray:
+        """Boolean (nt, nsat): satellite above the elevation mask [rad]."""
+        el, _ = self.elevation_azimuth(r_rx, t_gps)
+        return el > mask_angle
