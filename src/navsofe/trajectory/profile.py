@@ -527,11 +527,12 @@ def plan_profile(spec: dict, source: str = "<profile>") -> Plan:
     if abs(lat) > 89.0:
         raise ki.error("lat", f"latitude {lat:g} deg is outside [-89, 89]")
     alt = ki.get("alt")
+    speed = ki.positive("speed", allow_zero=True)
     ground = ki.get("ground_alt")
-    ground = alt if ground is None else ground
+    if ground is None:  # at rest: on the ground; moving: airborne over the ellipsoid
+        ground = alt if speed == 0.0 else min(0.0, alt)
     if alt < ground:
         raise ki.error("alt", f"altitude {alt:g} m is below the ground ({ground:g} m)")
-    speed = ki.positive("speed", allow_zero=True)
     if speed > 0 and alt <= ground + GROUND_TOL:
         raise ki.error("speed", "a moving start must be airborne (alt above ground_alt)")
     name = spec.get("name", Path(source).stem)
