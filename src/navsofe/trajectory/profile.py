@@ -35,7 +35,7 @@ LIBRARY = Path(__file__).resolve().parents[1] / "scenarios" / "library" / "profi
 
 #: Segment keys and defaults (None: no default). Units: deg, deg/s, deg/s^2, m, m/s, m/s^2, s.
 SEGMENT_KEYS: dict[str, dict[str, Any]] = {
-    "hold": {"duration": None},
+    "hold": {"duration": None, "until": None},
     "accelerate": {"to_speed": None, "rate": 3.0, "jerk": 2.0},
     "decelerate": {"to_speed": None, "rate": 2.0, "jerk": 2.0},
     "climb": {"to_alt": None, "angle": None, "rate": None, "pitch_rate": 3.0, "pitch_accel": 3.0,
@@ -44,7 +44,7 @@ SEGMENT_KEYS: dict[str, dict[str, Any]] = {
                 "max_load": 9.0},
     "turn": {"bank": None, "rate": None, "heading_change": None, "to_heading": None,
              "duration": None, "direction": None, "roll_rate": 30.0, "max_load": 9.0},
-    "straight": {"duration": None, "distance": None},
+    "straight": {"duration": None, "distance": None, "until": None},
     "roll": {"angle": 360.0, "rate": 90.0, "roll_accel": 180.0, "direction": "right"},
     "pull-up": {"angle": None, "hold": 0.0, "pitch_rate": 10.0, "pitch_accel": 20.0,
                 "max_load": 9.0},
@@ -153,7 +153,8 @@ class _Keys:
         if len(given) != 1:
             names = " or ".join(f"'{k}'" for k in keys)
             if not given:
-                raise ScenarioError(f"{self.where}: needs one of {names}")
+                raise ScenarioError(f"{where_key(self.where, keys[0])}: missing "
+                                    f"(give one of {names})")
             raise ScenarioError(f"{where_key(self.where, given[1])}: give only one of {names}")
         return given[0]
 
@@ -292,7 +293,16 @@ def _seg_hold(pl: _Planner, k: _Keys) -> None:
     if abs(pl.V) > 1e-9:
         raise k.error("duration", f"hold needs the vehicle at rest (speed {pl.V:g} m/s); "
                       "use 'straight' to fly on")
-    pl.t += k.positive("duration", required=True)
+    pl.t += _duration_or_until(pl, k, k.one_of("duration", "until"))
+
+
+def _duration_or_until(pl: _Planner, k: _Keys, key: str) -> float:
+    if key == "duration":
+        return k.positive("duration", required=True)
+    until = k.get("until", required=True)
+    if until <= pl.t:
+        raise k.error("until", f"until {until:g} s is not after the segment start {pl.t:.3f} s")
+    return until - pl.t
 
 
 def _seg_speed(pl: _Planner, k: _Keys, kind: str) -> None:
@@ -309,9 +319,9 @@ def _seg_speed(pl: _Planner, k: _Keys, kind: str) -> None:
 
 
 def _seg_straight(pl: _Planner, k: _Keys) -> None:
-    key = k.one_of("duration", "distance")
-    if key == "duration":
-        pl.t += k.positive("duration", required=True)
+    key = k.one_of("duration", "distance", "until")
+    if key != "distance":
+        pl.t += _duration_or_until(pl, k, key)
     else:
         d = k.positive("distance", required=True)
         if pl.V <= 0.0:

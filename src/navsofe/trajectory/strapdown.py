@@ -441,11 +441,11 @@ def strapdown(dtheta: np.ndarray, dv: np.ndarray, dt: float, lat0: float, lon0: 
                          np.max(np.abs(n_alpha - g_alpha)) * earth.A / tol_pos)
             g_lat, g_alt, g_alpha, g_vel = n_lat, n_alt, n_alpha, n_vel
             if change < 1.0:
+                iters.append(it + 1)
                 break
         else:
             raise RuntimeError(f"strapdown iteration did not converge in window at step {k0} "
                                f"(change {change:.3g})")
-        iters.append(it + 1)
         q_end = qmul(qconj(pq[-1]), qmul(quat[k0], qb_cum[-1]))
         quat[k0 + 1:k1 + 1] = np.concatenate([q[1:], q_end[None]])
         quat[k0 + 1:k1 + 1] /= np.linalg.norm(quat[k0 + 1:k1 + 1], axis=1, keepdims=True)
