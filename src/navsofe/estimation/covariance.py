@@ -30,8 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from navsofe.estimation.problem import Prepared, Problem, substeps
-from navsofe.estimation.ud import bierman_update, joseph_update, ud_factor, ud_to_cov
+from navsofe.estimation._kernels import bierman_inplace
+from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
+from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov
 
 
 @dataclass
@@ -68,9 +69,8 @@ class FilterCovariance:
         """Scalar update; returns (gain k, innovation variance h P h^T + r)."""
         h = np.asarray(h, dtype=self.dtype)
         if self.method == "ud":
-            U, d = self._ud
-            U, d, k, a = bierman_update(U, d, h, r)
-            self._ud = (U, d)
+            U, d = self._ud  # owned by this object: updated in place
+            k, a = bierman_inplace(U, d, h, self.dtype(r))
             return k, float(a)
         ph = self.P @ h
         s = float(h @ ph) + r
@@ -93,6 +93,11 @@ def run_covariance(problem: Problem, progress=None, force_joint: bool = False) -
     ``force_joint`` propagates the joint [x; e] covariance even for a matched filter (tests
     use it to check that the two coincide).
     """
+    with blas_single_thread():
+        return _run_covariance(problem, progress, force_joint)
+
+
+def _run_covariance(problem: Problem, progress, force_joint: bool) -> CovarianceResult:
     prep = Prepared(problem)
     design = problem.filter
     dtype = design.dtype
@@ -138,7 +143,7 @@ def run_covariance(problem: Problem, progress=None, force_joint: bool = False) -
     isc = 0
     for ev in prep.events:
         # ---- propagate to the event ----
-        for ts, h in substeps(t, ev.time, problem.dt):
+        for ts, h in substeps(t, ev.time, prep.step_limit):
             tr_t, tr_f = prep.transitions(ts, h)
             filt.P = ftrans(tr_f).propagate_cov(filt.P)
             if matched and problem.keep_truth:

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.estimation.covariance import FilterCovariance
-from navsofe.estimation.problem import Prepared, Problem, substeps
+from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
 from navsofe.estimation.ud import bierman_update, joseph_update, ud_factor, ud_to_cov
 
 #: Process-noise draws are made in chunks of this many steps (does not change the stream).
@@ -60,6 +60,11 @@ def _mean_m2(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared: Prepared | None = None) -> BlockResult:
     """Simulate the runs ``runs`` (one block) and return their sums."""
+    with blas_single_thread():
+        return _run_block(problem, seed, runs, block, prepared)
+
+
+def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None) -> BlockResult:
     prep = prepared or Prepared(problem)
     design = problem.filter
     dtype = design.dtype
@@ -134,7 +139,7 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
     t = problem.t0
     isc = 0
     for ev in prep.events:
-        for ts, h in substeps(t, ev.time, problem.dt):
+        for ts, h in substeps(t, ev.time, prep.step_limit):
             tr_t, tr_f = prep.transitions(ts, h)
             X = tr_t.propagate_states(X) + tr_t.draw_noise(next_xi())
             trf = ftrans(tr_f)

@@ -63,6 +63,9 @@ class Problem:
     initial: InitialCondition | None = None
     name: str = "scenario"
     keep_truth: bool = False  # also propagate the truth covariance (for restart files)
+    #: For time-invariant truth and filter models, propagate straight from event to event
+    #: (exact: Phi(a + b) = Phi(a) Phi(b)); ``dt`` then only bounds steps of time-varying models.
+    merge_steps: bool = True
     stages: list[tuple[str, float, float]] = field(default_factory=list)
 
     def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
@@ -126,6 +129,9 @@ class Prepared:
         self.pairs = problem.active_measurements()
         self.output_times = problem.output_times()
         self.events, self.scalars = self._timeline()
+        self.step_limit = problem.dt
+        if problem.merge_steps and tdyn.time_invariant and fdyn.time_invariant:
+            self.step_limit = float("inf")
 
     # ----- time line -----------------------------------------------------------------
     def _timeline(self) -> tuple[list[Event], list[ScalarEvent]]:
@@ -204,7 +210,7 @@ def substeps(t: float, t_next: float, dt: float) -> list[tuple[float, float]]:
     span = t_next - t
     if span <= 1e-12:
         return []
-    n = max(1, int(np.ceil(span / dt - 1e-9)))
+    n = 1 if not np.isfinite(dt) else max(1, int(np.ceil(span / dt - 1e-9)))
     h = span / n
     return [(t + k * h, h) for k in range(n)]
 
@@ -217,3 +223,16 @@ def _force(dyn) -> np.ndarray | None:
     mask = np.zeros(len(dyn.states), dtype=bool)
     mask[list(f() if callable(f) else f)] = True
     return mask
+
+
+def blas_single_thread():
+    """Context limiting BLAS to one thread: faster for the small matrices of these models
+    (thread start-up costs more than a 115 x 115 product), and it keeps worker processes
+    from oversubscribing the cores."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")

@@ -97,7 +97,22 @@ def ud_update(
 
 
 def bierman_update(U, d, h, r):
-    """:func:`ud_update` that also returns a_n = h P^- h^T + r, the innovation variance."""
+    """:func:`ud_update` that also returns a_n = h P^- h^T + r, the innovation variance.
+
+    Uses the compiled loop of :mod:`navsofe.estimation._kernels` when numba is available
+    (on copies: the inputs are not modified), the vectorised NumPy form otherwise.
+    """
+    from navsofe.estimation import _kernels
+
+    if _kernels.HAVE_NUMBA and np.asarray(U).dtype in (np.float32, np.float64):
+        U2 = np.array(U, copy=True, order="C")
+        d2 = np.array(d, copy=True, dtype=U2.dtype)
+        k, a = _kernels.bierman_inplace(U2, d2, np.asarray(h), np.asarray(r, dtype=U2.dtype))
+        return U2, d2, k, a
+    return _bierman_numpy(U, d, h, r)
+
+
+def _bierman_numpy(U, d, h, r):
     U = np.asarray(U)
     d = np.asarray(d)
     h = np.asarray(h, dtype=U.dtype)
