@@ -21,7 +21,7 @@ linear model are read off the two solutions:
 
     [δθ x] = (C_c^t - C_t^c)/2,  [δφ x] = (C_p^t - C_t^p)/2,  δV = V_c - V_t,  δh = h_c - h_t, ...
 
-Units: ft, s, rad (the model's). Nothing here calls navsofe.models.ln93.model.
+Units: SI (the model's). Nothing here calls navsofe.models.ln93.
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 OMEGA = 7.292115e-5
-A_FT = 6378137.0 / 0.3048
+A = 6378137.0
 FLAT = 1.0 / 298.257223563
-G0 = 32.08744
+G0 = 32.08744 * 0.3048  # seed eq 3.12, m/s^2
 NAV = 25  # per-navigator ODE size: C_tl 9, h 1, V 3, C_bt 9, h_L, S3, S4
 
 
@@ -58,13 +58,13 @@ def rotation(v: np.ndarray) -> np.ndarray:
 
 
 def gravity(h: np.ndarray, sin_lat: np.ndarray) -> np.ndarray:
-    return G0 * (1.0 - 2.00996 * h / A_FT + 5.28659e-3 * sin_lat**2)
+    return G0 * (1.0 - 2.00996 * h / A + 5.28659e-3 * sin_lat**2)
 
 
 def radii_inv(c_tl: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     c21, c22, c23 = c_tl[..., 1, 0], c_tl[..., 1, 1], c_tl[..., 1, 2]
-    crx = (1.0 - h / A_FT - FLAT * (c23**2 - 2.0 * c21**2)) / A_FT
-    cry = (1.0 - h / A_FT - FLAT * (c23**2 - 2.0 * c22**2)) / A_FT
+    crx = (1.0 - h / A - FLAT * (c23**2 - 2.0 * c21**2)) / A
+    cry = (1.0 - h / A - FLAT * (c23**2 - 2.0 * c22**2)) / A
     return crx, cry
 
 
@@ -147,9 +147,9 @@ class Pair:
         eps = gyro_error(s, w_b, f_b, t)
         nab = accel_error(s, f_b, azp, t)
         # vertical-channel gains (level flight: Δ = |V_z| < 30 ft/s, so Δ0 = 30, eqs 3.13-3.19)
-        d = abs(v_t[2])
+        d = abs(v_t[2]) / 0.3048  # the Δ0 algorithm works in ft/s
         lam1 = 100.0 * (1.0 + (d / 30.0) ** 2)
-        k1, k2, k3, k4 = 3 / lam1, 2 * G0 / A_FT + 4 / lam1**2, 2 / lam1**3, d**2 / (900.0 + d**2)
+        k1, k2, k3, k4 = 3 / lam1, 2 * G0 / A + 4 / lam1**2, 2 / lam1**3, d**2 / (900.0 + d**2)
         dh_c = s[22]
         out = np.zeros_like(Y)
         for j, (y, w, f) in enumerate(((yt, w_b, f_b), (yc, w_b - eps, f_b + nab))):
@@ -243,19 +243,18 @@ def trajectory_dataset(ts: np.ndarray, truth: np.ndarray, wb: np.ndarray, fb: np
     alpha = np.arctan2(c_tl[:, 1, 0], c_tl[:, 1, 1])
     lon = np.arctan2(c_tl[:, 0, 2], c_tl[:, 2, 2])
     roll, pitch, yaw = frames.euler_from_dcm_body_from_true(np.swapaxes(c_bt, -1, -2))
-    ft = 0.3048
     v_t = truth[:, 10:13]
     f_t = np.einsum("tij,tj->ti", c_bt, fb)
     g = gravity(truth[:, 9], c_tl[:, 1, 2])
     return xr.Dataset(
         {
-            "lat": ("time", lat), "lon": ("time", lon), "alt": ("time", truth[:, 9] * ft),
+            "lat": ("time", lat), "lon": ("time", lon), "alt": ("time", truth[:, 9]),
             "wander_angle": ("time", alpha),
-            "vel_t": (("time", "axis"), v_t * ft),
+            "vel_t": (("time", "axis"), v_t),
             "roll": ("time", roll), "pitch": ("time", pitch), "yaw": ("time", yaw),
             "omega_ib_b": (("time", "axis"), wb),
-            "f_b": (("time", "axis"), fb * ft), "f_t": (("time", "axis"), f_t * ft),
-            "gravity": ("time", g * ft),
+            "f_b": (("time", "axis"), fb), "f_t": (("time", "axis"), f_t),
+            "gravity": ("time", g),
         },
         coords={"time": ts, "axis": ["x", "y", "z"]},
     )

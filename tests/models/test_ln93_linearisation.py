@@ -2,11 +2,11 @@
 
 Truth and a corrupted navigator (tests/models/ln93_nonlinear.py) run through 600 s with
 small initial errors in all 13 δx1 states and every one of the 80 sensor states set to a
-1σ-sized draw from the fighter P0; the δx1 errors read off the two solutions are compared
+1σ-sized draw from the fighter P0 (SI units throughout); the δx1 errors read off the two solutions are compared
 with the linear model propagated along the same nominal trajectory, at every 2 s from 60 s
 to 600 s. Tolerance: 2% of the state's peak magnitude over that window (the measured
 disagreement is <= 0.5%; see docs/ln93-model.md), with an absolute floor only for δS4,
-which decays with a 1 s time constant (k4 = 0 in level flight) and is ~1e-15 ft by 60 s.
+which decays with a 1 s time constant (k4 = 0 in level flight) and is ~1e-15 m by 60 s.
 """
 
 from __future__ import annotations
@@ -25,14 +25,14 @@ from navsofe.models.ln93 import build  # noqa: E402
 from navsofe.models.ln93 import parameters as par  # noqa: E402
 
 FLOOR = np.zeros(13)
-FLOOR[12] = 1e-9  # δS4 [ft]
-V_FLIGHT = 250.0 / 0.3048  # 250 m/s in ft/s
-G_FT = 9.80665 / 0.3048
+FLOOR[12] = 1e-9  # δS4 [m]
+V_FLIGHT = 250.0  # m/s
+G_STD = 9.80665
 
 
 def _betas(speed: float) -> np.ndarray:
     b = np.zeros(93)
-    b[13:16], b[16:19], b[19:22], b[22] = 1 / 600, 1 / 300, speed / 121522.3, 1 / 600
+    b[13:16], b[16:19], b[19:22], b[22] = 1 / 600, 1 / 300, speed / (121522.3 * 0.3048), 1 / 600
     b[69:72], b[72:75] = 1 / 60, 1 / 600
     return b
 
@@ -46,7 +46,7 @@ def _dx0(profile: str) -> np.ndarray:
         return dx0
     rng = np.random.default_rng(1)
     dx0 = rng.standard_normal(93) * par.initial_sigma("fighter")
-    dx0[:13] = [1e-6, -2e-6, 3e-6, 1e-4, -1.5e-4, 2e-4, 0.1, -0.2, 0.05, 5.0, 3.0, 1e-4, 1.0]
+    dx0[:13] = [1e-6, -2e-6, 3e-6, 1e-4, -1.5e-4, 2e-4, 0.03, -0.06, 0.015, 1.5, 1.0, 3e-5, 0.3]
     return dx0
 
 
@@ -80,7 +80,7 @@ CASES = {
     "straight_45N": (math.radians(45), V_FLIGHT * np.array([math.sin(0.7), math.cos(0.7), 0]), 0.7, 0.0, 0.0, 0.5),
     # counter-clockwise (left) turn about the true vertical: left wing down
     "turn_4g_45N": (math.radians(45), V_FLIGHT * np.array([math.sin(0.7), math.cos(0.7), 0]), 0.7,
-                    -math.acos(0.25), G_FT * math.sqrt(15.0) / V_FLIGHT, 0.1),
+                    -math.acos(0.25), G_STD * math.sqrt(15.0) / V_FLIGHT, 0.1),
 }
 _cache: dict[str, tuple] = {}
 
@@ -89,7 +89,7 @@ def _run(name: str, profile: str = "all"):
     key = (name, profile)
     if key not in _cache:
         lat, v, yaw, roll, turn, h = CASES[name]
-        pair = nl.Pair(lat, 0.0, 0.0, 1000.0, v, roll, 0.0, yaw, nl.Motion(turn))
+        pair = nl.Pair(lat, 0.0, 0.0, 300.0, v, roll, 0.0, yaw, nl.Motion(turn))
         dx0 = _dx0(profile)
         ts, truth, wb, fb, errs = nl.run(pair, dx0, _betas(float(np.linalg.norm(v))), 600.0, h)
         dyn = build(nl.trajectory_dataset(ts, truth, wb, fb), {"p0": "fighter"})
@@ -137,7 +137,7 @@ def test_position_angle_couplings(name):
     # C_RX V_x^2 + C_RY V_y^2 forces δV_z by ~2 f V^2 |δθ| / a; through the baro loop
     # (k2 - 2 g0/a = 4/λ1^2) that is δh ~ forcing λ1^2 / 4. Floors: 4x these estimates.
     speed = float(np.linalg.norm(CASES[name][1]))
-    forcing = 2 * par.FLATTENING * speed**2 * 2.7e-4 / par.A_FT
+    forcing = 2 * par.FLATTENING * speed**2 * 2.7e-4 / par.A
     floor = FLOOR.copy()
     floor[8] = 4 * forcing * 100.0  # δV_z ~ forcing x loop time constant (100 s)
     floor[9] = floor[10] = 4 * forcing * 100.0**2 / 4
@@ -148,10 +148,10 @@ def test_position_angle_couplings(name):
 
 def test_turn_is_a_4g_level_turn():
     ts, truth, fb, _errs, _dyn, _dx0 = _run("turn_4g_45N")
-    load = np.linalg.norm(fb, axis=1) / G_FT
+    load = np.linalg.norm(fb, axis=1) / G_STD
     assert load == pytest.approx(4.0, rel=5e-3)
-    assert np.max(np.abs(truth[:, 9] - 1000.0)) < 1e-3  # level (ft)
-    assert abs(fb[:, 1]).max() < 0.01 * G_FT  # coordinated: no side force
+    assert np.max(np.abs(truth[:, 9] - 300.0)) < 1e-3  # level (m)
+    assert abs(fb[:, 1]).max() < 0.01 * G_STD  # coordinated: no side force
 
 
 # The seed's literal (OCR) Table C.1 entries that the physics resolution replaced; with any

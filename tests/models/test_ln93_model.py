@@ -18,7 +18,8 @@ from navsofe.models.registry import model_factory
 LAT_STATIC = math.radians(32 + 46.6 / 60)
 DEG_H = math.pi / 180 / 3600
 ASEC = math.pi / 180 / 3600
-UG = 1e-6 * 9.80665 / 0.3048
+UG = 1e-6 * 9.80665
+FT = 0.3048
 
 
 def test_states_in_seed_order():
@@ -32,7 +33,7 @@ def test_states_in_seed_order():
     for k, name in spots.items():
         assert NAMES[k - 1] == name
     assert sp.names[0] == "ins.dtheta_x"
-    assert set(sp.units) <= {"rad", "ft", "ft/s", "ft/s^2", "ft/s^3", "rad/s", "rad/s^2", "1", "s/rad", "s^2/ft"}
+    assert set(sp.units) <= {"rad", "m", "m/s", "m/s^2", "m/s^3", "rad/s", "rad/s^2", "1", "s/rad", "s^2/m"}
     assert len(sp.select("ins.compliance")) == 18 and len(sp.select("ins.gyro_bias")) == 18
 
 
@@ -42,8 +43,8 @@ def test_initial_covariance_conversions():
     assert s[3] == pytest.approx(1800 * ASEC) and s[0] == 0.0
     assert s[13] == 0.0 and f[13] == pytest.approx(0.002 * DEG_H)
     assert s[16] == pytest.approx(2 * UG)
-    assert f[19] == pytest.approx(5 * ASEC * 32.08744) and f[21] == 0.0
-    assert f[22] == 100.0 and s[22] == 0.0
+    assert f[19] == pytest.approx(5 * ASEC * 32.08744 * FT) and f[21] == 0.0
+    assert f[22] == pytest.approx(100.0 * FT) and s[22] == 0.0
     assert s[23] == pytest.approx(1e-4 * DEG_H / 3600)
     assert s[26] == pytest.approx(UG / 3600) and s[28] == 0.0 and f[28] > 0
     assert s[29] == pytest.approx(0.003 * DEG_H)
@@ -53,11 +54,11 @@ def test_initial_covariance_conversions():
     assert s[44] == pytest.approx(1e-6) and s[45] == 0.0
     assert s[47] == pytest.approx(15 * UG) and s[49] == 0.0
     assert f[50] == pytest.approx(1.2e-4) and f[53] == pytest.approx(2.5e-5)
-    assert f[56] == pytest.approx(3 * UG / (9.80665 / 0.3048) ** 2)
+    assert f[56] == pytest.approx(3 * UG / 9.80665**2)
     assert f[68] == pytest.approx(4 * ASEC)
     assert s[69] == pytest.approx(6 * UG) and s[71] == 0.0
     assert s[72] == pytest.approx(0.003 * DEG_H)
-    assert s[75] == 0.0 and s[79] == pytest.approx(0.3 * ASEC / (9.80665 / 0.3048)) and s[83] == 0.0
+    assert s[75] == 0.0 and s[79] == pytest.approx(0.3 * ASEC / 9.80665) and s[83] == 0.0
 
 
 def test_process_noise():
@@ -69,7 +70,7 @@ def test_process_noise():
     assert q[6] == pytest.approx((10 * UG) ** 2)
     assert q[13] == pytest.approx(2 / 600 * (0.002 * DEG_H) ** 2)
     assert q[16] == pytest.approx(2 / 300 * (2 * UG) ** 2)
-    assert q[22] == pytest.approx(2 / 600 * 100.0**2)
+    assert q[22] == pytest.approx(2 / 600 * (100.0 * FT) ** 2)
     assert q[19] == 0.0  # β_δg = |V|/121522.3 = 0 when static
     assert np.count_nonzero(q) == 13
 
@@ -141,8 +142,8 @@ def test_static_eigenvalues_schuler_foucault_earth_rate():
     F, _ = d.matrices(0.0)
     ev = np.linalg.eigvals(F[:13, :13])
     w = np.sort(ev.imag[ev.imag > 1e-6])
-    g = float(earth.normal_gravity(LAT_STATIC)) / 0.3048
-    crx = (1 - par.FLATTENING * math.sin(LAT_STATIC) ** 2) / par.A_FT
+    g = float(earth.normal_gravity(LAT_STATIC))
+    crx = (1 - par.FLATTENING * math.sin(LAT_STATIC) ** 2) / par.A
     ws = math.sqrt(g * crx)
     assert w[0] == pytest.approx(par.OMEGA, rel=1e-9)
     assert 0.5 * (w[1] + w[2]) == pytest.approx(ws, rel=2e-3)
@@ -184,9 +185,9 @@ def test_pyins_published_eigenvalues():
 
 def test_vertical_gains_delta0_algorithm():
     k = vertical_gains(np.array([0.0]), np.array([0.0]))
-    assert k[0] == pytest.approx([0.03, 2 * 32.08744 / par.A_FT + 4e-4, 2e-6, 0.0])
+    assert k[0] == pytest.approx([0.03, 2 * 32.08744 * FT / par.A + 4e-4, 2e-6, 0.0])
     t = np.arange(0.0, 20.0)
-    k = vertical_gains(t, np.full(20, 100.0))
+    k = vertical_gains(t, np.full(20, 100.0 * FT))  # 100 ft/s
     # Δ0: 38, 46, ..., 102 (9 cycles), then oscillates around Δ = 100: 94, 102, 94, ...
     d0 = np.sqrt(100.0**2 * (1 - k[:, 3]) / k[:, 3])
     assert d0[:9] == pytest.approx(np.arange(38, 110, 8))
@@ -203,11 +204,11 @@ def test_derived_outputs_rotate_to_navigation_frame():
                         "vel_up_error", "tilt_east", "tilt_north", "azimuth_error"}
     x = np.zeros(93)
     x[6], x[7] = 1.0, 0.0  # δV along true x, 30° left of east
-    assert out["vel_east_error"][1] @ x == pytest.approx(math.cos(math.radians(30)))
-    assert out["vel_north_error"][1] @ x == pytest.approx(0.5)
+    assert out["vel_east_error"][1] @ x == pytest.approx(math.cos(math.radians(30)) / FT)
+    assert out["vel_north_error"][1] @ x == pytest.approx(0.5 / FT)
     x[:] = 0
     x[0] = 1e-6  # δθ about true x: rotation about (cos30 E, sin30 N)
-    r_e = par.A_FT * (1 - par.FLATTENING * math.sin(math.radians(40)) ** 2)
+    r_e = par.A * (1 - par.FLATTENING * math.sin(math.radians(40)) ** 2) / FT
     assert out["lat_error"][1] @ x == pytest.approx(-r_e * 1e-6 * math.cos(math.radians(30)))
     assert out["lon_error"][1] @ x == pytest.approx(r_e * 1e-6 * 0.5)
     x[:] = 0

@@ -1,5 +1,6 @@
 """Dynamics F(t), noise Qc(t), P0 and post-processing of the LN-93 93-state truth model.
 
+Units: SI states (m, m/s, rad, ...); derived outputs in the seed's ft, ft/s and arcsec.
 F has the block form of seed eq 3.2 (F11, F12, F13, F14, F15, F16 in the first 13 rows,
 F22 and F55 on the diagonal); its entries are those of Appendix C with the OCR resolutions
 and Appendix F errata listed in docs/ln93-model.md. The time-varying terms are those of
@@ -98,46 +99,47 @@ def accel_terms(a: np.ndarray, azp: float, t: float) -> np.ndarray:
 
 
 # ----- time-varying terms of §3.1.2 --------------------------------------------------------
-def inverse_radii(c_tl: np.ndarray, h_ft: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """C_RX, C_RY [1/ft] of seed eqs 3.5-3.6 (with the Appendix F p. 9 erratum)."""
-    a, f = par.A_FT, par.FLATTENING
+def inverse_radii(c_tl: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """C_RX, C_RY [1/m] of seed eqs 3.5-3.6 (with the Appendix F p. 9 erratum), h [m]."""
+    a, f = par.A, par.FLATTENING
     c21, c22, c23 = c_tl[..., 1, 0], c_tl[..., 1, 1], c_tl[..., 1, 2]
-    crx = (1.0 - h_ft / a - f * (c23**2 - 2.0 * c21**2)) / a
-    cry = (1.0 - h_ft / a - f * (c23**2 - 2.0 * c22**2)) / a
+    crx = (1.0 - h / a - f * (c23**2 - 2.0 * c21**2)) / a
+    cry = (1.0 - h / a - f * (c23**2 - 2.0 * c22**2)) / a
     return crx, cry
 
 
-def seed_gravity(h_ft: np.ndarray, c23: np.ndarray) -> np.ndarray:
-    """G [ft/s^2] of seed eqs 3.11-3.12."""
-    return par.G0 * (1.0 - par.GRAVITY_K_H * h_ft / par.A_FT + par.GRAVITY_K_L * c23**2)
+def seed_gravity(h: np.ndarray, c23: np.ndarray) -> np.ndarray:
+    """G [m/s^2] of seed eqs 3.11-3.12, h [m]."""
+    return par.G0 * (1.0 - par.GRAVITY_K_H * h / par.A + par.GRAVITY_K_L * c23**2)
 
 
 def vertical_gains(t: np.ndarray, vz: np.ndarray, cycle: float = 1.0) -> np.ndarray:
     """k1..k4 (T, 4) of seed eqs 3.13-3.19 with the Δ0 algorithm run every ``cycle`` s.
 
-    Δ = |V_z| [ft/s]; Δ0 starts at 30 ft/s and moves by 8 ft/s per cycle (eq 3.14).
+    Δ = |V_z| (``vz`` in m/s); Δ0 starts at 30 ft/s and moves by 8 ft/s per cycle (eq 3.14).
     """
     t = np.asarray(t, dtype=float)
-    delta = np.abs(np.asarray(vz, dtype=float))
+    delta = np.abs(np.asarray(vz, dtype=float)) / par.FT  # ft/s, the algorithm's unit
     if len(t) > 1:
         tc = np.arange(t[0], t[-1] + 0.5 * cycle, cycle)
         dc = np.interp(tc, t, delta)
     else:
         tc, dc = t, delta
     d0 = np.empty_like(dc)
-    cur = 30.0
+    d_init, step = par.DELTA0_INITIAL_FPS, par.DELTA0_STEP_FPS
+    cur = d_init
     for i, d in enumerate(dc):
         if cur <= d:
-            cur = cur + 8.0
-        elif cur > 38.0:
-            cur = cur - 8.0
+            cur = cur + step
+        elif cur > d_init + step:
+            cur = cur - step
         else:
-            cur = 30.0
+            cur = d_init
         d0[i] = cur
     lam1 = 100.0 * (1.0 + (dc / d0) ** 2)
     k = np.stack([
         3.0 / lam1,
-        2.0 * par.G0 / par.A_FT + 4.0 / lam1**2,
+        2.0 * par.G0 / par.A + 4.0 / lam1**2,
         2.0 / lam1**3,
         dc**2 / (d0**2 + dc**2),
     ], axis=-1)
@@ -159,7 +161,7 @@ def _var(ds: xr.Dataset, name: str, n: int, vector: bool = False) -> np.ndarray 
 
 
 def trajectory_terms(ds: xr.Dataset, vertical_cycle: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """(time [s] (T,), terms (T, 36)) of §3.1.2 from a trajectory Dataset (SI units).
+    """(time [s] (T,), terms (T, 36)) of §3.1.2 from a trajectory Dataset (SI in and out).
 
     Uses ``omega_ib_b`` and ``f_b``/``f_t`` when present (exact); otherwise eqs 3.7-3.9
     from the Euler angle rates. ``gravity`` (the trajectory's own) removes gravity in
@@ -175,7 +177,7 @@ def trajectory_terms(ds: xr.Dataset, vertical_cycle: float = 1.0) -> tuple[np.nd
     if lat is None or lon is None:
         raise ValueError("trajectory needs 'lat' and 'lon' [rad]")
     alt = _var(ds, "alt", n)
-    h = np.zeros(n) if alt is None else alt / par.FT
+    h = np.zeros(n) if alt is None else alt
     alpha = _var(ds, "wander_angle", n)
     alpha = np.zeros(n) if alpha is None else alpha
     c_tl = frames.dcm_litton_from_true(lat, lon, alpha)
@@ -188,7 +190,6 @@ def trajectory_terms(ds: xr.Dataset, vertical_cycle: float = 1.0) -> tuple[np.nd
         else:
             enu = np.stack([ve, vn, np.zeros(n) if vu is None else vu], axis=-1)
             v = np.einsum("tij,tj->ti", c_nt, enu)
-    v = v / par.FT
     roll, pitch, yaw = (_var(ds, k, n) for k in ("roll", "pitch", "yaw"))
     roll = np.zeros(n) if roll is None else roll
     pitch = np.zeros(n) if pitch is None else pitch
@@ -205,14 +206,12 @@ def trajectory_terms(ds: xr.Dataset, vertical_cycle: float = 1.0) -> tuple[np.nd
         rates = np.stack([np.zeros(n) if r is None else r for r in rates], axis=-1)
         w = np.einsum("tij,tj->ti", c_tb, w_it + np.einsum("tij,tj->ti", c_bt, rates))
     g_traj = _var(ds, "gravity", n)
-    g = seed_gravity(h, c_tl[:, 1, 2]) if g_traj is None else g_traj / par.FT
+    g = seed_gravity(h, c_tl[:, 1, 2]) if g_traj is None else g_traj
     a_b = _var(ds, "f_b", n, vector=True)
     a_t = _var(ds, "f_t", n, vector=True)
     if a_b is not None:
-        a_b = a_b / par.FT
-        a_t = np.einsum("tij,tj->ti", c_bt, a_b) if a_t is None else a_t / par.FT
+        a_t = np.einsum("tij,tj->ti", c_bt, a_b) if a_t is None else a_t
     elif a_t is not None:
-        a_t = a_t / par.FT
         a_b = np.einsum("tij,tj->ti", c_tb, a_t)
     else:  # no specific force given: unaccelerated, f^t = (0, 0, G)
         a_t = np.stack([np.zeros(n), np.zeros(n), g], axis=-1)
@@ -316,6 +315,7 @@ class LN93Dynamics(Dynamics):
         """Seed §3.2.1 (eqs 3.26-3.38) as rows: positions in ft, velocities in ft/s,
         tilts and azimuth in arcsec (navigation frame east, north, up).
 
+        The units are the seed's (its tables and Litton's plots): states are SI, rows convert.
         lat_error = -r_e δθ_E (north position error), lon_error = r_e δθ_N (east position
         error), r_e = a (1 - f sin^2 L) (eq 3.28); tilt_* and azimuth_error are the east,
         north, up components of δφ (eq 3.35); heading_error = δφ_z - δθ_z + tan L δθ_N is
@@ -324,7 +324,7 @@ class LN93Dynamics(Dynamics):
         v = self.terms_at(float(t))
         lat, alpha = v[_LAT], v[_ALPHA]
         ca, sa = np.cos(alpha), np.sin(alpha)
-        r_e = par.A_FT * (1.0 - par.FLATTENING * np.sin(lat) ** 2)
+        r_e = par.A * (1.0 - par.FLATTENING * np.sin(lat) ** 2) / par.FT  # ft per rad
         n = N_STATES
 
         def row(entries: dict[int, float]) -> np.ndarray:
@@ -338,10 +338,10 @@ class LN93Dynamics(Dynamics):
         return [
             ("lat_error", "ft", row({0: -r_e * ca, 1: r_e * sa})),
             ("lon_error", "ft", row({0: r_e * sa, 1: r_e * ca})),
-            ("alt_error", "ft", row({9: 1.0})),
-            ("vel_east_error", "ft/s", row({6: ca, 7: -sa})),
-            ("vel_north_error", "ft/s", row({6: sa, 7: ca})),
-            ("vel_up_error", "ft/s", row({8: 1.0})),
+            ("alt_error", "ft", row({9: 1.0 / par.FT})),
+            ("vel_east_error", "ft/s", row({6: ca / par.FT, 7: -sa / par.FT})),
+            ("vel_north_error", "ft/s", row({6: sa / par.FT, 7: ca / par.FT})),
+            ("vel_up_error", "ft/s", row({8: 1.0 / par.FT})),
             ("tilt_east", "arcsec", row({3: ca * asec, 4: -sa * asec})),
             ("tilt_north", "arcsec", row({3: sa * asec, 4: ca * asec})),
             ("azimuth_error", "arcsec", row({5: asec})),
@@ -390,7 +390,7 @@ def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
     F[8, 3], F[8, 4] = -Ay, Ax
     F[8, 6] = ry + 2.0 * Oy + Vx * crx
     F[8, 7] = -rx - 2.0 * Ox + Vy * cry
-    F[8, 9] = 2.0 * par.G0 / par.A_FT
+    F[8, 9] = 2.0 * par.G0 / par.A
     F[8, 10], F[8, 11], F[8, 12] = -k2, -1.0, k2
     F[9, 8], F[9, 10], F[9, 12] = 1.0, -k1, k1 - 1.0
     F[10, 9], F[10, 10] = 1.0, -1.0

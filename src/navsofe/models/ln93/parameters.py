@@ -1,8 +1,9 @@
 """Numbers of the LN-93 truth model, as printed in the seed, converted once to model units.
 
-Model units: ft, s, rad (so ft/s, ft/s^2, rad/s, ...). Every table value is written here in
-the seed's own unit and converted by the constants below; nothing else in the package
-converts LN-93 parameters.
+Model units: SI -- m, s, rad (so m/s, m/s^2, rad/s, ...), like every other navsofe model and
+the scenario loader. Every table value is written here in the seed's own unit (ft, fps,
+arcsec, deg/h, μg, ppm, %) and converted by the constants below; nothing else in the
+package converts LN-93 parameters.
 
 Sources: §3.1.2 (correlation times, with the Appendix F errata), §3.1.3 (noise σ values),
 eq 3.12 (g0), Appendix B (initial σ, static navigation and fighter flight columns).
@@ -20,9 +21,9 @@ from navsofe import earth
 FT = earth.FOOT  #: metres per foot
 ARCSEC = math.pi / (180.0 * 3600.0)  #: rad per arcsecond
 DEG_PER_HOUR = math.pi / 180.0 / 3600.0  #: rad/s per deg/h
-#: Standard gravity in ft/s^2 (defines the units g and μg; 9.80665 m/s^2).
-G_STANDARD = 9.80665 / FT
-MICRO_G = 1e-6 * G_STANDARD  #: ft/s^2 per μg
+#: Standard gravity [m/s^2] (defines the units g and μg).
+G_STANDARD = 9.80665
+MICRO_G = 1e-6 * G_STANDARD  #: m/s^2 per μg
 PPM = 1e-6
 PERCENT = 1e-2
 MINUTE = 60.0
@@ -31,17 +32,20 @@ HOUR = 3600.0
 # ----- earth constants (seed §3.1.2) ------------------------------------------------------
 #: Earth sidereal rate Ω [rad/s] (seed §3.1.2: 7.292115e-5).
 OMEGA = 7.292115e-5
-#: Equatorial radius a [ft] (WGS-84; the seed names a without a value).
-A_FT = earth.A / FT
+#: Equatorial radius a [m] (WGS-84; the seed names a without a value).
+A = earth.A
 #: Flattening f of the meridional ellipse (WGS-84).
 FLATTENING = earth.F
-#: g0 [ft/s^2] (seed eq 3.12).
-G0 = 32.08744
+#: g0 = 32.08744 ft/s^2 (seed eq 3.12), in m/s^2.
+G0 = 32.08744 * FT
 #: Gravity model coefficients of seed eq 3.11: G = g0 [1 - K_H h/a + K_L C_t^l(2,3)^2].
 GRAVITY_K_H = 2.00996
 GRAVITY_K_L = 5.28659e-3
-#: Gravity-error correlation distance [ft] (β_δg = |V| / 121522.3 s^-1; 20 nmi).
-DG_CORRELATION_DISTANCE = 121522.3
+#: Gravity-error correlation distance: β_δg = |V| / 121522.3 ft (20 nmi), here in m.
+DG_CORRELATION_DISTANCE = 121522.3 * FT
+#: Vertical-channel Δ0 algorithm constants (eq 3.14) [ft/s]: initial value and step.
+DELTA0_INITIAL_FPS = 30.0
+DELTA0_STEP_FPS = 8.0
 
 # ----- correlation times (seed §3.1.2, as corrected by Appendix F page 6) ----------------
 BETA_B_C = 1.0 / (10.0 * MINUTE)  #: β_b[x,y,z]c = 1/10 min^-1
@@ -53,21 +57,21 @@ BETA_H_C = 1.0 / 600.0  #: β_δhc = 1/600 s^-1
 # ----- driving-noise σ values (seed §3.1.3) ------------------------------------------------
 #: Gyro white noise σ_ηb: 0.09 deg/h/√Hz -> rad/s/√Hz (Qc = σ^2 in rad^2/s).
 SIGMA_ETA_B = 0.09 * DEG_PER_HOUR
-#: Accelerometer white noise σ_ηA: 10 μg/√Hz -> ft/s^2/√Hz (Qc = σ^2 in ft^2/s^3).
+#: Accelerometer white noise σ_ηA: 10 μg/√Hz -> m/s^2/√Hz (Qc = σ^2 in m^2/s^3).
 SIGMA_ETA_A = 10.0 * MICRO_G
 SIGMA_B_C = 0.002 * DEG_PER_HOUR  #: σ_b[x,y,z]c = 0.002 deg/h
 SIGMA_NABLA_C = 2.0 * MICRO_G  #: σ_∇[x,y,z]c = 2 μg
 #: σ_δg[x,y,z] = 5 arcsec of deflection, as an acceleration error g0 * 5".
 SIGMA_DG = G0 * 5.0 * ARCSEC
-SIGMA_H_C = 100.0  #: σ_δhc = 100 ft (Appendix F: "never stated" in the Litton document)
+SIGMA_H_C = 100.0 * FT  #: σ_δhc = 100 ft (Appendix F: "never stated" in the Litton document)
 
 # ----- initial σ (Appendix B): seed state number -> (static, fighter, seed unit) ----------
 _UNIT = {
     "rad": 1.0,
     "arcsec": ARCSEC,
-    "fps": 1.0,
-    "ft": 1.0,
-    "fps2": 1.0,
+    "fps": FT,
+    "ft": FT,
+    "fps2": FT,
     "deg/h": DEG_PER_HOUR,
     "deg/h/h": DEG_PER_HOUR / HOUR,
     "ug": MICRO_G,
