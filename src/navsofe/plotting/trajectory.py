@@ -52,7 +52,8 @@ def plot_trajectory(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
     lat, lon, alt = d["lat"].values, d["lon"].values, d["alt"].values
     lat0, lon0 = lat[0], lon[0]
     north = (lat - lat0) * (earth.meridian_radius(lat0) + alt) / 1e3
-    east = np.angle(np.exp(1j * (lon - lon0))) * (earth.transverse_radius(lat0) + alt) * np.cos(lat) / 1e3
+    # equirectangular about the start: meridians vertical, parallels horizontal
+    east = np.angle(np.exp(1j * (lon - lon0))) * earth.transverse_radius(lat0) * np.cos(lat0) / 1e3
     files = []
 
     fig, ax = plt.subplots(figsize=(7.5, 7.0))
@@ -105,7 +106,7 @@ def plot_trajectory(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
     for a, (values, label) in zip(axs[:3], ((d["roll"].values, "roll [deg]"),
                                             (d["pitch"].values, "pitch [deg]"),
                                             (heading, "heading [deg]")), strict=True):
-        a.plot(t, np.degrees(values), lw=0.9)
+        a.plot(t, _break_wraps(np.degrees(values)), lw=0.9)
         a.set_ylabel(label)
     if "omega_ib_b" in d:
         for j, ax_name in enumerate("xyz"):
@@ -119,6 +120,14 @@ def plot_trajectory(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
         a.grid(alpha=0.3)
     files.append(_save(fig, out / "attitude.png"))
     return files
+
+
+def _break_wraps(deg: np.ndarray) -> np.ndarray:
+    """NaN where a wrapped angle jumps by more than 180 deg, so no vertical lines are drawn."""
+    out = deg.astype(float).copy()
+    jumps = np.nonzero(np.abs(np.diff(out)) > 180.0)[0]
+    out[jumps + 1] = np.nan
+    return out
 
 
 def _save(fig, path: Path) -> Path:
