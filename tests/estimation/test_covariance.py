@@ -159,3 +159,12 @@ def test_reduced_mistuned_covariance_agrees_with_2000_run_monte_carlo():
     assert inside.mean() >= 0.95, inside.mean()
     # and the filter's own sigma is NOT what the ensemble shows for the mistuned states
     assert np.allclose(mc.sigma_filter, cov.sigma_filter, rtol=1e-9)
+
+
+def test_single_precision_filter_runs_and_stays_close():
+    sc = mistuned_scenario()
+    a = run_covariance(sc.problem())
+    sc.filter.dtype = np.float32
+    b = run_covariance(sc.problem())
+    rel = np.abs(b.sigma_true / a.sigma_true - 1)
+    assert 0 < rel.max() < 1e-3
