@@ -30,7 +30,7 @@ def test_rts_smoother_equals_batch_solution():
         sm = rts_smooth(kf.history)
         # batch: states x_1..x_N; prior x_1 ~ N(0, Phi P0 Phi' + Qd); dynamics x_{k+1} = Phi x_k + w
         n = 2 * N
-        A_rows, b, w = [], [], []
+        A_rows, b = [], []
         P1 = Phi @ P0 @ Phi.T + Qd
         Li = np.linalg.cholesky(np.linalg.inv(P1))
         row = np.zeros((2, n))
