@@ -101,6 +101,15 @@ def kinematics(plan: Plan, t: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def velocity_nav(plan: Plan, t: np.ndarray) -> np.ndarray:
+    """Earth-referenced velocity in east-north-up axes [m/s] at times t, shape (n, 3)."""
+    V = plan.speed.evaluate(t, 0)[0]
+    g = plan.gamma.evaluate(t, 0)[0]
+    chi = plan.course.evaluate(t, 0)[0]
+    vh = V * np.cos(g)
+    return np.stack([vh * np.sin(chi), vh * np.cos(chi), V * np.sin(g)], axis=-1)
+
+
 def euler_rates_to_body(roll, pitch, roll_rate, pitch_rate, yaw_rate) -> np.ndarray:
     """omega^b of the body relative to the Euler reference frame from Euler-angle rates.
 
@@ -163,8 +172,8 @@ class _Position:
         n = len(t_grid) - 1
         s = 0.5 * (1.0 + GAUSS_X)
         tn = (t_grid[:-1, None] + dt * s[None, :]).ravel()
-        vg = kinematics(plan, t_grid)["v_n"]
-        vn = kinematics(plan, tn)["v_n"]
+        vg = velocity_nav(plan, t_grid)
+        vn = velocity_nav(plan, tn)
         w = 0.5 * dt * GAUSS_W
         # altitude: exact integral of v_up (independent of the horizontal position)
         h = plan.alt0 + np.concatenate([[0.0], np.cumsum((vn[:, 2].reshape(n, 3) * w).sum(1))])

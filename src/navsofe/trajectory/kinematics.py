@@ -18,6 +18,7 @@ the quantity C^3, so attitude rates, angular accelerations and specific force ar
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,8 +79,42 @@ class Channel:
         return np.asarray(self.starts, dtype=float)
 
     def evaluate(self, t: np.ndarray, nderiv: int = 2) -> list[np.ndarray]:
-        """Value and derivatives 1..nderiv at times t (vectorised Horner)."""
+        """Value and derivatives 1..nderiv at times t (Horner, piece by piece)."""
         t = np.asarray(t, dtype=float)
+        if t.ndim == 1 and len(t) > 64 and np.all(t[1:] >= t[:-1]):
+            return self._evaluate_sorted(t, nderiv)
+        return self._evaluate_any(t, nderiv)
+
+    def _evaluate_sorted(self, t: np.ndarray, nderiv: int) -> list[np.ndarray]:
+        starts = np.asarray(self.starts)
+        bounds = np.searchsorted(t, starts[1:], side="left")
+        bounds = np.concatenate([[0], bounds, [len(t)]])
+        out = [np.empty_like(t) for _ in range(nderiv + 1)]
+        for i, c in enumerate(self.coefs):
+            a, b = bounds[i], bounds[i + 1]
+            if b <= a:
+                continue
+            nz = np.nonzero(c)[0]
+            deg = int(nz[-1]) if len(nz) else 0
+            if deg == 0:
+                out[0][a:b] = c[0]
+                for k in range(1, nderiv + 1):
+                    out[k][a:b] = 0.0
+                continue
+            tau = t[a:b] - starts[i]
+            for k in range(nderiv + 1):
+                if k > deg:
+                    out[k][a:b] = 0.0
+                    continue
+                dk = [c[n] * math.perm(n, k) for n in range(k, deg + 1)]
+                acc = np.full(b - a, dk[-1])
+                for coef in dk[-2::-1]:
+                    acc *= tau
+                    acc += coef
+                out[k][a:b] = acc
+        return out
+
+    def _evaluate_any(self, t: np.ndarray, nderiv: int) -> list[np.ndarray]:
         starts = np.asarray(self.starts)
         table = np.asarray(self.coefs)
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(starts) - 1)
