@@ -111,3 +111,20 @@ def test_imu_corrupted(shared_data, tmp_path):
     (tmp_path / "h.tag").write_bytes(b"NOTATAG" + tag[7:])
     with pytest.raises(DataFormatError, match=r"h\.tag: record 0: header"):
         read_time_tag(tmp_path / "h.tag")
+
+
+def test_pos_week_tow_and_xyz(tmp_path):
+    from navsofe.earth import geodetic_to_ecef
+
+    r = geodetic_to_ecef(np.deg2rad(40.0966268), np.deg2rad(-105.1474483), 1580.0)
+    (tmp_path / "w.pos").write_text(
+        "% program   : RTKPOST ver.demo5\n"
+        "%  GPST                  x-ecef(m)      y-ecef(m)      z-ecef(m)   Q  ns   sdx(m)   sdy(m)   sdz(m)"
+        "  sdxy(m)  sdyz(m)  sdzx(m) age(s)  ratio\n"
+        f"2374 243258.499 {r[0]:14.4f} {r[1]:14.4f} {r[2]:14.4f}   1  21   0.0050   0.0040   0.0080   0.0010"
+        "   0.0020   0.0030   0.00    0.0\n")
+    p = read_pos(tmp_path / "w.pos")
+    assert p.attrs["coordinates"] == "ecef"
+    assert str(p.time.values[0]) == "2025-07-08T19:34:18.499000000"
+    np.testing.assert_allclose([p["ecef_x"][0], p["ecef_y"][0], p["ecef_z"][0]], r, atol=1e-4)
+    assert p["sdx"].attrs["units"] == "m" and int(p["q"][0]) == 1

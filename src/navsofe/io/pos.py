@@ -46,9 +46,9 @@ def read_pos(path: str | Path, *, height_reference: str = "ellipsoidal",
     header = None
     hline = 0
     for i, ln in enumerate(lines):
-        if ln.startswith("%") and any(f"%  {k}" in ln or ln[1:].lstrip().startswith(k) for k in _TIME_SCALES):
+        if ln.startswith("%"):
             cols = ln[1:].split()
-            if cols and cols[0] in _TIME_SCALES:
+            if len(cols) > 3 and cols[0] in _TIME_SCALES:
                 header, hline = cols, i
     if header is None:
         raise DataFormatError(f"{path.name}: line 1: no RTKLIB column header ('%  GPST  latitude(deg) ...')")
@@ -82,9 +82,10 @@ def read_pos(path: str | Path, *, height_reference: str = "ellipsoidal",
                                   f"are expected{' (truncated?)' if len(parts) < ntime + len(keys) else ''}")
         try:
             if week_tow:
-                from navsofe.gnss.time import gps_seconds_to_datetime64, week_sow_to_gps_seconds
+                from navsofe.gnss.time import GPS_EPOCH
 
-                t = gps_seconds_to_datetime64(week_sow_to_gps_seconds(int(parts[0]), float(parts[1])))
+                ns = int(parts[0]) * 604800 * 1_000_000_000 + round(float(parts[1]) * 1e9)
+                t = GPS_EPOCH + np.timedelta64(ns, "ns")
             else:
                 d, tm = parts[0].replace("/", "-"), parts[1]
                 hh, mm, ss = tm.split(":")
