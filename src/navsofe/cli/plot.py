@@ -18,7 +18,11 @@ def main(args: argparse.Namespace) -> int:
 
     ds = read_results(args.file)
     out = args.out or args.file.with_suffix("")
-    if "state" not in ds.coords and "lat" in ds:
+    if ds.attrs.get("navsofe_kind") == "solution":
+        from navsofe.plotting.solution import plot_solution
+
+        files = plot_solution(ds, out)
+    elif "state" not in ds.coords and "lat" in ds:
         from navsofe.plotting.trajectory import plot_trajectory
 
         files = plot_trajectory(ds, out)
@@ -27,9 +31,9 @@ def main(args: argparse.Namespace) -> int:
 
         files = plot_results(ds, out)
     else:
-        from navsofe.plotting.solution import plot_solution
+        from navsofe.errors import UserError
 
-        files = plot_solution(ds, out)
+        raise UserError(f"{args.file}: neither a results, a trajectory nor a solution file")
     for f in files:
         print(f)
     return 0
