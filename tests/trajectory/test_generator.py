@@ -162,7 +162,7 @@ def test_imu_increments_integrate_body_rate_and_specific_force(fighter100):
 
 def test_static_trajectory_senses_gravity_and_earth_rate():
     lat = np.radians(45.0)
-    ds = static_trajectory(lat, 0.1, 120.0, duration=60.0, rate=1.0, heading=0.0)
+    ds = static_trajectory(lat, 0.1, 120.0, duration=60.0, rate=1.0, heading=0.0, imu_rate=100.0)
     g = earth.normal_gravity(lat, 120.0)
     np.testing.assert_allclose(ds["f_b"].values, np.tile([0, 0, -g], (61, 1)), atol=1e-12)
     w = [earth.OMEGA * np.cos(lat), 0.0, -earth.OMEGA * np.sin(lat)]  # x north, z down

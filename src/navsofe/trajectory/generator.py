@@ -126,8 +126,11 @@ def euler_rates_to_body(roll, pitch, roll_rate, pitch_rate, yaw_rate) -> np.ndar
     ], axis=-1)
 
 
-def full_state(kin: dict[str, np.ndarray], lat, lon, alt, alpha) -> dict[str, np.ndarray]:
-    """All trajectory quantities at the kinematics' times, given the position there."""
+def full_state(kin: dict[str, np.ndarray], lat, alt, alpha) -> dict[str, np.ndarray]:
+    """All trajectory quantities at the kinematics' times, given the position there.
+
+    With ``alpha`` None the true-frame quantities f_t and v_t are not computed.
+    """
     lat = np.asarray(lat, dtype=float)
     alt = np.asarray(alt, dtype=float)
     v_n = kin["v_n"]
@@ -147,9 +150,11 @@ def full_state(kin: dict[str, np.ndarray], lat, lon, alt, alpha) -> dict[str, np
                                  kin["heading_rate"])
     w_ib_b = w_nb_b + np.einsum("nij,nj->ni", c_nb, w_ie + w_en)
     f_b = np.einsum("nij,nj->ni", c_nb, f_n)
-    c_tn = frames.dcm_nav_from_true(alpha)  # C_t^n
-    f_t = np.einsum("nji,nj->ni", c_tn, f_n)
-    v_t = np.einsum("nji,nj->ni", c_tn, v_n)
+    f_t = v_t = None
+    if alpha is not None:
+        c_tn = frames.dcm_nav_from_true(alpha)  # C_t^n
+        f_t = np.einsum("nji,nj->ni", c_tn, f_n)
+        v_t = np.einsum("nji,nj->ni", c_tn, v_n)
     return {
         "omega_ib_b": w_ib_b, "f_b": f_b, "f_t": f_t, "f_n": f_n, "v_t": v_t,
         "gravity": grav, "alpha_dot": alpha_dot, "lam_dot": lam_dot,
@@ -190,6 +195,7 @@ class _Position:
                 break
         fl = vg[:, 1] / (earth.meridian_radius(lat) + h)
         latn = self._interp(lat, fl, s)
+        self.node_lat, self.node_alt = latn, hn  # at the Gauss nodes of every grid interval
         lam_dot_n = vn[:, 0] / ((earth.transverse_radius(latn) + hn) * np.cos(latn))
         lon = plan.lon0 + np.concatenate([[0.0], np.cumsum((lam_dot_n.reshape(n, 3) * w).sum(1))])
         al = plan.wander0 + np.concatenate(
@@ -207,14 +213,13 @@ class _Position:
         m0, m1 = m[:-1, None], m[1:, None]
         return _hermite(y0, y1, m0, m1, s[None, :], self.dt).ravel()
 
-    def at(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(lat, lon, alt, alpha) at arbitrary times inside the grid."""
+    def at(self, t: np.ndarray, which: tuple[int, ...] = (0, 1, 2, 3)) -> tuple[np.ndarray, ...]:
+        """(lat, lon, alt, alpha)[which] at arbitrary times inside the grid (cubic Hermite)."""
         k = np.clip(np.floor(t / self.dt + 1e-9).astype(int), 0, len(self.t) - 2)
         s = (t - self.t[k]) / self.dt
-        out = []
-        for y, m in zip((self.lat, self.lon, self.alt, self.alpha), self.rates, strict=True):
-            out.append(_hermite(y[k], y[k + 1], m[k], m[k + 1], s, self.dt))
-        return tuple(out)
+        ys = (self.lat, self.lon, self.alt, self.alpha)
+        return tuple(_hermite(ys[i][k], ys[i][k + 1], self.rates[i][k], self.rates[i][k + 1], s,
+                              self.dt) for i in which)
 
 
 def _imu_increments(plan: Plan, pos: _Position, t_grid: np.ndarray, dt: float,
@@ -224,6 +229,8 @@ def _imu_increments(plan: Plan, pos: _Position, t_grid: np.ndarray, dt: float,
     a = t_grid[:-1].copy()
     b = t_grid[1:].copy()
     owner = np.arange(n)
+    node_lat = pos.node_lat
+    node_alt = pos.node_alt
     knots = plan.knots()
     k = np.floor(knots / dt).astype(int)
     inside = (k >= 0) & (k < n)
@@ -242,6 +249,11 @@ def _imu_increments(plan: Plan, pos: _Position, t_grid: np.ndarray, dt: float,
         a = np.concatenate([a[keep]] + extra_a)
         b = np.concatenate([b[keep]] + extra_b)
         owner = np.concatenate([owner[keep]] + extra_o)
+        ea, eb = np.concatenate(extra_a), np.concatenate(extra_b)
+        te = (ea[:, None] + (eb - ea)[:, None] * (0.5 * (1.0 + GAUSS_X))[None, :]).ravel()
+        lat_e, alt_e = pos.at(te, (0, 2))
+        node_lat = np.concatenate([node_lat.reshape(n, 3)[keep].ravel(), lat_e])
+        node_alt = np.concatenate([node_alt.reshape(n, 3)[keep].ravel(), alt_e])
     dtheta = np.zeros((n, 3))
     dv = np.zeros((n, 3))
     s = 0.5 * (1.0 + GAUSS_X)
@@ -250,8 +262,8 @@ def _imu_increments(plan: Plan, pos: _Position, t_grid: np.ndarray, dt: float,
         h = bb - aa
         tn = (aa[:, None] + h[:, None] * s[None, :]).ravel()
         kin = kinematics(plan, tn)
-        lat, lon, alt, alpha = pos.at(tn)
-        st = full_state(kin, lat, lon, alt, alpha)
+        st = full_state(kin, node_lat[3 * i0:3 * (i0 + len(aa))],
+                        node_alt[3 * i0:3 * (i0 + len(aa))], None)
         w = (0.5 * h[:, None] * GAUSS_W[None, :]).ravel()
         oo3 = np.repeat(oo, 3)
         for j in range(3):
@@ -280,7 +292,7 @@ def generate_plan(plan: Plan, rate: float = 1.0, imu_rate: float = 100.0) -> xr.
     t_out = t_grid[idx]
     kin = kinematics(plan, t_out)
     lat, lon, alt, alpha = pos.lat[idx], pos.lon[idx], pos.alt[idx], pos.alpha[idx]
-    st = full_state(kin, lat, lon, alt, alpha)
+    st = full_state(kin, lat, alt, alpha)
     v_n = kin["v_n"]
     yaw_rate = kin["heading_rate"] + st["alpha_dot"]
     data = {
@@ -357,27 +369,35 @@ def _simple_plan(name: str, lat: float, lon: float, alt: float, heading: float, 
 
 
 def static_trajectory(lat: float, lon: float, alt: float, duration: float, rate: float = 1.0,
-                      heading: float = 0.0, imu_rate: float = 100.0) -> xr.Dataset:
-    """A vehicle at rest at (lat, lon [rad], alt [m]) with the given heading [rad]."""
+                      heading: float = 0.0, imu_rate: float | None = None) -> xr.Dataset:
+    """A vehicle at rest at (lat, lon [rad], alt [m]) with the given heading [rad].
+
+    ``imu_rate`` defaults to ``rate`` for these verification helpers (one increment per output
+    interval keeps a 10-hour static run small); pass 100.0 for 100 Hz increments.
+    """
     return generate_plan(_simple_plan("static", lat, lon, alt, heading, 0.0, duration),
-                         rate=rate, imu_rate=imu_rate)
+                         rate=rate, imu_rate=rate if imu_rate is None else imu_rate)
 
 
 def straight_trajectory(lat: float, lon: float, alt: float, heading: float, speed: float,
                         duration: float, rate: float = 1.0,
-                        imu_rate: float = 100.0) -> xr.Dataset:
-    """Level flight at constant speed [m/s] and constant true heading [rad] (a rhumb line)."""
+                        imu_rate: float | None = None) -> xr.Dataset:
+    """Level flight at constant speed [m/s] and constant true heading [rad] (a rhumb line).
+
+    ``imu_rate`` defaults to ``rate`` (see :func:`static_trajectory`).
+    """
     return generate_plan(_simple_plan("straight", lat, lon, alt, heading, speed, duration),
-                         rate=rate, imu_rate=imu_rate)
+                         rate=rate, imu_rate=rate if imu_rate is None else imu_rate)
 
 
 def level_turn_trajectory(lat: float, lon: float, alt: float, speed: float, duration: float,
                           load_factor: float = 4.0, heading: float = 0.0,
                           direction: str = "right", rate: float = 1.0,
-                          imu_rate: float = 100.0) -> xr.Dataset:
+                          imu_rate: float | None = None) -> xr.Dataset:
     """A steady coordinated level turn from t = 0 at load factor n (bank = acos(1/n)).
 
     The turn rate is g_ref tan(bank)/V with g_ref the normal gravity at lat on the ellipsoid.
+    ``imu_rate`` defaults to ``rate`` (see :func:`static_trajectory`).
     """
     if load_factor < 1.0:
         raise ValueError("load_factor must be >= 1")
@@ -386,4 +406,4 @@ def level_turn_trajectory(lat: float, lon: float, alt: float, speed: float, dura
     bank = math.acos(1.0 / load_factor)
     r = sgn * g * math.tan(bank) / speed
     return generate_plan(_simple_plan("level-turn", lat, lon, alt, heading, speed, duration, r),
-                         rate=rate, imu_rate=imu_rate)
+                         rate=rate, imu_rate=rate if imu_rate is None else imu_rate)
