@@ -35,7 +35,9 @@ rows 9-13 of the error-model dynamics, Table C.1): with e = h_L - h_B - S_4,
 where h_L is the inertial altitude lagged by 1 s, h_B the barometric altitude (the reference
 passed through a first-order lag of ``baro_lag`` seconds, the pneumatic lag h_L is built to
 match), and the gains follow eqs 3.13-3.19 from |v_U| in ft/s with Delta_0 updated once a
-second. The loop is linear given a_U and the gains, and is propagated exactly (for the
+second. The Litton equations carry implied unit time constants (the "1" in F(10,13) = k1 - 1,
+F(11,11) = -1, F(13,13) = k4 - 1); they are 1 s here, so S4 is in metres and S3 in m/s^2.
+The loop is linear given a_U and the gains, and is propagated exactly (for the
 trapezoid rule) by a prefix scan of its affine step maps.
 """
 
@@ -207,6 +209,8 @@ class StrapdownResult:
     vel_t: np.ndarray
     quat: np.ndarray
     extra: dict = field(default_factory=dict)
+    #: fixed-point iterations used by each window
+    iterations: list = field(default_factory=list)
 
     @property
     def dcm_body_to_true(self) -> np.ndarray:
@@ -461,9 +465,7 @@ def strapdown(dtheta: np.ndarray, dv: np.ndarray, dt: float, lat0: float, lon0: 
     if vertical == "baro":
         extra = {"alt_lagged": loop_hist[:, 2], "S3": loop_hist[:, 3], "S4": loop_hist[:, 4],
                  "alt_baro": loop_hist[:, 5]}
-    res = StrapdownResult(time, lat, lon, alt, alpha, vel, quat, extra)
-    res.iterations = iters  # type: ignore[attr-defined]
-    return res
+    return StrapdownResult(time, lat, lon, alt, alpha, vel, quat, extra, iters)
 
 
 def _baro_window(z0, vz_guess, delta0, a_up, h_ref, baro_lag, dt):
