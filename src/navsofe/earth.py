@@ -97,8 +97,9 @@ def ecef_to_geodetic(r: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rn = transverse_radius(lat)
     cl = np.cos(lat)
     # Height formula valid near the poles too.
+    sl = np.sin(lat)
     h = np.where(np.abs(cl) > 1e-6, p / np.where(np.abs(cl) > 1e-6, cl, 1.0) - rn,
-                 np.abs(z) / np.abs(np.sin(lat)) - rn * (1.0 - E2))
+                 np.abs(z) / np.where(np.abs(sl) > 0.5, np.abs(sl), 1.0) - rn * (1.0 - E2))
     return lat, lon, h
 
 

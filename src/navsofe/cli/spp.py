@@ -84,8 +84,10 @@ def run(args: argparse.Namespace) -> int:
     sol = solve_spp(obs, source, opts, tgd_source=broadcast)
     sol.attrs["navigation_file"] = str(args.nav or "")
     sol.attrs["sp3_file"] = str(args.sp3 or "")
+    from navsofe.io.results import write_results
+
     try:
-        sol.to_netcdf(out)
+        write_results(sol, out)
     except OSError as exc:
         raise UserError(f"spp: cannot write {out}: {exc}") from None
     ok = int(sol["valid"].sum())

@@ -102,6 +102,7 @@ class Transition:
         self.has_qcd = bool(np.any(qd_cd))
         self._sqrt = None
         self._phi_c = None
+        self._basis = None
 
     @property
     def n(self) -> int:
@@ -295,20 +296,69 @@ def discretize(F: np.ndarray, Qc: np.ndarray, dt: float, structure: Structure) -
         qd_dd[noisy_drivers] = np.diagonal(Qd_S)[c:]
 
     # Noise-free drivers: group by lambda, Psi(lambda) from one (2c x 2c) exponential each.
-    quiet = np.flatnonzero(drives & (q_d == 0))
+    quiet = np.flatnonzero(q_d == 0)
+    psis: dict[float, np.ndarray] = {}
     if len(quiet):
         keys = np.round(lam_c[quiet] * dt, 14)
-        eye = np.eye(c)
         for key in np.unique(keys):
             cols = quiet[keys == key]
-            lam_j = lam_c[cols[0]]
-            M = np.zeros((2 * c, 2 * c))
-            M[:c, :c] = A
-            M[:c, c:] = eye
-            M[c:, c:] = lam_j * eye
-            psi = expm(M * dt)[:c, c:]
+            if not np.any(B[:, cols]):
+                continue
+            psis[float(key)] = _psi(A, lam_c[cols[0]], dt)
+            phi_cd[:, cols] = psis[float(key)] @ B[:, cols]
+    tr = Transition(c, phi_cc, phi_cd, lam, 0.5 * (qd_cc + qd_cc.T), qd_cd, qd_dd)
+    tr._basis = (dt, A.copy(), lam_c, Qi, noisy_drivers, B[:, noisy_drivers].copy(), quiet, psis)
+    return tr
+
+
+def _psi(A: np.ndarray, lam: float, dt: float) -> np.ndarray:
+    """Psi(lambda) = int_0^dt expm(A (dt - s)) exp(lambda s) ds (top-right block of an expm)."""
+    c = A.shape[0]
+    M = np.zeros((2 * c, 2 * c))
+    M[:c, :c] = A
+    M[:c, c:] = np.eye(c)
+    M[c:, c:] = lam * np.eye(c)
+    return expm(M * dt)[:c, c:]
+
+
+def rediscretize_drivers(prev: Transition, F: np.ndarray, Qc: np.ndarray, dt: float,
+                         structure: Structure) -> Transition | None:
+    """Fast path for a model whose only change is in the columns of noise-free driving states.
+
+    (The LN-93 trend terms C_ij t, seed Table C.2.) When F_cc, the diagonal of F_dd, Qc and the
+    noisy drivers' columns equal those of ``prev``, only Phi_cd[:, quiet] = Psi(lambda) F_cd changes;
+    Phi_cc, Qd and Psi are reused. Returns None when the fast path does not apply.
+    """
+    basis = getattr(prev, "_basis", None)
+    if basis is None:
+        return None
+    dt0, A0, lam0, Q0, noisy, Bn0, quiet, psis = basis
+    if abs(dt - dt0) > 1e-12:
+        return None
+    Fi = structure.permute(np.asarray(F, dtype=float))
+    c = structure.nc
+    if not np.array_equal(Fi[:c, :c], A0) or not np.array_equal(np.diagonal(Fi[c:, c:]), lam0):
+        return None
+    B = Fi[:c, c:]
+    if not np.array_equal(B[:, noisy], Bn0):
+        return None
+    if not np.array_equal(structure.permute(np.asarray(Qc, dtype=float)), Q0):
+        return None
+    phi_cd = prev.phi_cd.copy()
+    if len(quiet):
+        keys = np.round(lam0[quiet] * dt, 14)
+        for key in np.unique(keys):
+            cols = quiet[keys == key]
+            if not np.any(B[:, cols]):
+                phi_cd[:, cols] = 0.0
+                continue
+            psi = psis.get(float(key))
+            if psi is None:
+                psi = psis[float(key)] = _psi(A0, lam0[cols[0]], dt)
             phi_cd[:, cols] = psi @ B[:, cols]
-    return Transition(c, phi_cc, phi_cd, lam, 0.5 * (qd_cc + qd_cc.T), qd_cd, qd_dd)
+    tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd)
+    tr._basis = basis
+    return tr
 
 
 class Discretizer:
@@ -336,6 +386,12 @@ class Discretizer:
             and np.array_equal(self._last_key[2], Qc)
         ):
             return self._last
+        if self._last is not None:
+            fast = rediscretize_drivers(self._last, F, Qc, dt, self.structure)
+            if fast is not None:
+                self._last_key = (dt, np.array(F, copy=True), np.array(Qc, copy=True))
+                self._last = fast
+                return fast
         if not self.structure.check(F, Qc):
             raise RuntimeError(
                 "the model's F/Qc gained couplings outside the structure detected at the start; "
