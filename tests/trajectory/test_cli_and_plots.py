@@ -76,3 +76,13 @@ def test_plot_trajectory(tmp_path):
     assert [f.name for f in files] == ["track.png", "altitude.png", "speed.png", "attitude.png"]
     for f in files:
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 20000
+
+
+def test_public_entry_points():
+    import navsofe
+    import navsofe.trajectory as tr
+    from navsofe.trajectory.generator import generate_profile
+
+    assert navsofe.generate_profile is generate_profile
+    assert tr.static_trajectory.__name__ == "static_trajectory"
+    assert tr.mechanize_trajectory.__name__ == "mechanize_trajectory"

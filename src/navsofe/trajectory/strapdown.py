@@ -301,10 +301,21 @@ def _affine_step_maps(A0, A1, b, h):
     """Trapezoid step maps z_{k+1} = Phi_k z_k + u_k of z' = A(t) z + b_k (b_k per step)."""
     n, m, _ = A0.shape
     eye = np.eye(m)
-    lhs = eye - 0.5 * h * A1
+    x = 0.5 * h * A1
     rhs = eye + 0.5 * h * A0
-    phi = np.linalg.solve(lhs, rhs)
-    u = np.linalg.solve(lhs, h * b[..., None])[..., 0]
+    if np.max(np.abs(x)) * m < 0.1:
+        # (I - X)^-1 by its Neumann series, to rounding (faster than batched solves)
+        inv = eye + x
+        term = x
+        for _ in range(40):
+            term = term @ x
+            inv = inv + term
+            if np.max(np.abs(term)) < 1e-18:
+                break
+    else:
+        inv = np.linalg.inv(eye - x)
+    phi = inv @ rhs
+    u = np.einsum("nij,nj->ni", inv, h * b)
     return phi, u
 
 
