@@ -1,0 +1,247 @@
+"""GPS receiver error model and the GPS/INS measurements (seed ch. IV, §5.2; docs/gps-ins.md).
+
+Scenario names:
+
+* model ``"gps"`` (:class:`GPSErrorDynamics`), options (all optional, quantities with units):
+  ``epoch`` (GPS time of t = 0: an ISO date-time on the GPS time scale, e.g.
+  ``"2020-01-03T18:00:00"``, or seconds since 1980-01-06; default the almanac's time of
+  applicability), ``channels`` (4), ``nav_channels`` (min(4, channels): the channels chosen by
+  minimum GDOP), ``mask_angle`` ("5 deg"), ``reselect`` ("full" | "replace"),
+  ``selection_interval`` ("1 s"), ``almanac`` (a YUMA file; default the packaged one),
+  ``frozen_satellites`` (false; true holds the satellites at their epoch positions, as the
+  seed's static simulation did), ``clock_bias_sigma0`` (3e7 ft), ``clock_drift_sigma0``
+  (3e5 ft/s), ``atm_tau`` ("500 s"), ``atm_q`` ("0.004 ft^2/s"), ``atm_sigma0`` ("1 ft"),
+  ``code_tau`` ("1 s"), ``code_q`` ("0.5 ft^2/s"), ``code_sigma0`` ("0.5 ft"), ``sat_sigma0``
+  ("5 ft"), ``bias_drift`` (false: the per-satellite bias + drift pair of §5.2.1),
+  ``sv_bias_sigma0`` ("100 ft"), ``sv_drift_sigma0`` ("0.1 ft/s"), ``prefix`` ("gps").
+  It needs the scenario's ``[trajectory]``.
+* measurement ``"pseudorange"``: ``R`` ("1026 ft^2"), ``threshold``, ``gps`` / ``ins``
+  (state-name prefixes, default "gps" / "ins").
+* measurement ``"delta_range"``: ``R`` ("0.16 ft^2"), ``interval`` (count interval, "1 s"),
+  ``model`` ("rate" | "difference"), ``threshold``, ``gps`` / ``ins``.
+* measurement ``"baro"``: ``R`` ("1e-4 ft^2"), ``threshold``, ``ins``.
+
+The measurements work on any system whose states include the LN-93 ``ins.*`` states and the
+``gps.*`` states (typically ``[[truth.models]]`` = ln93, gps).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from navsofe.errors import ScenarioError
+from navsofe.models.base import Dynamics, Schedule
+from navsofe.models.registry import register_measurement, register_model
+from navsofe.units import to_si
+
+from . import parameters
+from .geometry import INS_LOCAL, NominalTrajectory, ins_indicated
+from .measurements import ChannelMeasurement, DeltaRange, Pseudorange, baro_measurement
+from .model import GPSErrorDynamics
+
+__all__ = [
+    "ChannelMeasurement",
+    "DeltaRange",
+    "GPSErrorDynamics",
+    "INS_LOCAL",
+    "NominalTrajectory",
+    "Pseudorange",
+    "baro_measurement",
+    "build",
+    "build_baro",
+    "build_delta_range",
+    "build_pseudorange",
+    "find_gps",
+    "ins_indicated",
+    "parameters",
+    "parse_epoch",
+]
+
+_FT = parameters.FT
+_MODEL_OPTIONS = {
+    "epoch", "channels", "nav_channels", "mask_angle", "reselect", "selection_interval", "almanac",
+    "frozen_satellites", "clock_bias_sigma0", "clock_drift_sigma0", "atm_tau", "atm_q", "atm_sigma0",
+    "code_tau", "code_q", "code_sigma0", "sat_sigma0", "bias_drift", "sv_bias_sigma0",
+    "sv_drift_sigma0", "prefix",
+}
+
+
+def _qty(opts: Mapping, key: str, default_si: float, unit: str, positive: bool = True) -> float:
+    if key not in opts:
+        return default_si
+    v = to_si(opts[key], unit, key)
+    if positive and not v > 0:
+        raise ScenarioError(f"option {key!r}: expected a positive value in {unit}, got {opts[key]!r}")
+    if not positive and v < 0:
+        raise ScenarioError(f"option {key!r}: expected a non-negative value in {unit}, got {opts[key]!r}")
+    return v
+
+
+def _int(opts: Mapping, key: str, default: int) -> int:
+    v = opts.get(key, default)
+    if not isinstance(v, int) or isinstance(v, bool):
+        raise ScenarioError(f"option {key!r}: expected an integer, got {v!r}")
+    return v
+
+
+def _bool(opts: Mapping, key: str, default: bool) -> bool:
+    v = opts.get(key, default)
+    if not isinstance(v, bool):
+        raise ScenarioError(f"option {key!r}: expected true or false, got {v!r}")
+    return v
+
+
+def parse_epoch(value: Any) -> float:
+    """GPS seconds from an ISO date-time on the GPS time scale or a number of GPS seconds."""
+    from navsofe.gnss.time import datetime64_to_gps_seconds
+
+    if isinstance(value, bool):
+        raise ScenarioError(f"option 'epoch': expected a GPS date-time or GPS seconds, got {value!r}")
+    if isinstance(value, int | float):
+        return float(value)
+    try:
+        return float(datetime64_to_gps_seconds(np.datetime64(str(value).replace("Z", ""), "ns")))
+    except (ValueError, TypeError):
+        raise ScenarioError(
+            f"option 'epoch': expected an ISO date-time on the GPS time scale (e.g. "
+            f"'2020-01-03T18:00:00') or GPS seconds, got {value!r}"
+        ) from None
+
+
+@register_model("gps")
+def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> GPSErrorDynamics:
+    """Model factory for scenario files (options: see the module docstring)."""
+    opts = dict(options or {})
+    bad = sorted(set(opts) - _MODEL_OPTIONS)
+    if bad:
+        raise ScenarioError(f"gps: unknown option(s) {bad}; options are {', '.join(sorted(_MODEL_OPTIONS))}")
+    if trajectory is None:
+        raise ScenarioError("gps: needs the scenario's [trajectory] (type = 'static', 'profile' or 'file')")
+    from navsofe.gnss.almanac import Constellation
+
+    const = None
+    if "almanac" in opts:
+        p = Path(str(opts["almanac"]))
+        if not p.exists():
+            raise ScenarioError(f"gps: option 'almanac': no such file {p}")
+        const = Constellation.from_yuma(p)
+    reselect = opts.get("reselect", "full")
+    if reselect not in ("full", "replace"):
+        raise ScenarioError(f"gps: option 'reselect' must be 'full' or 'replace', got {reselect!r}")
+    channels = _int(opts, "channels", parameters.N_CHANNELS)
+    nav = _int(opts, "nav_channels", min(4, channels))
+    if not channels >= nav >= 4:
+        raise ScenarioError(f"gps: need channels >= nav_channels >= 4, got channels={channels}, nav_channels={nav}")
+
+    def sig2(key: str, var_si: float, unit: str) -> float:
+        return _qty(opts, key, float(np.sqrt(var_si)), unit, positive=False) ** 2
+
+    try:
+        return GPSErrorDynamics(
+            trajectory,
+            parse_epoch(opts["epoch"]) if "epoch" in opts else None,
+            channels=channels,
+            nav_channels=nav,
+            mask_angle=_qty(opts, "mask_angle", np.deg2rad(parameters.MASK_ANGLE_DEG), "rad", positive=False),
+            reselect=reselect,
+            selection_interval=_qty(opts, "selection_interval", 1.0, "s"),
+            constellation=const,
+            frozen_satellites=_bool(opts, "frozen_satellites", False),
+            clock_bias_var0=sig2("clock_bias_sigma0", parameters.CLOCK_BIAS_VAR0, "m"),
+            clock_drift_var0=sig2("clock_drift_sigma0", parameters.CLOCK_DRIFT_VAR0, "m/s"),
+            atm_tau=_qty(opts, "atm_tau", parameters.ATM_TAU, "s"),
+            atm_q=_qty(opts, "atm_q", parameters.ATM_Q, "m^2/s", positive=False),
+            atm_var0=sig2("atm_sigma0", parameters.ATM_VAR0, "m"),
+            code_tau=_qty(opts, "code_tau", parameters.CODE_TAU, "s"),
+            code_q=_qty(opts, "code_q", parameters.CODE_Q, "m^2/s", positive=False),
+            code_var0=sig2("code_sigma0", parameters.CODE_VAR0, "m"),
+            sat_var0=sig2("sat_sigma0", parameters.SAT_VAR0, "m"),
+            bias_drift=_bool(opts, "bias_drift", False),
+            sv_bias_var0=sig2("sv_bias_sigma0", parameters.SV_BIAS_VAR0, "m"),
+            sv_drift_var0=sig2("sv_drift_sigma0", parameters.SV_DRIFT_VAR0, "m/s"),
+            prefix=str(opts.get("prefix", "gps")),
+        )
+    except (KeyError, ValueError) as exc:
+        raise ScenarioError(f"gps: {exc}") from None
+
+
+def find_gps(dynamics: Dynamics, prefix: str = "gps") -> GPSErrorDynamics:
+    """The GPS error model inside a (composite) dynamics model."""
+    stack = [dynamics]
+    while stack:
+        d = stack.pop(0)
+        if isinstance(d, GPSErrorDynamics) and (d.states.prefix == prefix or not prefix):
+            return d
+        stack.extend(getattr(d, "parts", []))
+        if hasattr(d, "parent"):
+            stack.append(d.parent)
+    raise ScenarioError(f"GPS measurements need a 'gps' model (prefix {prefix!r}) in the truth models")
+
+
+_CH_KEYS = {"R", "threshold", "gps", "ins"}
+
+
+def _check(opts: Mapping, allowed: set[str], what: str) -> None:
+    bad = sorted(set(opts) - allowed)
+    if bad:
+        raise ScenarioError(f"{what}: unknown key(s) {bad} (expected some of {sorted(allowed)})")
+
+
+def _threshold(opts: Mapping) -> float | None:
+    thr = opts.get("threshold")
+    if thr is None:
+        return None
+    if isinstance(thr, bool) or not isinstance(thr, int | float) or thr <= 0:
+        raise ScenarioError(f"key 'threshold': expected a positive number of sigmas, got {thr!r}")
+    return float(thr)
+
+
+def _channel_args(dynamics, options, schedule, name, default_R):
+    gp = str(options.get("gps", "gps"))
+    ins = str(options.get("ins", "ins"))
+    gps = find_gps(dynamics, gp)
+    R = _qty(options, "R", default_R, "m^2")
+    kw = {"threshold": _threshold(options), "ins_prefix": ins, "gps_prefix": gp}
+    return (name, dynamics.states, gps, R, schedule), kw
+
+
+@register_measurement("pseudorange")
+def build_pseudorange(dynamics: Dynamics, trajectory, options: Mapping, schedule: Schedule, name: str) -> Pseudorange:
+    """Pseudorange per tracking channel (seed eqs 4.19-4.26)."""
+    _check(options, _CH_KEYS, "pseudorange")
+    args, kw = _channel_args(dynamics, options, schedule, name, parameters.PSEUDORANGE_R)
+    try:
+        return Pseudorange(*args, **kw)
+    except KeyError as exc:
+        raise ScenarioError(f"pseudorange: {exc.args[0]}") from None
+
+
+@register_measurement("delta_range")
+def build_delta_range(dynamics: Dynamics, trajectory, options: Mapping, schedule: Schedule, name: str) -> DeltaRange:
+    """Delta-range per tracking channel (seed eqs 4.27-4.31)."""
+    _check(options, _CH_KEYS | {"interval", "model"}, "delta_range")
+    args, kw = _channel_args(dynamics, options, schedule, name, parameters.DELTA_RANGE_R)
+    model = options.get("model", "rate")
+    if model not in ("rate", "difference"):
+        raise ScenarioError(f"delta_range: key 'model' must be 'rate' or 'difference', got {model!r}")
+    try:
+        return DeltaRange(*args, interval=_qty(options, "interval", 1.0, "s"), model=model, **kw)
+    except KeyError as exc:
+        raise ScenarioError(f"delta_range: {exc.args[0]}") from None
+
+
+@register_measurement("baro")
+def build_baro(dynamics: Dynamics, trajectory, options: Mapping, schedule: Schedule, name: str):
+    """Baro altitude (seed eqs 4.32-4.33)."""
+    _check(options, {"R", "threshold", "ins"}, "baro")
+    ins = str(options.get("ins", "ins"))
+    try:
+        return baro_measurement(name, dynamics.states, _qty(options, "R", parameters.BARO_R, "m^2"),
+                                schedule, _threshold(options), ins)
+    except KeyError as exc:
+        raise ScenarioError(f"baro: {exc.args[0]}") from None

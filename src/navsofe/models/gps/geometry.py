@@ -1,0 +1,188 @@
+"""Nominal trajectory and the INS-indicated position and velocity as functions of the LN-93 states.
+
+Frames (seed §2.2): GPS ECEF g (X to Greenwich on the equator, Z spin axis), Litton ECEF l
+(Y spin axis, Z Greenwich, X = Y x Z), navigation n (east, north, up), true frame t (n rotated
++α about up). C_t^g = C_l^g C_n^l(Φ, λ) C_t^n(α) (eqs 2.6, 2.8; ``navsofe.frames``).
+
+Error convention (LN-93, docs/ln93-model.md §1): every INS state is *computed minus true*.
+δθ is the small rotation from the true frame to the computer frame (the true frame at the
+INS-indicated position), so with the true-frame components δθ_x, δθ_y, δθ_z (seed eqs 4.8,
+4.12, 4.14; signs derived in docs/gps-ins.md §3):
+
+    δΦ = δθ_y sin α − δθ_x cos α                      (eq 4.12)
+    δλ = (δθ_y cos α + δθ_x sin α) sec Φ              (eq 4.14)
+    δα = δθ_z − δλ sin Φ                              (eq 4.8)
+
+and the INS indicates Φ_c = Φ + δΦ, λ_c = λ + δλ, h_c = h + δh, α_c = α + δα. Its ECEF
+position is the exact WGS-84 point r_ins = r(Φ_c, λ_c, h_c); its ECEF velocity is its own
+true-frame velocity V^c = V^t + δV rotated with its own direction cosines,
+v_ins = C_t^g(Φ_c, λ_c, α_c) (V^t + δV). To first order r_ins − r = C_t^g [(R+h) δθ_y,
+−(R+h) δθ_x, δh]^T (eq 4.25, whose X/Y interchange the seed points out) and
+v_ins − v = C_t^g (δV + δθ × V^t) (the seed's eq 4.31 keeps C_t^g δV only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from navsofe import earth, frames
+
+#: Order of the INS states this module reads (local names of the LN-93 model).
+INS_LOCAL = ("dtheta_x", "dtheta_y", "dtheta_z", "dV_x", "dV_y", "dV_z", "dh")
+
+
+class NominalTrajectory:
+    """The true trajectory, interpolated linearly in time (held outside its span).
+
+    Reads ``lat``, ``lon``, ``alt``, ``wander_angle`` and ``vel_t`` (or ``vel_east/north/up``)
+    of a trajectory Dataset (SI: rad, m, m/s). Longitude and wander angle are unwrapped
+    before interpolation.
+    """
+
+    def __init__(self, ds: xr.Dataset) -> None:
+        time = np.asarray(ds["time"].values)
+        if np.issubdtype(time.dtype, np.timedelta64):
+            time = time / np.timedelta64(1, "s")
+        self.t = np.atleast_1d(np.asarray(time, dtype=float))
+        n = len(self.t)
+
+        def var(name: str, default: float | None = None) -> np.ndarray:
+            if name not in ds:
+                if default is None:
+                    raise KeyError(f"trajectory needs {name!r}")
+                return np.full(n, default)
+            return np.broadcast_to(np.asarray(ds[name].values, dtype=float), (n,)).copy()
+
+        self.lat = var("lat")
+        self.lon = np.unwrap(var("lon"))
+        self.alt = var("alt", 0.0)
+        self.alpha = np.unwrap(var("wander_angle", 0.0))
+        if "vel_t" in ds:
+            v = ds["vel_t"]
+            v = np.asarray(v.transpose(*(d for d in ("time", "axis") if d in v.dims)).values, dtype=float)
+            self.vel_t = np.broadcast_to(v, (n, 3)).copy()
+        else:
+            enu = np.stack([var("vel_east", 0.0), var("vel_north", 0.0), var("vel_up", 0.0)], axis=-1)
+            c_nt = np.swapaxes(frames.dcm_nav_from_true(self.alpha), -1, -2)
+            self.vel_t = np.einsum("tij,tj->ti", c_nt, enu)
+        self._cols = np.column_stack([self.lat, self.lon, self.alt, self.alpha, self.vel_t])
+        self._cache: dict[float, np.ndarray] = {}
+
+    @property
+    def start(self) -> float:
+        return float(self.t[0])
+
+    @property
+    def end(self) -> float:
+        return float(self.t[-1])
+
+    def at(self, t: float) -> np.ndarray:
+        """(lat, lon, alt, alpha, Vx, Vy, Vz) at time t (true frame velocity)."""
+        t = float(t)
+        hit = self._cache.get(t)
+        if hit is not None:
+            return hit
+        if len(self.t) == 1 or t <= self.t[0]:
+            row = self._cols[0]
+        elif t >= self.t[-1]:
+            row = self._cols[-1]
+        else:
+            i = int(np.searchsorted(self.t, t, side="right")) - 1
+            w = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
+            row = self._cols[i] if w == 0.0 else (1.0 - w) * self._cols[i] + w * self._cols[i + 1]
+        if len(self._cache) > 4096:
+            self._cache.clear()
+        self._cache[t] = row
+        return row
+
+    def ecef(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """True receiver position and Earth-relative velocity in GPS ECEF at t [m, m/s]."""
+        row = self.at(t)
+        r = earth.geodetic_to_ecef(row[0], row[1], row[2])
+        c = dcm_gps_from_true(row[0], row[1], row[3])
+        return r, c @ row[4:7]
+
+    def ecef_grid(self, times: np.ndarray) -> np.ndarray:
+        """True receiver positions (nt, 3) in GPS ECEF at ``times``."""
+        rows = np.array([self.at(float(t)) for t in times])
+        return earth.geodetic_to_ecef(rows[:, 0], rows[:, 1], rows[:, 2])
+
+
+def dcm_gps_from_true(lat, lon, alpha) -> np.ndarray:
+    """C_t^g = C_l^g C_t^l (seed §2.2.1, eqs 2.6, 2.8)."""
+    return frames.DCM_GPS_FROM_LITTON @ frames.dcm_litton_from_true(lat, lon, alpha)
+
+
+def angle_map(lat: float, alpha: float) -> np.ndarray:
+    """A = ∂(δΦ, δλ, δα)/∂(δθ_x, δθ_y, δθ_z) (3, 3) of eqs 4.8, 4.12, 4.14 (nominal Φ, α)."""
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    sec = 1.0 / np.cos(lat)
+    tl = np.tan(lat)
+    return np.array([
+        [-ca, sa, 0.0],
+        [sa * sec, ca * sec, 0.0],
+        [-sa * tl, -ca * tl, 1.0],
+    ])
+
+
+def _enu_axes(lat, lon):
+    """East, north and up unit vectors (..., 3) in GPS ECEF: the columns of C_n^g (eq 2.6)."""
+    sp, cp = np.sin(lat), np.cos(lat)
+    sl, cl = np.sin(lon), np.cos(lon)
+    z = np.zeros_like(sp * sl)
+    east = np.stack([-sl + z, cl + z, z], axis=-1)
+    north = np.stack([-sp * cl, -sp * sl, cp + z], axis=-1)
+    up = np.stack([cp * cl, cp * sl, sp + z], axis=-1)
+    return east, north, up, sp, cp
+
+
+def ins_indicated(nominal_row: np.ndarray, xi: np.ndarray | None, jacobian: bool = False):
+    """INS-indicated GPS-ECEF position and velocity from the 7 INS states ``xi`` (..., 7).
+
+    ``nominal_row`` = (lat, lon, alt, alpha, Vx, Vy, Vz) (true values); ``xi`` in the order of
+    :data:`INS_LOCAL` (None: zero errors). Returns (r (..., 3), v (..., 3)) and with
+    ``jacobian`` also J_r = ∂r/∂xi and J_v = ∂v/∂xi (..., 3, 7), exact derivatives of the
+    functions in the module docstring.
+
+    With E, N, U the east/north/up unit vectors at (Φ_c, λ_c) and (V_e, V_n) the true-frame
+    velocity rotated by α_c, v = V_e E + V_n N + V_z U (C_t^g = [E N U] C_t^n(α), eqs 2.6,
+    2.8), and ∂E/∂λ = s_Φ N − c_Φ U, ∂N/∂Φ = −U, ∂N/∂λ = −s_Φ E, ∂U/∂Φ = N, ∂U/∂λ = c_Φ E;
+    ∂r/∂Φ = (M + h) N, ∂r/∂λ = (N_e + h) c_Φ E, ∂r/∂h = U (WGS-84 radii M, N_e).
+    """
+    lat, lon, alt, alpha = (float(v) for v in nominal_row[:4])
+    vel = np.asarray(nominal_row[4:7], dtype=float)
+    A = angle_map(lat, alpha)
+    xi = np.zeros(7) if xi is None else np.asarray(xi, dtype=float)
+    dq = xi[..., 0:3] @ A.T  # (δΦ, δλ, δα)
+    lat_c = lat + dq[..., 0]
+    lon_c = lon + dq[..., 1]
+    alpha_c = alpha + dq[..., 2]
+    h_c = alt + xi[..., 6]
+    r = earth.geodetic_to_ecef(lat_c, lon_c, h_c)
+    east, north, up, sp, cp = _enu_axes(lat_c, lon_c)
+    ca, sa = np.cos(alpha_c), np.sin(alpha_c)
+    vx = vel[0] + xi[..., 3]
+    vy = vel[1] + xi[..., 4]
+    vz = vel[2] + xi[..., 5]
+    ve = ca * vx - sa * vy
+    vn = sa * vx + ca * vy
+    v = ve[..., None] * east + vn[..., None] * north + vz[..., None] * up
+    if not jacobian:
+        return r, v
+    shape = xi.shape[:-1]
+    m_r = earth.meridian_radius(lat_c) + h_c
+    n_r = earth.transverse_radius(lat_c) + h_c
+    dr_dq = np.stack([m_r[..., None] * north, (n_r * cp)[..., None] * east, np.zeros_like(up)], axis=-1)
+    J_r = np.zeros(shape + (3, 7))
+    J_r[..., :, 0:3] = dr_dq @ A
+    J_r[..., :, 6] = up
+    dv_lat = vz[..., None] * north - vn[..., None] * up
+    dv_lon = (ve * sp)[..., None] * north - (ve * cp)[..., None] * up + ((vz * cp) - vn * sp)[..., None] * east
+    dv_alpha = ve[..., None] * north - vn[..., None] * east
+    J_v = np.zeros(shape + (3, 7))
+    J_v[..., :, 0:3] = np.stack([dv_lat, dv_lon, dv_alpha], axis=-1) @ A
+    x_t = ca[..., None] * east + sa[..., None] * north
+    y_t = -sa[..., None] * east + ca[..., None] * north
+    J_v[..., :, 3:6] = np.stack([x_t, y_t, up + 0.0 * x_t], axis=-1)
+    return r, v, J_r, J_v

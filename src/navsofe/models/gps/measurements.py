@@ -1,0 +1,256 @@
+"""Pseudorange, delta-range and baro-altitude measurements of the integrated GPS/INS (seed §4.4.2).
+
+Each is written in error-state form about the true (nominal) trajectory: the measurement is
+the receiver's observable minus the same quantity predicted from the INS-indicated position
+and velocity and the broadcast satellite position,
+
+    z = (observed) − (predicted from INS + broadcast ephemeris) = h(x, t) + v,
+
+with h nonlinear in the error state x where the physics is (the ranges and line-of-sight
+vectors from the INS-indicated position to the broadcast satellite position) and
+H = ∂h/∂x analytic. The Monte Carlo EKF evaluates H at each run's estimate, i.e. with the
+line of sight from the estimated INS position (seed §4.4.1, eqs 4.7-4.18); see
+docs/gps-ins.md §4 for the relation to the seed's filter trajectory.
+
+Notation: r, v true receiver ECEF position/velocity; s, ṡ true satellite position/velocity
+(transmit time, Sagnac-rotated); r_ins(x), v_ins(x) from
+:func:`navsofe.models.gps.geometry.ins_indicated`; δs = C_l^g (sat_x, sat_y, sat_z) the
+broadcast-minus-true satellite position; b, d the clock bias and drift; a_k, c_k the
+channel's atmospheric and code-loop errors.
+
+* pseudorange (eqs 4.19-4.26): h_k = |s_k − r| − |s_k + δs_k − r_ins| + b + a_k + c_k
+  (+ the channel bias of §5.2.1). H: +u_kᵀ ∂r_ins/∂x for the INS states, −u_kᵀ C_l^g for the
+  satellite states, +1 for b, a_k, c_k, with u_k the unit vector from r_ins to s_k + δs_k.
+  (The seed's eq 4.26 has −LOS / +LOS: its INS and satellite errors are "true minus
+  indicated", navsofe's LN-93 states "indicated minus true".)
+* delta-range, ``model = "rate"`` (eqs 4.27-4.31, the seed's approximation DR ≈ T Ṙ):
+  h_k = T [u⁰_k·(ṡ_k − v) − u_k·(ṡ_k − v_ins) + d], T the count interval.
+* delta-range, ``model = "difference"``: the change of range over the count interval,
+  h_k = [ρ_k(t) − ρ_k(t−T)] − [ρ^ins_k(t) − ρ^ins_k(t−T)] + T d with ρ^ins(t−T) from
+  r_ins(t−T) = r(t−T) + δr − T δv (the INS error carried back with its own velocity error;
+  the true geometry at t − T is exact) and b(t) − b(t−T) = T d (exact: no clock noise).
+* baro (eqs 4.32-4.33): z = h_INS − h_baro = δh + v, linear.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navsofe.frames import DCM_GPS_FROM_LITTON
+from navsofe.models.base import LinearMeasurement, Measurement, Schedule, StateSpace
+
+from .geometry import INS_LOCAL, ins_indicated
+from .model import GPSErrorDynamics
+
+
+class ChannelMeasurement(Measurement):
+    """Common part of the per-channel GPS measurements (one scalar per tracking channel)."""
+
+    unit = "m"
+
+    def __init__(
+        self,
+        name: str,
+        states: StateSpace,
+        gps: GPSErrorDynamics,
+        R: float,
+        schedule: Schedule,
+        threshold: float | None = None,
+        ins_prefix: str = "ins",
+        gps_prefix: str = "gps",
+    ) -> None:
+        self.name = name
+        self.gps = gps
+        self.schedule = schedule
+        self.threshold = threshold
+        self._R = float(R)
+        self.n = len(states)
+        self.ins_idx = np.array([states.index(f"{ins_prefix}.{s}") for s in INS_LOCAL])
+        self.i_bias = states.index(f"{gps_prefix}.clock_bias")
+        self.i_drift = states.index(f"{gps_prefix}.clock_drift")
+        nc = gps.n_channels
+        self.i_atm = np.array([states.index(f"{gps_prefix}.ch{k}.atm") for k in range(1, nc + 1)])
+        self.i_code = np.array([states.index(f"{gps_prefix}.ch{k}.code") for k in range(1, nc + 1)])
+        self.i_sat = np.array([
+            [states.index(f"{gps_prefix}.ch{k}.sat_{a}") for a in "xyz"] for k in range(1, nc + 1)
+        ])
+        self.i_svb = (
+            np.array([states.index(f"{gps_prefix}.ch{k}.bias") for k in range(1, nc + 1)])
+            if gps.bias_drift else None
+        )
+        self._geo: dict[float, tuple] = {}
+
+    # -- geometry at one time, cached --
+    def geometry(self, t: float) -> tuple:
+        """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t."""
+        t = float(t)
+        hit = self._geo.get(t)
+        if hit is not None:
+            return hit
+        sats = self.gps.channel_satellites(t)
+        ch = np.nonzero(sats >= 0)[0]
+        row = self.gps.nominal.at(t)
+        r, v = self.gps.nominal.ecef(t)
+        s, sd = self.gps.satellites(t, sats[ch], r)
+        out = (ch, row, r, v, s, sd)
+        if len(self._geo) > 4096:
+            self._geo.clear()
+        self._geo[t] = out
+        return out
+
+    def components(self, t: float) -> list[str]:
+        return [f"ch{c + 1}" for c in self.geometry(t)[0]]
+
+    def noise(self, t: float) -> np.ndarray:
+        return self._R * np.eye(len(self.geometry(t)[0]))
+
+    def _sat_error(self, x: np.ndarray, ch: np.ndarray) -> np.ndarray:
+        """δs in GPS ECEF (..., m, 3) from the Litton-frame satellite states."""
+        dl = x[..., self.i_sat[ch]]  # (..., m, 3) Litton components
+        return np.einsum("ij,...mj->...mi", DCM_GPS_FROM_LITTON, dl)
+
+    def _prepare(self, x):
+        if x is None:
+            return None, np.zeros(self.n), ()
+        x = np.asarray(x, dtype=float)
+        return x, x, x.shape[:-1]
+
+
+class Pseudorange(ChannelMeasurement):
+    """Pseudorange residual per channel (seed eqs 4.19-4.26), R = 1026 ft^2 by default."""
+
+    def h(self, x: np.ndarray, t: float) -> np.ndarray:
+        ch, row, r, _v, s, _sd = self.geometry(t)
+        x = np.asarray(x, dtype=float)
+        r_ins, _ = ins_indicated(row, x[..., self.ins_idx])
+        d0 = s - r
+        e = (r_ins - r)[..., None, :] - self._sat_error(x, ch)  # d0 − d, small
+        z = _norm_difference(d0, d0 - e, e) + x[..., self.i_bias, None] + x[..., self.i_atm[ch]] + x[..., self.i_code[ch]]
+        if self.i_svb is not None:
+            z = z + x[..., self.i_svb[ch]]
+        return z
+
+    def jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
+        ch, row, _r, _v, s, _sd = self.geometry(t)
+        _, xx, shape = self._prepare(x)
+        r_ins, _, J_r, _ = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
+        d = s + self._sat_error(xx, ch) - r_ins[..., None, :]
+        u = d / np.linalg.norm(d, axis=-1, keepdims=True)  # (..., m, 3)
+        m = len(ch)
+        H = np.zeros(shape + (m, self.n))
+        H[..., self.ins_idx] = u @ J_r
+        hs = -np.einsum("...mi,ij->...mj", u, DCM_GPS_FROM_LITTON)
+        rows = np.arange(m)
+        for a in range(3):
+            H[..., rows, self.i_sat[ch, a]] = hs[..., a]
+        H[..., self.i_bias] = 1.0
+        H[..., rows, self.i_atm[ch]] = 1.0
+        H[..., rows, self.i_code[ch]] = 1.0
+        if self.i_svb is not None:
+            H[..., rows, self.i_svb[ch]] = 1.0
+        return H
+
+
+class DeltaRange(ChannelMeasurement):
+    """Delta-range residual per channel over the count interval T (seed eqs 4.27-4.31).
+
+    ``model = "rate"``: the seed's DR ≈ T Ṙ (eq 4.29); ``"difference"``: the change of range
+    over [t − T, t]. R = 0.16 ft^2 (eq 4.30; §4.4.3 moved to 0.5 ft^2).
+    """
+
+    def __init__(self, *args, interval: float = 1.0, model: str = "rate", **kw) -> None:
+        super().__init__(*args, **kw)
+        if model not in ("rate", "difference"):
+            raise ValueError(f"delta-range model must be 'rate' or 'difference', got {model!r}")
+        if not interval > 0:
+            raise ValueError("delta-range interval must be positive")
+        self.interval = float(interval)
+        self.model = model
+        self._geo0: dict[float, tuple] = {}
+
+    def _previous(self, t: float) -> tuple:
+        """True receiver and satellite geometry at t − T for the satellites tracked at t."""
+        t = float(t)
+        hit = self._geo0.get(t)
+        if hit is not None:
+            return hit
+        ch = self.geometry(t)[0]
+        sats = self.gps.channel_satellites(t)[ch]
+        tp = t - self.interval
+        r0, _ = self.gps.nominal.ecef(tp)
+        s0, _ = self.gps.satellites(tp, sats, r0)
+        out = (r0, s0)
+        if len(self._geo0) > 4096:
+            self._geo0.clear()
+        self._geo0[t] = out
+        return out
+
+    def h(self, x: np.ndarray, t: float) -> np.ndarray:
+        ch, row, r, v, s, sd = self.geometry(t)
+        x = np.asarray(x, dtype=float)
+        T = self.interval
+        r_ins, v_ins = ins_indicated(row, x[..., self.ins_idx])
+        ds = self._sat_error(x, ch)
+        d1 = s + ds - r_ins[..., None, :]
+        drift = T * x[..., self.i_drift, None]
+        if self.model == "rate":
+            # u0·g0 − u1·g1 = (u0 − u1)·g0 + u1·(v_ins − v), with
+            # u0 − u1 = e/ρ0 − d1 (ρ0 − ρ1)/(ρ0 ρ1), e = d0 − d1 (small): no large cancellations
+            d0 = s - r
+            e = (r_ins - r)[..., None, :] - ds
+            rho0 = np.linalg.norm(d0, axis=-1, keepdims=True)
+            rho1 = np.linalg.norm(d1, axis=-1, keepdims=True)
+            drho = _norm_difference(d0, d1, e)[..., None]
+            du = e / rho0 - d1 * (drho / (rho0 * rho1))
+            u1 = d1 / rho1
+            diff = np.sum(du * (sd - v), axis=-1) + np.sum(u1 * (v_ins - v)[..., None, :], axis=-1)
+            return T * diff + drift
+        r0, s0 = self._previous(t)
+        # d1 − d2 = (s − s0) − (r − r0) − T (v_ins − v), formed without the large terms
+        step0 = (s - s0) - (r - r0)
+        step1 = step0 - T * (v_ins - v)[..., None, :]
+        true_dr = _norm_difference(s - r, s0 - r0, step0)
+        ins_dr = _norm_difference(d1, d1 - step1, step1)
+        return true_dr - ins_dr + drift
+
+    def jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
+        ch, row, r, v, s, sd = self.geometry(t)
+        _, xx, shape = self._prepare(x)
+        T = self.interval
+        r_ins, v_ins, J_r, J_v = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
+        ds = self._sat_error(xx, ch)
+        d1 = s + ds - r_ins[..., None, :]
+        rho1 = np.linalg.norm(d1, axis=-1, keepdims=True)
+        u1 = d1 / rho1
+        m = len(ch)
+        H = np.zeros(shape + (m, self.n))
+        if self.model == "rate":
+            g = sd - v_ins[..., None, :]  # relative velocity (..., m, 3)
+            # ∂(u·g)/∂d = (I − u uᵀ) g / ρ
+            w = (g - np.sum(u1 * g, axis=-1, keepdims=True) * u1) / rho1
+            H[..., self.ins_idx] = T * (w @ J_r + u1 @ J_v)
+            hs = -T * np.einsum("...mi,ij->...mj", w, DCM_GPS_FROM_LITTON)
+        else:
+            r0, s0 = self._previous(t)
+            r_prev = r0 + (r_ins - r) - T * (v_ins - v)
+            d2 = s0 + ds - r_prev[..., None, :]
+            u2 = d2 / np.linalg.norm(d2, axis=-1, keepdims=True)
+            H[..., self.ins_idx] = u1 @ J_r - u2 @ (J_r - T * J_v)
+            hs = -np.einsum("...mi,ij->...mj", u1 - u2, DCM_GPS_FROM_LITTON)
+        rows = np.arange(m)
+        for a in range(3):
+            H[..., rows, self.i_sat[ch, a]] = hs[..., a]
+        H[..., self.i_drift] = T
+        return H
+
+
+def _norm_difference(a: np.ndarray, b: np.ndarray, a_minus_b: np.ndarray) -> np.ndarray:
+    """|a| − |b| = (a − b)·(a + b) / (|a| + |b|), without the cancellation of two ~2e7 m norms."""
+    return np.sum(a_minus_b * (a + b), axis=-1) / (np.linalg.norm(a, axis=-1) + np.linalg.norm(b, axis=-1))
+
+
+def baro_measurement(name: str, states: StateSpace, R: float, schedule: Schedule,
+                     threshold: float | None = None, ins_prefix: str = "ins") -> LinearMeasurement:
+    """Baro altitude (seed eqs 4.32-4.33): z = h_INS − h_measured = δh + v (H = e_δh)."""
+    return LinearMeasurement.of_states(name, states, {f"{ins_prefix}.dh": 1.0}, R, schedule,
+                                       threshold=threshold, unit="m")
