@@ -257,16 +257,32 @@ def _whiten_batch(H: np.ndarray, Rf: np.ndarray) -> np.ndarray:
 
 
 def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """e^T P^-1 e per run (pseudo-inverse where P is singular)."""
+    """e^T P^-1 e per run over the states with nonzero variance.
+
+    P is scaled to its correlation matrix first (states in rad^2 next to clock states in
+    m^2 span 30 orders of magnitude, which would make a pseudo-inverse's relative cut-off drop
+    the small-unit states); zero-variance states are left out (their estimate is exact by the
+    filter's own account). Pseudo-inverse only where the scaled matrix is singular.
+    """
+    d = np.diagonal(P, axis1=-2, axis2=-1)
+    keep = np.any(d > 0, axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d > 0
+    if not keep.any():
+        return np.zeros(E.shape[0])
+    idx = np.nonzero(keep)[0]
+    Pk = P[..., idx[:, None], idx[None, :]]
+    s = np.sqrt(np.clip(np.diagonal(Pk, axis1=-2, axis2=-1), 0, None))
+    s = np.where(s > 0, s, 1.0)
+    C = Pk / (s[..., :, None] * s[..., None, :])
+    Ek = E[:, idx] / s
     try:
-        if P.ndim == 2:
-            sol = np.linalg.solve(P, E.T).T
+        if C.ndim == 2:
+            sol = np.linalg.solve(C, Ek.T).T
         else:
-            sol = np.linalg.solve(P, E[..., None])[..., 0]
+            sol = np.linalg.solve(C, Ek[..., None])[..., 0]
     except np.linalg.LinAlgError:
-        Pi = np.linalg.pinv(P)
-        sol = E @ Pi if P.ndim == 2 else np.einsum("bij,bj->bi", Pi, E)
-    return np.einsum("bi,bi->b", E, sol)
+        Ci = np.linalg.pinv(C, hermitian=True)
+        sol = Ek @ Ci if C.ndim == 2 else np.einsum("bij,bj->bi", Ci, Ek)
+    return np.einsum("bi,bi->b", Ek, sol)
 
 
 def _chol_psd(P: np.ndarray) -> np.ndarray:

@@ -28,6 +28,16 @@ def ud_factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     P = np.asarray(P)
     n = P.shape[-1]
+    sub = _zero_state_split(P)
+    if sub is not None:  # exactly-zero rows/columns factor trivially (d = 0, U column e_j)
+        keep = sub
+        Us, ds = ud_factor(P[..., keep[:, None], keep[None, :]])
+        U = np.zeros(P.shape, dtype=Us.dtype)
+        U[..., np.arange(n), np.arange(n)] = 1.0
+        U[..., keep[:, None], keep[None, :]] = Us
+        d = np.zeros(P.shape[:-1], dtype=Us.dtype)
+        d[..., keep] = ds
+        return U, d
     rev = slice(None, None, -1)
     try:
         L = np.linalg.cholesky(P[..., rev, rev])  # J P J = L L^T
@@ -41,6 +51,24 @@ def ud_factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = diag * diag
     U[..., np.arange(n), np.arange(n)] = 1.0
     return U, d
+
+
+def _zero_state_split(P: np.ndarray) -> np.ndarray | None:
+    """Indices of the states to factor when some rows/columns of P are exactly zero.
+
+    Zero-variance states (an INS error that is not excited, ...) make P singular, which
+    would send every factorisation to the slow recursion. Their rows and columns are zero,
+    so the recursion gives d_j = 0 and U[:, j] = e_j for them and the UD factors of the
+    remaining submatrix (kept in order, so U stays upper triangular) for the others.
+    None when there is nothing to split off.
+    """
+    dg = np.diagonal(P, axis1=-2, axis2=-1)
+    zero = np.all(dg == 0, axis=tuple(range(dg.ndim - 1)))
+    if not zero.any() or zero.all():
+        return None
+    if np.any(P[..., zero, :]):
+        return None
+    return np.nonzero(~zero)[0]
 
 
 def _stack_factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

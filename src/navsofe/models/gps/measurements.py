@@ -79,6 +79,7 @@ class ChannelMeasurement(Measurement):
             if gps.bias_drift else None
         )
         self._geo: dict[float, tuple] = {}
+        self._h_nominal: dict[float, np.ndarray] = {}
 
     # -- geometry at one time, cached --
     def geometry(self, t: float) -> tuple:
@@ -100,6 +101,20 @@ class ChannelMeasurement(Measurement):
 
     def components(self, t: float) -> list[str]:
         return [f"ch{c + 1}" for c in self.geometry(t)[0]]
+
+    def jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
+        """H = ∂h/∂x at x ((n,) or (B, n)); at the nominal (x None) cached per time."""
+        if x is not None:
+            return self._jacobian(x, t)
+        t = float(t)
+        H = self._h_nominal.get(t)
+        if H is None:
+            H = self._jacobian(None, t)
+            H.setflags(write=False)
+            if len(self._h_nominal) > 64:
+                self._h_nominal.clear()
+            self._h_nominal[t] = H
+        return H
 
     def noise(self, t: float) -> np.ndarray:
         return self._R * np.eye(len(self.geometry(t)[0]))
@@ -130,7 +145,7 @@ class Pseudorange(ChannelMeasurement):
             z = z + x[..., self.i_svb[ch]]
         return z
 
-    def jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
+    def _jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
         ch, row, _r, _v, s, _sd = self.geometry(t)
         _, xx, shape = self._prepare(x)
         r_ins, _, J_r, _ = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
@@ -213,7 +228,7 @@ class DeltaRange(ChannelMeasurement):
         ins_dr = _norm_difference(d1, d1 - step1, step1)
         return true_dr - ins_dr + drift
 
-    def jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
+    def _jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
         ch, row, r, v, s, sd = self.geometry(t)
         _, xx, shape = self._prepare(x)
         T = self.interval
