@@ -221,6 +221,15 @@ class CompositeDynamics(Dynamics):
     def reset_times(self) -> list[float]:
         return sorted({tt for p in self.parts for tt in p.reset_times()})
 
+    def coupled_states(self) -> list[int]:
+        """The parts' declared coupled states (``coupled_states()``), in composite indices."""
+        out: list[int] = []
+        for k, p in enumerate(self.parts):
+            f = getattr(p, "coupled_states", None)
+            if f is not None:
+                out.extend(int(self.offsets[k]) + int(i) for i in (f() if callable(f) else f))
+        return out
+
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         n = len(self.states)
         out = []
