@@ -1,0 +1,167 @@
+"""Aiding measurements for the closed-loop error-state filter (loosely coupled and motion constraints).
+
+Residuals are y = z - h(x_hat); with the errors of :mod:`navsofe.ins.errorstate` (computed
+minus true) the rows of H follow (Groves 2013 §14.3.1, §15.4):
+
+* GNSS position at the antenna, lever arm l^b (body): r_a = r + C_b^n l,
+  y_r = r_gnss - r_hat_a (ENU metres),   H = [-I, 0, [(C_b^n l) x], 0 ...]   (eq 14.110);
+* GNSS velocity: v_a = v + C_b^n (omega_nb^b x l),
+  y_v = v_gnss - v_hat_a,               H = [0, -I, [(C_b^n (omega x l)) x], C_b^n [l x], 0 ...] (eq 14.111);
+* zero velocity (ZUPT) at rest: y = -v_hat, H = [0, -I, 0 ...];
+  zero angular rate (ZARU): y = mean(omega_c) - C_n^b omega_ie^n, H = [.., I (gyro bias), ..];
+* non-holonomic constraint (wheeled vehicles: no lateral or vertical body velocity, Dissanayake
+  et al. 2001, Shin 2001): y = -(C_n^b v_hat)_{y,z}, H = -(C_n^b [I, [v_hat x]])_{y,z} on (dv, psi).
+  The IMU is not on the rear axle, so a turn at rate omega_z gives it a lateral velocity
+  l_x omega_z; the constraint's sigma is sqrt(sigma_0^2 + (l_x omega_z)^2) with l_x the
+  (unknown) distance along the body to the rear axle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from navsofe import earth
+from navsofe.frames import skew
+from navsofe.ins.imu_data import ImuData, static_mask
+from navsofe.ins.navstate import antenna_position, antenna_velocity
+
+__all__ = ["GnssFixes", "Zupt", "Nhc", "pos_residual_enu"]
+
+
+def pos_residual_enu(lat: float, lon: float, alt: float, lat2: float, lon2: float, alt2: float) -> np.ndarray:
+    """ENU vector [m] from (lat2, lon2, alt2) to (lat, lon, alt) (first order, small separations)."""
+    rm = float(earth.meridian_radius(lat2)) + alt2
+    rt = float(earth.transverse_radius(lat2)) + alt2
+    return np.array([(lon - lon2) * rt * np.cos(lat2), (lat - lat2) * rm, alt - alt2])
+
+
+@dataclass
+class GnssFixes:
+    """Loosely coupled GNSS position (and velocity) fixes at their own epochs.
+
+    ``t`` (k,) [s, engine time]; ``lat``, ``lon`` [rad], ``alt`` [m ellipsoidal]; ``vel`` (k, 3)
+    ENU [m/s] or None; ``cov_pos``/``cov_vel`` (k, 3, 3) ENU; ``use`` (k,) bool: False for
+    withheld fixes (simulated outages); ``lever`` antenna in body axes [m]; ``gate``
+    innovation gate in sigmas (None: none).
+    """
+
+    t: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    alt: np.ndarray
+    vel: np.ndarray | None
+    cov_pos: np.ndarray
+    cov_vel: np.ndarray | None
+    lever: np.ndarray
+    use: np.ndarray | None = None
+    gate: float | None = 5.0
+    use_velocity: bool = True
+    horizontal: bool = True
+
+    def __post_init__(self) -> None:
+        if self.use is None:
+            self.use = np.ones(len(self.t), dtype=bool)
+
+    def index(self, t: float) -> int | None:
+        i = int(np.searchsorted(self.t, t - 1e-6))
+        if i < len(self.t) and abs(self.t[i] - t) < 1e-6:
+            return i
+        return None
+
+    def apply(self, eng, t: float) -> None:
+        i = self.index(t)
+        if i is None or not self.use[i]:
+            return
+        nav = eng.nav
+        n = eng.layout.n
+        lat_a, lon_a, alt_a = antenna_position(nav, self.lever)
+        y = pos_residual_enu(self.lat[i], self.lon[i], self.alt[i], lat_a, lon_a, alt_a)
+        H = np.zeros((3, n))
+        H[:, 0:3] = -np.eye(3)
+        H[:, 6:9] = skew(nav.c_bn @ self.lever)
+        comps = ["E", "N", "U"]
+        rows = [0, 1, 2] if self.horizontal else [2]
+        eng.update("gnss_pos", [comps[r] for r in rows], H[rows], y[rows],
+                   self.cov_pos[i][np.ix_(rows, rows)], self.gate)
+        if self.use_velocity and self.vel is not None:
+            nav = eng.nav
+            va = antenna_velocity(nav, self.lever, eng.omega_b)
+            y = self.vel[i] - va
+            c_bn = nav.c_bn
+            b = c_bn @ np.cross(eng.omega_b, self.lever)
+            H = np.zeros((3, n))
+            H[:, 3:6] = -np.eye(3)
+            H[:, 6:9] = skew(b)
+            H[:, 9:12] = c_bn @ skew(self.lever)
+            eng.update("gnss_vel", comps, H, y, self.cov_vel[i], self.gate)
+
+
+@dataclass
+class Zupt:
+    """Zero-velocity and zero-angular-rate updates when the IMU is detected at rest.
+
+    Detection by :func:`static_mask` over ``window`` s; ``sigma_v`` [m/s] for the zero
+    velocity, ``sigma_w`` [rad/s] for the window-mean gyro rate (None: no ZARU).
+    """
+
+    imu: ImuData
+    window: float
+    gyro_std: float
+    accel_std: float
+    sigma_v: float
+    sigma_w: float | None
+    gate: float | None = None
+    _cache: dict = field(default_factory=dict)
+
+    def is_static(self, t: float) -> bool:
+        if t not in self._cache:
+            self._cache[t] = bool(static_mask(self.imu, np.array([t]), self.window, self.gyro_std, self.accel_std)[0])
+        return self._cache[t]
+
+    def apply(self, eng, t: float) -> None:
+        if not self.is_static(t):
+            return
+        nav = eng.nav
+        n = eng.layout.n
+        H = np.zeros((3, n))
+        H[:, 3:6] = -np.eye(3)
+        eng.update("zupt", ["E", "N", "U"], H, -nav.vel_n, np.eye(3) * self.sigma_v**2, self.gate)
+        if self.sigma_w is not None:
+            g, _ = self.imu.window(t - self.window, t)
+            w_c = (g.mean(axis=0) - nav.bg) / (1.0 + nav.sg)
+            y = w_c - nav.c_bn.T @ earth.earth_rate_nav(nav.lat)
+            H = np.zeros((3, n))
+            H[:, 9:12] = np.eye(3)
+            eng.update("zaru", ["x", "y", "z"], H, y, np.eye(3) * self.sigma_w**2, self.gate)
+
+
+@dataclass
+class Nhc:
+    """Non-holonomic constraint (module docstring) when moving faster than ``min_speed`` [m/s]
+    and not at rest. ``sigma`` = (lateral, vertical) [m/s]; ``lever_x`` [m] distance to the rear axle."""
+
+    sigma: tuple[float, float]
+    lever_x: float = 0.0
+    min_speed: float = 1.0
+    gate: float | None = 5.0
+    zupt: Zupt | None = None
+
+    def apply(self, eng, t: float) -> None:
+        nav = eng.nav
+        v = nav.vel_n
+        if np.linalg.norm(v) < self.min_speed:
+            return
+        if self.zupt is not None and self.zupt.is_static(t):
+            return
+        c_nb = nav.c_bn.T
+        n = eng.layout.n
+        vb = c_nb @ v
+        H = np.zeros((3, n))
+        H[:, 3:6] = -c_nb
+        H[:, 6:9] = -c_nb @ skew(v)
+        wz = float(eng.omega_b[2])
+        s_lat = np.hypot(self.sigma[0], self.lever_x * wz)
+        R = np.diag([s_lat**2, self.sigma[1] ** 2])
+        eng.update("nhc", ["y", "z"], H[1:3], -vb[1:3], R, self.gate)

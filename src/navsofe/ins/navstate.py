@@ -1,0 +1,185 @@
+"""Navigation state of the aided INS: propagation with the strapdown mechanisation, feedback of
+the error-state estimates, sensor-to-body rotation and lever arms.
+
+The whole-value state is that of :func:`navsofe.trajectory.strapdown.strapdown` (latitude,
+longitude, height, wander angle, true-frame velocity, attitude quaternion q_b^t) plus the
+sensor-error compensation b_g, b_a, s_g, s_a and, for tightly coupled processing, the receiver
+clock bias and drift. Increments are compensated before mechanisation (inverse of the model of
+:class:`navsofe.trajectory.strapdown.ImuErrors`):
+
+    dtheta_c = (dtheta - b_g dt) / (1 + s_g),   dv_c = (dv - b_a dt) / (1 + s_a)   (per axis).
+
+Feedback (closed-loop error-state filter, Groves §14.1.1) of the estimate x of
+:mod:`navsofe.ins.errorstate` (computed minus true): L -= dr_N/(R_N+h),
+lambda -= dr_E/((R_E+h) cos L), h -= dr_U, v^n -= dv, C_b^n <- exp(-[psi x]) C_b^n;
+b <- b + x_b, s <- s + x_s (the sensor states are the residual errors of the compensated
+outputs); clock <- clock - x_clk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from navsofe import earth, frames
+from navsofe.ins.errorstate import StateLayout
+from navsofe.trajectory.strapdown import StrapdownResult, dcm_from_quat, quat_from_dcm, strapdown
+
+__all__ = ["NavState", "propagate", "apply_correction", "rot_rpy", "sensor_to_body", "rotation_vector_dcm",
+           "antenna_position", "antenna_velocity", "llh_offset"]
+
+
+def rot_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """C = R1(roll) R2(pitch) R3(yaw): axes of a frame with these Euler angles from the parent's.
+
+    Titterton & Weston eq 3.47 (the body-from-reference DCM of the aerospace 3-2-1 sequence).
+    """
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    r1 = np.array([[1, 0, 0], [0, cr, sr], [0, -sr, cr]])
+    r2 = np.array([[cp, 0, -sp], [0, 1, 0], [sp, 0, cp]])
+    r3 = np.array([[cy, sy, 0], [-sy, cy, 0], [0, 0, 1]])
+    return r1 @ r2 @ r3
+
+
+def sensor_to_body(rotations_deg: list | np.ndarray | None) -> np.ndarray:
+    """C_s^b from successive (roll, pitch, yaw) [deg] rotations, sensor side first.
+
+    Each triple gives the orientation of the frame before it relative to the frame after it
+    (C_after^before = R1 R2 R3), so C_s^b = R_n^T ... R_1^T. ``[[180, 0, 180]]`` turns a
+    (backward, right, up)-mounted sensor into forward-right-down body axes.
+    """
+    c = np.eye(3)
+    if rotations_deg is None:
+        return c
+    rots = np.atleast_2d(np.asarray(rotations_deg, dtype=float))
+    for r in rots:
+        c = rot_rpy(*np.deg2rad(r)).T @ c
+    return c
+
+
+def rotation_vector_dcm(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix exp([phi x]) (Rodrigues)."""
+    phi = np.asarray(phi, dtype=float)
+    a = float(np.linalg.norm(phi))
+    k = frames.skew(phi)
+    if a < 1e-8:
+        return np.eye(3) + k + 0.5 * k @ k
+    return np.eye(3) + np.sin(a) / a * k + (1 - np.cos(a)) / a**2 * k @ k
+
+
+@dataclass
+class NavState:
+    """Whole-value navigation state at time ``t`` [s] (see the module docstring)."""
+
+    t: float
+    lat: float
+    lon: float
+    alt: float
+    wander: float
+    vel_t: np.ndarray
+    quat: np.ndarray
+    bg: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    ba: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sg: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sa: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    clk: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @classmethod
+    def from_euler(cls, t: float, lat: float, lon: float, alt: float, vel_n: np.ndarray, roll: float,
+                   pitch: float, heading: float, **kw) -> NavState:
+        """A state with zero wander angle from ENU velocity and roll, pitch, heading [rad]."""
+        c_nb = frames.dcm_body_from_true(roll, pitch, heading)
+        return cls(t, lat, lon, alt, 0.0, np.asarray(vel_n, dtype=float).copy(), quat_from_dcm(c_nb.T), **kw)
+
+    def copy(self) -> NavState:
+        return replace(self, vel_t=self.vel_t.copy(), quat=self.quat.copy(), bg=self.bg.copy(), ba=self.ba.copy(),
+                       sg=self.sg.copy(), sa=self.sa.copy(), clk=self.clk.copy())
+
+    @property
+    def c_tn(self) -> np.ndarray:
+        return frames.dcm_nav_from_true(self.wander)
+
+    @property
+    def c_bn(self) -> np.ndarray:
+        """C_b^n (ENU)."""
+        return self.c_tn @ dcm_from_quat(self.quat)
+
+    @property
+    def vel_n(self) -> np.ndarray:
+        return self.c_tn @ self.vel_t
+
+    def euler(self) -> tuple[float, float, float]:
+        """Roll, pitch, heading [rad] relative to ENU (heading from north, in [0, 2 pi))."""
+        r, p, y = frames.euler_from_dcm_body_from_true(self.c_bn.T)
+        return float(r), float(p), float(np.mod(y, 2 * np.pi))
+
+
+def compensate(nav: NavState, dtheta: np.ndarray, dv: np.ndarray, dt: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Compensated increments (module docstring)."""
+    dt = np.asarray(dt, dtype=float).reshape(-1, 1) if np.ndim(dt) else dt
+    return (dtheta - nav.bg * dt) / (1.0 + nav.sg), (dv - nav.ba * dt) / (1.0 + nav.sa)
+
+
+def propagate(nav: NavState, dtheta: np.ndarray, dv: np.ndarray, dt: float) -> tuple[NavState, StrapdownResult]:
+    """Mechanise compensated increments (m, 3) of equal length dt from ``nav`` (free vertical).
+
+    Returns the state at the end and the strapdown result at all m+1 boundaries.
+    """
+    dth_c, dv_c = compensate(nav, dtheta, dv, dt)
+    roll, pitch, yaw = frames.euler_from_dcm_body_from_true(dcm_from_quat(nav.quat).T)
+    res = strapdown(dth_c, dv_c, dt, nav.lat, nav.lon, nav.alt, nav.wander, nav.vel_t, float(roll),
+                    float(pitch), float(yaw), vertical="free", t0=nav.t)
+    # the quaternion itself (no Euler round trip at the start), exact final state
+    out = replace(nav.copy(), t=nav.t + dt * len(dtheta), lat=float(res.lat[-1]), lon=float(res.lon[-1]),
+                  alt=float(res.alt[-1]), wander=float(res.wander_angle[-1]), vel_t=res.vel_t[-1].copy(),
+                  quat=res.quat[-1].copy())
+    res.dtheta_c = dth_c  # type: ignore[attr-defined]
+    res.dv_c = dv_c  # type: ignore[attr-defined]
+    return out, res
+
+
+def apply_correction(nav: NavState, x: np.ndarray, layout: StateLayout) -> NavState:
+    """Feedback of the error-state estimate x (module docstring); returns a new state."""
+    out = nav.copy()
+    rm = float(earth.meridian_radius(nav.lat)) + nav.alt
+    rt = float(earth.transverse_radius(nav.lat)) + nav.alt
+    out.lat = nav.lat - x[1] / rm
+    out.lon = nav.lon - x[0] / (rt * np.cos(nav.lat))
+    out.alt = nav.alt - x[2]
+    c_tn = nav.c_tn
+    out.vel_t = c_tn.T @ (nav.vel_n - x[3:6])
+    c_bn = rotation_vector_dcm(-np.asarray(x[6:9])) @ nav.c_bn
+    out.quat = quat_from_dcm(c_tn.T @ c_bn)
+    out.bg = nav.bg + x[9:12]
+    out.ba = nav.ba + x[12:15]
+    if layout.scale_factors:
+        out.sg = nav.sg + x[layout.sg]
+        out.sa = nav.sa + x[layout.sa]
+    if layout.clock:
+        out.clk = nav.clk - x[layout.clk]
+    return out
+
+
+def llh_offset(lat: float, lon: float, alt: float, d_enu: np.ndarray) -> tuple[float, float, float]:
+    """Geodetic position displaced by a small ENU vector d [m] (first order in d / R)."""
+    rm = float(earth.meridian_radius(lat)) + alt
+    rt = float(earth.transverse_radius(lat)) + alt
+    return lat + d_enu[1] / rm, lon + d_enu[0] / (rt * np.cos(lat)), alt + d_enu[2]
+
+
+def antenna_position(nav: NavState, lever_b: np.ndarray) -> tuple[float, float, float]:
+    """Antenna position: r^n + C_b^n l^b (Groves eq 14.103)."""
+    return llh_offset(nav.lat, nav.lon, nav.alt, nav.c_bn @ lever_b)
+
+
+def antenna_velocity(nav: NavState, lever_b: np.ndarray, omega_ib_b: np.ndarray) -> np.ndarray:
+    """Antenna ENU velocity v^n + C_b^n (omega_nb^b x l^b), omega_nb^b = omega_ib^b - C_n^b omega_in^n
+    (Groves eq 14.104)."""
+    c_bn = nav.c_bn
+    v = nav.vel_n
+    w_in = earth.earth_rate_nav(nav.lat) + earth.transport_rate_nav(nav.lat, nav.alt, v)
+    w_nb = np.asarray(omega_ib_b) - c_bn.T @ w_in
+    return v + c_bn @ np.cross(w_nb, lever_b)
