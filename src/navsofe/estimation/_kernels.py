@@ -52,32 +52,41 @@ if HAVE_NUMBA:
     _bierman_compiled = numba.njit(cache=True, nogil=True)(_bierman_loop)
 
     @numba.njit(cache=True, nogil=True)
-    def _bierman_batch(U, d, h, r, k_out, a_out):  # pragma: no cover - compiled
+    def _bierman_batch(U, d, h, r, mask, k_out, a_out):  # pragma: no cover - compiled
         for i in range(U.shape[0]):
-            k, a = _bierman_compiled(U[i], d[i], h[i], r[i])
-            k_out[i] = k
-            a_out[i] = a
+            if mask[i]:
+                k, a = _bierman_compiled(U[i], d[i], h[i], r[i])
+                k_out[i] = k
+                a_out[i] = a
 
 
-def bierman_inplace(U: np.ndarray, d: np.ndarray, h: np.ndarray, r) -> tuple[np.ndarray, np.ndarray]:
+def bierman_inplace(U: np.ndarray, d: np.ndarray, h: np.ndarray, r,
+                    mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Bierman update of (U, d) in place, single or batched; returns (k, a_n).
 
     ``U`` (n, n) or (B, n, n), ``d`` (n,) or (B, n), ``h`` likewise, ``r`` scalar or (B,).
+    ``mask`` (B,): update only these members of a batch (rejected measurements leave the
+    others untouched; their k is zero).
     """
     if HAVE_NUMBA:
         if U.ndim == 2:
             k, a = _bierman_compiled(U, d, np.ascontiguousarray(h, dtype=U.dtype), U.dtype.type(r))
             return k, np.asarray(a)
         B = U.shape[0]
-        k = np.empty(d.shape, dtype=U.dtype)
-        a = np.empty(B, dtype=U.dtype)
+        k = np.zeros(d.shape, dtype=U.dtype)
+        a = np.zeros(B, dtype=U.dtype)
         hb = np.ascontiguousarray(np.broadcast_to(h, d.shape), dtype=U.dtype)
         rb = np.ascontiguousarray(np.broadcast_to(r, (B,)), dtype=U.dtype)
-        _bierman_batch(U, d, hb, rb, k, a)
+        m = np.ones(B, dtype=np.bool_) if mask is None else np.ascontiguousarray(mask, dtype=np.bool_)
+        _bierman_batch(U, d, hb, rb, m, k, a)
         return k, a
     from navsofe.estimation.ud import _bierman_numpy
 
     U2, d2, k, a = _bierman_numpy(U, d, h, r)
+    if mask is not None and U.ndim == 3:
+        U2 = np.where(mask[:, None, None], U2, U)
+        d2 = np.where(mask[:, None], d2, d)
+        k = np.where(mask[:, None], k, 0.0)
     U[...] = U2
     d[...] = d2
     return k, a

@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from navsofe.estimation._kernels import bierman_inplace
 from navsofe.estimation.covariance import FilterCovariance
 from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
-from navsofe.estimation.ud import bierman_update, joseph_update, ud_factor, ud_to_cov
+from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov
 
 #: Process-noise draws are made in chunks of this many steps (does not change the stream).
 NOISE_CHUNK = 256
@@ -187,20 +188,21 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
                     else:
                         r = res_raw[:, j] - (Xh - Xh0) @ hj
                     if ekf:
-                        hb = np.broadcast_to(hj, (B, nf)).astype(dtype)
+                        hb = np.ascontiguousarray(np.broadcast_to(hj, (B, nf)), dtype=dtype)
                         if design.update == "ud":
-                            U2, d2, k, a = bierman_update(U, d, hb, np.full(B, rf[j], dtype=dtype))
+                            f = np.einsum("bji,bj->bi", U, hb)
+                            a = np.einsum("bi,bi->b", d, f * f) + rf[j]
                         else:
-                            P2, k = joseph_update(Pb, hb, np.full(B, rf[j], dtype=dtype))
                             a = np.einsum("bi,bij,bj->b", hb, Pb, hb) + rf[j]
                         sig = np.sqrt(a)
                         ok = np.ones(B, dtype=bool) if thr is None else np.abs(r) <= thr * sig
                         if design.update == "ud":
-                            U = np.where(ok[:, None, None], U2, U)
-                            d = np.where(ok[:, None], d2, d)
+                            k, _ = bierman_inplace(U, d, hb, np.full(B, rf[j], dtype=dtype), ok)
                         else:
+                            P2, k = joseph_update(Pb, hb, np.full(B, rf[j], dtype=dtype))
                             Pb = np.where(ok[:, None, None], P2, Pb)
-                        Xh = Xh + np.where(ok[:, None], k * r[:, None], 0.0).astype(dtype)
+                            k = np.where(ok[:, None], k, 0.0)
+                        Xh = Xh + (k * r[:, None]).astype(dtype)
                     else:
                         k, a = shared.update(hj, rf[j])
                         sig = np.full(B, np.sqrt(a))
@@ -262,7 +264,10 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     P is scaled to its correlation matrix first (states in rad^2 next to clock states in
     m^2 span 30 orders of magnitude, which would make a pseudo-inverse's relative cut-off drop
     the small-unit states); zero-variance states are left out (their estimate is exact by the
-    filter's own account). Pseudo-inverse only where the scaled matrix is singular.
+    filter's own account). A shared covariance (2-D) is inverted on its numerical range
+    (eigenvalues of the correlation matrix above 1e-10: a rank-deficient P, e.g. two states
+    that are exactly correlated, gives e^T P^+ e with dof = rank); per-run covariances are
+    solved directly (pseudo-inverse only where singular).
     """
     d = np.diagonal(P, axis1=-2, axis2=-1)
     keep = np.any(d > 0, axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d > 0
@@ -274,14 +279,16 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     s = np.where(s > 0, s, 1.0)
     C = Pk / (s[..., :, None] * s[..., None, :])
     Ek = E[:, idx] / s
+    if C.ndim == 2:
+        w, V = np.linalg.eigh(0.5 * (C + C.T))
+        ok = w > 1e-10 * max(float(w[-1]), 1e-300)
+        proj = Ek @ V[:, ok]
+        return np.einsum("bi,bi->b", proj / w[ok], proj)
     try:
-        if C.ndim == 2:
-            sol = np.linalg.solve(C, Ek.T).T
-        else:
-            sol = np.linalg.solve(C, Ek[..., None])[..., 0]
+        sol = np.linalg.solve(C, Ek[..., None])[..., 0]
     except np.linalg.LinAlgError:
-        Ci = np.linalg.pinv(C, hermitian=True)
-        sol = Ek @ Ci if C.ndim == 2 else np.einsum("bij,bj->bi", Ci, Ek)
+        Ci = np.linalg.pinv(C, rcond=1e-10, hermitian=True)
+        sol = np.einsum("bij,bj->bi", Ci, Ek)
     return np.einsum("bi,bi->b", Ek, sol)
 
 

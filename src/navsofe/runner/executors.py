@@ -37,7 +37,9 @@ def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int
 
 def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], workers: int) -> Iterator[BlockResult]:
     payload = cloudpickle.dumps(problem)
-    ctx = mp.get_context("spawn")
+    # fork (POSIX): workers inherit the imported modules, start fast, and plain scripts
+    # without an ``if __name__ == "__main__"`` guard work; spawn elsewhere.
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(payload,)) as pool:
         futs = [pool.submit(_worker_block, seed, b, a, z) for b, a, z in blocks]
