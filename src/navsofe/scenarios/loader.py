@@ -283,7 +283,8 @@ class _Ctx:
 
 
 def _load_trajectory(ctx: _Ctx, tspec: dict, t0: float, t_end: float):
-    ctx.check_keys(tspec, "trajectory", {"type", "lat", "lon", "alt", "heading", "profile", "file", "rate"})
+    ctx.check_keys(tspec, "trajectory", {"type", "lat", "lon", "alt", "heading", "profile", "file", "rate",
+                                         "prepend_hold"})
     kind = tspec.get("type")
     rate = ctx.qty(tspec, "trajectory", "rate", "Hz", 1.0)
     if kind == "static":
@@ -306,7 +307,7 @@ def _load_trajectory(ctx: _Ctx, tspec: dict, t0: float, t_end: float):
         if p.suffix == ".toml" and not p.is_absolute():
             p = Path(ctx.source).parent / p
             prof = str(p)
-        ds = generate_profile(prof, rate=rate)
+        ds = generate_profile(prof, rate=rate, imu_rate=rate)  # the models need no IMU increments
     elif kind == "file":
         from navsofe.io.trajectory import read_trajectory
 
@@ -318,10 +319,45 @@ def _load_trajectory(ctx: _Ctx, tspec: dict, t0: float, t_end: float):
         ds = read_trajectory(p)
     else:
         raise ctx.err("trajectory.type", f"expected 'static', 'profile' or 'file', got {kind!r}")
+    if "prepend_hold" in tspec:
+        hold = ctx.qty(tspec, "trajectory", "prepend_hold", "s")
+        if hold < 0:
+            raise ctx.err("trajectory.prepend_hold", "expected a non-negative duration")
+        ds = prepend_hold(ds, hold)
     tmax = float(ds["time"].values[-1])
     if tmax < t_end - 1e-6:
         raise ctx.err("trajectory", f"the trajectory ends at {tmax:g} s, before the run ends ({t_end:g} s)")
     return ds
+
+
+def prepend_hold(ds, duration: float):
+    """The trajectory preceded by ``duration`` seconds at rest at its first sample.
+
+    For an alignment on the ground before a flight profile: the first sample must be at rest
+    (zero velocity and attitude rates), and is repeated at the trajectory's own rate; the
+    profile's times are shifted by ``duration``. IMU-rate variables are dropped.
+    """
+    import xarray as xr
+
+    from navsofe.errors import ScenarioError
+
+    if duration <= 0:
+        return ds
+    first = ds.isel(time=0)
+    speed = float(np.sqrt(sum(float(first[v]) ** 2 for v in ("vel_east", "vel_north", "vel_up"))))
+    rates = max(abs(float(first[v])) for v in ("roll_rate", "pitch_rate", "yaw_rate"))
+    if speed > 1e-9 or rates > 1e-12:
+        raise ScenarioError("[trajectory] prepend_hold: the trajectory does not start at rest")
+    t = ds["time"].values
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    n = int(round(duration / dt))
+    imu_vars = [v for v in ds.data_vars if "time_imu" in ds[v].dims]
+    body = ds.drop_vars(imu_vars + (["time_imu"] if "time_imu" in ds.coords else []))
+    still = xr.concat([body.isel(time=[0])] * n, dim="time").assign_coords(time=np.arange(n) * dt)
+    moved = body.assign_coords(time=body["time"].values + n * dt)
+    out = xr.concat([still, moved], dim="time")
+    out.attrs = dict(ds.attrs, prepend_hold_s=n * dt)
+    return out
 
 
 def _build_truth_dynamics(ctx: _Ctx, tspec: dict, trajectory) -> Dynamics:
