@@ -1,0 +1,49 @@
+"""Wall-clock times of shipped scenarios through the public API (what a user waits for).
+
+Run: ``python benchmarks/scenarios.py [names...]``. Each line: scenario, mode, runs, the
+engine's run time (``run_time_s``, after loading) and the load time (model construction,
+trajectory generation). The first Monte Carlo or covariance call in a fresh environment
+also compiles the numba kernel (cached on disk afterwards); a warm-up run is made first.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+
+import navsofe
+
+CASES = [
+    ("demo", "covariance", 1),
+    ("demo", "montecarlo", 1000),
+    ("ln93-alignment", "covariance", 1),
+    ("ln93-static-nav", "covariance", 1),
+    ("ln93-fighter", "covariance", 1),
+    ("ln93-fighter", "montecarlo", 100),
+    ("gps-ins-static", "covariance", 1),
+    ("gps-ins-static", "montecarlo", 100),
+]
+
+
+def main() -> None:
+    only = set(sys.argv[1:])
+    from navsofe.scenarios.loader import list_scenarios
+
+    known = {n for n, _ in list_scenarios()}
+    print(f"# {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}")
+    navsofe.run("demo", mode="covariance", progress=False)  # warm-up (numba cache)
+    for name, mode, runs in CASES:
+        if name not in known or (only and name not in only):
+            continue
+        t = time.perf_counter()
+        sc = navsofe.load_scenario(name)
+        t_load = time.perf_counter() - t
+        ds = navsofe.run(sc, mode=mode, runs=runs, progress=False)
+        print(f"{name:<18} {mode:<11} runs={runs:<5} run_time_s={float(ds.attrs['run_time_s']):8.3f} "
+              f"load_s={t_load:6.2f}")
+
+
+if __name__ == "__main__":
+    main()
