@@ -26,3 +26,11 @@ def test_nees_is_unit_invariant_and_skips_zero_states():
     # batched covariances
     Pb = np.broadcast_to(Pz, (50, n + 1, n + 1))
     np.testing.assert_allclose(_nees(Ez, Pb), ref, rtol=1e-8)
+
+
+def test_nees_of_a_rank_deficient_shared_covariance_counts_its_rank():
+    rng = np.random.default_rng(2)
+    A = np.array([1e-6, 1.0, 1e4, 1.0, 1e9])[:, None] * rng.standard_normal((5, 4))
+    P = A @ A.T  # rank 4
+    E = rng.standard_normal((20000, 4)) @ A.T
+    assert abs(_nees(E, P).mean() - 4.0) < 0.1
