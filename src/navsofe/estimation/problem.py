@@ -129,6 +129,7 @@ class Prepared:
         self.pairs = problem.active_measurements()
         self.output_times = problem.output_times()
         self.events, self.scalars = self._timeline()
+        self._rows_cache: dict[int, tuple] = {}
         self.step_limit = problem.dt
         if problem.merge_steps and tdyn.time_invariant and fdyn.time_invariant:
             self.step_limit = float("inf")
@@ -189,9 +190,15 @@ class Prepared:
         Returns (Ht (m, nt) or (B, m, nt), Rt (m, m), Hf, Rf).
         """
         mt, mf = self.pairs[i]
+        constant = x_t is None and x_f is None and _constant(mt) and _constant(mf)
+        if constant and i in self._rows_cache:
+            return self._rows_cache[i]
         Ht = mt.jacobian(x_t, t)[..., self.st.order]
         Hf = mf.jacobian(x_f, t)[..., self.sf.order]
-        return Ht, np.atleast_2d(mt.noise(t)), Hf, np.atleast_2d(mf.noise(t))
+        out = (Ht, np.atleast_2d(mt.noise(t)), Hf, np.atleast_2d(mf.noise(t)))
+        if constant:
+            self._rows_cache[i] = out
+        return out
 
     def derived_rows(self, t: float, which: str = "filter") -> list[tuple[str, str, np.ndarray]]:
         dyn = self.problem.filter.system.dynamics if which == "filter" else self.problem.truth.dynamics
@@ -203,6 +210,13 @@ class Prepared:
         rt = [(self.st.inverse[np.asarray(idx)], cov) for idx, cov in self.problem.truth.dynamics.reset(t)]
         rf = [(self.sf.inverse[np.asarray(idx)], cov) for idx, cov in self.problem.filter.system.dynamics.reset(t)]
         return rt, rf
+
+
+def _constant(m) -> bool:
+    """A measurement whose H and R never change (a LinearMeasurement with array H)."""
+    from navsofe.models.base import LinearMeasurement
+
+    return isinstance(m, LinearMeasurement) and not callable(m._H)
 
 
 def substeps(t: float, t_next: float, dt: float) -> list[tuple[float, float]]:
