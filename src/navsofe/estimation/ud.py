@@ -14,7 +14,6 @@ P = U D U^T with U unit upper triangular and D diagonal (stored as a vector ``d`
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
 
 
 def ud_factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
