@@ -113,6 +113,10 @@ def to_si(value: str | float | int, expected: str | tuple | None = None, where: 
         factor, dims = _parse_unit(m.group(2))
     except ValueError as exc:
         raise ScenarioError(f"{where}: {exc}{_exp(expected)}") from None
+    if expected is not None and not m.group(2).strip():
+        want = expected if isinstance(expected, tuple) else _parse_unit(expected)[1]
+        if any(abs(x) > 1e-12 for x in want):
+            raise ScenarioError(f"{where}: missing unit in {value!r}{_exp(expected)}")
     if expected is not None and m.group(2).strip():
         want = expected if isinstance(expected, tuple) else _parse_unit(expected)[1]
         if not all(abs(a - b) < 1e-12 for a, b in zip(dims, want, strict=True)):
