@@ -59,6 +59,33 @@ def _figure(n: int, title: str):
     return fig, list(axes.flat)[:n]
 
 
+def _decorate(axes, tlabel: str, tscale: float, stages: list, sigma: bool) -> None:
+    """Time label on the bottom row, stage boundaries, log scale for sigmas spanning decades."""
+    n = len(axes)
+    cols = _grid(n)[1]
+    for i, ax in enumerate(axes):
+        if i >= n - cols:
+            ax.set_xlabel(tlabel)
+            ax.tick_params(labelbottom=True)
+        for _name, start, _end in stages[1:]:
+            ax.axvline(start / tscale, color="0.5", lw=0.8, ls="-.")
+        if sigma:
+            lines = [ln.get_ydata() for ln in ax.get_lines() if len(np.atleast_1d(ln.get_ydata())) > 2]
+            vals = np.concatenate([np.asarray(v, float) for v in lines]) if lines else np.zeros(0)
+            vals = vals[np.isfinite(vals)]
+            if vals.size and vals.min() > 0 and vals.max() / vals.min() > 100:
+                ax.set_yscale("log")
+
+
+def _stages(ds: xr.Dataset) -> list:
+    import json
+
+    try:
+        return [tuple(s) for s in json.loads(ds.attrs.get("stages", "[]"))]
+    except (TypeError, ValueError):
+        return []
+
+
 def _finish(fig, path: Path, files: list[Path]) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=130)
@@ -73,6 +100,8 @@ def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
     files: list[Path] = []
     mc = ds.attrs.get("mode") == "montecarlo" or "error_std" in ds
     t, tlabel = time_axis(ds["time"].values)
+    tscale = float(ds["time"].values[-1] / t[-1]) if len(t) and t[-1] else 1.0
+    stages = _stages(ds)
     names = [str(s) for s in ds["state"].values]
     units = [str(u) for u in ds["state_units"].values]
     scen = ds.attrs.get("scenario", "")
@@ -94,8 +123,7 @@ def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
                     ax.set_ylabel(units[i], fontsize=8)
                     ax.grid(alpha=0.3)
                 axes[0].legend(fontsize=7)
-                for ax in axes[-_grid(len(chunk))[1]:]:
-                    ax.set_xlabel(tlabel)
+                _decorate(axes, tlabel, tscale, stages, sigma=False)
                 _finish(fig, out / f"mc_{_safe(group)}{suffix}.png", files)
             else:
                 fig, axes = _figure(len(chunk), f"{scen}: 1σ, {group}")
@@ -106,6 +134,7 @@ def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
                     ax.set_ylabel(units[i], fontsize=8)
                     ax.grid(alpha=0.3)
                 axes[0].legend(fontsize=7)
+                _decorate(axes, tlabel, tscale, stages, sigma=True)
                 _finish(fig, out / f"sigma_{_safe(group)}{suffix}.png", files)
     derived = sorted(k[len("sigma_filter_"):] for k in ds.data_vars if k.startswith("sigma_filter_"))
     if derived:
@@ -129,6 +158,7 @@ def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
                 ax.set_ylabel(unit, fontsize=8)
                 ax.grid(alpha=0.3)
             axes[0].legend(fontsize=7)
+            _decorate(axes, tlabel, tscale, stages, sigma=not mc)
             _finish(fig, out / f"derived{'_' + str(part // MAX_PANELS + 1) if len(derived) > MAX_PANELS else ''}.png", files)
     if "update" in ds.dims and ds.sizes["update"]:
         types = ds["update_type"].values.astype(str)
@@ -156,5 +186,6 @@ def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
                 ax.set_title(c, fontsize=9)
                 ax.grid(alpha=0.3)
             axes[0].legend(fontsize=7)
+            _decorate(axes, time_axis(ut)[1], tscale, stages, sigma=False)
             _finish(fig, out / f"residuals_{_safe(ty)}.png", files)
     return files
