@@ -390,7 +390,7 @@ def solution_dataset(eng: IntegrationEngine, t_ref: float, outages: list, lever:
         if lay.clock:
             ds["clock_bias" + suf] = ("time", np.array([n.clk[0] for n in navs]), {"units": "m", "long_name": "receiver clock bias c dt"})
             ds["clock_drift" + suf] = ("time", np.array([n.clk[1] for n in navs]), {"units": "m/s"})
-    ds["in_outage"] = ("time", outage_mask(t, outages), {"units": "1", "long_name": "inside a simulated GNSS outage"})
+    ds["in_outage"] = ("time", outage_mask(t, outages).astype(np.int8), {"units": "1", "long_name": "inside a simulated GNSS outage"})
     ds["aided"] = ("time", [",".join(sorted(set(e.aided))) for e in eng.epochs], {"units": "1", "long_name": "aiding applied"})
     inn = eng.innovations
     ds["innov_t"] = ("innovation", np.array([i.t for i in inn]), {"units": "s", "long_name": "innovation time (as t)"})
@@ -398,7 +398,7 @@ def solution_dataset(eng: IntegrationEngine, t_ref: float, outages: list, lever:
     ds["innov_component"] = ("innovation", np.array([i.component for i in inn], dtype=str), {"units": "1"})
     ds["innov_value"] = ("innovation", np.array([i.value for i in inn]), {"units": "SI (m, m/s, rad/s)", "long_name": "innovation z - h(x)"})
     ds["innov_sigma"] = ("innovation", np.array([i.sigma for i in inn]), {"units": "SI (m, m/s, rad/s)", "long_name": "predicted 1-sigma of the innovation"})
-    ds["innov_accepted"] = ("innovation", np.array([i.accepted for i in inn]), {"units": "1"})
+    ds["innov_accepted"] = ("innovation", np.array([i.accepted for i in inn], dtype=np.int8), {"units": "1"})
     ds.attrs.update(navsofe_kind="solution", title=f"navsofe solution: {cfg.get('process', {}).get('name', '')}",
                     config=cfg["_path"], mode=cfg.get("process", {}).get("mode", "loose"),
                     lever_arm_b=lever.tolist(), state_names=",".join(lay.names), t_ref_gps_s=t_ref,

@@ -1,0 +1,91 @@
+"""``navsofe process``: INS/GNSS processing of recorded data configured by a TOML file.
+
+    navsofe process CONFIG.toml --out FILE.nc [--pos FILE.pos] [--kml FILE.kml]
+                    [--no-outages | --outages] [--forward]
+
+CONFIG is a file or the name of a shipped configuration (``drive_0708-lc``, ``walk-tc``); the
+format is in ``docs/real-data.md``. The solution (position, velocity, attitude with sigma,
+sensor-error estimates, innovations; forward filter and RTS smoothed) goes to a NetCDF file
+with ``navsofe_kind = "solution"``; when the GNSS file is an RTK solution it is also the
+reference, and the errors against it (with the simulated outages) are printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from navsofe.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "process",
+        help="INS/GNSS processing of recorded data (loosely/tightly coupled EKF + RTS smoother)",
+        description="Closed-loop error-state INS/GNSS filter and RTS smoother over recorded IMU and GNSS data, "
+                    "configured by a TOML file (docs/real-data.md).",
+    )
+    p.add_argument("config", help="processing configuration (TOML file, or the name of a shipped one)")
+    p.add_argument("--out", required=True, help="output NetCDF file (.nc)")
+    p.add_argument("--pos", help="also write the solution as an RTKLIB .pos file (antenna position)")
+    p.add_argument("--kml", help="also write the track as KML")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--outages", dest="outages", action="store_true", default=None,
+                   help="simulate the GNSS outages of [outages] even if not enabled there")
+    g.add_argument("--no-outages", dest="outages", action="store_false", help="use all GNSS")
+    p.add_argument("--forward", action="store_true", help="export the forward-filter solution (default: smoothed)")
+    p.add_argument("--summary", help="write the evaluation summary as JSON to this file")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from navsofe.analysis.evaluation import evaluate
+    from navsofe.ins.export import write_kml, write_pos
+    from navsofe.ins.process import load_config, run_process
+
+    out = Path(args.out)
+    if out.suffix != ".nc":
+        raise UserError(f"process: --out {out}: expected a .nc file name")
+    cfg = load_config(args.config)
+    res = run_process(cfg, outages=args.outages)
+    ds = res.solution
+    summary = {}
+    if res.reference:
+        ref = res.reference
+        ds = ds.assign(ref_t=("ref", ref["t"], {"units": "s", "long_name": "reference epoch (as t)"}),
+                       ref_lat=("ref", ref["lat"], {"units": "rad"}), ref_lon=("ref", ref["lon"], {"units": "rad"}),
+                       ref_alt=("ref", ref["alt"], {"units": "m"}), ref_q=("ref", ref["q"], {"units": "1"}))
+        lever = np.asarray(ds.attrs["lever_arm_b"], dtype=float)
+        for suf in ["", "_smoothed"] if "lat_smoothed" in ds else [""]:
+            ev = evaluate(ds, ref["t"], ref["lat"], ref["lon"], ref["alt"], lever, res.outages, suf, ref["q"] == 1)
+            name = "smoothed" if suf else "forward"
+            summary[name] = ev.summary
+            s = ev.summary
+            line = (f"{name:9s}: horizontal RMS {s['horizontal_rms_m']:.3f} m, vertical RMS {s['vertical_rms_m']:.3f} m "
+                    f"over {s['n_epochs']} RTK-fixed epochs")
+            if res.outages:
+                line += (f"; {s['n_outages']} outages: horizontal RMS {s['outage_horizontal_rms_m']:.3f} m, "
+                         f"at their ends RMS {s['outage_end_horizontal_rms_m']:.3f} m, max {s['outage_end_horizontal_max_m']:.3f} m")
+            print(line)
+            for k, v in s.items():
+                if np.isscalar(v):
+                    ds.attrs[f"eval_{name}_{k}"] = v
+    kinds = ds["innov_kind"].values
+    for k in np.unique(kinds):
+        m = kinds == k
+        z = ds["innov_value"].values[m] / ds["innov_sigma"].values[m]
+        print(f"innovations {k:9s}: {m.sum():6d}, normalised RMS {np.sqrt(np.mean(z**2)):.2f}, "
+              f"rejected {int((ds['innov_accepted'].values[m] == 0).sum())}")
+    ds.to_netcdf(out, engine="h5netcdf")
+    print(f"wrote {out}")
+    suf = "" if args.forward else None
+    if args.pos:
+        print(f"wrote {write_pos(ds, args.pos, suf)}")
+    if args.kml:
+        print(f"wrote {write_kml(ds, args.kml, suf)}")
+    if args.summary:
+        Path(args.summary).write_text(json.dumps(summary, indent=1, default=float))
+    return 0
