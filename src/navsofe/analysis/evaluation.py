@@ -8,7 +8,9 @@
   position, attitude by its unwrapped angles), moved to the reference point by the lever arm
   (r_a = r + C_b^n l^b, Groves eq 14.103), and differenced in local east-north-up metres.
   Horizontal error sqrt(dE^2 + dN^2), vertical dU; RMS over all epochs, over the outage
-  epochs, and the error at the last reference epoch of each outage ("end of outage").
+  epochs, and the error at the last reference epoch of each outage ("end of outage"); the
+  "drift" of an outage is |e_end - e_before| horizontally (e_before at the last epoch before it),
+  which separates the coasting error from a bias the aided solution already had.
 """
 
 from __future__ import annotations
@@ -114,10 +116,14 @@ def evaluate(sol: xr.Dataset, ref_t: np.ndarray, ref_lat: np.ndarray, ref_lon: n
     outages = outages or []
     ino = outage_mask(t, outages)
     ends = []
-    for _a, b in outages:
-        idx = np.flatnonzero((t <= b + 1e-6) & ino & (t > b - (b - _a) - 1e-6))
+    drift = []
+    for a, b in outages:
+        idx = np.flatnonzero((t <= b + 1e-6) & (t > a + 1e-6))
+        before = np.flatnonzero(t <= a + 1e-6)
         if len(idx):
             ends.append(int(idx[-1]))
+            if len(before):  # error growth over the outage: e(end) - e(last epoch before it)
+                drift.append(float(np.hypot(*(err[idx[-1], :2] - err[before[-1], :2]))))
     res = EvaluationResult(t, err, ino, ends)
     h = res.horizontal
     s = {"n_epochs": int(len(t)), "horizontal_rms_m": _rms(h), "vertical_rms_m": _rms(err[:, 2]),
@@ -127,6 +133,7 @@ def evaluate(sol: xr.Dataset, ref_t: np.ndarray, ref_lat: np.ndarray, ref_lon: n
         s.update(outage_horizontal_rms_m=_rms(h[ino]), outage_vertical_rms_m=_rms(err[ino, 2]),
                  outage_end_horizontal_rms_m=_rms(he), outage_end_horizontal_max_m=float(np.max(he)) if len(he) else float("nan"),
                  outage_end_vertical_rms_m=_rms(err[ends, 2]), gnss_epochs_horizontal_rms_m=_rms(h[~ino]),
-                 outage_end_horizontal_m=[float(x) for x in he])
+                 outage_end_horizontal_m=[float(x) for x in he],
+                 outage_drift_horizontal_rms_m=_rms(np.array(drift)), outage_drift_horizontal_m=drift)
     res.summary = s
     return res

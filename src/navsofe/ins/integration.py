@@ -156,6 +156,8 @@ class IntegrationEngine:
             self.kf.predict(discretize(F, Qc, (j1 - j0) * dt, self.structure))
         self.omega_b = dth_c[-1] / dt
         self.f_b = dv_c[-1] / dt
+        if self.layout.clock:  # nominal receiver clock: b(t + T) = b(t) + d T
+            new.clk = np.array([nav.clk[0] + nav.clk[1] * span, nav.clk[1]])
         self.nav = new
 
     def step(self, t: float, aiding: list) -> None:

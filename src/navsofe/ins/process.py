@@ -324,7 +324,7 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
         aiding.append(GnssFixes(al_t, al_lat, al_lon, al_alt, al_vel, cov_p, cov_v, lever, use,
                                 gate=gg.q("gate", None, "1"), use_velocity=gg.b("use_velocity", True)))
     else:
-        tight.set_outages(outs, go.b("remove_position", True))
+        tight.set_outages(outs, go.b("remove_position", True), t_ref)
         aiding.append(tight.aiding(lever, t_ref))
     if zupt is not None:
         aiding.append(zupt)

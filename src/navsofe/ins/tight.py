@@ -1,0 +1,256 @@
+"""Tightly coupled aiding: raw pseudoranges and Doppler (u-blox RXM-RAWX) with receiver clock states.
+
+Measurement models (Groves 2013 §9.4.1, §14.3.2; IS-GPS-200 §20.3.3.3.3 for the satellite clock):
+
+* satellite states at transmission, t_tx = t_rx - rho_meas / c - dt_s (iterated), from the
+  broadcast ephemeris (decoded LNAV, :class:`navsofe.gnss.ephemeris.BroadcastEphemeris`), then
+  rotated into the ECEF frame of reception (Sagnac, :func:`navsofe.gnss.geometry.sagnac_rotate`);
+* pseudorange, dual-frequency ionosphere-free C1C/C2L combination when both exist
+  (rho_IF = (gamma rho_1 - rho_2)/(gamma - 1), gamma = (f1/f2)^2), else L1 C/A with the
+  Klobuchar model when its coefficients are known, else L1 uncorrected (larger sigma):
+      rho_hat = |r_s - r_hat_a| + c dt_r - c dt_s + T(el) (Saastamoinen + Niell),
+  y = rho - rho_hat, H = [e^T, 0, -e^T [a x], 0 ..., -1 (clock bias), 0] with e the unit
+  vector receiver -> satellite (ENU), a = C_b^n l the lever arm;
+* Doppler as pseudorange rate, rho_dot = -lambda_1 D (u-blox: D positive approaching):
+      rho_dot_hat = e . (v_s - v_hat_a) + c dt_r' - c dt_s' + Sagnac rate,
+  H = [0, e^T, -e^T [b x], -e^T C_b^n [l x], 0 ..., 0, -1 (drift)], b = C_b^n (omega x l);
+  v_s is rotated like r_s, which carries the Sagnac range-rate term of the satellite motion.
+
+Measurement sigmas: code sigma^2 = a^2 + b^2 / sin^2(el) (times the ionosphere-free noise
+factor when combining), Doppler sigma constant. Clock: b' = d + w_b, d' = w_d with the PSDs of
+a TCXO (Brown & Hwang 2012 Table 9.1: h0 = 2e-19, h-2 = 2e-20; S_b = h0/2 c^2, S_d = 2 pi^2 h-2 c^2).
+
+Initial position, velocity, heading and clock come from single-point positioning of the same
+raw data (:func:`navsofe.gnss.spp.solve_epoch`), so no GNSS position solution is used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from navsofe import earth, frames
+from navsofe.analysis.evaluation import outage_mask
+from navsofe.errors import UserError
+from navsofe.frames import skew
+from navsofe.gnss.atmosphere import tropo_delay
+from navsofe.gnss.ephemeris import GAMMA_L1L2, BroadcastEphemeris
+from navsofe.gnss.geometry import sagnac_rotate
+from navsofe.gnss.time import datetime64_to_gps_seconds
+from navsofe.ins.navstate import antenna_position, antenna_velocity
+
+__all__ = ["TightInput", "RawAiding"]
+
+F_L1 = 1575.42e6
+LAMBDA_L1 = earth.C_LIGHT / F_L1
+#: Sagnac / Earth rotation rate used by GPS (IS-GPS-200)
+OMEGA_E = 7.2921151467e-5
+#: TCXO Allan-variance coefficients (Brown & Hwang 2012, Table 9.1)
+TCXO_H0, TCXO_HM2 = 2e-19, 2e-20
+
+
+def _doy(t_gps: float) -> float:
+    d = np.datetime64("1980-01-06T00:00:00", "ns") + np.timedelta64(int(t_gps * 1e9), "ns")
+    y0 = d.astype("datetime64[Y]")
+    return float((d - y0).astype("timedelta64[ns]").astype(np.int64)) / 86400e9 + 1.0
+
+
+@dataclass
+class RawEpoch:
+    t: float  # engine time [s]
+    svs: np.ndarray
+    pr: np.ndarray  # m
+    rr: np.ndarray  # pseudorange rate [m/s] (NaN when no Doppler)
+    pos_s: np.ndarray  # (n, 3) ECEF at transmission
+    vel_s: np.ndarray
+    clk_s: np.ndarray  # s
+    clkr_s: np.ndarray  # s/s
+    sigma_factor: float = 1.0
+
+
+@dataclass
+class TightInput:
+    """Raw GNSS epochs prepared for the tightly coupled filter (module docstring)."""
+
+    t_abs: np.ndarray
+    epochs: list[RawEpoch]
+    eph: BroadcastEphemeris
+    code_sigma: tuple[float, float]
+    doppler_sigma: float
+    elevation_mask: float
+    clock_psd: tuple[float, float]
+    combination: str
+    geoid: float
+    gate: float | None = None
+    use: np.ndarray | None = None
+    use_position: bool = True
+    spp: dict = field(default_factory=dict)
+    clock_sigma0: tuple[float, float] = (30.0, 3.0)
+
+    @classmethod
+    def from_config(cls, cfg: dict, ubx_path, geoid: float) -> TightInput:
+        from navsofe.ins.process import _Get
+        from navsofe.io.ubx import read_ubx
+
+        g = _Get(cfg, "gnss")
+        log = read_ubx(ubx_path)
+        if log.ephemeris is None or not len(log.ephemeris["sv"]):
+            raise UserError(f"{ubx_path}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
+        eph = BroadcastEphemeris(log.ephemeris)
+        raw = log.rawx
+        t_abs = datetime64_to_gps_seconds(raw["time"].values)
+        svs_all = np.array([str(s) for s in raw["sv"].values])
+        keep = np.array([s.startswith("G") and s in eph.satellites for s in svs_all])
+        svs = svs_all[keep]
+        c1 = raw["C1C"].values[:, keep]
+        d1 = raw["D1C"].values[:, keep] if "D1C" in raw else np.full_like(c1, np.nan)
+        c2 = raw["C2L"].values[:, keep] if "C2L" in raw else np.full_like(c1, np.nan)
+        cn0 = raw["S1C"].values[:, keep]
+        comb = g.s("code", "iono-free", ("iono-free", "L1")) if "code" in cfg["gnss"] else "iono-free"
+        if comb == "iono-free" and np.isfinite(c2).any():
+            pr = (GAMMA_L1L2 * c1 - c2) / (GAMMA_L1L2 - 1.0)
+            factor = float(np.sqrt(GAMMA_L1L2**2 + 1) / (GAMMA_L1L2 - 1.0))
+        else:
+            pr, factor, comb = c1, 1.0, "L1"
+        cn0_mask = g.q("cn0_mask", 0.0, "1")
+        epochs = []
+        for k in range(len(t_abs)):
+            m = np.isfinite(pr[k]) & (np.nan_to_num(cn0[k]) >= cn0_mask)
+            if m.sum() == 0:
+                epochs.append(RawEpoch(t_abs[k], svs[:0], np.zeros(0), np.zeros(0), np.zeros((0, 3)),
+                                       np.zeros((0, 3)), np.zeros(0), np.zeros(0), factor))
+                continue
+            s, p = svs[m], pr[k, m]
+            t_tx = t_abs[k] - p / earth.C_LIGHT
+            st = eph.state(s, t_tx)
+            for _ in range(2):
+                st = eph.state(s, t_tx - np.nan_to_num(st.clock))
+            ok = st.valid
+            epochs.append(RawEpoch(t_abs[k], s[ok], p[ok], -LAMBDA_L1 * d1[k, m][ok], st.pos[ok], st.vel[ok],
+                                   st.clock[ok], st.clock_rate[ok], factor))
+        a, b = (g.q("code_sigma", [0.5, 0.5], "m") if "code_sigma" in cfg["gnss"] else np.array([0.5, 0.5]))
+        psd = g.q("clock_psd", None, None)
+        if psd is None:
+            psd = (TCXO_H0 / 2 * earth.C_LIGHT**2, 2 * np.pi**2 * TCXO_HM2 * earth.C_LIGHT**2)
+        out = cls(t_abs, epochs, eph, (float(a), float(b)), g.q("doppler_sigma", 0.1, "m/s"),
+                  g.q("elevation_mask", np.deg2rad(10.0), "rad"), (float(psd[0]), float(psd[1])), comb, geoid,
+                  gate=g.q("gate", None, "1"))
+        out.use_position = g.b("use_position", False)
+        return out
+
+    # -- single-point solution of the same raw data (for alignment and the initial clock) --------
+    def spp_track(self, t_ref: float):
+        """(t, lat, lon, alt, vel_enu, cov_pos, cov_vel) from SPP of each epoch (ellipsoidal heights)."""
+        from navsofe.gnss.spp import SppOptions, solve_epoch
+
+        opt = SppOptions(dual_frequency=True, elevation_mask=self.elevation_mask, raim=False, doppler=True,
+                         ionosphere="none", apply_tgd=False, sigma_a=self.code_sigma[0], sigma_b=self.code_sigma[1])
+        rows = []
+        x0 = None
+        for ep in self.epochs:
+            if len(ep.svs) < 4:
+                continue
+            d = -ep.rr / LAMBDA_L1
+            sol = solve_epoch(ep.t, ep.svs, ep.pr, self.eph, opt, x0=x0, doppler=d)
+            if not sol.valid or sol.velocity is None:
+                continue
+            x0 = sol.x
+            lat, lon, h = earth.ecef_to_geodetic(sol.x[:3])
+            c_ne = frames.dcm_gps_from_nav(lat, lon)
+            v = c_ne.T @ sol.velocity[:3]
+            sig = max(sol.rms, 1.0) * np.array([sol.dop["hdop"] / np.sqrt(2)] * 2 + [sol.dop["vdop"]])
+            rows.append((ep.t - t_ref, float(lat), float(lon), float(h), v, sig, sol.x[3], sol.velocity[3]))
+        if len(rows) < 10:
+            raise UserError("tightly coupled: fewer than 10 epochs with a single-point solution for the alignment")
+        t = np.array([r[0] for r in rows])
+        self.spp = {"t": t, "clock": np.array([r[6] for r in rows]), "drift": np.array([r[7] for r in rows]),
+                    "lat": np.array([r[1] for r in rows]), "lon": np.array([r[2] for r in rows]),
+                    "alt": np.array([r[3] for r in rows])}
+        self._t_ref = t_ref
+        cov_p = np.array([np.diag(r[5] ** 2) for r in rows])
+        vel = np.array([r[4] for r in rows])
+        cov_v = np.tile(np.eye(3) * (2 * self.doppler_sigma) ** 2, (len(rows), 1, 1))
+        return (t, self.spp["lat"], self.spp["lon"], self.spp["alt"], vel, cov_p, cov_v)
+
+    def clock0(self, t: float) -> np.ndarray:
+        """Clock bias [m] and drift [m/s] from the SPP at the epoch nearest t (engine time)."""
+        i = int(np.argmin(np.abs(self.spp["t"] - t)))
+        return np.array([self.spp["clock"][i], self.spp["drift"][i]])
+
+    def set_outages(self, outages: list, remove: bool = True, t_ref: float | None = None) -> None:
+        t = self.t_abs - (self.t_abs[0] if t_ref is None else t_ref)
+        self.use = np.ones(len(t), dtype=bool) if not outages or not remove else ~outage_mask(t, outages)
+
+    def aiding(self, lever: np.ndarray, t_ref: float) -> RawAiding:
+        return RawAiding(self, np.asarray(lever, dtype=float), t_ref)
+
+
+@dataclass
+class RawAiding:
+    """The aiding source applying pseudorange and Doppler updates at each RAWX epoch."""
+
+    inp: TightInput
+    lever: np.ndarray
+    t_ref: float
+    _tt: np.ndarray | None = None
+
+    def apply(self, eng, t: float) -> None:
+        if self._tt is None:
+            self._tt = self.inp.t_abs - self.t_ref
+        i = int(np.searchsorted(self._tt, t - 1e-6))
+        if i >= len(self._tt) or abs(self._tt[i] - t) > 1e-6 or not self.inp.use[i]:
+            return
+        ep = self.inp.epochs[i]
+        if len(ep.svs) == 0:
+            return
+        nav = eng.nav
+        lay = eng.layout
+        n = lay.n
+        ic = lay.clk.start
+        lat_a, lon_a, alt_a = antenna_position(nav, self.lever)
+        r_a = earth.geodetic_to_ecef(lat_a, lon_a, alt_a)
+        c_ne = frames.dcm_gps_from_nav(lat_a, lon_a)  # ENU -> ECEF
+        v_a = antenna_velocity(nav, self.lever, eng.omega_b)
+        v_a_e = c_ne @ v_a
+        rho0 = np.linalg.norm(ep.pos_s - r_a, axis=1)
+        ps = sagnac_rotate(ep.pos_s, rho0 / earth.C_LIGHT)
+        vs = sagnac_rotate(ep.vel_s, rho0 / earth.C_LIGHT)
+        dr = ps - r_a
+        rho = np.linalg.norm(dr, axis=1)
+        e_ecef = dr / rho[:, None]
+        e_n = e_ecef @ c_ne  # rows: e^T C_n^e -> ENU components
+        el = np.arcsin(np.clip(e_n[:, 2], -1, 1))
+        keep = el >= self.inp.elevation_mask
+        if not np.any(keep):
+            return
+        trop = tropo_delay(el, lat_a, alt_a, _doy(ep.t))
+        c_bn = nav.c_bn
+        a = c_bn @ self.lever
+        b = c_bn @ np.cross(eng.omega_b, self.lever)
+        # pseudoranges
+        pred = rho + nav.clk[0] - earth.C_LIGHT * ep.clk_s + trop
+        y = ep.pr - pred
+        sa, sb = self.inp.code_sigma
+        sig2 = (sa**2 + sb**2 / np.sin(np.maximum(el, 0.05)) ** 2) * ep.sigma_factor**2
+        H = np.zeros((len(y), n))
+        H[:, 0:3] = e_n
+        H[:, 6:9] = -e_n @ skew(a)
+        H[:, ic] = -1.0
+        k = np.flatnonzero(keep)
+        eng.update("pr", [str(s) for s in ep.svs[k]], H[k], y[k], np.diag(sig2[k]), self.inp.gate)
+        # Doppler
+        ok = keep & np.isfinite(ep.rr)
+        if np.any(ok):
+            # the rotated satellite velocity carries the Sagnac range-rate term of the satellite's
+            # motion; the receiver-motion part, Omega/c (x_s v_y - y_s v_x), is < 1e-5 m/s here
+            pred = np.einsum("ij,ij->i", e_ecef, vs - v_a_e) + nav.clk[1] - earth.C_LIGHT * ep.clkr_s
+            y = ep.rr - pred
+            H = np.zeros((len(y), n))
+            H[:, 3:6] = e_n
+            H[:, 6:9] = -e_n @ skew(b)
+            H[:, 9:12] = -e_n @ c_bn @ skew(self.lever)
+            H[:, ic + 1] = -1.0
+            k = np.flatnonzero(ok)
+            eng.update("doppler", [str(s) for s in ep.svs[k]], H[k], y[k],
+                       np.eye(len(k)) * self.inp.doppler_sigma**2, self.inp.gate)
