@@ -51,7 +51,7 @@ __all__ = ["load_config", "resolve_config", "run_process", "ProcessResult", "TOP
 
 TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output"}
 KEYS = {
-    "process": {"name", "description", "mode"},
+    "process": {"name", "description", "mode", "duration"},
     "imu": {"file", "tag", "time_offset", "mounting", "gyro_noise", "accel_noise", "gyro_bias_sigma",
             "accel_bias_sigma", "gyro_bias_model", "accel_bias_model", "gyro_bias_rw", "accel_bias_rw",
             "gyro_bias_markov_sigma", "accel_bias_markov_sigma", "gyro_bias_tau", "accel_bias_tau",
@@ -309,7 +309,11 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
     t_all = t_gnss_abs - t_ref
     outs = []
     if do_out:
-        outs = outage_schedule(float(t_all[0]), float(t_all[-1]), go.q("start", 40.0, "s"), go.q("duration", 15.0, "s"),
+        t_last = float(t_all[-1])
+        dur = _Get(cfg, "process").q("duration", None, "s")
+        if dur is not None:
+            t_last = min(t_last, float(t_all[0]) + dur)
+        outs = outage_schedule(float(t_all[0]), t_last, go.q("start", 40.0, "s"), go.q("duration", 15.0, "s"),
                                go.q("period", 45.0, "s"), go.q("stop_before_end", 30.0, "s"))
     aiding = []
     zupt = None
@@ -334,6 +338,9 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
                           gc.q("nhc_gate", None, "1"), zupt))
     times = np.unique(np.concatenate([al_t if mode == "loose" else tight.t_abs - t_ref]))
     times = times[(times > t_al + 1e-9) & (times <= imu.t[-1])]
+    duration = _Get(cfg, "process").q("duration", None, "s")
+    if duration is not None:
+        times = times[times <= t_all[0] + duration + 1e-9]
     eng.run(times, aiding, progress)
     sol = solution_dataset(eng, t_ref, outs, lever, cfg)
     sol.attrs.update({f"allan_{k}": v for k, v in allan.items()})
