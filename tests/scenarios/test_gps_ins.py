@@ -148,3 +148,66 @@ def test_results_table_numbers(static_mc):
     got = {n: at[f"sigma_{n}"].values for n in ("lat_error", "lon_error", "vel_east_error", "vel_north_error")}
     assert got["lat_error"][1] < 0.01 * 1127.0  # INS alone: ~1128 ft after 30 min
     assert np.all(np.isfinite(np.concatenate(list(got.values()))))
+
+
+def _los_sigmas(sc, cov, channels=(3, 4)):
+    """Filter sigma of the satellite-position errors along / across the final line of sight [ft]."""
+    from navsofe.frames import DCM_LITTON_FROM_GPS
+
+    gps = sc.truth.dynamics.parts[1]
+    P = cov["restart_p_filter"].values
+    names = list(cov["state"].values)
+    t = float(cov["time"].values[-1])
+    r, _ = gps.nominal.ecef(t)
+    s, _ = gps.satellites(t, gps.channel_satellites(t), r)
+    out = []
+    for ch in channels:
+        idx = [names.index(f"gps.ch{ch}.sat_{a}") for a in "xyz"]
+        B = P[np.ix_(idx, idx)]
+        u = DCM_LITTON_FROM_GPS @ ((s[ch - 1] - r) / np.linalg.norm(s[ch - 1] - r))
+        along = float(u @ B @ u)
+        out.append((np.sqrt(along) / 0.3048, np.sqrt((np.trace(B) - along) / 2) / 0.3048))
+    return out
+
+
+def test_code_loop_barely_observable(static_mc):
+    """Seed §4.4.3 / §6.2.8: the update removes ~(0.5/32.5)^2 of the code-loop variance."""
+    _mc, cov, _, _ = static_mc
+    for k in range(1, 5):
+        s = cov["sigma_filter"].sel(state=f"gps.ch{k}.code").values / 0.3048
+        removed = 1.0 - (s[-1] / 0.5) ** 2
+        assert 1e-4 < removed < 5e-4, removed
+
+
+def test_satellite_errors_across_line_of_sight_unobserved_when_static():
+    """Seed §4.4.3 / §6.2.9: frozen satellites and receiver -- the satellite-position error
+    components across the line of sight keep their 5 ft prior; along it they stay large."""
+    import tomllib
+
+    from navsofe.scenarios.loader import build_scenario, resolve_scenario_path
+
+    path = resolve_scenario_path("gps-ins-static")
+    with open(path, "rb") as fh:
+        spec = tomllib.load(fh)
+    spec["truth"]["models"][1]["options"]["frozen_satellites"] = True
+    frozen = build_scenario(spec, str(path))
+    cov_f = navsofe.run(frozen, mode="covariance", progress=False)
+    moving = navsofe.load_scenario("gps-ins-static")
+    cov_m = navsofe.run(moving, mode="covariance", progress=False)
+    for (al_f, ac_f), (_al_m, ac_m) in zip(_los_sigmas(frozen, cov_f), _los_sigmas(moving, cov_m), strict=True):
+        assert abs(ac_f - 5.0) < 1e-3  # not observed at all
+        assert 2.5 < al_f < 5.0  # along the line of sight: reduced, but a run's error stays biased
+        assert ac_m < ac_f - 1e-3  # the satellites' own motion makes them (weakly) observable
+
+
+@pytest.mark.slow
+def test_fighter_covariance_bounded_and_more_observable():
+    sc = navsofe.load_scenario("gps-ins-fighter")
+    cov = navsofe.run(sc, mode="covariance", progress=False)
+    flight = cov["time"].values >= 600.0
+    for name in ("lat_error", "lon_error"):
+        assert cov[f"sigma_{name}"].values[flight].max() < 20.0
+    for name in ("vel_east_error", "vel_north_error"):
+        assert cov[f"sigma_{name}"].values[flight].max() < 0.3
+    across = [ac for _al, ac in _los_sigmas(sc, cov, channels=(1, 2, 3, 4))]
+    assert max(across) < 4.97  # below the static case (4.97-5.00 ft)
