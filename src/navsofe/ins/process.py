@@ -43,7 +43,7 @@ from navsofe.ins.errorstate import StateLayout, initial_covariance
 from navsofe.ins.imu_data import ImuData
 from navsofe.ins.imu_model import ImuErrorModel, TriadModel, allan_static, model_from_allan
 from navsofe.ins.integration import EngineSettings, IntegrationEngine, euler_sigmas
-from navsofe.ins.navstate import NavState, antenna_position, llh_offset, propagate, sensor_to_body
+from navsofe.ins.navstate import NavState, llh_offset, propagate, sensor_to_body
 from navsofe.trajectory.strapdown import quat_from_dcm
 from navsofe.units import to_si
 
@@ -425,5 +425,3 @@ def antenna_track(ds: xr.Dataset, suffix: str = "") -> tuple[np.ndarray, np.ndar
     a = np.array(out)
     return a[:, 0], a[:, 1], a[:, 2]
 
-
-_ = antenna_position  # re-exported helper for callers of this module
