@@ -153,3 +153,16 @@ def test_decorrelate_full_R():
     for j in range(m):
         U, d, _ = ud.ud_update(U, d, Hs[j], rs[j])
     assert rel(ud.ud_to_cov(U, d), ref) < 1e-10
+
+
+def test_compiled_and_numpy_recursions_agree_on_a_singular_matrix():
+    rng = np.random.default_rng(21)
+    A = rng.standard_normal((40, 33))
+    P = A @ A.T  # rank 33
+    P[7, :] = 0.0
+    P[:, 7] = 0.0
+    U1, d1 = ud._ud_factor_recursive(P)
+    U2, d2 = ud._ud_factor_recursive_numpy(P)
+    assert np.all(d1 >= 0) and d1[7] == 0.0
+    assert rel(ud.ud_to_cov(U1, d1), P) < 1e-12
+    assert rel(ud.ud_to_cov(U2, d2), P) < 1e-12

@@ -117,3 +117,19 @@ def test_modified_scenario_in_code(tmp_path):
     sc.truth.measurement("range")._R = 100.0
     worse = navsofe.run(sc, progress=False)
     assert np.all(worse["sigma_filter"].values[-1, :2] > base["sigma_filter"].values[-1, :2])
+
+
+def test_stage_boundary_update_belongs_to_the_stage_that_ends(tmp_path):
+    text = GOOD.replace('[time]\nduration = "60 s"', "[time]") + textwrap.dedent("""
+        [[stages]]
+        name = "a"
+        duration = "30 s"
+        measurements = ["range"]
+        [[stages]]
+        name = "b"
+        duration = "30 s"
+        measurements = []
+    """)
+    sc = load_scenario(write(tmp_path, text))
+    times = sc.truth.measurement("range").schedule.times_in(0.0, 60.0)
+    assert times.max() == 30.0 and times.min() == 1.0

@@ -48,7 +48,29 @@ def _bierman_loop(U, d, h, r):  # pragma: no cover - compiled
     return b / a_prev, a_prev
 
 
+def _ud_factor_loop(P, U, d):  # pragma: no cover - compiled
+    """Seed eqs 2.35-2.36 on the upper triangle of P (overwritten), zero or negative
+    (round-off) pivots giving d_j = 0 and a zero column."""
+    n = d.shape[0]
+    for j in range(n - 1, -1, -1):
+        dj = P[j, j]
+        if dj > 0.0:
+            d[j] = dj
+            for i in range(j):
+                U[i, j] = P[i, j] / dj
+            for k in range(j):
+                a = U[k, j] * dj
+                if a != 0.0:
+                    for i in range(k + 1):
+                        P[i, k] -= U[i, j] * a
+        else:
+            d[j] = 0.0
+            for i in range(j):
+                U[i, j] = 0.0
+
+
 if HAVE_NUMBA:
+    _ud_factor_compiled = numba.njit(cache=True, nogil=True)(_ud_factor_loop)
     _bierman_compiled = numba.njit(cache=True, nogil=True)(_bierman_loop)
 
     @numba.njit(cache=True, nogil=True)
@@ -90,3 +112,15 @@ def bierman_inplace(U: np.ndarray, d: np.ndarray, h: np.ndarray, r,
     U[...] = U2
     d[...] = d2
     return k, a
+
+
+def ud_factor_semidefinite(P: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Compiled seed-recursion UD factors of a semi-definite P (None without numba)."""
+    if not HAVE_NUMBA:
+        return None
+    A = np.array(P, dtype=np.float64 if P.dtype != np.float32 else np.float32, order="C")
+    n = A.shape[0]
+    U = np.eye(n, dtype=A.dtype)
+    d = np.zeros(n, dtype=A.dtype)
+    _ud_factor_compiled(A, U, d)
+    return U, d

@@ -80,6 +80,17 @@ def _stack_factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ud_factor_recursive(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Seed eqs 2.35–2.36 literally, tolerant of zero pivots (compiled when numba is there)."""
+    from navsofe.estimation._kernels import ud_factor_semidefinite
+
+    if P.ndim == 2:
+        fast = ud_factor_semidefinite(0.5 * (np.asarray(P) + np.asarray(P).T))
+        if fast is not None:
+            return fast
+    return _ud_factor_recursive_numpy(P)
+
+
+def _ud_factor_recursive_numpy(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Seed eqs 2.35–2.36 literally (vectorised over i), tolerant of zero pivots."""
     P = np.array(P, dtype=P.dtype if P.dtype in (np.float32, np.float64) else float)
     P = 0.5 * (P + P.T)

@@ -246,7 +246,8 @@ class Schedule:
     """When a measurement type occurs: every ``period`` seconds from ``start`` to ``stop``.
 
     ``times`` (explicit list) overrides the periodic rule. ``windows`` keeps only times
-    inside one of the closed [a, b] windows (stages); ``outages`` removes those in [a, b).
+    inside one of the half-open (a, b] windows (stages: a time on a stage boundary belongs to
+    the stage that ends there); ``outages`` removes those in [a, b).
     """
 
     period: float | None = None
@@ -272,7 +273,7 @@ class Schedule:
         if self.windows is not None:
             keep = np.zeros(t.shape, dtype=bool)
             for a, b in self.windows:
-                keep |= (t >= a - 1e-9) & (t <= b + 1e-9)
+                keep |= (t > a + 1e-9) & (t <= b + 1e-9)
             t = t[keep]
         for a, b in self.outages:
             t = t[(t < a) | (t >= b)]
