@@ -140,9 +140,11 @@ def problem(system: System) -> Problem:
     return Problem(system, FilterDesign(system, np.eye(n), matched=True), 0.0, DURATION, 1.0, 10.0)
 
 
-def run_navsofe(system: System) -> tuple[float, np.ndarray]:
+def run_navsofe(system: System, update: str = "ud") -> tuple[float, np.ndarray]:
+    prob = problem(system)
+    prob.filter.update = update
     t = time.perf_counter()
-    res = run_covariance(problem(system))
+    res = run_covariance(prob)
     return time.perf_counter() - t, res.sigma_filter[-1]
 
 
@@ -210,10 +212,14 @@ def main() -> None:
 
     t_nav = min(run_navsofe(system)[0] for _ in range(args.repeat))
     _, s_nav = run_navsofe(system)
+    t_jo = min(run_navsofe(system, "joseph")[0] for _ in range(args.repeat))
+    _, s_jo = run_navsofe(system, "joseph")
     t_fp, s_fp = min((run_filterpy(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
     t_de, s_de = min((run_dense(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
     print(f"# max relative sigma difference: navsofe vs filterpy {np.max(np.abs(s_nav / s_fp - 1)):.2e}, "
-          f"navsofe vs dense {np.max(np.abs(s_nav / s_de - 1)):.2e}")
+          f"navsofe vs dense {np.max(np.abs(s_nav / s_de - 1)):.2e}, UD vs Joseph {np.max(np.abs(s_nav / s_jo - 1)):.2e}")
+    print(f"# navsofe with update='joseph' (O(n^2) scalar Joseph, no UD factor/re-form per epoch): "
+          f"{t_jo:.3f} s, ratio_filterpy={t_fp / t_jo:.1f}")
 
     # Monte Carlo of the same set-up: linearised filter (one gain sequence), runs vectorised
     prob.filter.linearization = "nominal"

@@ -29,10 +29,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import blas
 
 from navsofe.estimation._kernels import bierman_inplace
 from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
-from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov
+from navsofe.estimation.ud import ud_factor, ud_to_cov
 
 
 @dataclass
@@ -60,6 +61,9 @@ class FilterCovariance:
         self.dtype = dtype
         self.P = np.asarray(P, dtype=dtype)
         self._ud: tuple[np.ndarray, np.ndarray] | None = None
+        self._fortran = False
+        self._sym_ok = True  # both triangles of P are current
+        self._tril = None
 
     def begin_epoch(self) -> None:
         if self.method == "ud":
@@ -72,15 +76,43 @@ class FilterCovariance:
             U, d = self._ud  # owned by this object: updated in place
             k, a = bierman_inplace(U, d, h, self.dtype(r))
             return k, float(a)
-        ph = self.P @ h
-        s = float(h @ ph) + r
-        self.P, k = joseph_update(self.P, h, r)
+        return self._joseph_inplace(h, r)
+
+    def _joseph_inplace(self, h: np.ndarray, r: float) -> tuple[np.ndarray, float]:
+        """Scalar Joseph update as one symmetric rank-2 BLAS update (syr2), O(n^2), in place.
+
+        P+ = P - k u^T - u k^T + s k k^T = P - k w^T - w k^T with u = P h, s = h u + r,
+        k = u / s, w = u - (s/2) k. Only one triangle is updated; it is mirrored at the end of
+        the epoch (:meth:`end_epoch`).
+        """
+        if not self._fortran:
+            self.P = np.array(self.P, order="F")
+            self._fortran = True
+        P = self.P
+        symv = blas.dsymv if P.dtype == np.float64 else blas.ssymv
+        u = symv(1.0, P, h, lower=1)  # reads the lower triangle only
+        s = float(h @ u) + r
+        k = u / s
+        w = u - 0.5 * s * k
+        syr2 = blas.dsyr2 if P.dtype == np.float64 else blas.ssyr2
+        syr2(-1.0, k, w, a=P, lower=1, overwrite_a=1)
+        self._sym_ok = False
         return k, s
 
     def end_epoch(self) -> None:
         if self.method == "ud" and self._ud is not None:
             self.P = ud_to_cov(*self._ud)
             self._ud = None
+        elif self.method == "joseph" and not self._sym_ok:
+            n = self.P.shape[0]
+            if self._tril is None or len(self._tril[0]) != n * (n - 1) // 2:
+                self._tril = np.tril_indices(n, -1)
+            i, j = self._tril
+            P = np.ascontiguousarray(self.P)
+            P[j, i] = P[i, j]  # mirror the updated lower triangle
+            self.P = P
+            self._fortran = False
+            self._sym_ok = True
 
 
 def _sqrt_diag(P: np.ndarray) -> np.ndarray:

@@ -67,7 +67,12 @@ class Structure:
 
     def permute(self, A: np.ndarray) -> np.ndarray:
         """A model-ordered matrix (n, n) in internal order."""
-        return A[np.ix_(self.order, self.order)]
+        n = len(self.order)
+        flat = self.__dict__.get("_flat")
+        if flat is None:
+            flat = (self.order[:, None] * n + self.order[None, :]).ravel()
+            object.__setattr__(self, "_flat", flat)
+        return np.asarray(A).reshape(-1).take(flat).reshape(n, n)
 
     def check(self, F: np.ndarray, Qc: np.ndarray) -> bool:
         """True when F and Qc (model order) still fit this structure."""
@@ -103,6 +108,7 @@ class Transition:
         self._sqrt = None
         self._phi_c = None
         self._basis = None
+        self._qc_model = None
 
     @property
     def n(self) -> int:
@@ -342,7 +348,8 @@ def rediscretize_drivers(prev: Transition, F: np.ndarray, Qc: np.ndarray, dt: fl
     B = Fi[:c, c:]
     if not np.array_equal(B[:, noisy], Bn0):
         return None
-    if not np.array_equal(structure.permute(np.asarray(Qc, dtype=float)), Q0):
+    if not (np.array_equal(Qc, prev._qc_model) if prev._qc_model is not None
+            else np.array_equal(structure.permute(np.asarray(Qc, dtype=float)), Q0)):
         return None
     phi_cd = prev.phi_cd.copy()
     if len(quiet):
@@ -358,6 +365,7 @@ def rediscretize_drivers(prev: Transition, F: np.ndarray, Qc: np.ndarray, dt: fl
             phi_cd[:, cols] = psi @ B[:, cols]
     tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd)
     tr._basis = basis
+    tr._qc_model = np.array(Qc, copy=True) if prev._qc_model is None else prev._qc_model
     return tr
 
 

@@ -203,17 +203,18 @@ def ud_propagate(U: np.ndarray, d: np.ndarray, Phi: np.ndarray, Qd: np.ndarray) 
 def joseph_update(P: np.ndarray, h: np.ndarray, r: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Joseph-form scalar update P+ = (I - k h) P (I - k h)^T + k r k^T; returns (P+, k).
 
-    Seed eqs 2.31–2.33 in the numerically symmetric Joseph form (Bucy & Joseph 1968).
+    Seed eqs 2.31–2.33 in the Joseph form (Bucy & Joseph 1968), valid for any gain, expanded
+    for a scalar measurement so that it costs O(n^2): with u = P h^T and s = h u + r,
+    P+ = P - k u^T - u k^T + s k k^T (symmetric by construction). Accepts a batch.
     """
     P = np.asarray(P)
     h = np.asarray(h, dtype=P.dtype)
     r = np.asarray(r, dtype=P.dtype)
-    ph = np.einsum("...ij,...j->...i", P, h)
-    s = np.einsum("...i,...i->...", h, ph) + r
-    k = ph / s[..., None]
-    n = P.shape[-1]
-    A = np.eye(n, dtype=P.dtype) - k[..., :, None] * h[..., None, :]
-    Pn = A @ P @ np.swapaxes(A, -1, -2) + r[..., None, None] * k[..., :, None] * k[..., None, :]
+    u = np.einsum("...ij,...j->...i", P, h)
+    s = np.einsum("...i,...i->...", h, u) + r
+    k = u / s[..., None]
+    ku = k[..., :, None] * u[..., None, :]
+    Pn = P - ku - np.swapaxes(ku, -1, -2) + s[..., None, None] * (k[..., :, None] * k[..., None, :])
     return Pn, k
 
 

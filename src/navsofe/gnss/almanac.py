@@ -25,26 +25,35 @@ __all__ = ["almanac_state", "Constellation", "DEFAULT_ALMANAC"]
 DEFAULT_ALMANAC = "almyuma_01jan2020.txt"
 
 
-def almanac_state(alm: xr.Dataset, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ECEF position (..., nsat, 3) [m], velocity [m/s] and clock offset (..., nsat) [s] at GPS times.
-
-    ``alm`` from :func:`navsofe.io.almanac.read_yuma` / :func:`~navsofe.io.almanac.read_sem`;
-    ``t_gps`` any shape (seconds since the GPS epoch); satellites along the last axis.
-    """
-    t = np.asarray(t_gps, dtype=float)[..., None]
+def almanac_arrays(alm: xr.Dataset) -> dict[str, np.ndarray]:
+    """The almanac's orbit and clock parameters as plain arrays (Keplerian, no harmonics)."""
     z = np.zeros(alm.sizes["prn"])
-    eph = {
+    return {
         "sqrtA": alm["sqrtA"].values, "DeltaN": z, "M0": alm["M0"].values,
         "Eccentricity": alm["Eccentricity"].values, "omega": alm["omega"].values,
         "Cus": z, "Cuc": z, "Crs": z, "Crc": z, "Cis": z, "Cic": z,
         "Io": alm["Io"].values, "IDOT": z, "Omega0": alm["Omega0"].values,
         "OmegaDot": alm["OmegaDot"].values, "Toe": alm["Toa"].values,
+        "t_toa": alm["t_toa"].values, "af0": alm["af0"].values, "af1": alm["af1"].values,
     }
-    tk = t - alm["t_toa"].values
-    shape = tk.shape
-    eph = {k: np.broadcast_to(v, shape) for k, v in eph.items()}
+
+
+_CLOCK_KEYS = ("t_toa", "af0", "af1")
+
+
+def almanac_state(alm: xr.Dataset | dict, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ECEF position (..., nsat, 3) [m], velocity [m/s] and clock offset (..., nsat) [s] at GPS times.
+
+    ``alm`` from :func:`navsofe.io.almanac.read_yuma` / :func:`~navsofe.io.almanac.read_sem`
+    (or its :func:`almanac_arrays`); ``t_gps`` any shape (seconds since the GPS epoch);
+    satellites along the last axis.
+    """
+    arr = alm if isinstance(alm, dict) else almanac_arrays(alm)
+    t = np.asarray(t_gps, dtype=float)[..., None]
+    tk = t - arr["t_toa"]
+    eph = {k: v for k, v in arr.items() if k not in _CLOCK_KEYS}  # broadcast inside kepler_orbit
     pos, vel, _, _ = kepler_orbit(eph, tk)
-    clock = alm["af0"].values + alm["af1"].values * tk
+    clock = arr["af0"] + arr["af1"] * tk
     return pos, vel, clock
 
 
@@ -61,6 +70,7 @@ class Constellation:
         if healthy_only:
             almanac = almanac.isel(prn=np.nonzero(almanac["health"].values == 0)[0])
         self.almanac = almanac
+        self._arrays = almanac_arrays(almanac)
         self.prns = np.asarray(almanac["prn"].values, dtype=int)
         self.svs = np.array([f"G{p:02d}" for p in self.prns])
 
@@ -84,7 +94,7 @@ class Constellation:
 
     def state(self, t_gps: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (nt, nsat, 3) in GPS ECEF at GPS times ``t_gps`` (nt,)."""
-        pos, vel, _ = almanac_state(self.almanac, np.atleast_1d(np.asarray(t_gps, dtype=float)))
+        pos, vel, _ = almanac_state(self._arrays, np.atleast_1d(np.asarray(t_gps, dtype=float)))
         return pos, vel
 
     def positions(self, t_gps: ArrayLike) -> np.ndarray:
