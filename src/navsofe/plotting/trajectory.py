@@ -22,12 +22,9 @@ from navsofe import earth  # noqa: E402
 
 
 def _time(t: np.ndarray) -> tuple[np.ndarray, str]:
-    span = float(t[-1] - t[0]) if len(t) else 0.0
-    if span > 3 * 3600:
-        return t / 3600.0, "time [h]"
-    if span > 20 * 60:
-        return t / 60.0, "time [min]"
-    return t, "time [s]"
+    from navsofe.plotting.results import time_axis
+
+    return time_axis(t)
 
 
 def _thin(ds: xr.Dataset, max_points: int = 20000) -> xr.Dataset:

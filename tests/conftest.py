@@ -1,4 +1,4 @@
-"""Shared fixtures for the GNSS/IMU reader tests: the real data sets in ``<repo>/../shared/data``."""
+"""Shared test fixtures: the real data sets in ``<repo>/../shared/data``."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ def _data_dir() -> Path:
     env = os.environ.get("NAVSOFE_SHARED_DATA")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2].parent / "shared" / "data"
+    return Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
 @pytest.fixture(scope="session")
