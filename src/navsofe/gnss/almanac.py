@@ -97,6 +97,16 @@ class Constellation:
         pos, vel, _ = almanac_state(self._arrays, np.atleast_1d(np.asarray(t_gps, dtype=float)))
         return pos, vel
 
+    def state_of(self, t_gps: ArrayLike, idx: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (m, 3) of satellites ``idx`` (m,) at their own times (m,)."""
+        idx = np.asarray(idx, dtype=int)
+        arr = {k: v[idx] for k, v in self._arrays.items()}
+        t = np.asarray(t_gps, dtype=float)
+        tk = t - arr["t_toa"]
+        eph = {k: v for k, v in arr.items() if k not in _CLOCK_KEYS}
+        pos, vel, _, _ = kepler_orbit(eph, tk)
+        return pos, vel
+
     def positions(self, t_gps: ArrayLike) -> np.ndarray:
         return self.state(t_gps)[0]
 

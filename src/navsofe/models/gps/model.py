@@ -126,6 +126,7 @@ class GPSErrorDynamics(Dynamics):
                 p0[base + j] = var0[s]
         self._F, self._Q, self._P0 = F, np.diag(q), np.diag(p0)
         self._sat_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._los_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._plan(selection_interval, reselect)
 
     # ----- layout ------------------------------------------------------------------------
@@ -207,15 +208,21 @@ class GPSErrorDynamics(Dynamics):
             p = pos[idx]
             tau = np.linalg.norm(p - r_rx, axis=-1) / C_LIGHT
             return sagnac_rotate(p, tau), np.zeros_like(p)
+        key = (float(t), idx.tobytes(), np.asarray(r_rx, dtype=float).tobytes())
+        hit = self._los_cache.get(key)
+        if hit is not None:
+            return hit
         tg = self.epoch + float(t)
         pos, _ = self._constellation_state(tg)
         tau = np.linalg.norm(pos[idx] - r_rx, axis=-1) / C_LIGHT
         for _ in range(2):
-            p_all, v_all = self.constellation.state(tg - tau)
-            k = np.arange(len(idx))
-            p, v = p_all[k, idx], v_all[k, idx]
+            p, v = self.constellation.state_of(tg - tau, idx)
             tau = np.linalg.norm(p - r_rx, axis=-1) / C_LIGHT
-        return sagnac_rotate(p, tau), sagnac_rotate(v, tau)
+        out = (sagnac_rotate(p, tau), sagnac_rotate(v, tau))
+        if len(self._los_cache) > 4096:
+            self._los_cache.clear()
+        self._los_cache[key] = out
+        return out
 
     def _constellation_state(self, tg: float) -> tuple[np.ndarray, np.ndarray]:
         hit = self._sat_cache.get(tg)
