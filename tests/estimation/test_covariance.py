@@ -168,3 +168,30 @@ def test_single_precision_filter_runs_and_stays_close():
     b = run_covariance(sc.problem())
     rel = np.abs(b.sigma_true / a.sigma_true - 1)
     assert 0 < rel.max() < 1e-3
+
+
+def test_filter_with_its_own_model_against_brute_force():
+    """[filter] model: the filter's F differs from the truth's (a mis-modelled time constant),
+    its states mapped onto the truth's by name; true covariance vs the dense augmented state."""
+    import copy
+
+    spec = copy.deepcopy(SPEC)
+    fstates = [dict(s) for s in spec["truth"]["options"]["states"] if s["name"] in ("pos", "vel", "acc_bias", "clock")]
+    for s in fstates:
+        if s["name"] == "acc_bias":
+            s["tau"] = "20 s"  # truth: 60 s
+    spec["filter"] = {
+        "model": "lti",
+        "options": {"states": fstates, "F": {"pos": {"vel": 1.0}, "vel": {"acc_bias": 1.0}}},
+        "R": {"range": "4 m^2"},
+        "linearization": "nominal",
+    }
+    sc = build_scenario(spec, source="own-model.toml")
+    assert not sc.filter.matched
+    assert sc.filter.mapping.shape == (4, 5)
+    res = run_covariance(sc.problem())
+    ref = brute_force_true_cov(sc)
+    for k, t in enumerate(res.times):
+        s_true, s_filt = ref[t]
+        assert np.allclose(res.sigma_true[k], s_true, rtol=1e-8), t
+        assert np.allclose(res.sigma_filter[k], s_filt, rtol=1e-8), t

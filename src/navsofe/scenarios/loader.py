@@ -30,7 +30,8 @@ from navsofe.units import power_per_second, to_si
 
 TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial"}
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
-FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization"}
+FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
+               "model", "models", "options"}
 RUN_KEYS = {"mode", "runs", "seed", "batch", "save_restart", "workers"}
 
 
@@ -191,31 +192,43 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     meas_specs = spec.get("measurements", [])
     if not isinstance(meas_specs, list):
         raise ctx.err("measurements", "expected an array of tables [[measurements]]")
-    measurements = []
-    seen = set()
     stage_names = {s[0] for s in stages}
+    seen = set()
     for i, ms in enumerate(meas_specs):
         where = f"measurements[{i}]"
         if "name" not in ms or "type" not in ms:
             raise ctx.err(where, "each measurement needs 'name' and 'type'")
-        mname = str(ms["name"])
-        if mname in seen:
-            raise ctx.err(f"{where}.name", f"duplicate measurement name {mname!r}")
-        seen.add(mname)
-        sched = _schedule(ctx, ms, where, t0, t_end, stages, stage_names)
-        opts = {k: v for k, v in ms.items() if k not in SCHEDULE_KEYS}
-        try:
-            factory = measurement_factory(str(ms["type"]))
-        except KeyError:
-            raise ctx.err(f"{where}.type", f"unknown measurement type {ms['type']!r}; known: {measurement_names()}") from None
-        try:
-            measurements.append(factory(dyn, trajectory, opts, sched, mname))
-        except ScenarioError as exc:
-            raise ctx.err(where, str(exc)) from None
+        if str(ms["name"]) in seen:
+            raise ctx.err(f"{where}.name", f"duplicate measurement name {ms['name']!r}")
+        seen.add(str(ms["name"]))
+
+    def build_measurements(dynamics):
+        out = []
+        for i, ms in enumerate(meas_specs):
+            where = f"measurements[{i}]"
+            sched = _schedule(ctx, ms, where, t0, t_end, stages, stage_names)
+            opts = {k: v for k, v in ms.items() if k not in SCHEDULE_KEYS}
+            try:
+                factory = measurement_factory(str(ms["type"]))
+            except KeyError:
+                raise ctx.err(f"{where}.type",
+                              f"unknown measurement type {ms['type']!r}; known: {measurement_names()}") from None
+            try:
+                out.append(factory(dynamics, trajectory, opts, sched, str(ms["name"])))
+            except ScenarioError as exc:
+                raise ctx.err(where, str(exc)) from None
+        return out
+
+    measurements = build_measurements(dyn)
     truth = System(dyn, measurements)
 
     # ---- filter ----
-    design = _build_filter(ctx, spec.get("filter", {}), truth)
+    fspec = spec.get("filter", {})
+    fdyn = None
+    if isinstance(fspec, dict) and ("model" in fspec or "models" in fspec):
+        mspec = {k: fspec[k] for k in ("model", "models", "options") if k in fspec}
+        fdyn = _build_truth_dynamics(ctx, mspec, trajectory, where="filter")
+    design = _build_filter(ctx, fspec, truth, fdyn)
 
     # ---- run settings ----
     rs = ctx.table(spec, "run", RUN_KEYS)
@@ -360,15 +373,15 @@ def prepend_hold(ds, duration: float):
     return out
 
 
-def _build_truth_dynamics(ctx: _Ctx, tspec: dict, trajectory) -> Dynamics:
+def _build_truth_dynamics(ctx: _Ctx, tspec: dict, trajectory, where: str = "truth") -> Dynamics:
     if "models" in tspec:
-        ctx.check_keys(tspec, "truth", {"models"})
+        ctx.check_keys(tspec, where, {"models"})
         parts = []
         for i, m in enumerate(tspec["models"]):
-            parts.append(_one_model(ctx, m, f"truth.models[{i}]", trajectory))
+            parts.append(_one_model(ctx, m, f"{where}.models[{i}]", trajectory))
         return parts[0] if len(parts) == 1 else CompositeDynamics(parts)
-    ctx.check_keys(tspec, "truth", {"model", "options"})
-    return _one_model(ctx, tspec, "truth", trajectory)
+    ctx.check_keys(tspec, where, {"model", "options"})
+    return _one_model(ctx, tspec, where, trajectory)
 
 
 def _one_model(ctx: _Ctx, m: dict, where: str, trajectory) -> Dynamics:
@@ -438,9 +451,23 @@ def _match(states, pattern: str, where: str, ctx: _Ctx) -> list[int]:
     return hits
 
 
-def _build_filter(ctx: _Ctx, fspec: dict, truth: System) -> FilterDesign:
+def _build_filter(ctx: _Ctx, fspec: dict, truth: System, own=None) -> FilterDesign:
+    """The filter design: the truth model itself, a subset of it, or its own dynamics (``own``,
+    built from ``[filter] model``; its states must carry truth state names, and it sees the
+    truth's measurement models through that mapping, h_f(x_f) = h(T^T x_f)), retuned by the
+    override tables."""
     ctx.check_keys(fspec, "filter", FILTER_KEYS)
-    ts = truth.states
+    if own is not None:
+        if "states" in fspec:
+            raise ctx.err("filter.states", "give either a filter 'model' or 'states' (a subset of the truth)")
+        missing = [nm for nm in own.states.names if nm not in truth.states]
+        if missing:
+            raise ctx.err("filter.model", f"filter states not in the truth model: {missing[:5]}")
+        idx = [truth.states.index(nm) for nm in own.states.names]
+        base = System(own, [ReducedMeasurement(m, idx, len(truth.states)) for m in truth.measurements])
+    else:
+        base = truth
+    ts = base.states
     n = len(ts)
     sel = fspec.get("states", "all")
     if sel == "all":
@@ -506,16 +533,18 @@ def _build_filter(ctx: _Ctx, fspec: dict, truth: System) -> FilterDesign:
     if lin not in ("estimate", "nominal"):
         raise ctx.err("filter.linearization", f"expected 'estimate' or 'nominal', got {lin!r}")
     for mname, k in thr.items():  # residual monitoring is a filter setting, not a model change
-        truth.measurement(mname).threshold = k
+        base.measurement(mname).threshold = k
     tuned = bool(len(keep) != n or np.any(q_scale != 1) or np.any(q_add) or p0 or R_over)
-    T = np.zeros((len(keep), n))
-    T[np.arange(len(keep)), keep] = 1.0
+    nt = len(truth.states)
+    T = np.zeros((len(keep), nt))
+    T[np.arange(len(keep)), [truth.states.index(ts.names[k]) for k in keep]] = 1.0
     if not tuned:
-        system = truth
+        system = base
     else:
-        fd = ReducedFilter(truth.dynamics, keep, q_scale, q_add, p0)
-        fm = [ReducedMeasurement(m, keep, n, R_over.get(m.name)) for m in truth.measurements]
+        fd = ReducedFilter(base.dynamics, keep, q_scale, q_add, p0)
+        fm = [ReducedMeasurement(m, keep, n, R_over.get(m.name)) for m in base.measurements]
         system = System(fd, fm)
         _check_p0(ctx, fd.initial_covariance(), "filter: P0")
-    return FilterDesign(system=system, mapping=T, matched=not tuned, update=update,
+    matched = not tuned and own is None
+    return FilterDesign(system=system, mapping=T, matched=matched, update=update,
                         dtype=np.float32 if prec == "float32" else np.float64, linearization=lin)
