@@ -256,18 +256,12 @@ def _run_covariance(problem: Problem, progress, force_joint: bool) -> Covariance
         final["p_ee"] = Pee[np.ix_(inv_f, inv_f)]
         final["p_tt"] = Ptt[np.ix_(inv_t, inv_t)]
         final["p_te"] = Pte[np.ix_(inv_t, inv_f)]
-    fs = problem.filter.system.states
     return CovarianceResult(
         times=prep.output_times,
-        state_names=list(fs.names),
-        state_units=list(fs.units),
-        state_groups=list(fs.groups),
+        **prep.result_labels(),
         sigma_filter=sig_f[:, inv_f],
         sigma_true=sig_t[:, inv_f],
         derived=derived,
-        scalar_times=np.array([s.time for s in prep.scalars]),
-        scalar_types=[s.mtype for s in prep.scalars],
-        scalar_components=[s.component for s in prep.scalars],
         residual_sigma=res_sig,
         residual_sigma_true=res_sig_true,
         final=final,

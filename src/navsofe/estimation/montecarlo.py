@@ -385,21 +385,15 @@ def combine_blocks(prep: Prepared, blocks: list[BlockResult]) -> MonteCarloResul
         rstd = np.sqrt(r2 / max(n - ddof, 1))
     else:
         rm = rstd = np.zeros(0)
-    fs = prep.problem.filter.system.states
     return MonteCarloResult(
         times=prep.output_times,
-        state_names=list(fs.names),
-        state_units=list(fs.units),
-        state_groups=list(fs.groups),
+        **prep.result_labels(),
         n_runs=n,
         error_mean=em,
         error_std=std,
         sigma_filter=wmean([b.sigf_mean for b in blocks]),
         nees_mean=wmean([b.nees_mean for b in blocks]),
         derived=derived,
-        scalar_times=np.array([s.time for s in prep.scalars]),
-        scalar_types=[s.mtype for s in prep.scalars],
-        scalar_components=[s.component for s in prep.scalars],
         residual_mean=rm,
         residual_std=rstd,
         residual_sigma=wmean([b.res_sigma_mean for b in blocks]) if has_sc else np.zeros(0),

@@ -205,6 +205,18 @@ class Prepared:
         order = self.sf.order if which == "filter" else self.st.order
         return [(n, u, np.asarray(r)[order]) for n, u, r in dyn.derived_outputs(t)]
 
+    def result_labels(self) -> dict:
+        """The labels every result carries: filter state names/units/groups, the scalar updates."""
+        fs = self.problem.filter.system.states
+        return {
+            "state_names": list(fs.names),
+            "state_units": list(fs.units),
+            "state_groups": list(fs.groups),
+            "scalar_times": np.array([s.time for s in self.scalars]),
+            "scalar_types": [s.mtype for s in self.scalars],
+            "scalar_components": [s.component for s in self.scalars],
+        }
+
     def resets(self, t: float):
         """Reset maps for truth and filter at time t, in internal order."""
         rt = [(self.st.inverse[np.asarray(idx)], cov) for idx, cov in self.problem.truth.dynamics.reset(t)]
