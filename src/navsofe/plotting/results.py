@@ -183,6 +183,13 @@ def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
                     ax.plot(tt, ds["residual_sigma_true"].values[s2], color="C0", lw=1.2, label="true σ")
                 ax.plot(tt, sig, color="C3", lw=1.0, ls="--", label="± filter σ")
                 ax.plot(tt, -sig, color="C3", lw=1.0, ls="--")
+                finite = np.abs(sig[np.isfinite(sig)])
+                if finite.size > 4:
+                    typical = float(np.percentile(finite, 90))
+                    if typical > 0 and finite.max() > 20 * typical:  # a huge first residual (P0)
+                        ax.set_ylim(-3 * typical, 3 * typical)
+                        ax.text(0.99, 0.97, "first epochs clipped", transform=ax.transAxes,
+                                ha="right", va="top", fontsize=7, color="0.4")
                 ax.set_title(c, fontsize=9)
                 ax.grid(alpha=0.3)
             axes[0].legend(fontsize=7)
