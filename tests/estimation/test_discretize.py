@@ -84,3 +84,27 @@ def test_discretizer_caches_time_invariant_and_detects_new_couplings(rng):
     F2[i_d, st.order[0]] = 1.0  # a diagonal state suddenly driven by a coupled one
     with pytest.raises(RuntimeError, match="coupled_states"):
         dv(F2, Q, 1.0)
+
+
+def test_driver_column_fast_path_equals_full_discretisation(rng):
+    """F changing only where noise-free biases drive the core (trend terms C t): the fast
+    path reuses Psi and must equal a fresh discretisation."""
+    F, Q = structured_model(rng, n=60, nc=8)
+    st = Structure.detect(F, Q)
+    c = st.nc
+    quiet = [j for j in st.order[c:] if Q[j, j] == 0 and F[j, j] == 0]
+    assert len(quiet) >= 4
+    rows = st.order[:c]
+    disc = Discretizer(st, time_invariant=False)
+    disc(F, Q, 1.0)
+    for k in range(3):
+        F2 = F.copy()
+        F2[np.ix_(rows, quiet[:4])] += (k + 1) * 0.3
+        fast = disc(F2, Q, 1.0)
+        ref = discretize(F2, Q, 1.0, st)
+        assert np.allclose(fast.phi(), ref.phi(), rtol=0, atol=1e-13 * np.abs(ref.phi()).max())
+        assert np.array_equal(fast.qd(), ref.qd())
+    # a change anywhere else takes the full path (and still equals the reference)
+    F3 = F.copy()
+    F3[rows[0], rows[1]] += 1e-3
+    assert np.allclose(disc(F3, Q, 1.0).phi(), discretize(F3, Q, 1.0, st).phi(), atol=1e-13)

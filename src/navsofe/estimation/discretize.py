@@ -108,7 +108,6 @@ class Transition:
         self._sqrt = None
         self._phi_c = None
         self._basis = None
-        self._qc_model = None
 
     @property
     def n(self) -> int:
@@ -327,48 +326,6 @@ def _psi(A: np.ndarray, lam: float, dt: float) -> np.ndarray:
     return expm(M * dt)[:c, c:]
 
 
-def rediscretize_drivers(prev: Transition, F: np.ndarray, Qc: np.ndarray, dt: float,
-                         structure: Structure) -> Transition | None:
-    """Fast path for a model whose only change is in the columns of noise-free driving states.
-
-    (The LN-93 trend terms C_ij t, seed Table C.2.) When F_cc, the diagonal of F_dd, Qc and the
-    noisy drivers' columns equal those of ``prev``, only Phi_cd[:, quiet] = Psi(lambda) F_cd changes;
-    Phi_cc, Qd and Psi are reused. Returns None when the fast path does not apply.
-    """
-    basis = getattr(prev, "_basis", None)
-    if basis is None:
-        return None
-    dt0, A0, lam0, Q0, noisy, Bn0, quiet, psis = basis
-    if abs(dt - dt0) > 1e-12:
-        return None
-    Fi = structure.permute(np.asarray(F, dtype=float))
-    c = structure.nc
-    if not np.array_equal(Fi[:c, :c], A0) or not np.array_equal(np.diagonal(Fi[c:, c:]), lam0):
-        return None
-    B = Fi[:c, c:]
-    if not np.array_equal(B[:, noisy], Bn0):
-        return None
-    if not (np.array_equal(Qc, prev._qc_model) if prev._qc_model is not None
-            else np.array_equal(structure.permute(np.asarray(Qc, dtype=float)), Q0)):
-        return None
-    phi_cd = prev.phi_cd.copy()
-    if len(quiet):
-        keys = np.round(lam0[quiet] * dt, 14)
-        for key in np.unique(keys):
-            cols = quiet[keys == key]
-            if not np.any(B[:, cols]):
-                phi_cd[:, cols] = 0.0
-                continue
-            psi = psis.get(float(key))
-            if psi is None:
-                psi = psis[float(key)] = _psi(A0, lam0[cols[0]], dt)
-            phi_cd[:, cols] = psi @ B[:, cols]
-    tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd)
-    tr._basis = basis
-    tr._qc_model = np.array(Qc, copy=True) if prev._qc_model is None else prev._qc_model
-    return tr
-
-
 class Discretizer:
     """Discretises a model step by step, reusing the last result when F, Qc and dt repeat."""
 
@@ -378,6 +335,7 @@ class Discretizer:
         self._cache: dict[float, Transition] = {}
         self._last_key: tuple | None = None
         self._last: Transition | None = None
+        self._allowed: np.ndarray | None = None
 
     def __call__(self, F: np.ndarray, Qc: np.ndarray, dt: float) -> Transition:
         dt = float(round(dt, 12))
@@ -387,17 +345,13 @@ class Discretizer:
                 tr = discretize(F, Qc, dt, self.structure)
                 self._cache[dt] = tr
             return tr
-        if (
-            self._last is not None
-            and self._last_key[0] == dt
-            and np.array_equal(self._last_key[1], F)
-            and np.array_equal(self._last_key[2], Qc)
-        ):
-            return self._last
-        if self._last is not None:
-            fast = rediscretize_drivers(self._last, F, Qc, dt, self.structure)
+        if self._last is not None and self._last_key[0] == dt and np.array_equal(self._last_key[2], Qc):
+            changed = F != self._last_key[1]
+            if not changed.any():
+                return self._last
+            fast = self._update_driver_columns(F, changed)
             if fast is not None:
-                self._last_key = (dt, np.array(F, copy=True), np.array(Qc, copy=True))
+                self._last_key = (dt, np.array(F, copy=True), self._last_key[2])
                 self._last = fast
                 return fast
         if not self.structure.check(F, Qc):
@@ -408,4 +362,41 @@ class Discretizer:
         tr = discretize(F, Qc, dt, self.structure)
         self._last_key = (dt, np.array(F, copy=True), np.array(Qc, copy=True))
         self._last = tr
+        return tr
+
+    def _update_driver_columns(self, F: np.ndarray, changed: np.ndarray) -> Transition | None:
+        """Fast path for a model whose F changed only where noise-free diagonal states drive
+        the coupled core (the LN-93 trend terms C_ij t, seed Table C.2), with Qc and dt as before.
+
+        Phi_cc, Qd and Psi(lambda) are reused and only the changed columns of Phi_cd are
+        recomputed, Phi_cd[:, j] = Psi(lambda_j) F_cd[:, j] (exact: Phi_cd is linear in F_cd
+        for these columns). Returns None when the fast path does not apply.
+        """
+        prev = self._last
+        basis = getattr(prev, "_basis", None)
+        if basis is None:
+            return None
+        st = self.structure
+        c = st.nc
+        if self._allowed is None:
+            dt0, A0, lam0, Q0, noisy, Bn0, quiet, psis = basis
+            allowed = np.zeros(F.shape, dtype=bool)
+            allowed[np.ix_(st.order[:c], st.order[c + quiet])] = True
+            self._allowed = allowed
+        if (changed & ~self._allowed).any():
+            return None
+        dt0, A0, lam0, Q0, noisy, Bn0, quiet, psis = basis
+        cols_model = np.flatnonzero(changed.any(axis=0))
+        cols = st.inverse[cols_model] - c  # positions within D
+        keys = np.round(lam0[cols] * dt0, 14)
+        phi_cd = prev.phi_cd.copy()
+        rows = st.order[:c]
+        for key in np.unique(keys):
+            psi = psis.get(float(key))
+            if psi is None:
+                psi = psis[float(key)] = _psi(A0, lam0[cols[keys == key][0]], dt0)
+            sel = keys == key
+            phi_cd[:, cols[sel]] = psi @ F[np.ix_(rows, cols_model[sel])]
+        tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd)
+        tr._basis = basis
         return tr
