@@ -1,4 +1,4 @@
-"""Shared helpers for the INS tests: the real-data folder and synthetic aided-INS set-ups."""
+"""Shared helpers for the INS tests: the rtklibexplorer GNSS/IMU folder of the real data."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-DATA = REPO.parent / "shared" / "data" / "rtklibexplorer-GNSS_IMU"
-
 
 @pytest.fixture
-def rtk_data() -> Path:
-    if not (DATA / "drive_0708" / "imu_1934.csv").is_file():
-        pytest.skip(f"real data not found at {DATA} (needs <repo>/../shared/data)")
-    return DATA
+def rtk_data(shared_data: Path) -> Path:
+    """The rtklibexplorer GNSS/IMU data set (the root ``shared_data`` fixture skips when the
+    copy of shared/ beside the repository is absent)."""
+    d = shared_data / "rtklibexplorer-GNSS_IMU"
+    if not (d / "drive_0708" / "imu_1934.csv").is_file():
+        pytest.skip(f"the car run is missing from {d}")
+    return d

@@ -32,6 +32,7 @@ import xarray as xr
 
 from navsofe.errors import DataFormatError
 from navsofe.gnss.time import GPS_EPOCH, unix_gps_to_gps_seconds
+from navsofe.io.text import read_lines
 
 __all__ = ["TimeTag", "read_time_tag", "read_imu_log", "STANDARD_GRAVITY"]
 
@@ -92,10 +93,7 @@ def read_imu_log(path: str | Path, tag: str | Path | TimeTag | None = None, *, t
     ``t_gps`` [s since the GPS epoch]; ``axis`` = x, y, z of the sensor frame.
     """
     path = Path(path)
-    try:
-        lines = path.read_bytes().decode("ascii", errors="replace").splitlines()
-    except OSError as exc:
-        raise DataFormatError(f"{path}: cannot read ({exc.strerror})") from None
+    lines = read_lines(path)
     if tag is None:
         tag = path.with_name(path.name + ".tag")
     tt = tag if isinstance(tag, TimeTag) else read_time_tag(tag)

@@ -26,6 +26,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe.errors import DataFormatError
+from navsofe.io.text import read_lines
 
 __all__ = ["read_pos"]
 
@@ -38,11 +39,7 @@ def read_pos(path: str | Path, *, height_reference: str = "ellipsoidal",
     if height_reference not in ("ellipsoidal", "msl"):
         raise ValueError(f"height_reference must be 'ellipsoidal' or 'msl', got {height_reference!r}")
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("ascii", errors="replace")
-    except OSError as exc:
-        raise DataFormatError(f"{path}: cannot read ({exc.strerror})") from None
-    lines = text.splitlines()
+    lines = read_lines(path)
     header = None
     hline = 0
     for i, ln in enumerate(lines):

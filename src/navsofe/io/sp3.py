@@ -21,6 +21,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe.errors import DataFormatError
+from navsofe.io.text import read_lines
 
 __all__ = ["read_sp3"]
 
@@ -41,11 +42,7 @@ def read_sp3(path: str | Path) -> xr.Dataset:
     ``orbit_type``, ``agency``, ``time_system``, ``interval`` [s], ``file``.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("ascii", errors="replace")
-    except OSError as exc:
-        raise DataFormatError(f"{path}: cannot read ({exc.strerror})") from None
-    lines = text.splitlines()
+    lines = read_lines(path)
     name = path.name
 
     def err(i: int, msg: str) -> DataFormatError:

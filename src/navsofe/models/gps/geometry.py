@@ -27,6 +27,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe import earth, frames
+from navsofe.gnss.geometry import enu_rotation
 
 #: Order of the INS states this module reads (local names of the LN-93 model).
 INS_LOCAL = ("dtheta_x", "dtheta_y", "dtheta_z", "dV_x", "dV_y", "dV_z", "dh")
@@ -128,13 +129,8 @@ def angle_map(lat: float, alpha: float) -> np.ndarray:
 
 def _enu_axes(lat, lon):
     """East, north and up unit vectors (..., 3) in GPS ECEF: the columns of C_n^g (eq 2.6)."""
-    sp, cp = np.sin(lat), np.cos(lat)
-    sl, cl = np.sin(lon), np.cos(lon)
-    z = np.zeros_like(sp * sl)
-    east = np.stack([-sl + z, cl + z, z], axis=-1)
-    north = np.stack([-sp * cl, -sp * sl, cp + z], axis=-1)
-    up = np.stack([cp * cl, cp * sl, sp + z], axis=-1)
-    return east, north, up, sp, cp
+    c_en = enu_rotation(lat, lon)  # rows: east, north, up in ECEF
+    return c_en[..., 0, :], c_en[..., 1, :], c_en[..., 2, :], np.sin(lat), np.cos(lat)
 
 
 def ins_indicated(nominal_row: np.ndarray, xi: np.ndarray | None, jacobian: bool = False):
