@@ -11,9 +11,11 @@ clock and 5 states for each of 4 satellites (atmosphere tau = 500 s, code loop t
 All three implementations propagate P = Phi P Phi^T + Qd with the SAME Phi and Qd (computed
 once; the model is time invariant) and apply the same updates; their final sigmas are
 compared to show that they computed the same thing. navsofe uses its covariance-analysis
-engine (block-structured propagation, UD/Bierman sequential scalar updates, the seed's
-algorithm); FilterPy uses ``KalmanFilter.predict``/``update`` (vector updates, Joseph form);
-"dense" is textbook NumPy (vector Joseph update).
+engine with its defaults: the compiled epoch loop carrying U-D factors through the run
+(block time update, Bierman sequential scalar updates, the seed's algorithm, §2.7.2); it is
+also timed with ``update="joseph"`` (covariance form, the algorithm FilterPy uses) and on
+its NumPy event loop (``compiled=False``). FilterPy uses ``KalmanFilter.predict``/``update``
+(vector updates, Joseph form); "dense" is textbook NumPy (vector Joseph update).
 
 Run: ``python benchmarks/covariance_115.py [--repeat N] [--mc-runs N]``. The last line reads
 ``navsofe=<s> filterpy=<s> dense=<s> ratio_filterpy=<x>``.
@@ -140,11 +142,11 @@ def problem(system: System) -> Problem:
     return Problem(system, FilterDesign(system, np.eye(n), matched=True), 0.0, DURATION, 1.0, 10.0)
 
 
-def run_navsofe(system: System, update: str = "ud") -> tuple[float, np.ndarray]:
+def run_navsofe(system: System, update: str = "ud", compiled: bool = True) -> tuple[float, np.ndarray]:
     prob = problem(system)
     prob.filter.update = update
     t = time.perf_counter()
-    res = run_covariance(prob)
+    res = run_covariance(prob, compiled=compiled)
     return time.perf_counter() - t, res.sigma_filter[-1]
 
 
@@ -210,16 +212,20 @@ def main() -> None:
     tr = discretize(F, Qc, 1.0, Structure.dense(n))
     Phi, Qd = tr.phi(), tr.qd()
 
+    run_navsofe(system)  # load the compiled kernels (numba's on-disk cache) before timing
+    run_navsofe(system, "joseph")
     t_nav = min(run_navsofe(system)[0] for _ in range(args.repeat))
     _, s_nav = run_navsofe(system)
     t_jo = min(run_navsofe(system, "joseph")[0] for _ in range(args.repeat))
     _, s_jo = run_navsofe(system, "joseph")
+    t_loop = min(run_navsofe(system, "ud", compiled=False)[0] for _ in range(args.repeat))
     t_fp, s_fp = min((run_filterpy(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
     t_de, s_de = min((run_dense(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
     print(f"# max relative sigma difference: navsofe vs filterpy {np.max(np.abs(s_nav / s_fp - 1)):.2e}, "
           f"navsofe vs dense {np.max(np.abs(s_nav / s_de - 1)):.2e}, UD vs Joseph {np.max(np.abs(s_nav / s_jo - 1)):.2e}")
-    print(f"# navsofe with update='joseph' (O(n^2) scalar Joseph, no UD factor/re-form per epoch): "
-          f"{t_jo:.3f} s, ratio_filterpy={t_fp / t_jo:.1f}")
+    print(f"# navsofe update='joseph' (covariance form, compiled): {t_jo:.3f} s, ratio_filterpy={t_fp / t_jo:.1f}")
+    print(f"# navsofe update='ud' on the NumPy event loop (compiled=False, P re-factored per epoch): "
+          f"{t_loop:.3f} s, ratio_filterpy={t_fp / t_loop:.1f}")
 
     # Monte Carlo of the same set-up: linearised filter (one gain sequence), runs vectorised
     prob.filter.linearization = "nominal"

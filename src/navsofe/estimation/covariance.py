@@ -119,21 +119,30 @@ def _sqrt_diag(P: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(np.diagonal(P, axis1=-2, axis2=-1), 0.0, None))
 
 
-def run_covariance(problem: Problem, progress=None, force_joint: bool = False) -> CovarianceResult:
+def run_covariance(problem: Problem, progress=None, force_joint: bool = False,
+                   compiled: bool = True) -> CovarianceResult:
     """Covariance analysis of ``problem.filter`` against ``problem.truth``.
 
     ``force_joint`` propagates the joint [x; e] covariance even for a matched filter (tests
-    use it to check that the two coincide).
+    use it to check that the two coincide). ``compiled=False`` keeps a matched analysis on
+    the NumPy event loop instead of the compiled one (tests compare the two).
     """
     with blas_single_thread():
-        return _run_covariance(problem, progress, force_joint)
+        return _run_covariance(problem, progress, force_joint, compiled)
 
 
-def _run_covariance(problem: Problem, progress, force_joint: bool) -> CovarianceResult:
+def _run_covariance(problem: Problem, progress, force_joint: bool, compiled: bool = True) -> CovarianceResult:
     prep = Prepared(problem)
     design = problem.filter
     dtype = design.dtype
     matched = prep.matched and not force_joint
+    if matched and compiled:
+        from navsofe.estimation import compiled_covariance
+
+        if compiled_covariance.applies(problem):
+            result = compiled_covariance.run_matched(problem, prep, progress)
+            if result is not None:
+                return result
     T = prep.T
     nt, nf = prep.nt, prep.nf
 
@@ -268,6 +277,16 @@ def _run_covariance(problem: Problem, progress, force_joint: bool) -> Covariance
     )
 
 
+def _reset_filter(P: np.ndarray, rf) -> np.ndarray:
+    """The filter side of :func:`_apply_resets`: P_f,J <- C_f, cross terms zero."""
+    P = np.array(P)
+    for idx, cov in rf:
+        P[idx, :] = 0.0
+        P[:, idx] = 0.0
+        P[np.ix_(idx, idx)] = cov
+    return P
+
+
 def _scalarise(Ht, Rt, Hf, Rf, name):
     """Sequential-scalar form of one vector measurement (decorrelated with the filter's R)."""
     if np.count_nonzero(Rf - np.diag(np.diagonal(Rf))) == 0:
@@ -297,12 +316,9 @@ def _apply_resets(Ptt, Pte, Pee, Pf, T, rt, rf, matched):
         A[idx, idx] = 0.0
         Qn[np.ix_(idx, idx)] = cov
     Af = np.eye(nf)
-    Pf = np.array(Pf)
-    for idx, cov in rf:
+    for idx, _cov in rf:
         Af[idx, idx] = 0.0
-        Pf[idx, :] = 0.0
-        Pf[:, idx] = 0.0
-        Pf[np.ix_(idx, idx)] = cov
+    Pf = _reset_filter(Pf, rf)
     if matched:
         return Ptt, Pte, Pf.copy(), Pf
     J = np.zeros((nt + nf, nt + nf))

@@ -290,9 +290,16 @@ def discretize(F: np.ndarray, Qc: np.ndarray, dt: float, structure: Structure) -
     if c == 0:
         return Transition(0, np.zeros((0, 0)), phi_cd, lam, np.zeros((0, 0)), qd_cd, qd_dd)
 
-    # Van Loan on S = C + noisy drivers gives Phi_SS and Qd_SS exactly.
+    # Van Loan on S = C + noisy drivers gives Phi_SS and Qd_SS exactly; the entries that
+    # are zero by structure are set to zero (expm leaves ~1e-13 relative round-off there,
+    # which would give an exactly-zero state a fake coupling).
     S = np.concatenate([np.arange(c), c + noisy_drivers]).astype(int)
-    Phi_S, Qd_S = van_loan(Fi[np.ix_(S, S)], Qi[np.ix_(S, S)], dt)
+    F_S, Q_S = Fi[np.ix_(S, S)], Qi[np.ix_(S, S)]
+    Phi_S, Qd_S = van_loan(F_S, Q_S, dt)
+    reach_S = reachability(F_S)
+    Phi_S = np.where(reach_S, Phi_S, 0.0)
+    Qd_S = np.where(_noise_pattern(reach_S, Q_S), Qd_S, 0.0)
+    reach = reach_S[:c, :c]
     phi_cc = Phi_S[:c, :c]
     qd_cc = Qd_S[:c, :c]
     if len(noisy_drivers):
@@ -309,11 +316,30 @@ def discretize(F: np.ndarray, Qc: np.ndarray, dt: float, structure: Structure) -
             cols = quiet[keys == key]
             if not np.any(B[:, cols]):
                 continue
-            psis[float(key)] = _psi(A, lam_c[cols[0]], dt)
+            psis[float(key)] = np.where(reach, _psi(A, lam_c[cols[0]], dt), 0.0)
             phi_cd[:, cols] = psis[float(key)] @ B[:, cols]
     tr = Transition(c, phi_cc, phi_cd, lam, 0.5 * (qd_cc + qd_cc.T), qd_cd, qd_dd)
     tr._basis = (dt, A.copy(), lam_c, Qi, noisy_drivers, B[:, noisy_drivers].copy(), quiet, psis)
     return tr
+
+
+def reachability(F: np.ndarray) -> np.ndarray:
+    """Boolean R with R[i, j] true when state j can influence state i through F (a path
+    j -> ... -> i along nonzero entries, or i = j): the entries of expm(F dt) that can be
+    nonzero. Transitive closure by repeated squaring."""
+    n = F.shape[0]
+    R = (F != 0) | np.eye(n, dtype=bool)
+    while True:
+        R2 = (R.astype(np.int64) @ R.astype(np.int64)) > 0
+        if np.array_equal(R2, R):
+            return R
+        R = R2
+
+
+def _noise_pattern(reach: np.ndarray, Qc: np.ndarray) -> np.ndarray:
+    """Entries of Qd = int Phi Qc Phi^T that can be nonzero: R Qpat R^T."""
+    R = reach.astype(np.int64)
+    return (R @ (Qc != 0).astype(np.int64) @ R.T) > 0
 
 
 def _psi(A: np.ndarray, lam: float, dt: float) -> np.ndarray:
@@ -394,7 +420,7 @@ class Discretizer:
         for key in np.unique(keys):
             psi = psis.get(float(key))
             if psi is None:
-                psi = psis[float(key)] = _psi(A0, lam0[cols[keys == key][0]], dt0)
+                psi = psis[float(key)] = np.where(reachability(A0), _psi(A0, lam0[cols[keys == key][0]], dt0), 0.0)
             sel = keys == key
             phi_cd[:, cols[sel]] = psi @ F[np.ix_(rows, cols_model[sel])]
         tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd)

@@ -140,18 +140,19 @@ class Prepared:
         table: dict[float, Event] = {}
 
         def ev(t: float) -> Event:
-            t = float(np.round(t, 9))
-            if t not in table:
-                table[t] = Event(t)
-            return table[t]
+            t = round(t, 9)
+            e = table.get(t)
+            if e is None:
+                e = table[t] = Event(t)
+            return e
 
-        for k, t in enumerate(self.output_times):
+        for k, t in enumerate(self.output_times.tolist()):
             ev(t).output = k
         for i, (mt, _mf) in enumerate(self.pairs):
-            for t in mt.schedule.times_in(p.t0, p.t_end):
+            for t in mt.schedule.times_in(p.t0, p.t_end).tolist():
                 if t <= p.t0 + 1e-9 and t < p.t_end:  # no update at the initial instant
                     continue
-                comps = mt.components(float(t))
+                comps = mt.components(t)
                 if comps:
                     ev(t).updates.append((i, comps))
         resets = set(p.truth.dynamics.reset_times()) | set(p.filter.system.dynamics.reset_times())

@@ -1,0 +1,311 @@
+"""Matched covariance analysis on the compiled epoch loop (:mod:`._matched_kernels`).
+
+The same equations as the event loop of :func:`navsofe.estimation.covariance.run_covariance`
+(which stays the reference, ``compiled=False``), with the Python work reduced to building
+tables: the events are gathered in chunks (distinct transitions, their order, the scalar
+measurement rows, the output records) and each chunk runs in one compiled call.
+
+Two forms of the filter covariance:
+
+* ``update="ud"`` (the seed's choice, §2.7.2): U-D factors carried through the whole run,
+  block time update + Agee-Turner for Qd (see :mod:`._matched_kernels`), Bierman updates;
+  P is never re-formed, so nothing is O(n^3) per epoch;
+* ``update="joseph"``: P in block form, conventional symmetric update.
+
+The states are taken in a *kernel order*: the engine's internal order (coupled C first,
+then the diagonal states D) with the noisy D states moved to the front of D, so that the
+rank-one process-noise terms of the U-D time update end early (cost O(|S|^2) each).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navsofe.estimation._kernels import HAVE_NUMBA
+from navsofe.estimation.covariance import CovarianceResult, _reset_filter, _scalarise
+from navsofe.estimation.problem import Prepared, Problem, substeps
+from navsofe.estimation.ud import ud_factor
+
+#: events per compiled call (bounds the stacked transition and measurement tables)
+CHUNK_EVENTS = 256
+#: smallest diagonal-state transition exp(lambda dt) the U-D block update divides by
+_MIN_LAM = 1e-150
+
+
+def applies(problem: Problem) -> bool:
+    """Whether a matched analysis can run compiled: numba present, no truth covariance
+    kept for a restart file (that needs the truth propagated too)."""
+    return HAVE_NUMBA and problem.filter.update in ("ud", "joseph") and not problem.keep_truth
+
+
+def kernel_order(prep: Prepared) -> np.ndarray:
+    """Internal indices in kernel order: C, then the noisy D states, then the quiet ones."""
+    c = prep.sf.nc
+    fdyn = prep.problem.filter.system.dynamics
+    _, Qf = fdyn.matrices(prep.problem.t0)
+    qd = np.diagonal(prep.sf.permute(Qf))[c:]
+    noisy = qd != 0
+    return np.concatenate([np.arange(c), c + np.flatnonzero(noisy), c + np.flatnonzero(~noisy)]).astype(int)
+
+
+def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult | None:
+    """Run the analysis; None when a model falls outside what the U-D kernel handles (a
+    diagonal-state transition below 1e-150, or factors growing out of range, see
+    :meth:`_State.sound`): the caller then uses the event loop."""
+    from navsofe.estimation import _matched_kernels as kernels
+
+    dtype = problem.filter.dtype
+    ud = problem.filter.update == "ud"
+    nf, c = prep.nf, prep.sf.nc
+    q = kernel_order(prep)
+    qinv = np.empty_like(q)
+    qinv[q] = np.arange(len(q))
+    Pf0 = prep.sf.permute(problem.initial.p_filter) if problem.initial is not None else prep.filter_initial()
+    state = _State(np.asarray(Pf0, dtype=float)[np.ix_(q, q)], c, ud, dtype)
+
+    n_out = len(prep.output_times)
+    sig = np.zeros((n_out, nf), dtype=dtype)
+    names = [(name, unit) for name, unit, _ in prep.derived_rows(problem.t0)]
+    dsig = np.zeros((n_out, len(names)), dtype=dtype)
+    drows = np.zeros((n_out, len(names), nf), dtype=dtype)
+    res_sig = np.zeros(len(prep.scalars), dtype=dtype)
+    rows_cache: dict[int, tuple] = {}
+
+    def rows_of(i, t):
+        """Sequential-scalar filter rows (kernel order) and variances of measurement i at t."""
+        if i in rows_cache:
+            return rows_cache[i]
+        out = prep.measurement_rows(i, t)
+        Ht, Rt, Hf, Rf = out
+        _, _, Hs, rs = _scalarise(Ht, Rt, Hf, Rf, prep.pairs[i][0].name)
+        res = (np.asarray(Hs, dtype=dtype)[:, q], np.asarray(rs, dtype=dtype))
+        if prep._rows_cache.get(i) is out:  # a constant measurement
+            rows_cache[i] = res
+        return res
+
+    chunk = _Chunk(dtype, c, q[c:] - c, ud)
+    counter = {"isc": 0}
+
+    def flush() -> bool:
+        if chunk.n_events:
+            tables = chunk.tables_arrays()
+            if tables is None:
+                return False
+            ev = chunk.event_arrays(nf)
+            if ud:
+                kernels.run_events_ud(state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig, res_sig,
+                                chunk.sc_offset)
+                if not state.sound():
+                    return False
+            else:
+                kernels.run_events(*state.blocks, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig, res_sig,
+                             chunk.sc_offset)
+            chunk.reset()
+        chunk.sc_offset = counter["isc"]
+        return True
+
+    t = problem.t0
+    for ev in prep.events:
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            chunk.add_transition(prep.transitions(ts, h)[1])
+        if ev.reset:
+            chunk.end_event(-1)
+            if not flush():
+                return None
+            rf = [(qinv[np.asarray(idx)], cov) for idx, cov in prep.resets(ev.time)[1]]
+            state.set(_reset_filter(state.covariance(), rf))
+        t = ev.time
+        for i, comps in ev.updates:
+            Hs, rs = rows_of(i, t)
+            for j in range(len(comps)):
+                chunk.add_scalar(Hs[j], rs[j])
+                counter["isc"] += 1
+        if ev.output is not None:
+            for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
+                drows[ev.output, j] = np.asarray(row)[q]
+        chunk.end_event(-1 if ev.output is None else ev.output)
+        if chunk.n_events >= CHUNK_EVENTS or chunk.n_tables >= CHUNK_EVENTS:
+            if not flush():
+                return None
+            if progress is not None:
+                progress(t)
+    if not flush():
+        return None
+    if progress is not None:
+        progress(t)
+
+    to_model = qinv[prep.sf.inverse]  # model index -> kernel index
+    Pk = state.covariance().astype(float)
+    final = {"p_filter": Pk[np.ix_(to_model, to_model)]}
+    final["p_ee"] = final["p_filter"]
+    sig64 = sig.astype(float)[:, to_model]
+    derived = {name: (unit, dsig[:, j].astype(float), dsig[:, j].astype(float))
+               for j, (name, unit) in enumerate(names)}
+    rs64 = res_sig.astype(float)
+    return CovarianceResult(
+        times=prep.output_times,
+        **prep.result_labels(),
+        sigma_filter=sig64,
+        sigma_true=sig64.copy(),
+        derived=derived,
+        residual_sigma=rs64,
+        residual_sigma_true=rs64.copy(),
+        final=final,
+    )
+
+
+class _State:
+    """The filter covariance in kernel order: blocks (P_cc, P_cd, P_dd) or U-D factors."""
+
+    def __init__(self, P: np.ndarray, c: int, ud: bool, dtype) -> None:
+        self.c, self.ud, self.dtype = c, ud, dtype
+        self.set(P)
+
+    def set(self, P: np.ndarray) -> None:
+        c, dt = self.c, self.dtype
+        if self.ud:
+            U, d = ud_factor(np.asarray(P, dtype=float))
+            self.L = np.ascontiguousarray(U.T, dtype=dt)  # the kernels keep L = U^T
+            self.d = np.ascontiguousarray(d, dtype=dt)
+        else:
+            P = np.asarray(P, dtype=dt)
+            self.blocks = [np.ascontiguousarray(P[:c, :c]), np.ascontiguousarray(P[:c, c:]),
+                           np.ascontiguousarray(P[c:, c:])]
+
+    def sound(self) -> bool:
+        """U-D factors still well scaled: finite, no regression coefficient beyond
+        max_float^0.3 (1e92 in double): a noise-free state whose variance decays to zero
+        while it stays correlated with others makes its column of U grow without bound, in
+        exact arithmetic too."""
+        limit = float(np.finfo(self.dtype).max) ** 0.3
+        return bool(np.isfinite(self.d).all() and float(np.abs(self.L).max()) < limit)
+
+    def covariance(self) -> np.ndarray:
+        if self.ud:
+            L = self.L.astype(float)
+            return (L.T * self.d.astype(float)) @ L
+        Pcc, Pcd, Pdd = self.blocks
+        return np.block([[Pcc, Pcd], [Pcd.T, Pdd]])
+
+
+class _Chunk:
+    """Events gathered for one compiled call."""
+
+    def __init__(self, dtype, nc: int, dperm: np.ndarray, ud: bool) -> None:
+        self.dtype, self.nc, self.dperm, self.ud = dtype, nc, dperm, ud
+        self.sc_offset = 0
+        self._noise_cache: dict[tuple, tuple] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        self.tables: list = []
+        self.index: dict[int, int] = {}
+        self.tr_ids: list[int] = []
+        self.tr_ptr = [0]
+        self.H: list[np.ndarray] = []
+        self.R: list[float] = []
+        self.sc_ptr = [0]
+        self.out: list[int] = []
+
+    @property
+    def n_events(self) -> int:
+        return len(self.out)
+
+    @property
+    def n_tables(self) -> int:
+        return len(self.tables)
+
+    def add_transition(self, tr) -> None:
+        k = self.index.get(id(tr))
+        if k is None:
+            k = self.index[id(tr)] = len(self.tables)
+            self.tables.append(tr)
+        self.tr_ids.append(k)
+
+    def add_scalar(self, h, r) -> None:
+        self.H.append(h)
+        self.R.append(r)
+
+    def end_event(self, out: int) -> None:
+        self.tr_ptr.append(len(self.tr_ids))
+        self.sc_ptr.append(len(self.H))
+        self.out.append(out)
+
+    def event_arrays(self, n: int):
+        dt = self.dtype
+        H = np.array(self.H, dtype=dt).reshape(-1, n) if self.H else np.zeros((0, n), dtype=dt)
+        i64 = np.int64
+        return (np.array(self.tr_ptr, dtype=i64), np.array(self.tr_ids, dtype=i64),
+                np.array(self.sc_ptr, dtype=i64), H, np.array(self.R, dtype=dt), np.array(self.out, dtype=i64))
+
+    def tables_arrays(self):
+        """Stacked transition tables in kernel order; None if the U-D kernel cannot take one."""
+        dt, nc, p = self.dtype, self.nc, self.dperm
+        nd = len(p)
+        K = max(len(self.tables), 1)
+        phi_cds = [tr.phi_cd[:, p] for tr in self.tables]
+        drives = [np.flatnonzero(np.any(x != 0, axis=0)) for x in phi_cds]
+        m = max([len(x) for x in drives] + [0])
+        phi_cc = np.zeros((K, nc, nc), dtype=dt)
+        phi_drv = np.zeros((K, nc, m), dtype=dt)
+        drv = np.zeros((K, m), dtype=np.int64)
+        lam = np.ones((K, nd), dtype=dt)
+        for k, (tr, x, dv) in enumerate(zip(self.tables, phi_cds, drives, strict=True)):
+            phi_cc[k] = tr.phi_cc
+            phi_drv[k, :, : len(dv)] = x[:, dv]
+            drv[k, : len(dv)] = dv
+            lam[k] = tr.lam[p]
+        if not self.ud:
+            qcc = np.zeros((K, nc, nc), dtype=dt)
+            qcd = np.zeros((K, nc, nd), dtype=dt)
+            qdd = np.zeros((K, nd), dtype=dt)
+            for k, tr in enumerate(self.tables):
+                qcc[k] = tr.qd_cc
+                qcd[k] = tr.qd_cd[:, p]
+                qdd[k] = tr.qd_dd[p]
+            return phi_cc, phi_drv, drv, lam, qcc, qcd, qdd
+        if nd and np.any(lam < _MIN_LAM):
+            return None
+        ilam = (1.0 / lam).astype(dt)
+        factors = [self._noise_factor(tr) for tr in self.tables]
+        ns = max([len(f[0]) for f in factors] + [1])
+        S = np.zeros((K, ns), dtype=np.int64)
+        G = np.zeros((K, ns, ns), dtype=dt)
+        g = np.zeros((K, ns), dtype=dt)
+        nS = np.zeros(K, dtype=np.int64)
+        for k, (Sk, Gk, gk) in enumerate(factors):
+            L = len(Sk)
+            S[k, :L], G[k, :L, :L], g[k, :L], nS[k] = Sk, Gk, gk, L
+        return phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS
+
+    def _noise_factor(self, tr):
+        """U-D factors (G, g) of Qd on its support S (kernel order): Qd_SS = G diag(g) G^T."""
+        key = (id(tr.qd_cc), id(tr.qd_cd), id(tr.qd_dd))
+        hit = self._noise_cache.get(key)
+        if hit is not None and hit[0] is tr.qd_cc:
+            return hit[1]
+        nc, p = self.nc, self.dperm
+        qcd = tr.qd_cd[:, p]
+        qdd = tr.qd_dd[p]
+        sel = np.flatnonzero(qdd > 0)
+        S = np.concatenate([np.arange(nc), nc + sel]).astype(np.int64)
+        Q = np.zeros((len(S), len(S)))
+        Q[:nc, :nc] = tr.qd_cc
+        Q[:nc, nc:] = qcd[:, sel]
+        Q[nc:, :nc] = qcd[:, sel].T
+        Q[nc:, nc:] = np.diag(qdd[sel])
+        # A state with no noise of its own has no noise correlations either (|Q_ij| <=
+        # sqrt(Q_ii Q_jj)): drop it, so that round-off in Van Loan's cross terms cannot
+        # feed a zero-variance state a 1e-36 share of another state's noise (which the
+        # U-D factors would carry as a 1e36 regression coefficient).
+        keep = np.diagonal(Q) > 0
+        S, Q = S[keep], Q[np.ix_(keep, keep)]
+        if len(S):
+            G, g = ud_factor(0.5 * (Q + Q.T))
+        else:
+            G, g = np.zeros((0, 0)), np.zeros(0)
+        out = (S, G, np.clip(g, 0.0, None))
+        if len(self._noise_cache) > 64:
+            self._noise_cache.clear()
+        self._noise_cache[key] = (tr.qd_cc, out)  # keep qd_cc alive so its id stays unique
+        return out
