@@ -237,3 +237,16 @@ def test_matrices_is_cheap():
     for k in range(2000):
         d.matrices(0.001 * k)
     assert (time.perf_counter() - t0) / 2000 < 1e-3
+
+
+def test_cached_matrices_equal_a_fresh_fill():
+    """matrices(t) reuses F at t = 0 for the current terms and sets only the trend columns
+    C_ij t; it must equal Appendix C filled from scratch at every t, and Qc must be
+    read-only (the discretiser compares it by identity)."""
+    from navsofe.models.ln93.model import _fill_f
+
+    d = build(_flight_dataset(400), {"p0": "fighter"})
+    for t in np.linspace(0.0, 500.0, 37):
+        F, Qc = d.matrices(float(t))
+        assert np.array_equal(F, _fill_f(d.terms_at(float(t)), float(t)))
+        assert not Qc.flags.writeable

@@ -95,7 +95,7 @@ class Transition:
     ``qd_cc`` (nc, nc), ``qd_cd`` (nc, nd), ``qd_dd`` (nd,) diagonal of Qd_dd.
     """
 
-    def __init__(self, nc, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd):
+    def __init__(self, nc, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd, has_qcd: bool | None = None):
         self.nc = nc
         self.phi_cc = phi_cc
         self.phi_cd = phi_cd
@@ -104,7 +104,7 @@ class Transition:
         self.qd_cd = qd_cd
         self.qd_dd = qd_dd
         self.has_cd = bool(np.any(phi_cd))
-        self.has_qcd = bool(np.any(qd_cd))
+        self.has_qcd = bool(np.any(qd_cd)) if has_qcd is None else has_qcd
         self._sqrt = None
         self._phi_c = None
         self._basis = None
@@ -361,6 +361,8 @@ class Discretizer:
         self._cache: dict[float, Transition] = {}
         self._last_key: tuple | None = None
         self._last: Transition | None = None
+        self._last_qc: np.ndarray | None = None
+        self._groups: dict[bytes, list] = {}
         self._allowed: np.ndarray | None = None
 
     def __call__(self, F: np.ndarray, Qc: np.ndarray, dt: float) -> Transition:
@@ -371,7 +373,8 @@ class Discretizer:
                 tr = discretize(F, Qc, dt, self.structure)
                 self._cache[dt] = tr
             return tr
-        if self._last is not None and self._last_key[0] == dt and np.array_equal(self._last_key[2], Qc):
+        if self._last is not None and self._last_key[0] == dt and (
+                Qc is self._last_qc or np.array_equal(self._last_key[2], Qc)):
             changed = F != self._last_key[1]
             if not changed.any():
                 return self._last
@@ -387,6 +390,8 @@ class Discretizer:
             )
         tr = discretize(F, Qc, dt, self.structure)
         self._last_key = (dt, np.array(F, copy=True), np.array(Qc, copy=True))
+        # a read-only Qc cannot change in place: the next call may compare it by identity
+        self._last_qc = Qc if not Qc.flags.writeable else None
         self._last = tr
         return tr
 
@@ -411,18 +416,33 @@ class Discretizer:
             self._allowed = allowed
         if (changed & ~self._allowed).any():
             return None
-        dt0, A0, lam0, Q0, noisy, Bn0, quiet, psis = basis
         cols_model = np.flatnonzero(changed.any(axis=0))
+        groups = self._groups.get(cols_model.tobytes())
+        if groups is None:
+            groups = self._groups[cols_model.tobytes()] = self._driver_groups(cols_model, basis)
+        phi_cd = prev.phi_cd.copy()
+        for psi, cols, block in groups:
+            phi_cd[:, cols] = psi @ F.take(block)
+        tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd, has_qcd=prev.has_qcd)
+        tr._basis = basis
+        return tr
+
+    def _driver_groups(self, cols_model: np.ndarray, basis) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """For changed model columns: (Psi(lambda), internal D positions, flat indices of the
+        F_cd block) per distinct lambda."""
+        st = self.structure
+        c = st.nc
+        dt0, A0, lam0, _Q0, _noisy, _Bn0, _quiet, psis = basis
         cols = st.inverse[cols_model] - c  # positions within D
         keys = np.round(lam0[cols] * dt0, 14)
-        phi_cd = prev.phi_cd.copy()
         rows = st.order[:c]
+        n = st.n
+        out = []
         for key in np.unique(keys):
             psi = psis.get(float(key))
             if psi is None:
                 psi = psis[float(key)] = np.where(reachability(A0), _psi(A0, lam0[cols[keys == key][0]], dt0), 0.0)
             sel = keys == key
-            phi_cd[:, cols[sel]] = psi @ F[np.ix_(rows, cols_model[sel])]
-        tr = Transition(c, prev.phi_cc, phi_cd, prev.lam, prev.qd_cc, prev.qd_cd, prev.qd_dd)
-        tr._basis = basis
-        return tr
+            block = rows[:, None] * n + cols_model[sel][None, :]
+            out.append((psi, cols[sel], block))
+        return out

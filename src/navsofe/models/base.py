@@ -192,13 +192,21 @@ class CompositeDynamics(Dynamics):
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         n = len(self.states)
         F = np.zeros((n, n))
-        Qc = np.zeros((n, n))
-        for k, p in enumerate(self.parts):
-            f, q = p.matrices(t)
+        parts = [p.matrices(t) for p in self.parts]
+        for k, (f, _q) in enumerate(parts):
             F[self._slice(k), self._slice(k)] = f
-            Qc[self._slice(k), self._slice(k)] = q
         for (i, j), fn in self.couplings.items():
             F[self._slice(i), self._slice(j)] = fn(t)
+        # Qc: the same object while every part returns the same Qc objects (they rarely change)
+        q_ids = tuple(id(q) for _f, q in parts)
+        cached = getattr(self, "_qc_cache", None)
+        if cached is not None and cached[0] == q_ids and all(a is q for a, (_f, q) in zip(cached[2], parts, strict=True)):
+            return F, cached[1]
+        Qc = np.zeros((n, n))
+        for k, (_f, q) in enumerate(parts):
+            Qc[self._slice(k), self._slice(k)] = q
+        Qc.setflags(write=False)
+        self._qc_cache = (q_ids, Qc, [q for _f, q in parts])
         return F, Qc
 
     def initial_covariance(self) -> np.ndarray:

@@ -50,6 +50,9 @@ _GYRO_AXIS = np.array(
     + [0, 1, 2]  # b_q
     + [0] * 6 + [1] * 6 + [2] * 6  # compliance
 )
+# The trend columns (b_t, nabla_t, Table C.2: C_ij t), the only t-dependence of F.
+_TREND_GYRO = np.array([23, 24, 25])
+_TREND_ACCEL = np.array([26, 27, 28])
 # Accelerometer-driven columns (rows 7-9).
 _ACC_COLS = np.array([16, 17, 18, 26, 27, 28] + list(range(47, 69)) + [69, 70, 71])
 _ACC_AXIS = np.array(
@@ -274,6 +277,7 @@ class LN93Dynamics(Dynamics):
         self._q = q
         self._cache_t: float | None = None
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._base: tuple | None = None  # (terms bytes, F at t = 0, Qc, C) for those terms
 
     # -- interpolation of the term table --
     def terms_at(self, t: float) -> np.ndarray:
@@ -301,10 +305,18 @@ class LN93Dynamics(Dynamics):
         if self._cache_t == t and self._cache is not None:
             return self._cache
         v = self.terms_at(t)
-        F = _fill_f(v, t)
-        q = self._q.copy()
-        q[19:22] = 2.0 * v[_BDG] * par.SIGMA_DG**2  # Table D.2 (20,20)-(22,22)
-        Qc = np.diag(q)
+        key = v.tobytes()
+        if self._base is None or self._base[0] != key:
+            # everything but the trend columns C_ij t depends on the terms only
+            q = self._q.copy()
+            q[19:22] = 2.0 * v[_BDG] * par.SIGMA_DG**2  # Table D.2 (20,20)-(22,22)
+            Qc = np.diag(q)
+            Qc.setflags(write=False)
+            self._base = (key, _fill_f(v, 0.0), Qc, v[_C].reshape(3, 3).copy())
+        _, F0, Qc, C = self._base
+        F = F0.copy()
+        F[3:6, _TREND_GYRO] = C * t  # b_t (Table C.2): C[:, axis] t, axes x, y, z
+        F[6:9, _TREND_ACCEL] = C * t  # nabla_t
         self._cache_t, self._cache = t, (F, Qc)
         return F, Qc
 
