@@ -71,3 +71,21 @@ def test_channel_count_and_replace_mode(scene):
         assert ch["changed"].values[k, :4].sum() == 1
     with pytest.raises(ValueError):
         select_channels(pos[:2], r, t[:2], c.prns, n_channels=3)
+
+
+def test_batched_gdop_equals_dops(scene):
+    """The batched GDOP of the exhaustive search equals geometry.dops set by set,
+    including a degenerate set (the same satellite four times)."""
+    from navsofe.gnss.receiver import _gdop_sets
+
+    _c, _t, r, pos = scene
+    p = pos[0]
+    sets = np.array(list(itertools.combinations(range(8), 4)) + [(0, 0, 0, 0)])
+    got = _gdop_sets(r, p, sets)
+    for s, g in zip(sets, got, strict=True):
+        los, _ = line_of_sight(r, p[list(s)])
+        ref = dops(los)["gdop"]
+        if np.isfinite(ref) and ref < 1e6:
+            assert g == pytest.approx(ref, rel=1e-12)
+        else:
+            assert not np.isfinite(g)

@@ -39,6 +39,51 @@ def _gdop(r_rx: np.ndarray, sat_pos: np.ndarray) -> float:
     return dops(los)["gdop"]
 
 
+def _gdop_sets(r_rx: np.ndarray, sat_pos: np.ndarray, sets: np.ndarray) -> np.ndarray:
+    """GDOP of many satellite sets at once: ``sets`` (ncombo, k) indices into ``sat_pos``.
+
+    The same quantity as :func:`navsofe.gnss.geometry.dops` (sqrt tr (G^T G)^-1 with
+    G = [-los, 1]), batched; inf where a set is singular or has fewer than 4 satellites.
+    """
+    sets = np.asarray(sets, dtype=int)
+    out = np.full(sets.shape[0], np.inf)
+    if sets.size == 0 or sets.shape[1] < 4:
+        return out
+    los, _ = line_of_sight(r_rx, sat_pos)  # (nsat, 3)
+    u = los[sets]  # (ncombo, k, 3)
+    g = np.concatenate([-u, np.ones(u.shape[:-1] + (1,))], axis=-1)
+    a = np.einsum("cki,ckj->cij", g, g)
+    ok = np.abs(np.linalg.det(a)) > 1e-12
+    if np.any(ok):
+        q = np.linalg.inv(a[ok])
+        d = np.diagonal(q, axis1=-2, axis2=-1)
+        good = np.all(np.isfinite(q), axis=(-2, -1)) & np.all(d >= 0, axis=-1)
+        vals = np.where(good, np.sqrt(np.clip(d.sum(axis=-1), 0.0, None)), np.inf)
+        out[np.flatnonzero(ok)] = vals
+    return out
+
+
+def _fill_gdop(gd: np.ndarray, r: np.ndarray, pos: np.ndarray, nav: np.ndarray) -> None:
+    """GDOP of the navigation channels ``nav`` (nt, n_nav; -1 idle) at every epoch, batched
+    over the epochs where all of them track (NaN where singular or fewer than 4 track)."""
+    full = np.all(nav >= 0, axis=1)
+    if nav.shape[1] >= 4 and np.any(full):
+        k = np.flatnonzero(full)
+        d = np.take_along_axis(pos[k], nav[k][..., None], axis=1) - r[k][:, None, :]
+        u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        g = np.concatenate([-u, np.ones(u.shape[:-1] + (1,))], axis=-1)
+        a = np.einsum("cki,ckj->cij", g, g)
+        ok = np.abs(np.linalg.det(a)) > 1e-12
+        q = np.linalg.inv(np.where(ok[:, None, None], a, np.eye(4)))
+        dq = np.diagonal(q, axis1=-2, axis2=-1)
+        good = ok & np.all(dq >= 0, axis=-1) & np.all(np.isfinite(q), axis=(-2, -1))
+        gd[k] = np.where(good, np.sqrt(np.clip(dq.sum(axis=-1), 0.0, None)), np.nan)
+    for k in np.flatnonzero(~full):
+        sel = [s for s in nav[k] if s >= 0]
+        if len(sel) >= 4:
+            gd[k] = _gdop(r[k], pos[k][sel])
+
+
 def min_gdop_set(r_rx: np.ndarray, sat_pos: np.ndarray, candidates: list[int], k: int,
                  fixed: list[int] | None = None) -> tuple[list[int], float]:
     """The ``k`` satellites (indices into ``sat_pos``) from ``candidates`` of minimum GDOP.
@@ -51,16 +96,14 @@ def min_gdop_set(r_rx: np.ndarray, sat_pos: np.ndarray, candidates: list[int], k
     need = k - len(fixed)
     if need < 0 or len(pool) < need:
         return fixed + pool, np.inf
-    best, best_g = None, np.inf
     if len(fixed) + need >= 4:
-        for combo in itertools.combinations(pool, need):
-            sel = fixed + list(combo)
-            g = _gdop(r_rx, sat_pos[sel])
-            if np.isfinite(g) and g < best_g:
-                best, best_g = sel, g
-    if best is None:
-        return (fixed + pool)[:k], np.inf
-    return best, best_g
+        combos = np.array(list(itertools.combinations(pool, need)), dtype=int).reshape(-1, need)
+        sets = np.hstack([np.broadcast_to(np.array(fixed, dtype=int), (len(combos), len(fixed))), combos])
+        g = _gdop_sets(r_rx, sat_pos, sets)
+        if np.any(np.isfinite(g)):
+            i = int(np.argmin(g))  # the first of equal minima, as a sequential search keeps
+            return [int(x) for x in sets[i]], float(g[i])
+    return (fixed + pool)[:k], np.inf
 
 
 def select_channels(sat_pos: ArrayLike, r_rx: ArrayLike, times: ArrayLike, prns: ArrayLike, *,
@@ -112,8 +155,11 @@ def select_channels(sat_pos: ArrayLike, r_rx: ArrayLike, times: ArrayLike, prns:
             if not pool:
                 break
             base = nav_set + extra
-            scores = [_gdop(r[k], pos[k][base + [s]]) if len(base) + 1 >= 4 else -el[k, s] for s in pool]
-            scores = [sc if np.isfinite(sc) else np.inf for sc in scores]
+            if len(base) + 1 >= 4:
+                sets = np.array([base + [s] for s in pool], dtype=int)
+                scores = _gdop_sets(r[k], pos[k], sets)
+            else:
+                scores = -el[k, pool]
             extra.append(pool[int(np.argmin(scores))])
         # channel assignment: satellites keep their channel
         new = [-1] * n_channels
@@ -138,9 +184,7 @@ def select_channels(sat_pos: ArrayLike, r_rx: ArrayLike, times: ArrayLike, prns:
             changed[k, c] = new[c] != current[c] and new[c] >= 0
         current = new
         chan[k] = new
-        sel = [s for s in new[:n_nav] if s >= 0]
-        if len(sel) >= 4:
-            gd[k] = _gdop(r[k], pos[k][sel])
+    _fill_gdop(gd, r, pos, chan[:, :n_nav])
     prn_out = np.where(chan >= 0, prns[np.clip(chan, 0, None)], 0)
     el_out = np.where(chan >= 0, np.take_along_axis(el, np.clip(chan, 0, None), axis=1), np.nan)
     ds = xr.Dataset(coords={"time": np.asarray(times), "channel": np.arange(1, n_channels + 1)})

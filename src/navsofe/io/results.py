@@ -30,84 +30,83 @@ from navsofe.models.base import StateSpace
 STATE_UNITS_NOTE = "per state: see the state_units coordinate"
 
 
-def _base(times, names, units, groups=None) -> xr.Dataset:
-    groups = list(groups) if groups is not None else [n.rsplit(".", 1)[0] for n in names]
-    ds = xr.Dataset(coords={
+def _coords(res) -> dict:
+    """Coordinates of every result: time, state (with units and groups), the scalar updates."""
+    names = list(res.state_names)
+    groups = list(res.state_groups) if res.state_groups is not None else [n.rsplit(".", 1)[0] for n in names]
+    return {
         "state_group": ("state", groups, {"long_name": "state group"}),
-        "time": ("time", np.asarray(times, float), {"units": "s", "long_name": "time since scenario start"}),
-        "state": ("state", list(names), {"long_name": "filter state"}),
-        "state_units": ("state", list(units), {"long_name": "unit of each state"}),
-    })
-    return ds
-
-
-def _updates(ds: xr.Dataset, res) -> xr.Dataset:
-    ds = ds.assign_coords(
-        update_time=("update", np.asarray(res.scalar_times, float), {"units": "s"}),
-        update_type=("update", list(res.scalar_types)),
-        update_component=("update", list(res.scalar_components)),
-    )
-    return ds
+        "time": ("time", np.asarray(res.times, float), {"units": "s", "long_name": "time since scenario start"}),
+        "state": ("state", names, {"long_name": "filter state"}),
+        "state_units": ("state", list(res.state_units), {"long_name": "unit of each state"}),
+        "update_time": ("update", np.asarray(res.scalar_times, float), {"units": "s"}),
+        "update_type": ("update", list(res.scalar_types)),
+        "update_component": ("update", list(res.scalar_components)),
+    }
 
 
 def covariance_dataset(res, truth_states: StateSpace | None = None) -> xr.Dataset:
-    """Dataset of a :class:`~navsofe.estimation.covariance.CovarianceResult`."""
-    ds = _base(res.times, res.state_names, res.state_units, res.state_groups)
-    ds["sigma_filter"] = (("time", "state"), res.sigma_filter,
-                          {"units": STATE_UNITS_NOTE, "long_name": "filter-computed standard deviation"})
-    ds["sigma_true"] = (("time", "state"), res.sigma_true,
-                        {"units": STATE_UNITS_NOTE, "long_name": "true estimation-error standard deviation"})
+    """Dataset of a :class:`~navsofe.estimation.covariance.CovarianceResult` (built in one
+    constructor call: assigning variables one by one re-aligns the dataset each time)."""
+    coords = _coords(res)
+    v = {
+        "sigma_filter": (("time", "state"), res.sigma_filter,
+                         {"units": STATE_UNITS_NOTE, "long_name": "filter-computed standard deviation"}),
+        "sigma_true": (("time", "state"), res.sigma_true,
+                       {"units": STATE_UNITS_NOTE, "long_name": "true estimation-error standard deviation"}),
+    }
     for name, (unit, s_true, s_filt) in res.derived.items():
-        ds[f"sigma_{name}"] = ("time", s_true, {"units": unit, "long_name": f"true sigma of {name}"})
-        ds[f"sigma_filter_{name}"] = ("time", s_filt, {"units": unit, "long_name": f"filter sigma of {name}"})
-    ds = _updates(ds, res)
-    ds["residual_sigma"] = ("update", res.residual_sigma, {"long_name": "filter-predicted residual sigma sqrt(HPH'+R)",
-                                                            "units": "measurement units"})
-    ds["residual_sigma_true"] = ("update", res.residual_sigma_true,
-                                 {"long_name": "true residual sigma", "units": "measurement units"})
-    ds["rejected"] = ("update", np.zeros(len(res.scalar_times), dtype=np.int64), {"units": "1", "long_name": "rejected count"})
-    _restart_vars(ds, res.final, truth_states)
-    return ds
+        v[f"sigma_{name}"] = ("time", s_true, {"units": unit, "long_name": f"true sigma of {name}"})
+        v[f"sigma_filter_{name}"] = ("time", s_filt, {"units": unit, "long_name": f"filter sigma of {name}"})
+    v["residual_sigma"] = ("update", res.residual_sigma, {"long_name": "filter-predicted residual sigma sqrt(HPH'+R)",
+                                                           "units": "measurement units"})
+    v["residual_sigma_true"] = ("update", res.residual_sigma_true,
+                                {"long_name": "true residual sigma", "units": "measurement units"})
+    v["rejected"] = ("update", np.zeros(len(res.scalar_times), dtype=np.int64), {"units": "1", "long_name": "rejected count"})
+    _restart_vars(v, coords, res.final, truth_states)
+    return xr.Dataset(v, coords)
 
 
 def montecarlo_dataset(res) -> xr.Dataset:
     """Dataset of a :class:`~navsofe.estimation.montecarlo.MonteCarloResult`."""
-    ds = _base(res.times, res.state_names, res.state_units, res.state_groups)
+    coords = _coords(res)
     u = STATE_UNITS_NOTE
-    ds["error_mean"] = (("time", "state"), res.error_mean, {"units": u, "long_name": "ensemble mean estimation error"})
-    ds["error_std"] = (("time", "state"), res.error_std, {"units": u, "long_name": "ensemble std of the estimation error"})
-    ds["sigma_filter"] = (("time", "state"), res.sigma_filter, {"units": u, "long_name": "mean filter-computed sigma"})
-    ds["nees_mean"] = ("time", res.nees_mean, {"units": "1", "long_name": "mean normalised estimation error squared"})
+    v = {
+        "error_mean": (("time", "state"), res.error_mean, {"units": u, "long_name": "ensemble mean estimation error"}),
+        "error_std": (("time", "state"), res.error_std, {"units": u, "long_name": "ensemble std of the estimation error"}),
+        "sigma_filter": (("time", "state"), res.sigma_filter, {"units": u, "long_name": "mean filter-computed sigma"}),
+        "nees_mean": ("time", res.nees_mean, {"units": "1", "long_name": "mean normalised estimation error squared"}),
+    }
     for name, (unit, m, s, sf) in res.derived.items():
-        ds[f"mean_{name}"] = ("time", m, {"units": unit, "long_name": f"ensemble mean of {name}"})
-        ds[f"std_{name}"] = ("time", s, {"units": unit, "long_name": f"ensemble std of {name}"})
-        ds[f"sigma_filter_{name}"] = ("time", sf, {"units": unit, "long_name": f"filter sigma of {name}"})
-    ds = _updates(ds, res)
+        v[f"mean_{name}"] = ("time", m, {"units": unit, "long_name": f"ensemble mean of {name}"})
+        v[f"std_{name}"] = ("time", s, {"units": unit, "long_name": f"ensemble std of {name}"})
+        v[f"sigma_filter_{name}"] = ("time", sf, {"units": unit, "long_name": f"filter sigma of {name}"})
     mu = "measurement units"
-    ds["residual_mean"] = ("update", res.residual_mean, {"units": mu, "long_name": "ensemble mean residual"})
-    ds["residual_std"] = ("update", res.residual_std, {"units": mu, "long_name": "ensemble std of the residual"})
-    ds["residual_sigma"] = ("update", res.residual_sigma, {"units": mu, "long_name": "mean filter-predicted residual sigma"})
-    ds["nis_mean"] = ("update", res.nis_mean, {"units": "1", "long_name": "mean normalised innovation squared"})
-    ds["rejected"] = ("update", np.asarray(res.rejected, dtype=np.int64), {"units": "1", "long_name": "runs rejecting"})
+    v["residual_mean"] = ("update", res.residual_mean, {"units": mu, "long_name": "ensemble mean residual"})
+    v["residual_std"] = ("update", res.residual_std, {"units": mu, "long_name": "ensemble std of the residual"})
+    v["residual_sigma"] = ("update", res.residual_sigma, {"units": mu, "long_name": "mean filter-predicted residual sigma"})
+    v["nis_mean"] = ("update", res.nis_mean, {"units": "1", "long_name": "mean normalised innovation squared"})
+    v["rejected"] = ("update", np.asarray(res.rejected, dtype=np.int64), {"units": "1", "long_name": "runs rejecting"})
+    ds = xr.Dataset(v, coords)
     ds.attrs["runs"] = int(res.n_runs)
     return ds
 
 
-def _restart_vars(ds: xr.Dataset, final: dict, truth_states: StateSpace | None) -> None:
+def _restart_vars(v: dict, coords: dict, final: dict, truth_states: StateSpace | None) -> None:
     if not final:
         return
-    ds.coords["state_b"] = ("state_b", list(ds["state"].values))
-    ds["restart_p_filter"] = (("state", "state_b"), final["p_filter"], {"units": "state units squared",
-                                                                         "long_name": "final filter covariance"})
-    ds["restart_p_ee"] = (("state", "state_b"), final["p_ee"], {"units": "state units squared",
-                                                                 "long_name": "final true error covariance"})
+    coords["state_b"] = ("state_b", list(coords["state"][1]))
+    v["restart_p_filter"] = (("state", "state_b"), final["p_filter"], {"units": "state units squared",
+                                                                        "long_name": "final filter covariance"})
+    v["restart_p_ee"] = (("state", "state_b"), final["p_ee"], {"units": "state units squared",
+                                                                "long_name": "final true error covariance"})
     if "p_tt" in final and truth_states is not None:
-        ds.coords["truth_state"] = ("truth_state", list(truth_states.names))
-        ds.coords["truth_state_b"] = ("truth_state_b", list(truth_states.names))
-        ds["restart_p_tt"] = (("truth_state", "truth_state_b"), final["p_tt"],
-                              {"units": "state units squared", "long_name": "final truth covariance"})
-        ds["restart_p_te"] = (("truth_state", "state"), final["p_te"],
-                              {"units": "state units squared", "long_name": "final truth/error cross covariance"})
+        coords["truth_state"] = ("truth_state", list(truth_states.names))
+        coords["truth_state_b"] = ("truth_state_b", list(truth_states.names))
+        v["restart_p_tt"] = (("truth_state", "truth_state_b"), final["p_tt"],
+                             {"units": "state units squared", "long_name": "final truth covariance"})
+        v["restart_p_te"] = (("truth_state", "state"), final["p_te"],
+                             {"units": "state units squared", "long_name": "final truth/error cross covariance"})
 
 
 def write_results(ds: xr.Dataset, path: str | Path) -> Path:

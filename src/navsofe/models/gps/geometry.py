@@ -69,6 +69,7 @@ class NominalTrajectory:
             self.vel_t = np.einsum("tij,tj->ti", c_nt, enu)
         self._cols = np.column_stack([self.lat, self.lon, self.alt, self.alpha, self.vel_t])
         self._cache: dict[float, np.ndarray] = {}
+        self._ecef_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def start(self) -> float:
@@ -100,9 +101,18 @@ class NominalTrajectory:
     def ecef(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True receiver position and Earth-relative velocity in GPS ECEF at t [m, m/s]."""
         row = self.at(t)
-        r = earth.geodetic_to_ecef(row[0], row[1], row[2])
-        c = dcm_gps_from_true(row[0], row[1], row[3])
-        return r, c @ row[4:7]
+        key = row.tobytes()
+        hit = self._ecef_cache.get(key)  # a static or slow trajectory repeats rows
+        if hit is None:
+            r = earth.geodetic_to_ecef(row[0], row[1], row[2])
+            c = dcm_gps_from_true(row[0], row[1], row[3])
+            hit = (r, c @ row[4:7])
+            for a in hit:
+                a.setflags(write=False)
+            if len(self._ecef_cache) > 4096:
+                self._ecef_cache.clear()
+            self._ecef_cache[key] = hit
+        return hit
 
     def ecef_grid(self, times: np.ndarray) -> np.ndarray:
         """True receiver positions (nt, 3) in GPS ECEF at ``times``."""
@@ -182,3 +192,23 @@ def ins_indicated(nominal_row: np.ndarray, xi: np.ndarray | None, jacobian: bool
     y_t = -sa[..., None] * east + ca[..., None] * north
     J_v[..., :, 3:6] = np.stack([x_t, y_t, up + 0.0 * x_t], axis=-1)
     return r, v, J_r, J_v
+
+
+_NOMINAL_CACHE: dict[bytes, tuple] = {}
+
+
+def ins_indicated_nominal(nominal_row: np.ndarray) -> tuple:
+    """:func:`ins_indicated` at zero INS error with the Jacobians, cached by nominal row (a
+    static or slow trajectory repeats rows; the covariance analysis asks at every epoch).
+    The arrays returned are read-only."""
+    key = np.asarray(nominal_row, dtype=float).tobytes()
+    hit = _NOMINAL_CACHE.get(key)
+    if hit is None:
+        hit = ins_indicated(nominal_row, None, jacobian=True)
+        for a in hit:
+            a.setflags(write=False)
+        if len(_NOMINAL_CACHE) > 4096:
+            _NOMINAL_CACHE.clear()
+        _NOMINAL_CACHE[key] = hit
+    return hit
+

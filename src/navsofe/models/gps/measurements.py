@@ -39,7 +39,7 @@ import numpy as np
 from navsofe.frames import DCM_GPS_FROM_LITTON
 from navsofe.models.base import LinearMeasurement, Measurement, Schedule, StateSpace
 
-from .geometry import INS_LOCAL, ins_indicated
+from .geometry import INS_LOCAL, ins_indicated, ins_indicated_nominal
 from .model import GPSErrorDynamics
 
 
@@ -82,12 +82,46 @@ class ChannelMeasurement(Measurement):
         self._h_nominal: dict[float, np.ndarray] = {}
 
     # -- geometry at one time, cached --
+    #: schedule epochs whose geometry is computed together on a cache miss
+    PREFETCH = 256
+
     def geometry(self, t: float) -> tuple:
         """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t."""
         t = float(t)
         hit = self._geo.get(t)
         if hit is not None:
             return hit
+        self._prefetch(t)
+        hit = self._geo.get(t)
+        if hit is not None:
+            return hit
+        return self._geometry_one(t)
+
+    def _prefetch(self, t: float) -> None:
+        """Geometry of the next schedule epochs from t on (t among them), satellites in one
+        vectorised call (:meth:`GPSErrorDynamics.satellites_many`)."""
+        nom = self.gps.nominal
+        period = self.schedule.period
+        if self.schedule.times is not None or not period:
+            return
+        times = self.schedule.times_in(t, min(nom.end, t + period * (self.PREFETCH - 1)))
+        times = [float(x) for x in times if x >= t - 1e-9]
+        if not times or abs(times[0] - t) > 1e-9:
+            return
+        times[0] = t
+        sats = np.array([self.gps.channel_satellites(x) for x in times])
+        rows = [nom.at(x) for x in times]
+        rv = [nom.ecef(x) for x in times]
+        r = np.array([a for a, _ in rv])
+        s_all, sd_all = self.gps.satellites_many(np.array(times), sats, r)
+        if len(self._geo) > 4096:
+            self._geo.clear()
+        for k, x in enumerate(times):
+            ch = np.nonzero(sats[k] >= 0)[0]
+            geo = (ch, rows[k], rv[k][0], rv[k][1], s_all[k, ch], sd_all[k, ch])
+            self._geo[x] = self._geo[round(x, 9)] = geo  # the engine's event times are rounded
+
+    def _geometry_one(self, t: float) -> tuple:
         sats = self.gps.channel_satellites(t)
         ch = np.nonzero(sats >= 0)[0]
         row = self.gps.nominal.at(t)
@@ -148,7 +182,10 @@ class Pseudorange(ChannelMeasurement):
     def _jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
         ch, row, _r, _v, s, _sd = self.geometry(t)
         _, xx, shape = self._prepare(x)
-        r_ins, _, J_r, _ = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
+        if x is None:
+            r_ins, _, J_r, _ = ins_indicated_nominal(row)
+        else:
+            r_ins, _, J_r, _ = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
         d = s + self._sat_error(xx, ch) - r_ins[..., None, :]
         u = d / np.linalg.norm(d, axis=-1, keepdims=True)  # (..., m, 3)
         m = len(ch)
@@ -232,7 +269,10 @@ class DeltaRange(ChannelMeasurement):
         ch, row, r, v, s, sd = self.geometry(t)
         _, xx, shape = self._prepare(x)
         T = self.interval
-        r_ins, v_ins, J_r, J_v = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
+        if x is None:
+            r_ins, v_ins, J_r, J_v = ins_indicated_nominal(row)
+        else:
+            r_ins, v_ins, J_r, J_v = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
         ds = self._sat_error(xx, ch)
         d1 = s + ds - r_ins[..., None, :]
         rho1 = np.linalg.norm(d1, axis=-1, keepdims=True)

@@ -213,9 +213,10 @@ class GPSErrorDynamics(Dynamics):
         if hit is not None:
             return hit
         tg = self.epoch + float(t)
-        pos, _ = self._constellation_state(tg)
-        tau = np.linalg.norm(pos[idx] - r_rx, axis=-1) / C_LIGHT
-        for _ in range(2):
+        # fixed point tau = |s(t - tau) - r| / c from tau = 0.075 s (GPS ranges: 67-86 ms):
+        # each iteration shrinks the error by |ds/dt|/c ~ 1e-5, so four reach < 1e-15 s
+        tau = np.full(len(idx), 0.075)
+        for _ in range(4):
             p, v = self.constellation.state_of(tg - tau, idx)
             tau = np.linalg.norm(p - r_rx, axis=-1) / C_LIGHT
         out = (sagnac_rotate(p, tau), sagnac_rotate(v, tau))
@@ -223,6 +224,30 @@ class GPSErrorDynamics(Dynamics):
             self._los_cache.clear()
         self._los_cache[key] = out
         return out
+
+    def satellites_many(self, times: np.ndarray, sats: np.ndarray, r_rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`satellites` for many epochs at once: ``times`` (nt,), ``sats`` (nt, m)
+        constellation indices (-1: none, NaN out), ``r_rx`` (nt, 3). Returns (nt, m, 3) twice;
+        the same light-time iteration, vectorised over epochs and satellites."""
+        sats = np.asarray(sats, dtype=int)
+        use = np.clip(sats, 0, None)
+        r = np.asarray(r_rx, dtype=float)[:, None, :]
+        if self.frozen_satellites:
+            pos, _ = self._constellation_state(self.epoch + self.nominal.start)
+            p = pos[use]
+            tau = np.linalg.norm(p - r, axis=-1) / C_LIGHT
+            p, v = sagnac_rotate(p, tau), np.zeros_like(p)
+        else:
+            tg = self.epoch + np.asarray(times, dtype=float)[:, None]
+            tau = np.full(sats.shape, 0.075)
+            for _ in range(4):
+                p, v = self.constellation.state_of(tg - tau, use)
+                tau = np.linalg.norm(p - r, axis=-1) / C_LIGHT
+            p, v = sagnac_rotate(p, tau), sagnac_rotate(v, tau)
+        bad = sats < 0
+        p[bad] = np.nan
+        v[bad] = np.nan
+        return p, v
 
     def _constellation_state(self, tg: float) -> tuple[np.ndarray, np.ndarray]:
         hit = self._sat_cache.get(tg)
