@@ -17,6 +17,7 @@ Layout (see docs/user-guide.md, "Output files"):
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -122,9 +123,21 @@ def write_results(ds: xr.Dataset, path: str | Path) -> Path:
             out.attrs[k] = int(v)
         elif v is None:
             out.attrs[k] = ""
-    out.to_netcdf(tmp, engine="h5netcdf")
+    out.to_netcdf(tmp, engine=_write_engine())
     tmp.replace(path)
     return path
+
+
+@functools.cache
+def _write_engine() -> str:
+    """netCDF4-python writes these files about 4x faster than h5netcdf (one HDF5 call per
+    variable instead of many); both produce netCDF-4 files that either reads."""
+    try:
+        import netCDF4  # noqa: F401
+    except ImportError:  # pragma: no cover
+        return "h5netcdf"
+    return "netcdf4"
+
 
 
 def read_results(path: str | Path) -> xr.Dataset:
