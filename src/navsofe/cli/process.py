@@ -2,12 +2,18 @@
 
     navsofe process CONFIG.toml --out FILE.nc [--pos FILE.pos] [--kml FILE.kml]
                     [--no-outages | --outages] [--forward]
+    navsofe process CONFIG.toml --calibrate-noise [--summary FILE.json]
 
 CONFIG is a file or the name of a shipped configuration (``drive_0708-lc``, ``walk-tc``); the
 format is in ``docs/real-data.md``. The solution (position, velocity, attitude with sigma,
 sensor-error estimates, innovations; forward filter and RTS smoothed) goes to a NetCDF file
 with ``navsofe_kind = "solution"``; when the GNSS file is an RTK solution it is also the
 reference, and the errors against it (with the simulated outages) are printed.
+
+``--calibrate-noise`` runs the all-GNSS forward filter repeatedly and prints the IMU white-noise
+densities and the GNSS velocity latency that maximise the likelihood of its own GNSS
+innovations (:mod:`navsofe.ins.calibration`), as TOML lines for the configuration; it never
+simulates outages nor evaluates against the reference.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ def register(subparsers) -> None:
                     "configured by a TOML file (docs/real-data.md).",
     )
     p.add_argument("config", help="processing configuration (TOML file, or the name of a shipped one)")
-    p.add_argument("--out", required=True, help="output NetCDF file (.nc)")
+    p.add_argument("--out", help="output NetCDF file (.nc); required unless --calibrate-noise")
     p.add_argument("--pos", help="also write the solution as an RTKLIB .pos file (antenna position)")
     p.add_argument("--kml", help="also write the track as KML")
     g = p.add_mutually_exclusive_group()
@@ -37,7 +43,10 @@ def register(subparsers) -> None:
                    help="simulate the GNSS outages of [outages] even if not enabled there")
     g.add_argument("--no-outages", dest="outages", action="store_false", help="use all GNSS")
     p.add_argument("--forward", action="store_true", help="export the forward-filter solution (default: smoothed)")
-    p.add_argument("--summary", help="write the evaluation summary as JSON to this file")
+    p.add_argument("--summary", help="write the evaluation (or calibration) summary as JSON to this file")
+    p.add_argument("--calibrate-noise", action="store_true",
+                   help="calibrate the IMU white noise and GNSS velocity latency on the all-GNSS innovations "
+                        "(maximum likelihood) and print them; processes nothing else")
     p.set_defaults(func=run)
 
 
@@ -46,6 +55,10 @@ def run(args: argparse.Namespace) -> int:
     from navsofe.ins.export import write_kml, write_pos
     from navsofe.ins.process import load_config, run_process
 
+    if args.calibrate_noise:
+        return _calibrate(args)
+    if args.out is None:
+        raise UserError("process: --out FILE.nc is required (unless --calibrate-noise)")
     out = Path(args.out)
     if out.suffix != ".nc":
         raise UserError(f"process: --out {out}: expected a .nc file name")
@@ -88,4 +101,29 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {write_kml(ds, args.kml, suf)}")
     if args.summary:
         Path(args.summary).write_text(json.dumps(summary, indent=1, default=float))
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from navsofe.ins.calibration import calibrate_process_noise
+    from navsofe.ins.process import load_config
+
+    cfg = load_config(args.config)
+    cal, v = calibrate_process_noise(cfg, progress=print)
+    deg = 180.0 / np.pi
+    print(f"calibrated (maximum likelihood of the all-GNSS innovations, {len(cal.runs)} runs, "
+          f"{'converged' if cal.converged else 'NOT converged'}): scales gyro {cal.scales[0]:.3f}, "
+          f"accel {cal.scales[1]:.3f} x the static Allan white noise; -lnL {cal.nll:.1f}; "
+          + ", ".join(f"{k} normalised RMS {r:.3f}" for k, r in cal.normalised_rms.items()))
+    print("[imu]")
+    print("gyro_noise = [" + ", ".join(f'"{x * deg:.4g} deg/s/sqrt(Hz)"' for x in v["gyro_noise"]) + "]")
+    print("accel_noise = [" + ", ".join(f'"{x:.4g} m/s^2/sqrt(Hz)"' for x in v["accel_noise"]) + "]")
+    print("[gnss]")
+    print(f'vel_latency = "{v["vel_latency"]:.4f} s"')
+    if args.summary:
+        Path(args.summary).write_text(json.dumps(
+            {"values": v, "scales": cal.scales.tolist(), "nll": cal.nll, "normalised_rms": cal.normalised_rms,
+             "converged": cal.converged,
+             "runs": [{"gyro_scale": r[0], "accel_scale": r[1], "vel_latency": r[2], "nll": r[3], "normalised_rms": r[4]}
+                      for r in cal.runs]}, indent=1, default=float))
     return 0

@@ -7,6 +7,11 @@ minus true) the rows of H follow (Groves 2013 §14.3.1, §15.4):
   y_r = r_gnss - r_hat_a (ENU metres),   H = [-I, 0, [(C_b^n l) x], 0 ...]   (eq 14.110);
 * GNSS velocity: v_a = v + C_b^n (omega_nb^b x l),
   y_v = v_gnss - v_hat_a,               H = [0, -I, [(C_b^n (omega x l)) x], C_b^n [l x], 0 ...] (eq 14.111);
+  a velocity tagged t_k that the receiver measured at t_k - tau (latency tau, e.g. a Doppler
+  velocity filtered or time-tagged differently from the position) is compared with the INS at
+  its own time: v_hat_a(t_k - tau) = v_hat_a(t_k) - (v_hat(t_k) - v_hat(t_k - tau)), the
+  difference taken from the nominal solution at the IMU steps (H unchanged: the error state
+  changes by F tau, negligible over tau < one GNSS interval);
 * zero velocity (ZUPT) at rest: y = -v_hat, H = [0, -I, 0 ...];
   zero angular rate (ZARU): y = mean(omega_c) - C_n^b omega_ie^n, H = [.., I (gyro bias), ..];
 * non-holonomic constraint (wheeled vehicles: no lateral or vertical body velocity, Dissanayake
@@ -44,7 +49,8 @@ class GnssFixes:
     ``t`` (k,) [s, engine time]; ``lat``, ``lon`` [rad], ``alt`` [m ellipsoidal]; ``vel`` (k, 3)
     ENU [m/s] or None; ``cov_pos``/``cov_vel`` (k, 3, 3) ENU; ``use`` (k,) bool: False for
     withheld fixes (simulated outages); ``lever`` antenna in body axes [m]; ``gate``
-    innovation gate in sigmas (None: none).
+    innovation gate in sigmas (None: none); ``vel_latency`` tau [s]: the velocity tagged t
+    was measured at t - tau (module docstring).
     """
 
     t: np.ndarray
@@ -59,6 +65,7 @@ class GnssFixes:
     gate: float | None = 5.0
     use_velocity: bool = True
     horizontal: bool = True
+    vel_latency: float = 0.0
 
     def __post_init__(self) -> None:
         if self.use is None:
@@ -88,6 +95,8 @@ class GnssFixes:
         if self.use_velocity and self.vel is not None:
             nav = eng.nav
             va = antenna_velocity(nav, self.lever, eng.omega_b)
+            if self.vel_latency:
+                va = va - (nav.vel_n - eng.velocity_at(t - self.vel_latency))
             y = self.vel[i] - va
             c_bn = nav.c_bn
             b = c_bn @ np.cross(eng.omega_b, self.lever)

@@ -107,6 +107,8 @@ class IntegrationEngine:
         self.omega_b = np.zeros(3)
         self.f_b = np.zeros(3)
         self._aided: list[str] = []
+        #: (times, ENU velocity) of the nominal solution at the IMU steps of the last interval
+        self.vel_history = (np.array([nav0.t]), nav0.vel_n[None, :])
         self.kf.mark(nav0.t)
         self.epochs.append(Epoch(nav0.t, nav0.copy(), nav0.copy(), self.kf.P.copy(), self.omega_b, self.f_b))
 
@@ -156,6 +158,9 @@ class IntegrationEngine:
             self.kf.predict(discretize(F, Qc, (j1 - j0) * dt, self.structure))
         self.omega_b = dth_c[-1] / dt
         self.f_b = dv_c[-1] / dt
+        a, vt = res.wander_angle, res.vel_t
+        self.vel_history = (times, np.stack([np.cos(a) * vt[:, 0] - np.sin(a) * vt[:, 1],
+                                             np.sin(a) * vt[:, 0] + np.cos(a) * vt[:, 1], vt[:, 2]], axis=1))
         if self.layout.clock:  # nominal receiver clock: b(t + T) = b(t) + d T
             new.clk = np.array([nav.clk[0] + nav.clk[1] * span, nav.clk[1]])
         self.nav = new
@@ -184,6 +189,12 @@ class IntegrationEngine:
                 self.step(float(t), aiding)
                 if progress is not None:
                     progress(i, len(times))
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        """Nominal ENU velocity at t within the last propagation interval (linear between IMU steps;
+        held at the ends outside it)."""
+        tt, v = self.vel_history
+        return np.array([np.interp(t, tt, v[:, i]) for i in range(3)])
 
     def smooth(self) -> list[tuple[NavState, np.ndarray]]:
         """RTS smoothed (state, covariance) at every epoch (module docstring)."""

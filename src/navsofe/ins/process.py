@@ -19,7 +19,7 @@ sources, withholding GNSS in the simulated outages, and the RTS smoother.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -58,7 +58,7 @@ KEYS = {
             "gyro_scale_sigma", "accel_scale_sigma", "noise_from_allan", "name", "source"},
     "gnss": {"pos", "ubx", "height", "geoid_undulation", "lever_arm", "use_velocity", "gate", "sigma_scale",
              "max_quality", "constellations", "elevation_mask", "code_sigma", "doppler_sigma", "clock_psd",
-             "cn0_mask", "use_position"},
+             "cn0_mask", "use_position", "vel_latency"},
     "alignment": {"static_speed", "align_speed", "heading_sigma_extra", "tilt_sigma", "gyrocompass",
                   "static_margin"},
     "constraints": {"nhc", "nhc_sigma", "nhc_lever_x", "nhc_min_speed", "nhc_gate", "zupt", "zupt_window",
@@ -199,8 +199,13 @@ class ProcessResult:
     config: dict
 
 
-def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress=None) -> ProcessResult:
-    """Run the configured processing (module docstring); ``outages`` overrides [outages] enabled."""
+def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress=None,
+                noise_scale: tuple[float, float] | None = None) -> ProcessResult:
+    """Run the configured processing (module docstring); ``outages`` overrides [outages] enabled.
+
+    ``noise_scale`` = (s_g, s_a) replaces the configured white-noise densities by s times the
+    per-axis Allan white noise of the static segment (what :mod:`navsofe.ins.calibration` searches).
+    """
     if not isinstance(cfg, dict):
         cfg = load_config(cfg)
     from navsofe.io.imu_log import read_imu_log
@@ -260,11 +265,16 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
     if stat.sum() < 50:
         raise UserError(f"{cfg['_path']}: fewer than 50 static IMU samples before the first motion at "
                         f"{t_move:.1f} s; cannot level")
-    allan = {}
+    gfit, afit, per_axis = allan_static(imu.gyro[stat], imu.accel[stat], imu.rate)
+    allan = {"gyro_white": gfit.white, "accel_white": afit.white,
+             "gyro_white_axes": [f.white for f in per_axis["gyro"]],
+             "accel_white_axes": [f.white for f in per_axis["accel"]]}
     if gi.b("noise_from_allan", False):
-        gfit, afit, _ = allan_static(imu.gyro[stat], imu.accel[stat], imu.rate)
         model = model_from_allan(gfit, afit, model)
-        allan = {"gyro_white": gfit.white, "accel_white": afit.white}
+    if noise_scale is not None:  # N = s * (the static segment's per-axis Allan white noise)
+        model = ImuErrorModel(replace(model.gyro, noise_density=noise_scale[0] * np.array(allan["gyro_white_axes"])),
+                              replace(model.accel, noise_density=noise_scale[1] * np.array(allan["accel_white_axes"])),
+                              model.name, model.source)
     lat0, alt0 = float(al_lat[0]), float(al_alt[0])
     sa = static_alignment(imu.gyro[stat], imu.accel[stat], lat0, alt0, imu.rate,
                           float(np.max(model.accel.noise_density)), float(np.max(model.gyro.noise_density)), 0.0,
@@ -326,7 +336,8 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
         maxq = int(cfg["gnss"].get("max_quality", 2))
         use &= pos["q"].values <= maxq
         aiding.append(GnssFixes(al_t, al_lat, al_lon, al_alt, al_vel, cov_p, cov_v, lever, use,
-                                gate=gg.q("gate", None, "1"), use_velocity=gg.b("use_velocity", True)))
+                                gate=gg.q("gate", None, "1"), use_velocity=gg.b("use_velocity", True),
+                                vel_latency=gg.q("vel_latency", 0.0, "s")))
     else:
         tight.set_outages(outs, go.b("remove_position", True), t_ref)
         aiding.append(tight.aiding(lever, t_ref))

@@ -1,0 +1,184 @@
+"""Noise calibration from a filter's own innovations (no reference, no outages).
+
+The filter claims that its innovations nu_i (scalar, sequential updates) are white, zero-mean
+and Gaussian with the variances sigma_i^2 it predicts. For parameters theta of the model the
+log-likelihood of the innovation sequence (the prediction-error decomposition, Schweppe 1965;
+Mehra 1970) is
+
+    ln L(theta) = -1/2 sum_i [ ln(2 pi sigma_i(theta)^2) + nu_i(theta)^2 / sigma_i(theta)^2 ],
+
+summed over the GNSS position and velocity innovations of one run with all GNSS. Two kinds of
+parameter are calibrated here, in this order:
+
+1. **Velocity latency** tau: a GNSS velocity tagged t that is really the velocity at t - tau gives
+   innovations nu_v = v(t - tau) - v(t) ~= -tau a(t), correlated with the acceleration a. Optimal
+   innovations are uncorrelated with the data, so tau is the fixed point of the least-squares
+   regression of the velocity innovations on the acceleration of the solution,
+
+       d_tau = -sum_i a_i . nu_i / sum_i |a_i|^2,   tau <- tau + d_tau     (horizontal axes),
+
+   iterated until |d_tau| < ``latency_tol``.
+2. **White-noise scales** s = (s_g, s_a): the gyro and accelerometer white-noise densities are
+   N = s * u with a fixed per-axis shape u (the static segment's Allan fit), and s maximises
+   ln L by Nelder-Mead in ln s (the filter is re-run for every trial).
+
+Nothing here looks at a reference trajectory or at simulated outages: the evaluation of those
+stays blind to the calibration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import xarray as xr
+from scipy.optimize import minimize
+
+__all__ = ["innovation_nll", "normalised_rms", "latency_from_innovations", "NoiseCalibration",
+           "calibrate_innovations", "GNSS_KINDS"]
+
+GNSS_KINDS = ("gnss_pos", "gnss_vel")
+
+
+def _select(ds: xr.Dataset, kinds: tuple[str, ...]) -> np.ndarray:
+    m = np.isin(ds["innov_kind"].values, kinds)
+    return m & (ds["innov_accepted"].values != 0)
+
+
+def innovation_nll(ds: xr.Dataset, kinds: tuple[str, ...] = GNSS_KINDS) -> float:
+    """-ln L: 1/2 sum [ln(2 pi sigma^2) + nu^2 / sigma^2] over the accepted innovations of ``kinds``."""
+    m = _select(ds, kinds)
+    v = ds["innov_value"].values[m]
+    s2 = ds["innov_sigma"].values[m] ** 2
+    return float(0.5 * np.sum(np.log(2.0 * np.pi * s2) + v * v / s2))
+
+
+def normalised_rms(ds: xr.Dataset, kind: str) -> float:
+    """sqrt(mean((nu / sigma)^2)) over all innovations of one kind (1 when consistent)."""
+    m = ds["innov_kind"].values == kind
+    z = ds["innov_value"].values[m] / ds["innov_sigma"].values[m]
+    return float(np.sqrt(np.mean(z**2))) if m.any() else float("nan")
+
+
+def latency_from_innovations(ds: xr.Dataset, kind: str = "gnss_vel") -> float:
+    """Least-squares d_tau [s] of the velocity innovations on the solution's acceleration (module docstring).
+
+    The acceleration is the central difference of the forward solution's ENU velocity at its
+    epochs, interpolated to the innovation times; east and north components are used.
+    """
+    t = ds["t"].values
+    acc = [np.gradient(ds[f"vel_{c}"].values, t) for c in ("east", "north")]
+    num = den = 0.0
+    for comp, a in zip(("E", "N"), acc, strict=True):
+        m = (ds["innov_kind"].values == kind) & (ds["innov_component"].values == comp)
+        m &= ds["innov_accepted"].values != 0
+        ai = np.interp(ds["innov_t"].values[m], t, a)
+        num += float(np.sum(ai * ds["innov_value"].values[m]))
+        den += float(np.sum(ai * ai))
+    return -num / den if den > 0 else 0.0
+
+
+@dataclass
+class NoiseCalibration:
+    """Result of :func:`calibrate_innovations`: the scales s = (s_g, s_a), the latency tau [s],
+    -ln L at the optimum, and every run as (s_g, s_a, tau, -ln L, normalised RMS per kind)."""
+
+    scales: np.ndarray
+    vel_latency: float
+    nll: float
+    normalised_rms: dict
+    runs: list = field(default_factory=list)
+    converged: bool = True
+
+
+def calibrate_innovations(run: Callable[[np.ndarray, float], xr.Dataset], scales0: np.ndarray,
+                          tau0: float = 0.0, *, kinds: tuple[str, ...] = GNSS_KINDS, latency: bool = True,
+                          latency_tol: float = 1e-3, latency_iterations: int = 4, xatol: float = 0.03,
+                          max_runs: int = 40, progress: Callable[[str], None] | None = None) -> NoiseCalibration:
+    """Latency fixed point, then maximum likelihood of the noise scales (module docstring).
+
+    ``run(scales, tau)`` runs the filter with all GNSS and returns its solution Dataset
+    (innovations and forward velocities). ``scales0`` is the starting point of the search
+    (it changes the number of runs, not the optimum); ``xatol`` the tolerance in ln s.
+    """
+    runs: list = []
+    cache: dict = {}
+
+    def go(s: np.ndarray, tau: float) -> tuple[xr.Dataset, float]:
+        key = (tuple(np.round(np.log(s), 6)), round(tau, 6))
+        if key not in cache:
+            ds = run(np.asarray(s, dtype=float), tau)
+            nll = innovation_nll(ds, kinds)
+            nr = {k: normalised_rms(ds, k) for k in kinds}
+            runs.append((*np.asarray(s, dtype=float).tolist(), tau, nll, nr))
+            if progress is not None:
+                progress(f"run {len(runs)}: scales {np.round(s, 4).tolist()}, tau {tau:.4f} s, -lnL {nll:.1f}, "
+                         + ", ".join(f"{k} {v:.3f}" for k, v in nr.items()))
+            cache[key] = (ds, nll)
+        return cache[key]
+
+    s = np.asarray(scales0, dtype=float)
+    tau = float(tau0)
+
+    def fix_latency(s: np.ndarray, tau: float) -> float:
+        for _ in range(latency_iterations):
+            d = latency_from_innovations(go(s, tau)[0])
+            tau += d
+            if abs(d) < latency_tol:
+                break
+        return tau
+
+    if latency:
+        tau = fix_latency(s, tau)
+
+    def f(x: np.ndarray) -> float:
+        return go(np.exp(x), tau)[1]
+
+    x0 = np.log(s)
+    simplex = np.vstack([x0, x0 + np.diag(np.full(len(x0), np.log(2.0)))])
+    opt = minimize(f, x0, method="Nelder-Mead",
+                   options={"initial_simplex": simplex, "xatol": xatol, "fatol": 0.5, "maxfev": max_runs})
+    s = np.exp(opt.x)
+    converged = bool(opt.success)
+    if latency:  # the latency at the calibrated noise (usually unchanged to within latency_tol)
+        tau = fix_latency(s, tau)
+    ds = go(s, tau)[0]
+    return NoiseCalibration(s, tau, innovation_nll(ds, kinds), {k: normalised_rms(ds, k) for k in kinds}, runs,
+                            converged)
+
+
+def calibrate_process_noise(cfg: dict, *, progress: Callable[[str], None] | None = None,
+                            **kwargs) -> tuple[NoiseCalibration, dict]:
+    """:func:`calibrate_innovations` for a ``navsofe process`` configuration.
+
+    The runs use all GNSS (outages off, whatever the configuration says) and the forward filter
+    only; the per-axis shape u is the static segment's Allan white noise
+    (:func:`navsofe.ins.imu_model.allan_static`), the search starts at the configured densities
+    (geometric mean of N / u per triad) and at tau = 0. Returns the calibration and the values
+    to write into ``[imu] gyro_noise, accel_noise`` and ``[gnss] vel_latency`` (SI).
+    """
+    import copy
+
+    from navsofe.ins.process import _imu_model, run_process
+
+    cfg = copy.deepcopy(cfg)
+    cfg.setdefault("filter", {})["smoother"] = False
+    probe = copy.deepcopy(cfg)
+    probe.setdefault("process", {})["duration"] = 0.0  # alignment only: the static Allan fit
+    attrs = run_process(probe, outages=False).solution.attrs
+    shape = [np.asarray(attrs["allan_gyro_white_axes"], dtype=float),
+             np.asarray(attrs["allan_accel_white_axes"], dtype=float)]
+    model = _imu_model(cfg)
+    s0 = np.array([np.exp(np.mean(np.log(np.broadcast_to(t.noise_density, (3,)) / u)))
+                   for t, u in zip((model.gyro, model.accel), shape, strict=True)])
+
+    def run(s: np.ndarray, tau: float) -> xr.Dataset:
+        c = copy.deepcopy(cfg)
+        c["gnss"]["vel_latency"] = float(tau)
+        return run_process(c, outages=False, noise_scale=(float(s[0]), float(s[1]))).solution
+
+    cal = calibrate_innovations(run, s0, 0.0, progress=progress, **kwargs)
+    values = {"gyro_noise": (cal.scales[0] * shape[0]).tolist(), "accel_noise": (cal.scales[1] * shape[1]).tolist(),
+              "vel_latency": cal.vel_latency, "gyro_shape": shape[0].tolist(), "accel_shape": shape[1].tolist()}
+    return cal, values
