@@ -17,7 +17,9 @@ also timed with ``update="joseph"`` (covariance form, the algorithm FilterPy use
 its NumPy event loop (``compiled=False``). FilterPy uses ``KalmanFilter.predict``/``update``
 (vector updates, Joseph form); "dense" is textbook NumPy (vector Joseph update).
 
-Run: ``python benchmarks/covariance_115.py [--repeat N] [--mc-runs N]``. The last line reads
+The peers are timed with BLAS limited to one thread (their fastest setting here, and the
+engine's); their default-threaded times are printed as well. Run:
+``python benchmarks/covariance_115.py [--repeat N] [--mc-runs N]``. The last line reads
 ``navsofe=<s> filterpy=<s> dense=<s> ratio_filterpy=<x>``.
 """
 
@@ -219,8 +221,17 @@ def main() -> None:
     t_jo = min(run_navsofe(system, "joseph")[0] for _ in range(args.repeat))
     _, s_jo = run_navsofe(system, "joseph")
     t_loop = min(run_navsofe(system, "ud", compiled=False)[0] for _ in range(args.repeat))
-    t_fp, s_fp = min((run_filterpy(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
-    t_de, s_de = min((run_dense(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
+    # The peers run with BLAS limited to one thread, as navsofe does: on this 2-core machine
+    # that is their fastest setting for 115 x 115 products (multi-threaded they are slower,
+    # badly so when the other core is busy). Their default-threaded times are printed too.
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        t_fp, s_fp = min((run_filterpy(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
+        t_de, s_de = min((run_dense(system, Phi, Qd) for _ in range(args.repeat)), key=lambda r: r[0])
+    t_fp_mt = min(run_filterpy(system, Phi, Qd)[0] for _ in range(args.repeat))
+    t_de_mt = min(run_dense(system, Phi, Qd)[0] for _ in range(args.repeat))
+    print(f"# peers with default BLAS threading ({os.cpu_count()} threads): filterpy={t_fp_mt:.3f} s dense={t_de_mt:.3f} s")
     print(f"# max relative sigma difference: navsofe vs filterpy {np.max(np.abs(s_nav / s_fp - 1)):.2e}, "
           f"navsofe vs dense {np.max(np.abs(s_nav / s_de - 1)):.2e}, UD vs Joseph {np.max(np.abs(s_nav / s_jo - 1)):.2e}")
     print(f"# navsofe update='joseph' (covariance form, compiled): {t_jo:.3f} s, ratio_filterpy={t_fp / t_jo:.1f}")
