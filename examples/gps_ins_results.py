@@ -1,6 +1,6 @@
 """The numbers of docs/gps-ins.md: results table and the thesis's observability observations.
 
-Run: ``.venv/bin/python examples/gps_ins_results.py`` (covariance analyses of the shipped
+Run: ``.venv/bin/python examples/gps_ins_results.py [--tuning]`` (covariance analyses of the shipped
 gps-ins-* scenarios; about two minutes on the 2-core dev box, most of it the two 2-hour fighter runs).
 Prints Markdown tables.
 """
@@ -63,7 +63,26 @@ def last_change(sc, ch: int, t_end: float) -> float:
     return max(times, default=0.0)
 
 
+def tuning_table() -> None:
+    """The §5.2.1 tunings as FILTER changes against the untuned truth: filter-computed and true σ."""
+    print("| filter tuning (truth: gps-ins-static) | scenario | lat filter / true | lon filter / true "
+          "| v_E filter / true | v_N filter / true |")
+    print("|---|---|---|---|---|---|")
+    for label, name in (("untuned (matched)", "gps-ins-static"),
+                        ("atmosphere τ 100 s", "gps-ins-static-filter-atm100"),
+                        ("atmosphere τ 50 s, Q 0.03 ft²/s, R_PR 250 ft²", "gps-ins-static-filter-atm50")):
+        at = navsofe.run(name, mode="covariance", progress=False).sel(time=2280.0)
+        cells = [f"{float(at[f'sigma_filter_{n}']):.3g} / {float(at[f'sigma_{n}']):.3g}"
+                 for n in ("lat_error", "lon_error", "vel_east_error", "vel_north_error")]
+        print(f"| {label} | `{name}` | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
+    import sys
+
+    if "--tuning" in sys.argv:
+        tuning_table()
+        return
     rows = [
         ("INS alone (baro only)", "gps-ins-static-ins-only"),
         ("GPS/INS", "gps-ins-static"),
@@ -81,6 +100,8 @@ def main() -> None:
             v = sigmas(ds, t)
             print(f"| {label}, {when} | `{name}` | {t:.0f} | " + " | ".join(
                 f"{x:.3g}" for x in v) + " |")
+    print()
+    tuning_table()
     fighter = navsofe.run("gps-ins-fighter", mode="covariance", progress=False)
     for t, when in ((480.0, "end of alignment"), (2280.0, "30 min of flight"), (7680.0, "end of flight")):
         v = sigmas(fighter, t)

@@ -16,7 +16,7 @@ from navsofe.estimation import compiled_covariance
 from navsofe.estimation._kernels import HAVE_NUMBA
 from navsofe.estimation.covariance import run_covariance
 from navsofe.estimation.discretize import Structure, discretize
-from navsofe.estimation.problem import FilterDesign, Prepared, Problem
+from navsofe.estimation.problem import FilterDesign, Problem
 from navsofe.models.base import (
     LinearMeasurement,
     LinearTimeInvariant,
@@ -78,9 +78,9 @@ def test_block_ud_time_update_equals_dense_propagation(rng):
     noisy = np.diagonal(st.permute(Q))[c:] != 0
     p = np.concatenate([np.flatnonzero(noisy), np.flatnonzero(~noisy)])
     q = np.concatenate([np.arange(c), c + p])
-    chunk = compiled_covariance._Chunk(np.float64, c, p, True)
+    chunk = compiled_covariance._Chunk(np.float64, c, p)
     chunk.add_transition(tr)
-    phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS = chunk.tables_arrays()
+    phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS = chunk.tables_arrays(ud=True)
 
     A = rng.standard_normal((n, n))
     P = A @ A.T / n
@@ -211,9 +211,10 @@ def test_all_diagonal_and_all_coupled_models(rng):
             assert _close(run_covariance(prob).sigma_filter, run_covariance(prob, compiled=False).sigma_filter, 1e-9)
 
 
-def test_tiny_transition_falls_back_to_the_event_loop(rng):
+def test_tiny_transition_hands_over_to_the_covariance_form(rng):
     """A Markov state with tau = 0.1 s over 100 s steps (exp(-1000) underflows): the U-D
-    block update would divide by it, so the run takes the event loop, with the same result."""
+    block update would divide by it, so the run goes on in covariance form, with the
+    event loop's result."""
     n = 4
     F = np.zeros((n, n))
     F[0, 1] = 1.0
@@ -226,9 +227,9 @@ def test_tiny_transition_falls_back_to_the_event_loop(rng):
     H[0, 0] = H[0, 2] = H[0, 3] = 1.0
     system = System(dyn, [LinearMeasurement("m", H, np.eye(1), Schedule(period=100.0))])
     prob = Problem(system, FilterDesign(system, np.eye(n), matched=True), 0.0, 1000.0, 1.0, 100.0)
-    prep = Prepared(prob)
-    assert compiled_covariance.run_matched(prob, prep, None) is None
-    assert _close(run_covariance(prob).sigma_filter, run_covariance(prob, compiled=False).sigma_filter, 1e-10)
+    got = run_covariance(prob)
+    assert "covariance form after" in got.form
+    assert _close(got.sigma_filter, run_covariance(prob, compiled=False).sigma_filter, 1e-10)
 
 
 @pytest.mark.parametrize("update", ["ud", "joseph"])
@@ -277,7 +278,7 @@ def test_decaying_noise_free_state():
     assert _close(got, ref, 1e-9)
 
 
-def test_factors_out_of_range_hand_over_to_the_event_loop(monkeypatch):
+def test_factors_out_of_range_hand_over_to_the_covariance_form(monkeypatch):
     st = compiled_covariance._State(np.eye(3), 1, True, np.float64)
     assert st.sound()
     st.L[2, 0] = 1e95
@@ -285,6 +286,28 @@ def test_factors_out_of_range_hand_over_to_the_event_loop(monkeypatch):
     st.L[2, 0] = np.nan
     assert not st.sound()
     prob = _decaying_state_problem()
-    monkeypatch.setattr(compiled_covariance._State, "sound", lambda self: False)
-    assert compiled_covariance.run_matched(prob, Prepared(prob), None) is None
-    assert _close(run_covariance(prob).sigma_filter, run_covariance(prob, compiled=False).sigma_filter, 1e-14)
+    ref = run_covariance(prob, compiled=False)
+    calls = {"n": 0}
+
+    def sound_twice(self):  # the first two chunks are sound, then the factors "overflow"
+        calls["n"] += 1
+        return calls["n"] <= 2
+
+    monkeypatch.setattr(compiled_covariance, "CHUNK_EVENTS", 64)
+    monkeypatch.setattr(compiled_covariance._State, "sound", sound_twice)
+    got = run_covariance(prob)
+    assert got.form.startswith("U-D factors until t = 254 s")  # events 0, 2, ... s: two chunks of 64
+    assert _close(got.sigma_filter, ref.sigma_filter, 1e-9)
+    assert _close(got.residual_sigma, ref.residual_sigma, 1e-9)
+
+
+def test_ln93_static_nav_hands_over_and_matches_the_event_loop():
+    """10 h static navigation: the noise-free LN-93 Markov states decay (P -> 0) while they
+    stay correlated with the navigation errors, so their U columns outgrow the range; the
+    run goes on in covariance form and agrees with the event loop."""
+    sc = navsofe.load_scenario("ln93-static-nav")
+    prob = sc.problem()
+    got = run_covariance(prob)
+    ref = run_covariance(prob, compiled=False)
+    assert "covariance form after" in got.form
+    assert _close(got.sigma_filter, ref.sigma_filter, 1e-7)

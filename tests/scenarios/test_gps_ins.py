@@ -211,3 +211,23 @@ def test_fighter_covariance_bounded_and_more_observable():
         assert cov[f"sigma_{name}"].values[flight].max() < 0.3
     across = [ac for _al, ac in _los_sigmas(sc, cov, channels=(1, 2, 3, 4))]
     assert max(across) < 4.97  # below the static case (4.97-5.00 ft)
+
+
+def test_filter_tuning_variants_keep_the_truth_untuned():
+    """gps-ins-static-filter-atm50: the §5.2.1 tuning in the filter only. The truth keeps
+    tau 500 s and R 1026 ft^2; the filter has 50 s and 250 ft^2; the joint analysis shows the
+    filter over-confident (filter sigma below the true sigma) once GPS is in, and the matched
+    gps-ins-static has the two equal."""
+    sc = navsofe.load_scenario("gps-ins-static-filter-atm50")
+    for dyn, tau in ((sc.truth.dynamics, 500.0), (sc.filter.system.dynamics, 50.0)):
+        i = dyn.states.index("gps.ch1.atm")
+        assert dyn.matrices(600.0)[0][i, i] == pytest.approx(-1.0 / tau)
+    ft2 = 0.3048**2
+    t = 600.0
+    assert float(sc.truth.measurement("pseudorange").noise(t)[0, 0]) == pytest.approx(1026 * ft2)
+    assert float(sc.filter.system.measurement("pseudorange").noise(t)[0, 0]) == pytest.approx(250 * ft2)
+    sc.t_end = 700.0
+    ds = navsofe.run(sc, mode="covariance", progress=False)
+    at = ds.sel(time=700.0)
+    for n in ("lat_error", "lon_error"):
+        assert float(at[f"sigma_filter_{n}"]) < 0.9 * float(at[f"sigma_{n}"])

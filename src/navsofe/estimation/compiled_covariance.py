@@ -48,20 +48,25 @@ def kernel_order(prep: Prepared) -> np.ndarray:
     return np.concatenate([np.arange(c), c + np.flatnonzero(noisy), c + np.flatnonzero(~noisy)]).astype(int)
 
 
-def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult | None:
-    """Run the analysis; None when a model falls outside what the U-D kernel handles (a
-    diagonal-state transition below 1e-150, or factors growing out of range, see
-    :meth:`_State.sound`): the caller then uses the event loop."""
+def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
+    """Run the analysis.
+
+    In U-D form the factors are carried as long as they stay representable; a model can make
+    them grow without bound in exact arithmetic (a noise-free Markov state decaying to zero
+    while correlated with the coupled states: its column of U grows as 1/exp(lambda t)) or
+    need a division by a vanishing exp(lambda dt). Then the chunk is repeated and the run
+    goes on in covariance form from the last sound factors (``result.form`` says when).
+    """
     from navsofe.estimation import _matched_kernels as kernels
 
     dtype = problem.filter.dtype
-    ud = problem.filter.update == "ud"
     nf, c = prep.nf, prep.sf.nc
     q = kernel_order(prep)
     qinv = np.empty_like(q)
     qinv[q] = np.arange(len(q))
     Pf0 = prep.sf.permute(problem.initial.p_filter) if problem.initial is not None else prep.filter_initial()
-    state = _State(np.asarray(Pf0, dtype=float)[np.ix_(q, q)], c, ud, dtype)
+    state = _State(np.asarray(Pf0, dtype=float)[np.ix_(q, q)], c, problem.filter.update == "ud", dtype)
+    form = "U-D factors carried through the run" if state.ud else "covariance form"
 
     n_out = len(prep.output_times)
     sig = np.zeros((n_out, nf), dtype=dtype)
@@ -83,35 +88,42 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult 
             rows_cache[i] = res
         return res
 
-    chunk = _Chunk(dtype, c, q[c:] - c, ud)
+    chunk = _Chunk(dtype, c, q[c:] - c)
     counter = {"isc": 0}
 
-    def flush() -> bool:
+    def run_chunk() -> None:
+        ev = chunk.event_arrays(nf)
+        if state.ud:
+            tables = chunk.tables_arrays(ud=True)
+            if tables is not None:
+                saved = state.snapshot()
+                kernels.run_events_ud(state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig,
+                                      res_sig, chunk.sc_offset)
+                if state.sound():
+                    return
+                state.restore(saved)
+            state.to_covariance_form()  # and repeat this chunk in that form
+            nonlocal form
+            form = f"U-D factors until t = {chunk.t_start:.9g} s, covariance form after (factors out of range)"
+        tables = chunk.tables_arrays(ud=False)
+        kernels.run_events(*state.blocks, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig, res_sig,
+                           chunk.sc_offset)
+
+    def flush() -> None:
         if chunk.n_events:
-            tables = chunk.tables_arrays()
-            if tables is None:
-                return False
-            ev = chunk.event_arrays(nf)
-            if ud:
-                kernels.run_events_ud(state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig, res_sig,
-                                chunk.sc_offset)
-                if not state.sound():
-                    return False
-            else:
-                kernels.run_events(*state.blocks, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig, res_sig,
-                             chunk.sc_offset)
+            run_chunk()
             chunk.reset()
         chunk.sc_offset = counter["isc"]
-        return True
 
     t = problem.t0
+    chunk.t_start = t
     for ev in prep.events:
         for ts, h in substeps(t, ev.time, prep.step_limit):
             chunk.add_transition(prep.transitions(ts, h)[1])
         if ev.reset:
             chunk.end_event(-1)
-            if not flush():
-                return None
+            flush()
+            chunk.t_start = ev.time
             rf = [(qinv[np.asarray(idx)], cov) for idx, cov in prep.resets(ev.time)[1]]
             state.set(_reset_filter(state.covariance(), rf))
         t = ev.time
@@ -125,12 +137,11 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult 
                 drows[ev.output, j] = np.asarray(row)[q]
         chunk.end_event(-1 if ev.output is None else ev.output)
         if chunk.n_events >= CHUNK_EVENTS or chunk.n_tables >= CHUNK_EVENTS:
-            if not flush():
-                return None
+            flush()
+            chunk.t_start = t
             if progress is not None:
                 progress(t)
-    if not flush():
-        return None
+    flush()
     if progress is not None:
         progress(t)
 
@@ -151,11 +162,12 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult 
         residual_sigma=rs64,
         residual_sigma_true=rs64.copy(),
         final=final,
+        form=form,
     )
 
 
 class _State:
-    """The filter covariance in kernel order: blocks (P_cc, P_cd, P_dd) or U-D factors."""
+    """The filter covariance in kernel order: U-D factors (L = U^T, d) or blocks (P_cc, P_cd, P_dd)."""
 
     def __init__(self, P: np.ndarray, c: int, ud: bool, dtype) -> None:
         self.c, self.ud, self.dtype = c, ud, dtype
@@ -172,18 +184,28 @@ class _State:
             self.blocks = [np.ascontiguousarray(P[:c, :c]), np.ascontiguousarray(P[:c, c:]),
                            np.ascontiguousarray(P[c:, c:])]
 
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.L.copy(), self.d.copy()
+
+    def restore(self, saved: tuple[np.ndarray, np.ndarray]) -> None:
+        self.L[...], self.d[...] = saved
+
+    def to_covariance_form(self) -> None:
+        P = self.covariance()
+        self.ud = False
+        self.set(P)
+
     def sound(self) -> bool:
         """U-D factors still well scaled: finite, no regression coefficient beyond
-        max_float^0.3 (1e92 in double): a noise-free state whose variance decays to zero
-        while it stays correlated with others makes its column of U grow without bound, in
-        exact arithmetic too."""
+        max_float^0.3 (1e92 in double), so that U^2 d stays far from overflow."""
         limit = float(np.finfo(self.dtype).max) ** 0.3
         return bool(np.isfinite(self.d).all() and float(np.abs(self.L).max()) < limit)
 
     def covariance(self) -> np.ndarray:
         if self.ud:
-            L = self.L.astype(float)
-            return (L.T * self.d.astype(float)) @ L
+            # P = L^T D L formed from sqrt(d)-scaled rows: no U^2 overflow
+            W = self.L.astype(float) * np.sqrt(np.clip(self.d.astype(float), 0.0, None))[:, None]
+            return W.T @ W
         Pcc, Pcd, Pdd = self.blocks
         return np.block([[Pcc, Pcd], [Pcd.T, Pdd]])
 
@@ -191,9 +213,10 @@ class _State:
 class _Chunk:
     """Events gathered for one compiled call."""
 
-    def __init__(self, dtype, nc: int, dperm: np.ndarray, ud: bool) -> None:
-        self.dtype, self.nc, self.dperm, self.ud = dtype, nc, dperm, ud
+    def __init__(self, dtype, nc: int, dperm: np.ndarray) -> None:
+        self.dtype, self.nc, self.dperm = dtype, nc, dperm
         self.sc_offset = 0
+        self.t_start = 0.0
         self._noise_cache: dict[tuple, tuple] = {}
         self.reset()
 
@@ -238,8 +261,9 @@ class _Chunk:
         return (np.array(self.tr_ptr, dtype=i64), np.array(self.tr_ids, dtype=i64),
                 np.array(self.sc_ptr, dtype=i64), H, np.array(self.R, dtype=dt), np.array(self.out, dtype=i64))
 
-    def tables_arrays(self):
-        """Stacked transition tables in kernel order; None if the U-D kernel cannot take one."""
+    def tables_arrays(self, ud: bool):
+        """Stacked transition tables in kernel order; None if the U-D kernel cannot take one
+        (a diagonal-state transition below 1e-150 to divide by)."""
         dt, nc, p = self.dtype, self.nc, self.dperm
         nd = len(p)
         K = max(len(self.tables), 1)
@@ -255,7 +279,7 @@ class _Chunk:
             phi_drv[k, :, : len(dv)] = x[:, dv]
             drv[k, : len(dv)] = dv
             lam[k] = tr.lam[p]
-        if not self.ud:
+        if not ud:
             qcc = np.zeros((K, nc, nc), dtype=dt)
             qcd = np.zeros((K, nc, nd), dtype=dt)
             qdd = np.zeros((K, nd), dtype=dt)

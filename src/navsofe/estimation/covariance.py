@@ -51,6 +51,7 @@ class CovarianceResult:
     residual_sigma: np.ndarray  # filter-predicted sqrt(h P h^T + r)
     residual_sigma_true: np.ndarray
     final: dict[str, np.ndarray] = field(default_factory=dict)
+    form: str = "event loop"  # how the filter covariance was carried (compiled U-D, covariance form)
 
 
 class FilterCovariance:
@@ -140,9 +141,7 @@ def _run_covariance(problem: Problem, progress, force_joint: bool, compiled: boo
         from navsofe.estimation import compiled_covariance
 
         if compiled_covariance.applies(problem):
-            result = compiled_covariance.run_matched(problem, prep, progress)
-            if result is not None:
-                return result
+            return compiled_covariance.run_matched(problem, prep, progress)
     T = prep.T
     nt, nf = prep.nt, prep.nf
 

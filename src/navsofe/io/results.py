@@ -65,7 +65,9 @@ def covariance_dataset(res, truth_states: StateSpace | None = None) -> xr.Datase
                                 {"long_name": "true residual sigma", "units": "measurement units"})
     v["rejected"] = ("update", np.zeros(len(res.scalar_times), dtype=np.int64), {"units": "1", "long_name": "rejected count"})
     _restart_vars(v, coords, res.final, truth_states)
-    return xr.Dataset(v, coords)
+    ds = xr.Dataset(v, coords)
+    ds.attrs["covariance_form"] = getattr(res, "form", "")
+    return ds
 
 
 def montecarlo_dataset(res) -> xr.Dataset:
