@@ -108,3 +108,20 @@ def test_driver_column_fast_path_equals_full_discretisation(rng):
     F3 = F.copy()
     F3[rows[0], rows[1]] += 1e-3
     assert np.allclose(disc(F3, Q, 1.0).phi(), discretize(F3, Q, 1.0, st).phi(), atol=1e-13)
+
+
+def test_driver_column_fast_path_after_a_step_length_change(rng):
+    """The fast path's cached Psi(lambda) belong to one step length and F_cc: after a full
+    discretisation with another dt (stage boundaries, uneven substeps) they must not be reused."""
+    F, Q = structured_model(rng, n=60, nc=8)
+    st = Structure.detect(F, Q)
+    c = st.nc
+    quiet = [j for j in st.order[c:] if Q[j, j] == 0 and F[j, j] == 0]
+    rows = st.order[:c]
+    disc = Discretizer(st, time_invariant=False)
+    for k, dt in enumerate([1.0, 1.0, 20.0, 20.0, 7.5, 7.5, 1.0, 1.0]):
+        F2 = F.copy()
+        F2[np.ix_(rows, quiet[:4])] += (k + 1) * 0.3
+        got = disc(F2, Q, dt)
+        ref = discretize(F2, Q, dt, st)
+        assert np.allclose(got.phi(), ref.phi(), rtol=0, atol=1e-12 * np.abs(ref.phi()).max()), dt

@@ -389,6 +389,7 @@ class Discretizer:
                 "declare them with a coupled_states() method on the Dynamics"
             )
         tr = discretize(F, Qc, dt, self.structure)
+        self._groups = {}  # their Psi(lambda) belong to the previous basis (dt, F_cc)
         self._last_key = (dt, np.array(F, copy=True), np.array(Qc, copy=True))
         # a read-only Qc cannot change in place: the next call may compare it by identity
         self._last_qc = Qc if not Qc.flags.writeable else None
