@@ -4,7 +4,8 @@ Independent checks: (1) a scalar random walk seen in white noise, whose process 
 measurement variances are known, must be recovered by the maximum-likelihood search;
 (2) the closed-loop INS on a synthetic turn, with a GNSS velocity that lags by a known
 latency and IMU white noise of a known density, must give back the latency and the
-accelerometer noise.
+accelerometer noise; (3) the same turn with GNSS sigma stated 2x too large must give back the
+measurement-noise scale (``[gnss] sigma_scale``) together with the accelerometer noise.
 """
 
 import numpy as np
@@ -97,20 +98,28 @@ def _turn():
     return ds, imu, t[k], pos, vel
 
 
-def test_calibration_recovers_velocity_latency_and_accel_noise():
-    ds, imu, t, pos, vel = _turn()
+def _turn_filter(ds, imu, t, pos, vel, r_stated=1.0):
+    """run(s, tau) on the synthetic turn: IMU noise s[0] GYR_N, s[1] ACC_N; the GNSS sigma are
+    r_stated x the true ones, times s[2] when given (as ``[gnss] sigma_scale``)."""
     n = len(t)
 
     def run(s, tau):
         model = ImuErrorModel(TriadModel(s[0] * GYR_N, np.deg2rad(0.01), bias_rw=1e-7),
                               TriadModel(s[1] * ACC_N, 0.01, bias_rw=1e-6))
+        r = r_stated * (s[2] if len(s) > 2 else 1.0)
         lay = StateLayout()
         P0 = initial_covariance(lay, model, np.full(3, 0.02), np.full(3, 0.05), np.deg2rad([0.1, 0.1, 0.5]))
         eng = IntegrationEngine(EngineSettings(lay, model, 0.01, 0.05, smoother=False), imu, nav_from_truth(ds, 0), P0)
-        fx = GnssFixes(t, pos[:, 0], pos[:, 1], pos[:, 2], vel, np.tile(np.eye(3) * 1e-4, (n, 1, 1)),
-                       np.tile(np.eye(3) * 4e-4, (n, 1, 1)), LEVER, gate=None, vel_latency=tau)
+        fx = GnssFixes(t, pos[:, 0], pos[:, 1], pos[:, 2], vel, np.tile(np.eye(3) * 1e-4 * r**2, (n, 1, 1)),
+                       np.tile(np.eye(3) * 4e-4 * r**2, (n, 1, 1)), LEVER, gate=None, vel_latency=tau)
         eng.run(t[1:], [fx])
         return solution_dataset(eng, 0.0, [], LEVER, {"_path": "<synthetic>"})
+
+    return run
+
+
+def test_calibration_recovers_velocity_latency_and_accel_noise():
+    run = _turn_filter(*_turn())
 
     # without the latency model the velocity innovations are far too large
     assert normalised_rms(run(np.ones(2), 0.0), "gnss_vel") > 1.5
@@ -121,3 +130,21 @@ def test_calibration_recovers_velocity_latency_and_accel_noise():
     assert 0.25 < cal.scales[0] < 4.0, cal.scales  # the gyro noise is weakly observable in 30 s
     for k in ("gnss_pos", "gnss_vel"):
         assert 0.9 < cal.normalised_rms[k] < 1.1, cal.normalised_rms
+
+
+def test_calibration_recovers_gnss_sigma_scale_with_process_noise():
+    """The extended likelihood: the GNSS sigma are stated 2x too large (true sigma_scale 0.5) and the
+    accelerometer noise starts 1.8x too large; Q and R scales are recovered together (18 runs)."""
+    turn = _turn()
+    run3 = _turn_filter(*turn, r_stated=2.0)
+
+    def run(s, tau):  # the gyro at its true density (weakly observable here); s = (s_a, s_r)
+        return run3(np.array([1.0, s[0], s[1]]), tau)
+
+    cal = calibrate_innovations(run, np.array([1.8, 0.8]), TAU, latency=False, xatol=0.05, max_runs=18)
+    assert 0.8 < cal.scales[0] < 1.25, cal.scales  # accelerometer noise density within 25 %
+    assert abs(cal.scales[1] / 0.5 - 1) < 0.1, cal.scales  # GNSS sigma scale within 10 %
+    for k in ("gnss_pos", "gnss_vel"):
+        assert 0.85 < cal.normalised_rms[k] < 1.15, cal.normalised_rms
+    # Q alone cannot explain stated-too-large R: the IMU-only optimum is far worse in likelihood
+    assert cal.nll < innovation_nll(run(np.array([cal.scales[0], 1.0]), TAU)) - 100

@@ -31,7 +31,7 @@ def test_car_lc_reduced(rtk_data):
     res = run_process(cfg, outages=True)
     assert len(res.outages) == 3
     f, s = _eval(res, ""), _eval(res, "_smoothed")
-    assert f["outage_end_horizontal_max_m"] < 4.6, f  # 4.31 m with the calibrated noise (docs/real-data.md)
+    assert f["outage_end_horizontal_max_m"] < 4.1, f  # 3.84 m with the calibrated noise (docs/real-data.md)
     assert s["outage_horizontal_rms_m"] < 0.35, s
     assert f["gnss_epochs_horizontal_rms_m"] < 0.05 and s["gnss_epochs_horizontal_rms_m"] < 0.03
     ds = res.solution
@@ -45,16 +45,17 @@ def test_car_lc_full_targets(rtk_data):
     res = run_process("drive_0708-lc", outages=True)
     assert len(res.outages) == 11
     f, s = _eval(res, ""), _eval(res, "_smoothed")
-    # target 3 m: the blind calibrated filter gets 3.19 m and misses it (docs/real-data.md); the
-    # bound guards against regressions without re-tuning on the outages
-    assert f["outage_end_horizontal_rms_m"] < 3.3, f
-    assert s["outage_horizontal_rms_m"] < 0.3, s
+    # issue #6 targets (forward end-of-outage < 3 m, smoother < 0.3 m, all GNSS < 0.05 m), met by the
+    # blind calibration (navsofe process drive_0708-lc --calibrate-noise; docs/real-data.md); the
+    # bounds are the measured 2.850 m, 0.176 m, 0.006 / 0.007 m with a small margin
+    assert f["outage_end_horizontal_rms_m"] < 2.95, f
+    assert s["outage_horizontal_rms_m"] < 0.2, s
     res_all = run_process("drive_0708-lc", outages=False)
     fa, sa = _eval(res_all, ""), _eval(res_all, "_smoothed")
-    assert fa["horizontal_rms_m"] < 0.05 and sa["horizontal_rms_m"] < 0.05
-    # the calibrated noise (navsofe process drive_0708-lc --calibrate-noise): innovations consistent
+    assert fa["horizontal_rms_m"] < 0.01 and sa["horizontal_rms_m"] < 0.01
+    # the calibrated noise and GNSS sigma scale: innovations consistent (measured 1.04 / 0.95; target 0.8-1.25)
     for k in ("gnss_pos", "gnss_vel"):
-        assert 0.75 < _innov_rms(res_all.solution, k) < 1.25, (k, _innov_rms(res_all.solution, k))
+        assert 0.9 < _innov_rms(res_all.solution, k) < 1.1, (k, _innov_rms(res_all.solution, k))
 
 
 def test_car_velocity_latency_from_innovations(rtk_data):

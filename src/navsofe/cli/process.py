@@ -2,7 +2,7 @@
 
     navsofe process CONFIG.toml --out FILE.nc [--pos FILE.pos] [--kml FILE.kml]
                     [--no-outages | --outages] [--forward]
-    navsofe process CONFIG.toml --calibrate-noise [--summary FILE.json]
+    navsofe process CONFIG.toml --calibrate-noise [--imu-only] [--summary FILE.json]
 
 CONFIG is a file or the name of a shipped configuration (``drive_0708-lc``, ``walk-tc``); the
 format is in ``docs/real-data.md``. The solution (position, velocity, attitude with sigma,
@@ -11,7 +11,8 @@ with ``navsofe_kind = "solution"``; when the GNSS file is an RTK solution it is 
 reference, and the errors against it (with the simulated outages) are printed.
 
 ``--calibrate-noise`` runs the all-GNSS forward filter repeatedly and prints the IMU white-noise
-densities and the GNSS velocity latency that maximise the likelihood of its own GNSS
+densities, the scale of the receiver's GNSS sigma (``[gnss] sigma_scale``; fixed with
+``--imu-only``) and the GNSS velocity latency that maximise the likelihood of its own GNSS
 innovations (:mod:`navsofe.ins.calibration`), as TOML lines for the configuration; it never
 simulates outages nor evaluates against the reference.
 """
@@ -47,6 +48,9 @@ def register(subparsers) -> None:
     p.add_argument("--calibrate-noise", action="store_true",
                    help="calibrate the IMU white noise and GNSS velocity latency on the all-GNSS innovations "
                         "(maximum likelihood) and print them; processes nothing else")
+    p.add_argument("--imu-only", action="store_true",
+                   help="with --calibrate-noise: keep [gnss] sigma_scale fixed (calibrate only the IMU white noise "
+                        "and the latency)")
     p.set_defaults(func=run)
 
 
@@ -109,21 +113,26 @@ def _calibrate(args: argparse.Namespace) -> int:
     from navsofe.ins.process import load_config
 
     cfg = load_config(args.config)
-    cal, v = calibrate_process_noise(cfg, progress=print)
+    cal, v = calibrate_process_noise(cfg, gnss_scale=not args.imu_only, progress=print,
+                                     max_runs=45 if not args.imu_only else 40)
     deg = 180.0 / np.pi
+    gs = "" if args.imu_only else f"; GNSS sigma scale {cal.scales[2]:.3f} x the receiver's"
     print(f"calibrated (maximum likelihood of the all-GNSS innovations, {len(cal.runs)} runs, "
           f"{'converged' if cal.converged else 'NOT converged'}): scales gyro {cal.scales[0]:.3f}, "
-          f"accel {cal.scales[1]:.3f} x the static Allan white noise; -lnL {cal.nll:.1f}; "
+          f"accel {cal.scales[1]:.3f} x the static Allan white noise{gs}; -lnL {cal.nll:.1f}; "
           + ", ".join(f"{k} normalised RMS {r:.3f}" for k, r in cal.normalised_rms.items()))
     print("[imu]")
     print("gyro_noise = [" + ", ".join(f'"{x * deg:.4g} deg/s/sqrt(Hz)"' for x in v["gyro_noise"]) + "]")
     print("accel_noise = [" + ", ".join(f'"{x:.4g} m/s^2/sqrt(Hz)"' for x in v["accel_noise"]) + "]")
     print("[gnss]")
     print(f'vel_latency = "{v["vel_latency"]:.4f} s"')
+    if "sigma_scale" in v:
+        print(f'sigma_scale = {v["sigma_scale"]:.4g}')
+    names = ["gyro_scale", "accel_scale"] + ([] if args.imu_only else ["sigma_scale"]) + [
+        "vel_latency", "nll", "normalised_rms"]
     if args.summary:
         Path(args.summary).write_text(json.dumps(
             {"values": v, "scales": cal.scales.tolist(), "nll": cal.nll, "normalised_rms": cal.normalised_rms,
              "converged": cal.converged,
-             "runs": [{"gyro_scale": r[0], "accel_scale": r[1], "vel_latency": r[2], "nll": r[3], "normalised_rms": r[4]}
-                      for r in cal.runs]}, indent=1, default=float))
+             "runs": [dict(zip(names, r, strict=True)) for r in cal.runs]}, indent=1, default=float))
     return 0

@@ -18,9 +18,12 @@ parameter are calibrated here, in this order:
        d_tau = -sum_i a_i . nu_i / sum_i |a_i|^2,   tau <- tau + d_tau     (horizontal axes),
 
    iterated until |d_tau| < ``latency_tol``.
-2. **White-noise scales** s = (s_g, s_a): the gyro and accelerometer white-noise densities are
-   N = s * u with a fixed per-axis shape u (the static segment's Allan fit), and s maximises
-   ln L by Nelder-Mead in ln s (the filter is re-run for every trial).
+2. **Noise scales** s = (s_g, s_a[, s_r]): the gyro and accelerometer white-noise densities are
+   N = s * u with a fixed per-axis shape u (the static segment's Allan fit); optionally the GNSS
+   measurement covariances are R_i = s_r^2 R_i,file (the receiver's own position and velocity
+   sigma, ``[gnss] sigma_scale``). s maximises ln L by Nelder-Mead in ln s (the filter is re-run
+   for every trial), so Q and R are estimated jointly: sigma_i(theta)^2 = H P^-(s_g, s_a, s_r) H^T
+   + s_r^2 R_i,file.
 
 Nothing here looks at a reference trajectory or at simulated outages: the evaluation of those
 stays blind to the calibration.
@@ -81,8 +84,9 @@ def latency_from_innovations(ds: xr.Dataset, kind: str = "gnss_vel") -> float:
 
 @dataclass
 class NoiseCalibration:
-    """Result of :func:`calibrate_innovations`: the scales s = (s_g, s_a), the latency tau [s],
-    -ln L at the optimum, and every run as (s_g, s_a, tau, -ln L, normalised RMS per kind)."""
+    """Result of :func:`calibrate_innovations`: the scales s (any number; (s_g, s_a[, s_r]) for
+    :func:`calibrate_process_noise`), the latency tau [s], -ln L at the optimum, and every run as
+    (*s, tau, -ln L, normalised RMS per kind)."""
 
     scales: np.ndarray
     vel_latency: float
@@ -148,19 +152,22 @@ def calibrate_innovations(run: Callable[[np.ndarray, float], xr.Dataset], scales
                             converged)
 
 
-def calibrate_process_noise(cfg: dict, *, progress: Callable[[str], None] | None = None,
+def calibrate_process_noise(cfg: dict, *, gnss_scale: bool = True, progress: Callable[[str], None] | None = None,
                             **kwargs) -> tuple[NoiseCalibration, dict]:
     """:func:`calibrate_innovations` for a ``navsofe process`` configuration.
 
     The runs use all GNSS (outages off, whatever the configuration says) and the forward filter
     only; the per-axis shape u is the static segment's Allan white noise
-    (:func:`navsofe.ins.imu_model.allan_static`), the search starts at the configured densities
-    (geometric mean of N / u per triad) and at tau = 0. Returns the calibration and the values
-    to write into ``[imu] gyro_noise, accel_noise`` and ``[gnss] vel_latency`` (SI).
+    (:func:`navsofe.ins.imu_model.allan_static`). With ``gnss_scale`` a third scale s_r on the
+    receiver's GNSS position and velocity sigma (``[gnss] sigma_scale``, one value for both) is
+    estimated with the IMU scales. The search starts at the configured values (geometric mean of
+    N / u per triad; the configured sigma_scale; the configured vel_latency): the start changes
+    the number of runs, not the optimum. Returns the calibration and the values to write into
+    ``[imu] gyro_noise, accel_noise`` and ``[gnss] vel_latency, sigma_scale`` (SI).
     """
     import copy
 
-    from navsofe.ins.process import _imu_model, run_process
+    from navsofe.ins.process import _Get, _imu_model, run_process
 
     cfg = copy.deepcopy(cfg)
     cfg.setdefault("filter", {})["smoother"] = False
@@ -170,15 +177,24 @@ def calibrate_process_noise(cfg: dict, *, progress: Callable[[str], None] | None
     shape = [np.asarray(attrs["allan_gyro_white_axes"], dtype=float),
              np.asarray(attrs["allan_accel_white_axes"], dtype=float)]
     model = _imu_model(cfg)
-    s0 = np.array([np.exp(np.mean(np.log(np.broadcast_to(t.noise_density, (3,)) / u)))
-                   for t, u in zip((model.gyro, model.accel), shape, strict=True)])
+    s0 = [np.exp(np.mean(np.log(np.broadcast_to(t.noise_density, (3,)) / u)))
+          for t, u in zip((model.gyro, model.accel), shape, strict=True)]
+    g = _Get(cfg, "gnss")
+    if gnss_scale:
+        r0 = np.atleast_1d(np.asarray(g.q("sigma_scale", 1.0, "1"), dtype=float))
+        s0.append(float(np.exp(np.mean(np.log(r0)))))
+    tau0 = float(g.q("vel_latency", 0.0, "s"))
 
     def run(s: np.ndarray, tau: float) -> xr.Dataset:
         c = copy.deepcopy(cfg)
         c["gnss"]["vel_latency"] = float(tau)
+        if gnss_scale:
+            c["gnss"]["sigma_scale"] = float(s[2])
         return run_process(c, outages=False, noise_scale=(float(s[0]), float(s[1]))).solution
 
-    cal = calibrate_innovations(run, s0, 0.0, progress=progress, **kwargs)
+    cal = calibrate_innovations(run, np.array(s0), tau0, progress=progress, **kwargs)
     values = {"gyro_noise": (cal.scales[0] * shape[0]).tolist(), "accel_noise": (cal.scales[1] * shape[1]).tolist(),
               "vel_latency": cal.vel_latency, "gyro_shape": shape[0].tolist(), "accel_shape": shape[1].tolist()}
+    if gnss_scale:
+        values["sigma_scale"] = float(cal.scales[2])
     return cal, values

@@ -248,8 +248,12 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
         al_t = t_gnss_abs - t_ref
         al_lat, al_lon, al_alt = pos["lat"].values, pos["lon"].values, pos["height"].values
         al_vel = np.stack([pos["ve"].values, pos["vn"].values, pos["vu"].values], axis=1)
-        cov_p = _pos_covariances(pos, "") * gg.q("sigma_scale", 1.0, "1") ** 2
-        cov_v = _pos_covariances(pos, "v") * gg.q("sigma_scale", 1.0, "1") ** 2
+        ss = np.atleast_1d(np.asarray(gg.q("sigma_scale", 1.0, "1"), dtype=float))
+        if ss.shape not in ((1,), (2,)) or not np.all(ss > 0):
+            raise UserError(f"{gg.where} sigma_scale: expected one positive number or two [position, velocity]")
+        ss = np.broadcast_to(ss, (2,))
+        cov_p = _pos_covariances(pos, "") * ss[0] ** 2
+        cov_v = _pos_covariances(pos, "v") * ss[1] ** 2
     else:
         al_t, al_lat, al_lon, al_alt, al_vel, cov_p, cov_v = tight.spp_track(t_ref)
     speed = np.hypot(al_vel[:, 0], al_vel[:, 1])
