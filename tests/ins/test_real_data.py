@@ -10,6 +10,7 @@ import xarray as xr
 
 from navsofe.analysis.evaluation import evaluate
 from navsofe.cli.main import main
+from navsofe.errors import UserError
 from navsofe.ins.process import load_config, run_process
 
 
@@ -108,3 +109,12 @@ def test_process_cli_errors(tmp_path, capsys):
     assert "bogus" in capsys.readouterr().err
     assert main(["process", "no-such-config", "--out", str(tmp_path / "o.nc")]) == 2
     assert main(["process", str(bad), "--out", str(tmp_path / "o.txt")]) == 2
+
+
+@pytest.mark.parametrize("bad", [[1.0, 2.0, 3.0], -0.5, [1.0, 0.0]])
+def test_sigma_scale_must_be_one_or_two_positive_numbers(rtk_data, bad):
+    cfg = load_config("drive_0708-lc")
+    cfg["process"]["duration"] = 5.0
+    cfg["gnss"]["sigma_scale"] = bad
+    with pytest.raises(UserError, match="sigma_scale: expected one positive number or two"):
+        run_process(cfg, outages=False)
