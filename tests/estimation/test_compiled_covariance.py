@@ -26,7 +26,9 @@ from navsofe.models.base import (
     System,
 )
 
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the compiled path needs numba")
+# numba is a declared dependency; these tests only skip under NAVSOFE_NO_NUMBA=1 (the NumPy-only
+# mode, where the compiled loop does not exist and run_covariance uses the event loop)
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: no compiled loop to test")
 
 
 def _random_ud(rng, n):

@@ -95,7 +95,7 @@ def test_resume_refuses_a_different_study(tmp_path, monkeypatch):
 
 
 def test_dask_cluster_gives_the_same_numbers():
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a declared dependency (dask[distributed]): a broken install must fail, not skip
     kw = dict(mode="montecarlo", runs=40, seed=3, batch=10, progress=False)
     local = navsofe.run("demo", workers=1, **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:

@@ -28,41 +28,33 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
     def _propagate(Pcc, Pcd, Pdd, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, rows):
         nc = Pcc.shape[0]
         nd = Pdd.shape[0]
-        m = drv.shape[0]
-        if nc > 0 and nd > 0:
-            X = np.dot(phi_cc, Pcd)  # R_d = Phi_cc P_cd + Phi_cd P_dd
-            Wc = np.dot(phi_cc, Pcc)  # R_c = Phi_cc P_cc + Phi_cd P_dc
-            if m > 0:
+        m = drv.shape[0] if nc > 0 and nd > 0 else 0
+        # R = Phi_c P over the coupled rows: R_c = Phi_cc P_cc + Phi_cd P_dc, R_d = Phi_cc P_cd + Phi_cd P_dd
+        Wc = np.dot(phi_cc, Pcc)
+        X = np.dot(phi_cc, Pcd)
+        if m > 0:
+            for a in range(m):
+                rows[a, :] = Pdd[drv[a], :]
+            X += np.dot(phi_drv, rows[:m])
+            cols = np.empty((nc, m), dtype=Pcd.dtype)
+            xd = np.empty((nc, m), dtype=Pcd.dtype)
+            for i in range(nc):
                 for a in range(m):
-                    rows[a, :] = Pdd[drv[a], :]
-                X += np.dot(phi_drv, rows[:m])
-                cols = np.empty((nc, m), dtype=Pcd.dtype)
-                for i in range(nc):
-                    for a in range(m):
-                        cols[i, a] = Pcd[i, drv[a]]
-                Wc += np.dot(phi_drv, cols.T)
-            newcc = np.dot(Wc, phi_cc.T)
-            if m > 0:
-                xd = np.empty((nc, m), dtype=Pcd.dtype)
-                for i in range(nc):
-                    for a in range(m):
-                        xd[i, a] = X[i, drv[a]]
-                newcc += np.dot(xd, phi_drv.T)
+                    cols[i, a] = Pcd[i, drv[a]]
+            Wc += np.dot(phi_drv, cols.T)
             for i in range(nc):
-                for j in range(i, nc):
-                    v = 0.5 * (newcc[i, j] + newcc[j, i]) + qcc[i, j]
-                    Pcc[i, j] = v
-                    Pcc[j, i] = v
-            for i in range(nc):
-                for j in range(nd):
-                    Pcd[i, j] = X[i, j] * lam[j] + qcd[i, j]
-        elif nc > 0:
-            newcc = np.dot(np.dot(phi_cc, Pcc), phi_cc.T)
-            for i in range(nc):
-                for j in range(i, nc):
-                    v = 0.5 * (newcc[i, j] + newcc[j, i]) + qcc[i, j]
-                    Pcc[i, j] = v
-                    Pcc[j, i] = v
+                for a in range(m):
+                    xd[i, a] = X[i, drv[a]]
+        newcc = np.dot(Wc, phi_cc.T)  # P'_cc = R Phi_c^T
+        if m > 0:
+            newcc += np.dot(xd, phi_drv.T)
+        for i in range(nc):
+            for j in range(i, nc):
+                v = 0.5 * (newcc[i, j] + newcc[j, i]) + qcc[i, j]
+                Pcc[i, j] = v
+                Pcc[j, i] = v
+            for j in range(nd):
+                Pcd[i, j] = X[i, j] * lam[j] + qcd[i, j]
         for i in range(nd):
             li = lam[i]
             for j in range(nd):

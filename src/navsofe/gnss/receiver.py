@@ -39,28 +39,27 @@ def _gdop(r_rx: np.ndarray, sat_pos: np.ndarray) -> float:
     return dops(los)["gdop"]
 
 
-def _gdop_sets(r_rx: np.ndarray, sat_pos: np.ndarray, sets: np.ndarray) -> np.ndarray:
-    """GDOP of many satellite sets at once: ``sets`` (ncombo, k) indices into ``sat_pos``.
-
-    The same quantity as :func:`navsofe.gnss.geometry.dops` (sqrt tr (G^T G)^-1 with
-    G = [-los, 1]), batched; inf where a set is singular or has fewer than 4 satellites.
-    """
-    sets = np.asarray(sets, dtype=int)
-    out = np.full(sets.shape[0], np.inf)
-    if sets.size == 0 or sets.shape[1] < 4:
-        return out
-    los, _ = line_of_sight(r_rx, sat_pos)  # (nsat, 3)
-    u = los[sets]  # (ncombo, k, 3)
+def _gdop_batch(u: np.ndarray) -> np.ndarray:
+    """GDOP of many sets of receiver-to-satellite unit vectors ``u`` (c, k, 3), k >= 4: the
+    quantity of :func:`navsofe.gnss.geometry.dops` (sqrt tr (G^T G)^-1, G = [-u, 1]) batched;
+    inf where a set is singular."""
     g = np.concatenate([-u, np.ones(u.shape[:-1] + (1,))], axis=-1)
     a = np.einsum("cki,ckj->cij", g, g)
     ok = np.abs(np.linalg.det(a)) > 1e-12
-    if np.any(ok):
-        q = np.linalg.inv(a[ok])
-        d = np.diagonal(q, axis1=-2, axis2=-1)
-        good = np.all(np.isfinite(q), axis=(-2, -1)) & np.all(d >= 0, axis=-1)
-        vals = np.where(good, np.sqrt(np.clip(d.sum(axis=-1), 0.0, None)), np.inf)
-        out[np.flatnonzero(ok)] = vals
-    return out
+    q = np.linalg.inv(np.where(ok[:, None, None], a, np.eye(4)))
+    d = np.diagonal(q, axis1=-2, axis2=-1)
+    good = ok & np.all(d >= 0, axis=-1) & np.all(np.isfinite(q), axis=(-2, -1))
+    return np.where(good, np.sqrt(np.clip(d.sum(axis=-1), 0.0, None)), np.inf)
+
+
+def _gdop_sets(r_rx: np.ndarray, sat_pos: np.ndarray, sets: np.ndarray) -> np.ndarray:
+    """GDOP of many satellite sets at one epoch: ``sets`` (ncombo, k) indices into ``sat_pos``;
+    inf where a set is singular or has fewer than 4 satellites."""
+    sets = np.asarray(sets, dtype=int)
+    if sets.size == 0 or sets.shape[1] < 4:
+        return np.full(sets.shape[0], np.inf)
+    los, _ = line_of_sight(r_rx, sat_pos)  # (nsat, 3)
+    return _gdop_batch(los[sets])
 
 
 def _fill_gdop(gd: np.ndarray, r: np.ndarray, pos: np.ndarray, nav: np.ndarray) -> None:
@@ -70,14 +69,8 @@ def _fill_gdop(gd: np.ndarray, r: np.ndarray, pos: np.ndarray, nav: np.ndarray) 
     if nav.shape[1] >= 4 and np.any(full):
         k = np.flatnonzero(full)
         d = np.take_along_axis(pos[k], nav[k][..., None], axis=1) - r[k][:, None, :]
-        u = d / np.linalg.norm(d, axis=-1, keepdims=True)
-        g = np.concatenate([-u, np.ones(u.shape[:-1] + (1,))], axis=-1)
-        a = np.einsum("cki,ckj->cij", g, g)
-        ok = np.abs(np.linalg.det(a)) > 1e-12
-        q = np.linalg.inv(np.where(ok[:, None, None], a, np.eye(4)))
-        dq = np.diagonal(q, axis1=-2, axis2=-1)
-        good = ok & np.all(dq >= 0, axis=-1) & np.all(np.isfinite(q), axis=(-2, -1))
-        gd[k] = np.where(good, np.sqrt(np.clip(dq.sum(axis=-1), 0.0, None)), np.nan)
+        g = _gdop_batch(d / np.linalg.norm(d, axis=-1, keepdims=True))
+        gd[k] = np.where(np.isfinite(g), g, np.nan)
     for k in np.flatnonzero(~full):
         sel = [s for s in nav[k] if s >= 0]
         if len(sel) >= 4:

@@ -197,29 +197,18 @@ class GPSErrorDynamics(Dynamics):
     def satellites(self, t: float, sats: Sequence[int], r_rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """True positions and velocities (m, 3) of satellites ``sats`` for a signal received at t.
 
-        The almanac orbit evaluated at the transmission time t − τ (τ = range/c, two
-        iterations: < 1e-9 s), expressed in the ECEF frame of reception (Sagnac rotation by
+        The almanac orbit evaluated at the transmission time t − τ (τ = range/c by fixed-point
+        iteration, see :meth:`satellites_many`), expressed in the ECEF frame of reception (Sagnac rotation by
         ω_e τ, IS-GPS-200 §20.3.3.4.3.4) -- position and velocity alike. Frozen satellites keep
         their epoch positions with zero ECEF velocity (the seed's static simulation, §4.4.3).
         """
         idx = np.asarray(sats, dtype=int)
-        if self.frozen_satellites:
-            pos, _ = self._constellation_state(self.epoch + self.nominal.start)
-            p = pos[idx]
-            tau = np.linalg.norm(p - r_rx, axis=-1) / C_LIGHT
-            return sagnac_rotate(p, tau), np.zeros_like(p)
         key = (float(t), idx.tobytes(), np.asarray(r_rx, dtype=float).tobytes())
         hit = self._los_cache.get(key)
         if hit is not None:
             return hit
-        tg = self.epoch + float(t)
-        # fixed point tau = |s(t - tau) - r| / c from tau = 0.075 s (GPS ranges: 67-86 ms):
-        # each iteration shrinks the error by |ds/dt|/c ~ 1e-5, so four reach < 1e-15 s
-        tau = np.full(len(idx), 0.075)
-        for _ in range(4):
-            p, v = self.constellation.state_of(tg - tau, idx)
-            tau = np.linalg.norm(p - r_rx, axis=-1) / C_LIGHT
-        out = (sagnac_rotate(p, tau), sagnac_rotate(v, tau))
+        p, v = self.satellites_many(np.array([float(t)]), idx[None, :], np.asarray(r_rx, dtype=float)[None, :])
+        out = (p[0], v[0])
         if len(self._los_cache) > 4096:
             self._los_cache.clear()
         self._los_cache[key] = out
@@ -239,6 +228,8 @@ class GPSErrorDynamics(Dynamics):
             p, v = sagnac_rotate(p, tau), np.zeros_like(p)
         else:
             tg = self.epoch + np.asarray(times, dtype=float)[:, None]
+            # fixed point tau = |s(t - tau) - r| / c from tau = 0.075 s (GPS ranges: 67-86 ms):
+            # each iteration shrinks the error by |ds/dt|/c ~ 1e-5, so four reach < 1e-15 s
             tau = np.full(sats.shape, 0.075)
             for _ in range(4):
                 p, v = self.constellation.state_of(tg - tau, use)
