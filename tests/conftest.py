@@ -84,6 +84,10 @@ def compile_numba_kernels() -> None:
         h.flags.writeable = False
         ud_update_inplace(U, d, h, 1.0)  # read-only h (a broadcast or a view)
     _kernels.ud_factor_semidefinite(np.eye(3))
+    from navsofe.estimation.batch_discretize import discretize_blocks
+
+    F1 = np.zeros((1, 2, 2))
+    discretize_blocks(F1, np.ones((1, 2, 1)), -np.ones((1, 1)), F1 + np.eye(2), np.ones((1, 1)), np.ones(1))
     # h, r shared by the batch (broadcast, then copied: writable) or one per member (already
     # contiguous: passed on as read-only broadcast views)
     for h, r in ((np.ones(3), 1.0), (np.ones((2, 3)), np.ones(2))):

@@ -250,3 +250,17 @@ def test_cached_matrices_equal_a_fresh_fill():
         F, Qc = d.matrices(float(t))
         assert np.array_equal(F, _fill_f(d.terms_at(float(t)), float(t)))
         assert not Qc.flags.writeable
+
+
+def test_entries_at_equal_matrices_along_a_flight():
+    """The vectorised F/Qc (what the engine discretises a window of steps from) is the
+    step-by-step one, bit for bit, inside, on and outside the trajectory's time grid."""
+    import navsofe
+
+    dyn = navsofe.load_scenario("ln93-fighter").truth.dynamics
+    t = np.concatenate([[-5.0, 0.0, 0.5], np.arange(1.25, 7700.0, 97.3), [dyn.t[-1], 1e6]])
+    e = dyn.entries_at(t)
+    for i, ti in enumerate(t):
+        F, Q = dyn.matrices(float(ti))
+        F2, Q2 = e.dense(i, 93)
+        assert np.array_equal(F, F2) and np.array_equal(Q, Q2), ti

@@ -11,11 +11,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from navsofe.estimation._kernels import HAVE_NUMBA
+from navsofe.estimation.batch_discretize import PlannedDiscretizer
 from navsofe.estimation.discretize import Discretizer, Structure, Transition
 from navsofe.estimation.system import Measurement, System
 
 #: How a covariance analysis carries the filter covariance (:attr:`FilterDesign.path`).
 FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
+#: How time-varying models are discretised (:attr:`Problem.discretization`).
+DISCRETIZATIONS = ("series", "expm")
 
 
 @dataclass
@@ -133,6 +137,10 @@ class Problem:
     #: (exact: Phi(a + b) = Phi(a) Phi(b)); ``dt`` then only bounds steps of time-varying models.
     merge_steps: bool = True
     stages: list[tuple[str, float, float]] = field(default_factory=list)
+    #: How a time-varying model's steps are discretised (docs/engine.md, "Time-varying
+    #: models"): ``"series"``, a window of steps per compiled call (balanced Taylor series with
+    #: doubling); ``"expm"``, the Van Loan exponential step by step (the reference).
+    discretization: str = "series"
 
     def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
         """(truth, filter) measurement pairs in processing order."""
@@ -219,6 +227,24 @@ class Prepared:
         self.step_limit = problem.dt
         if problem.merge_steps and tdyn.time_invariant and fdyn.time_invariant:
             self.step_limit = float("inf")
+        if problem.discretization not in DISCRETIZATIONS:
+            raise ValueError(f"discretization must be one of {DISCRETIZATIONS}, got {problem.discretization!r}")
+        self._planned_t = self._planned_f = None
+        if problem.discretization == "series" and HAVE_NUMBA:
+            plan = self.step_plan()
+            if not tdyn.time_invariant:
+                self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan)
+            if not fdyn.time_invariant and not self.matched:
+                self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan)
+
+    def step_plan(self) -> list[tuple[float, float]]:
+        """(start, length) [s] of every propagation step of the time line, in order."""
+        plan: list[tuple[float, float]] = []
+        t = self.problem.t0
+        for ev in self.events:
+            plan.extend(substeps(t, ev.time, self.step_limit))
+            t = ev.time
+        return plan
 
     # ----- time line -----------------------------------------------------------------
     def _timeline(self) -> tuple[list[Event], list[ScalarEvent]]:
@@ -255,10 +281,15 @@ class Prepared:
     def transitions(self, t: float, h: float) -> tuple[Transition, Transition]:
         """Truth and filter transitions over [t, t+h], models evaluated at the midpoint."""
         tm = t + 0.5 * h
-        Ft, Qt = self.problem.truth.dynamics.matrices(tm)
-        tr_t = self.disc_t(Ft, Qt, h)
+        if self._planned_t is not None:
+            tr_t = self._planned_t(t, h)
+        else:
+            Ft, Qt = self.problem.truth.dynamics.matrices(tm)
+            tr_t = self.disc_t(Ft, Qt, h)
         if self.matched:
             return tr_t, tr_t
+        if self._planned_f is not None:
+            return tr_t, self._planned_f(t, h)
         Ff, Qf = self.problem.filter.system.dynamics.matrices(tm)
         return tr_t, self.disc_f(Ff, Qf, h)
 

@@ -124,13 +124,61 @@ class StateSpace:
         return StateSpace(states)
 
 
+@dataclass(frozen=True)
+class MatrixEntries:
+    """F(t) and Qc(t) at k times, as their entries on fixed sparsity patterns.
+
+    ``F(times[i])[f_rows, f_cols] = f_values[i]`` and every other entry of F is zero (likewise
+    Qc with ``q_*``). A pattern may hold entries that are zero at some times.
+
+    Parameters
+    ----------
+    times : ndarray, shape (k,)
+        The times [s].
+    f_rows, f_cols : ndarray of int, shape (m,)
+        Positions of the entries of F.
+    f_values : ndarray, shape (k, m)
+        Their values [1/s].
+    q_rows, q_cols : ndarray of int, shape (p,)
+        Positions of the entries of Qc.
+    q_values : ndarray, shape (k, p)
+        Their values (states' units squared per second).
+    """
+
+    times: np.ndarray
+    f_rows: np.ndarray
+    f_cols: np.ndarray
+    f_values: np.ndarray
+    q_rows: np.ndarray
+    q_cols: np.ndarray
+    q_values: np.ndarray
+
+    @staticmethod
+    def from_dense(times: np.ndarray, F: Sequence[np.ndarray], Qc: Sequence[np.ndarray]) -> MatrixEntries:
+        """The entries of dense F, Qc (each k matrices (n, n)) on their union of nonzeros."""
+        F = np.asarray(F, dtype=float)
+        Qc = np.asarray(Qc, dtype=float)
+        fr, fc = np.nonzero(np.any(F != 0, axis=0))
+        qr, qc = np.nonzero(np.any(Qc != 0, axis=0))
+        return MatrixEntries(np.asarray(times, dtype=float), fr, fc, F[:, fr, fc], qr, qc, Qc[:, qr, qc])
+
+    def dense(self, i: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(F, Qc) (n, n) at ``times[i]``."""
+        F = np.zeros((n, n))
+        Q = np.zeros((n, n))
+        F[self.f_rows, self.f_cols] = self.f_values[i]
+        Q[self.q_rows, self.q_cols] = self.q_values[i]
+        return F, Q
+
+
 class Dynamics(ABC):
     """Continuous-time linear(ised) dynamics of a state space: dx/dt = F(t) x + G(t) w.
 
     Subclasses set ``states`` (:class:`StateSpace`) and implement :meth:`matrices` (F [1/s]
     and Qc = G Q G^T in the states' units squared per second) and :meth:`initial_covariance`
     (P0). ``time_invariant = True`` lets the engine discretise once and reuse Phi and Qd. A
-    model may declare states coupled before F shows it with a ``coupled_states()`` method.
+    model may declare states coupled before F shows it with a ``coupled_states()`` method, and
+    give F and Qc at many times at once with :meth:`entries_at` (vectorised).
 
     References
     ----------
@@ -147,6 +195,14 @@ class Dynamics(ABC):
     @abstractmethod
     def initial_covariance(self) -> np.ndarray:
         """P0 (n, n) in the states' units squared."""
+
+    def entries_at(self, times: np.ndarray) -> MatrixEntries:
+        """F and Qc at many times as :class:`MatrixEntries` (the engine discretises a
+        time-varying model a stack of steps at a time). Default: :meth:`matrices` at each
+        time; models with a vectorised form override it (it must give the same values)."""
+        times = np.asarray(times, dtype=float)
+        mats = [self.matrices(float(t)) for t in times]
+        return MatrixEntries.from_dense(times, [m[0] for m in mats], [m[1] for m in mats])
 
     def initial_mean(self) -> np.ndarray:
         """Mean of the initial state (zero for error states, seed eq 2.26)."""

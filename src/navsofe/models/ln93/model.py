@@ -20,7 +20,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe import frames
-from navsofe.estimation.system import Dynamics, StateSpace
+from navsofe.estimation.system import Dynamics, MatrixEntries, StateSpace
 from navsofe.ln93_vertical import DELTA0_INITIAL_FPS, loop_gains, next_delta0
 
 from . import parameters as par
@@ -72,7 +72,7 @@ def gyro_terms(w: np.ndarray, a: np.ndarray, t: float) -> np.ndarray:
     """
     wx, wy, wz = w
     ax, ay, az = a
-    return np.array([
+    return _stack([
         1.0, 1.0, 1.0, t, t, t,  # b_c (Table C.2), b_t (C.2: C_ij t)
         1.0, 1.0, 1.0,  # b (C.3)
         wx, wy, wz,  # S_g
@@ -90,7 +90,7 @@ def gyro_terms(w: np.ndarray, a: np.ndarray, t: float) -> np.ndarray:
 def accel_terms(a: np.ndarray, azp: float, t: float) -> np.ndarray:
     """Multipliers of the accelerometer-error columns (F12, F14, F15 rows 7-9 divided by C)."""
     ax, ay, az = a
-    return np.array([
+    return _stack([
         1.0, 1.0, 1.0, t, t, t,  # ∇_c, ∇_t (C.2)
         1.0, 1.0, 1.0,  # ∇_b (C.4)
         ax, ay, azp,  # S_A (z on A_z', erratum p. 24)
@@ -100,6 +100,16 @@ def accel_terms(a: np.ndarray, azp: float, t: float) -> np.ndarray:
         ay, -ax, ay, ax,  # μ1, μ2, μ3, σ3
         1.0, 1.0, 1.0,  # ∇_q (C.5)
     ])
+
+
+def _stack(values: list) -> np.ndarray:
+    """np.array(values) for scalars, or the values broadcast to one shape and stacked on a
+    new first axis (terms given at many times)."""
+    shapes = [x.shape for x in values if isinstance(x, np.ndarray) and x.ndim]
+    if not shapes:
+        return np.array(values)
+    shape = np.broadcast_shapes(*shapes)
+    return np.stack([np.broadcast_to(x, shape) for x in values])
 
 
 # ----- time-varying terms of §3.1.2 --------------------------------------------------------
@@ -306,6 +316,31 @@ class LN93Dynamics(Dynamics):
         self._cache_t, self._cache = t, (F, Qc)
         return F, Qc
 
+    def terms_many(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`terms_at` at each of the times (k,): (k, 36), the same values."""
+        times = np.asarray(times, dtype=float)
+        if len(self.t) == 1:
+            return np.repeat(self.terms[:1], len(times), axis=0)
+        i = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, len(self.t) - 2)
+        w = ((times - self.t[i]) / (self.t[i + 1] - self.t[i]))[:, None]
+        out = (1.0 - w) * self.terms[i] + w * self.terms[i + 1]
+        exact = (w[:, 0] == 0.0) | (times <= self.t[0])
+        out[exact] = self.terms[i[exact]]
+        out[times <= self.t[0]] = self.terms[0]
+        out[times >= self.t[-1]] = self.terms[-1]
+        return out
+
+    def entries_at(self, times: np.ndarray) -> MatrixEntries:
+        """F and Qc at many times (vectorised :meth:`matrices`, the same values)."""
+        times = np.asarray(times, dtype=float)
+        v = self.terms_many(times)
+        F = _fill_f(v.T, times)  # (93, 93, k)
+        rows, cols = np.nonzero(np.any(F != 0, axis=2))
+        q = np.repeat(self._q[None, :], len(times), axis=0)
+        q[:, 19:22] = 2.0 * v[:, _BDG, None] * par.SIGMA_DG**2
+        qi = np.flatnonzero(np.any(q != 0, axis=0))
+        return MatrixEntries(times, rows, cols, F[rows, cols].T, qi, qi, q[:, qi])
+
     def initial_covariance(self) -> np.ndarray:
         return self._P0.copy()
 
@@ -348,9 +383,12 @@ class LN93Dynamics(Dynamics):
 
 
 def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
-    """F (93, 93) from one row of the term table (Appendix C, resolved; 0-based indices)."""
-    F = np.zeros((N_STATES, N_STATES))
-    C = v[_C].reshape(3, 3)
+    """F (93, 93) from one row of the term table (Appendix C, resolved; 0-based indices).
+
+    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k).
+    """
+    F = np.zeros((N_STATES, N_STATES) + v.shape[1:])
+    C = v[_C].reshape((3, 3) + v.shape[1:])
     w = v[_W]
     ab = v[_AB]
     azp = v[_AZP]
@@ -401,10 +439,11 @@ def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
     F[8, 22], F[9, 22], F[11, 22] = k2, k1, -k3  # δh_c
     F[12, 22] = k4 * par.BETA_H_C  # k4/600 (erratum p. 21)
     # F22 (Table C.7) and F55 (Table C.8)
-    F[13:16, 13:16] = np.diag([-par.BETA_B_C] * 3)
-    F[16:19, 16:19] = np.diag([-par.BETA_NABLA_C] * 3)
-    F[19:22, 19:22] = np.diag([-v[_BDG]] * 3)
+    for i in range(3):
+        F[13 + i, 13 + i] = -par.BETA_B_C
+        F[16 + i, 16 + i] = -par.BETA_NABLA_C
+        F[19 + i, 19 + i] = -v[_BDG]
+        F[69 + i, 69 + i] = -par.BETA_NABLA_Q
+        F[72 + i, 72 + i] = -par.BETA_B_Q
     F[22, 22] = -par.BETA_H_C
-    F[69:72, 69:72] = np.diag([-par.BETA_NABLA_Q] * 3)
-    F[72:75, 72:75] = np.diag([-par.BETA_B_Q] * 3)
     return F

@@ -1,0 +1,579 @@
+"""Discretisation of many steps at once: Phi and Qd of a time-varying model, compiled.
+
+The same quantities as :func:`navsofe.estimation.discretize.discretize` (the Van Loan
+reference, one ``scipy.linalg.expm`` per step), for a stack of K steps (a trajectory's steps,
+or one step of K Monte Carlo runs each with its own F) in one compiled call. The states are in
+the engine's internal order [C, D] (:class:`~navsofe.estimation.discretize.Structure`):
+
+    F = [[A, B], [0, diag(l)]],   Qc = [[Qcc, 0], [0, diag(q)]].
+
+Method (docs/engine.md, "Time-varying models"), per step of length h:
+
+1. Balance A by a diagonal similarity D of powers of two (A' = D^-1 A D, exact in floating
+   point; Parlett & Reinsch): the INS error states mix m, m/s and rad, so that
+   ||A||_1 ~ g = 9.8 /s while the dynamics are Schuler-slow (1e-3 /s) except the vertical
+   channel (~1 /s). The noisy drivers (their rows of F are diagonal) are scaled so that
+   their columns of F_S are no larger than ||A'||_1.
+2. On the subsystem S = C + the noisy drivers (F_S, Q_S), scale the step, h0 = h / 2^s with
+   theta = h0 ||F'_S||_1 <= 1/2, and sum the Taylor series
+       Phi_S(h0) = sum_k (F_S h0)^k / k!,
+       Qd_S(h0) = sum_{k>=1} h0^k / k! Q_k,  Q_1 = Qc_S,  Q_{k+1} = F_S Q_k + Q_k F_S^T
+   (Qd' = F Qd + Qd F^T + Qc, Qd(0) = 0), and for each distinct lambda of the noise-free
+   drivers Psi(lambda)(h0) = sum_{k>=1} h0^k / k! T_k, T_1 = I, T_k = A T_{k-1} + lambda^{k-1} I.
+   The sums stop at the first m with (2 theta)^m / (m + 1)! <= 2^-56 (below the unit round-off).
+3. Double s times: Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h), Psi(2h) = (Phi_cc(h) + e^{lambda h} I)
+   Psi(h), Phi(2h) = Phi(h)^2.
+4. Undo the balancing, and Phi_cd[:, j] = Psi(l_j) B[:, j] for the noise-free drivers.
+
+Taylor sums and products only add products of entries of F, so an entry that is zero by
+structure (no path in F, ``discretize.reachability``) comes out exactly zero, as the reference
+enforces with a mask. The truncation error of step 2 is below the round-off for the norm-wise
+bounds ||Q_k|| <= (2 ||F||)^(k-1) ||Qc||, ||F^k|| <= ||F||^k; the doubling adds the round-off
+of s products. The tests compare with :func:`~navsofe.estimation.discretize.van_loan` (1e-12
+relative) on random structured models and on the LN-93 F along a flight.
+
+Without numba (``NAVSOFE_NO_NUMBA=1``) :func:`discretize_batch` runs the reference per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from navsofe.estimation._kernels import HAVE_NUMBA
+from navsofe.estimation.discretize import Structure, Transition, discretize
+
+#: Taylor truncation target (relative, norm-wise): 2^-56, below the double round-off 2^-53
+_TOL = 2.0**-56
+#: largest scaled norm ||F_S h0||_1 the Taylor sums are taken at
+_THETA = 0.5
+
+
+@dataclass
+class TransitionBatch:
+    """Phi and Qd of K steps in internal order and block form (stacked
+    :class:`~navsofe.estimation.discretize.Transition` arrays).
+
+    Parameters
+    ----------
+    nc : int
+        Number of coupled states.
+    phi_cc : ndarray, shape (K, nc, nc)
+    phi_cd : ndarray, shape (K, nc, nd)
+    lam : ndarray, shape (K, nd)
+        exp(lambda h) of the diagonal states.
+    qd_cc, qd_cd : ndarray, shapes (K, nc, nc), (K, nc, nd)
+        Blocks of Qd (states' units squared).
+    qd_dd : ndarray, shape (K, nd)
+        Diagonal of Qd_dd.
+    """
+
+    nc: int
+    phi_cc: np.ndarray
+    phi_cd: np.ndarray
+    lam: np.ndarray
+    qd_cc: np.ndarray
+    qd_cd: np.ndarray
+    qd_dd: np.ndarray
+
+    def __len__(self) -> int:
+        return self.lam.shape[0] if self.lam.ndim == 2 else self.phi_cc.shape[0]
+
+    def transition(self, i: int) -> Transition:
+        """Step i as a :class:`~navsofe.estimation.discretize.Transition`."""
+        return Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i],
+                          self.qd_cd[i], self.qd_dd[i])
+
+
+def blocks_from_dense(F: np.ndarray, Qc: np.ndarray, structure: Structure):
+    """(A, B, l, Qcc, q) of stacked model-ordered F, Qc (K, n, n) in internal order.
+
+    Raises ValueError when a step's F or Qc leaves the structure (an off-diagonal entry in a
+    diagonal state's row, or noise correlating a diagonal state).
+    """
+    o = structure.order
+    c = structure.nc
+    F = np.asarray(F, dtype=float)
+    Qc = np.asarray(Qc, dtype=float)
+    oc, od = o[:c], o[c:]
+    A = F[:, oc[:, None], oc[None, :]]
+    B = F[:, oc[:, None], od[None, :]]
+    Fdd = F[:, od[:, None], od[None, :]]
+    l = np.ascontiguousarray(np.diagonal(Fdd, axis1=1, axis2=2))
+    Qdd = Qc[:, od[:, None], od[None, :]]
+    q = np.ascontiguousarray(np.diagonal(Qdd, axis1=1, axis2=2))
+    nd = len(od)
+    off = ~np.eye(nd, dtype=bool)
+    if (np.any(F[:, od[:, None], oc[None, :]] != 0) or np.any(Fdd[:, off] != 0)
+            or np.any(Qc[:, od[:, None], oc[None, :]] != 0) or np.any(Qdd[:, off] != 0)):
+        raise ValueError("F/Qc couple a diagonal state outside the structure detected at the start; "
+                         "declare it with a coupled_states() method on the Dynamics")
+    Qcc = Qc[:, oc[:, None], oc[None, :]]
+    return (np.ascontiguousarray(A), np.ascontiguousarray(B), l, np.ascontiguousarray(Qcc), q)
+
+
+def discretize_batch(F: np.ndarray, Qc: np.ndarray, dt, structure: Structure,
+                     method: str = "series") -> TransitionBatch:
+    """Phi and Qd of K steps (see the module docstring).
+
+    Parameters
+    ----------
+    F : ndarray, shape (K, n, n)
+        Dynamics matrices [1/s], model order (one per step or per run).
+    Qc : ndarray, shape (K, n, n) or (n, n)
+        Noise spectral densities (states' units squared per second), model order.
+    dt : float or ndarray, shape (K,)
+        Step lengths [s].
+    structure : Structure
+        The coupled/diagonal partition every step fits.
+    method : {"series", "expm"}
+        ``"series"``: the compiled balanced Taylor / doubling kernel; ``"expm"``: the
+        reference :func:`~navsofe.estimation.discretize.discretize` per step (also used without
+        numba).
+
+    Returns
+    -------
+    TransitionBatch
+        Internal order, block form; equal to the Van Loan reference to rounding.
+
+    References
+    ----------
+    Van Loan (1978); Moler & Van Loan (2003), "Nineteen dubious ways", method 3 (Taylor series
+    with scaling and squaring); seed eqs 2.21–2.25.
+    """
+    F = np.asarray(F, dtype=float)
+    K = F.shape[0]
+    Qc = np.asarray(Qc, dtype=float)
+    if Qc.ndim == 2:
+        Qc = np.broadcast_to(Qc, F.shape)
+    h = np.broadcast_to(np.asarray(dt, dtype=float), (K,))
+    A, B, l, Qcc, q = blocks_from_dense(F, Qc, structure)
+    return discretize_blocks(A, B, l, Qcc, q, h, method=method, F=F, Qc=Qc, structure=structure)
+
+
+def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=None,
+                      structure: Structure | None = None) -> TransitionBatch:
+    """Phi and Qd of K steps from the blocks of F and Qc in internal order.
+
+    Parameters
+    ----------
+    A : ndarray, shape (K, nc, nc)
+        F_cc [1/s].
+    B : ndarray, shape (K, nc, nd)
+        F_cd [1/s].
+    l : ndarray, shape (K, nd)
+        Diagonal of F_dd, lambda [1/s].
+    Qcc : ndarray, shape (K, nc, nc)
+        Qc on the coupled states.
+    q : ndarray, shape (K, nd)
+        Diagonal of Qc on the diagonal states.
+    h : ndarray, shape (K,)
+        Step lengths [s].
+    method : {"series", "expm"}
+        As in :func:`discretize_batch` (``"expm"`` needs ``F``, ``Qc``, ``structure``).
+    """
+    K, c = A.shape[0], A.shape[1]
+    nd = l.shape[1]
+    if method not in ("series", "expm"):
+        raise ValueError(f"method must be 'series' or 'expm', got {method!r}")
+    if method == "expm" or not HAVE_NUMBA or c == 0:
+        if F is None:
+            raise ValueError("the reference method needs the model-ordered F, Qc and structure")
+        trs = [discretize(F[i], Qc[i], float(h[i]), structure) for i in range(K)]
+        return TransitionBatch(c, np.array([t.phi_cc for t in trs]).reshape(K, c, c),
+                               np.array([t.phi_cd for t in trs]).reshape(K, c, nd),
+                               np.array([t.lam for t in trs]).reshape(K, nd),
+                               np.array([t.qd_cc for t in trs]).reshape(K, c, c),
+                               np.array([t.qd_cd for t in trs]).reshape(K, c, nd),
+                               np.array([t.qd_dd for t in trs]).reshape(K, nd))
+    drives = np.any(B != 0, axis=(0, 1))
+    noisy = np.flatnonzero(drives & np.any(q != 0, axis=0)).astype(np.int64)
+    quiet = np.flatnonzero(drives & ~np.any(q != 0, axis=0)).astype(np.int64)
+    out = TransitionBatch(c, np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)),
+                          np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)))
+    _series_kernel(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float),
+                   np.ascontiguousarray(l, dtype=float), np.ascontiguousarray(Qcc, dtype=float),
+                   np.ascontiguousarray(q, dtype=float), np.array(h, dtype=float),
+                   noisy, quiet, out.phi_cc, out.phi_cd, out.lam, out.qd_cc, out.qd_cd, out.qd_dd,
+                   _TOL, _THETA)
+    return out
+
+
+def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd,
+                      tol, theta_max):  # pragma: no cover - compiled
+    """Steps 1-4 of the module docstring for each of the K steps (outputs filled in place)."""
+    K, c = A.shape[0], A.shape[1]
+    nd = l.shape[1]
+    nn = noisy.shape[0]
+    ns = c + nn
+    nq = quiet.shape[0]
+    FS = np.zeros((ns, ns))
+    QS = np.zeros((ns, ns))
+    Ph = np.zeros((ns, ns))
+    Qd = np.zeros((ns, ns))
+    X = np.zeros((ns, ns))
+    Y = np.zeros((ns, ns))
+    W = np.zeros((ns, ns))
+    Z = np.zeros((ns, ns))
+    sc = np.ones(c)
+    sn = np.ones(max(nn, 1))
+    lq = np.zeros(nq)
+    grp = np.zeros(nq, dtype=np.int64)
+    glam = np.zeros(nq)
+    Psi = np.zeros((max(nq, 1), c, c))
+    V = np.zeros((c, c))
+    T = np.zeros((c, c))
+    for k in range(K):
+        hk = h[k]
+        # --- 1. balance A by powers of two (Parlett & Reinsch) ---
+        for i in range(c):
+            sc[i] = 1.0
+        for _sweep in range(20):
+            done = True
+            for i in range(c):
+                r = 0.0
+                s = 0.0
+                for j in range(c):
+                    if j != i:
+                        r += abs(A[k, i, j]) * sc[j] / sc[i]
+                        s += abs(A[k, j, i]) * sc[i] / sc[j]
+                if r == 0.0 or s == 0.0:
+                    continue
+                f = 1.0
+                while s < r / 4.0:
+                    f *= 2.0
+                    s *= 4.0
+                while s >= r * 4.0:
+                    f /= 2.0
+                    s /= 4.0
+                if f != 1.0:
+                    sc[i] *= f
+                    done = False
+            if done:
+                break
+        # a noisy driver's row of F is diagonal: scale it so that its column of B' is no
+        # larger than ||A'||_1 (any power of two is an exact similarity)
+        na = 0.0
+        for j in range(c):
+            s = 0.0
+            for i in range(c):
+                s += abs(A[k, i, j]) * sc[j] / sc[i]
+            na = max(na, s)
+        if na == 0.0:
+            na = 1.0
+        for a in range(nn):
+            s = 0.0
+            for i in range(c):
+                s += abs(B[k, i, noisy[a]]) / sc[i]
+            f = 1.0
+            if s > 0.0:
+                while s * f > 2.0 * na:
+                    f *= 0.5
+                while s * f < 0.5 * na:
+                    f *= 2.0
+            sn[a] = f
+        # --- F_S, Q_S in balanced coordinates (x' = D^-1 x, D = diag(sc, sn)) ---
+        for i in range(ns):
+            for j in range(ns):
+                FS[i, j] = 0.0
+                QS[i, j] = 0.0
+        for i in range(c):
+            for j in range(c):
+                FS[i, j] = A[k, i, j] * sc[j] / sc[i]
+                QS[i, j] = Qcc[k, i, j] / (sc[i] * sc[j])
+            for a in range(nn):
+                FS[i, c + a] = B[k, i, noisy[a]] * sn[a] / sc[i]
+        for a in range(nn):
+            FS[c + a, c + a] = l[k, noisy[a]]
+            QS[c + a, c + a] = q[k, noisy[a]] / (sn[a] * sn[a])
+        norm = 0.0
+        for j in range(ns):
+            s = 0.0
+            for i in range(ns):
+                s += abs(FS[i, j])
+            norm = max(norm, s)
+        for a in range(nq):
+            lq[a] = l[k, quiet[a]]
+            norm = max(norm, abs(lq[a]))
+        theta = norm * hk
+        nsq = 0
+        while theta > theta_max:
+            theta *= 0.5
+            nsq += 1
+        h0 = hk / 2.0**nsq
+        m = 1
+        bound = 2.0 * theta / 2.0
+        while bound > tol and m < 40:
+            m += 1
+            bound *= 2.0 * theta / (m + 1)
+        # --- 2. Taylor sums at h0 ---
+        # Phi_S: X_0 = I, X_j = (h0/j) F_S X_{j-1}
+        for i in range(ns):
+            for j in range(ns):
+                X[i, j] = 1.0 if i == j else 0.0
+                Ph[i, j] = X[i, j]
+        for it in range(1, m + 1):
+            fac = h0 / it
+            for i in range(ns):
+                for j in range(ns):
+                    W[i, j] = 0.0
+            for i in range(ns):
+                for p in range(ns):
+                    fip = FS[i, p]
+                    if fip != 0.0:
+                        for j in range(ns):
+                            W[i, j] += fip * X[p, j]
+            for i in range(ns):
+                for j in range(ns):
+                    X[i, j] = fac * W[i, j]
+                    Ph[i, j] += X[i, j]
+        # Qd_S: Y_1 = h0 Q_S, Y_j = (h0/j) (F_S Y_{j-1} + Y_{j-1} F_S^T)
+        for i in range(ns):
+            for j in range(ns):
+                Y[i, j] = h0 * QS[i, j]
+                Qd[i, j] = Y[i, j]
+        for it in range(2, m + 1):
+            fac = h0 / it
+            for i in range(ns):
+                for j in range(ns):
+                    W[i, j] = 0.0
+            for i in range(ns):
+                for p in range(ns):
+                    fip = FS[i, p]
+                    if fip != 0.0:
+                        for j in range(ns):
+                            W[i, j] += fip * Y[p, j]
+            for i in range(ns):
+                for j in range(i, ns):
+                    v = fac * (W[i, j] + W[j, i])
+                    Y[i, j] = v
+                    Y[j, i] = v
+                    Qd[i, j] += v
+                    if j != i:
+                        Qd[j, i] += v
+        # Psi(lambda) for each distinct lambda of the noise-free drivers
+        ng = 0
+        for a in range(nq):
+            g = -1
+            for b in range(ng):
+                if glam[b] == lq[a]:
+                    g = b
+                    break
+            if g < 0:
+                g = ng
+                glam[ng] = lq[a]
+                ng += 1
+            grp[a] = g
+        for g in range(ng):
+            lg = glam[g]
+            # V_1 = h0 I, V_j = (h0/j) (A' V_{j-1} + (h0 lg)^{j-1}/(j-1)! I)
+            pw = 1.0  # (h0 lg)^{j-1}/(j-1)!
+            for i in range(c):
+                for j in range(c):
+                    V[i, j] = h0 if i == j else 0.0
+                    Psi[g, i, j] = V[i, j]
+            for it in range(2, m + 1):
+                fac = h0 / it
+                pw *= h0 * lg / (it - 1)
+                for i in range(c):
+                    for j in range(c):
+                        T[i, j] = 0.0
+                for i in range(c):
+                    for p in range(c):
+                        fip = FS[i, p]
+                        if fip != 0.0:
+                            for j in range(c):
+                                T[i, j] += fip * V[p, j]
+                for i in range(c):
+                    for j in range(c):
+                        V[i, j] = fac * (T[i, j] + (pw if i == j else 0.0))
+                        Psi[g, i, j] += V[i, j]
+        # --- 3. doubling ---
+        hh = h0
+        for _ in range(nsq):
+            # Qd <- Ph Qd Ph^T + Qd
+            for i in range(ns):
+                for j in range(ns):
+                    W[i, j] = 0.0
+            for i in range(ns):
+                for p in range(ns):
+                    fip = Ph[i, p]
+                    if fip != 0.0:
+                        for j in range(ns):
+                            W[i, j] += fip * Qd[p, j]
+            for i in range(ns):
+                for j in range(i, ns):
+                    acc = 0.0
+                    for p in range(ns):
+                        acc += W[i, p] * Ph[j, p]
+                    v = Qd[i, j] + acc
+                    Z[i, j] = v
+                    Z[j, i] = v
+            for i in range(ns):
+                for j in range(ns):
+                    Qd[i, j] = Z[i, j]
+            # Psi_g <- (Phi_cc + e^{lg hh} I) Psi_g
+            for g in range(ng):
+                e = np.exp(glam[g] * hh)
+                for i in range(c):
+                    for j in range(c):
+                        acc = e * Psi[g, i, j]
+                        for p in range(c):
+                            acc += Ph[i, p] * Psi[g, p, j]
+                        T[i, j] = acc
+                for i in range(c):
+                    for j in range(c):
+                        Psi[g, i, j] = T[i, j]
+            # Ph <- Ph^2
+            for i in range(ns):
+                for j in range(ns):
+                    W[i, j] = 0.0
+            for i in range(ns):
+                for p in range(ns):
+                    fip = Ph[i, p]
+                    if fip != 0.0:
+                        for j in range(ns):
+                            W[i, j] += fip * Ph[p, j]
+            for i in range(ns):
+                for j in range(ns):
+                    Ph[i, j] = W[i, j]
+            hh *= 2.0
+        # --- 4. undo the balancing; outputs ---
+        for j in range(nd):
+            lam[k, j] = np.exp(l[k, j] * hk)
+            x = 2.0 * l[k, j] * hk
+            if abs(x) > 1e-8:
+                qd_dd[k, j] = q[k, j] * np.expm1(x) / (2.0 * l[k, j])
+            else:
+                qd_dd[k, j] = q[k, j] * hk * (1.0 + x / 2.0 + x * x / 6.0)
+        for i in range(c):
+            for j in range(c):
+                phi_cc[k, i, j] = Ph[i, j] * sc[i] / sc[j]
+                v = 0.5 * (Qd[i, j] + Qd[j, i]) * sc[i] * sc[j]
+                qd_cc[k, i, j] = v
+            for j in range(nd):
+                phi_cd[k, i, j] = 0.0
+                qd_cd[k, i, j] = 0.0
+            for a in range(nn):
+                phi_cd[k, i, noisy[a]] = Ph[i, c + a] * sc[i] / sn[a]
+                qd_cd[k, i, noisy[a]] = Qd[i, c + a] * sc[i] * sn[a]
+        for a in range(nn):
+            qd_dd[k, noisy[a]] = Qd[c + a, c + a] * sn[a] * sn[a]
+        for a in range(nq):
+            jj = quiet[a]
+            g = grp[a]
+            for i in range(c):
+                acc = 0.0
+                for p in range(c):
+                    b = B[k, p, jj]
+                    if b != 0.0:
+                        acc += Psi[g, i, p] * b / sc[p]
+                phi_cd[k, i, jj] = acc * sc[i]
+
+
+if HAVE_NUMBA:  # pragma: no cover - compiled
+    import numba
+
+    _series_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")(_series_kernel_py)
+else:  # pragma: no cover
+    _series_kernel = _series_kernel_py
+
+
+def blocks_from_entries(entries, structure: Structure):
+    """(A, B, l, Qcc, q) (see :func:`discretize_blocks`) of
+    :class:`~navsofe.estimation.system.MatrixEntries` in internal order.
+
+    Raises ValueError when an entry couples a diagonal state (outside the structure).
+    """
+    inv = structure.inverse
+    c, n = structure.nc, structure.n
+    nd = n - c
+    k = len(entries.times)
+    A = np.zeros((k, c, c))
+    B = np.zeros((k, c, nd))
+    l = np.zeros((k, nd))
+    Qcc = np.zeros((k, c, c))
+    q = np.zeros((k, nd))
+    for rows, cols, vals, cc, cd, dd in (
+            (entries.f_rows, entries.f_cols, entries.f_values, A, B, l),
+            (entries.q_rows, entries.q_cols, entries.q_values, Qcc, None, q)):
+        i, j = inv[rows], inv[cols]
+        vals = np.asarray(vals, dtype=float)
+        s_cc = (i < c) & (j < c)
+        cc.reshape(k, -1)[:, i[s_cc] * c + j[s_cc]] = vals[:, s_cc]
+        s_dd = (i >= c) & (i == j)
+        dd[:, i[s_dd] - c] = vals[:, s_dd]
+        s_cd = (i < c) & (j >= c)
+        if cd is not None:
+            cd.reshape(k, -1)[:, i[s_cd] * nd + (j[s_cd] - c)] = vals[:, s_cd]
+            rest = ~(s_cc | s_dd | s_cd)
+        else:
+            rest = ~(s_cc | s_dd)
+        if np.any(vals[:, rest] != 0):
+            raise ValueError("F/Qc couple a diagonal state outside the structure detected at the start; "
+                             "declare it with a coupled_states() method on the Dynamics")
+    return A, B, l, Qcc, q
+
+
+class PlannedDiscretizer:
+    """Transitions of a time-varying model along a known list of steps, a window at a time.
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        The model (its :meth:`~navsofe.estimation.system.Dynamics.entries_at` is called once
+        per window with the steps' midpoints).
+    structure : Structure
+        Its coupled/diagonal partition.
+    fallback : callable
+        ``fallback(F, Qc, h) -> Transition`` (the step-by-step
+        :class:`~navsofe.estimation.discretize.Discretizer`), used for steps not in the plan
+        and for windows in which the coupled block, the diagonal lambdas and Qc stay constant
+        (a static trajectory: there the Discretizer reuses Phi_cc and Qd and recomputes only the
+        driver columns, exactly).
+    plan : sequence of (float, float)
+        (start, length) [s] of every step, in order.
+    window : int
+        Steps discretised per compiled call.
+
+    Call it as ``pd(t, h) -> Transition`` for the step [t, t + h] (model at the midpoint).
+    """
+
+    def __init__(self, dynamics, structure: Structure, fallback, plan, window: int = 128) -> None:
+        self.dynamics = dynamics
+        self.structure = structure
+        self.fallback = fallback
+        self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
+        self.index: dict[tuple[float, float], int] = {}
+        for i, (t, h) in enumerate(self.plan.tolist()):
+            self.index.setdefault((round(t, 9), round(h, 12)), i)
+        self.window = int(window)
+        self._lo = 0
+        self._items: list = []
+
+    def _single(self, t: float, h: float):
+        F, Q = self.dynamics.matrices(t + 0.5 * h)
+        return self.fallback(F, Q, h)
+
+    def __call__(self, t: float, h: float):
+        i = self.index.get((round(t, 9), round(h, 12)))
+        if i is None:
+            return self._single(t, h)
+        if not (self._lo <= i < self._lo + len(self._items)):
+            self._compute(i)
+        tr = self._items[i - self._lo]
+        return self._single(t, h) if tr is None else tr
+
+    def _compute(self, i: int) -> None:
+        steps = self.plan[i:i + self.window]
+        tm = steps[:, 0] + 0.5 * steps[:, 1]
+        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tm), self.structure)
+        h = np.ascontiguousarray(steps[:, 1])
+        self._lo = i
+        if (np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1])
+                and np.all(h == h[:1])):
+            self._items = [None] * len(steps)
+            return
+        batch = discretize_blocks(A, B, l, Qcc, q, h)
+        self._items = [batch.transition(j) for j in range(len(steps))]
