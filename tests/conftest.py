@@ -42,7 +42,7 @@ class _CompileLog:
                 dt = time.perf_counter() - log._starts.pop()
                 func = getattr(ev.data.get("dispatcher"), "py_func", None)
                 if func is not None and func.__module__.startswith("navsofe") and not log._starts:
-                    log.events[log.phase].append((f"{func.__module__}.{func.__qualname__}", dt))
+                    log.events[log.phase].append((f"{func.__module__}.{func.__qualname__}{ev.data.get('args')}", dt))
 
         return Listener()
 

@@ -151,7 +151,10 @@ def _engine_kernels() -> None:
     hb, rb = np.ones((2, 3)), np.ones(2)
     hb.flags.writeable = rb.flags.writeable = False
     ud_update_inplace(Ub, db, hb, rb, mask=np.array([True, True]))  # batched, read-only rows and variances
+    ud_update_inplace(Ub, db, np.ones((2, 3)), np.ones(2), mask=np.array([True, False]))  # per-member rows
     ud_propagate(np.eye(3), np.ones(3), np.eye(3), np.eye(3))  # the MWGS kernel, as ud_propagate calls it
+    w = [np.empty(3) for _ in range(3)]
+    _kernels.bierman_rows(np.eye(3), np.ones(3), np.ones(3), 1.0, *w, np.empty(3, dtype=np.int64))  # L = U^T stored
 
 
 def _ins_kernels() -> None:

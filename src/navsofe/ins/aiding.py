@@ -32,6 +32,7 @@ from navsofe import earth
 from navsofe.ins import point
 from navsofe.ins.imu_data import ImuData, static_mask
 from navsofe.ins.navstate import antenna_velocity
+from navsofe.ins.robust import robust_update
 
 __all__ = ["GnssFixes", "Zupt", "Nhc"]
 
@@ -63,6 +64,8 @@ class GnssFixes:
     use_velocity: bool = True
     horizontal: bool = True
     vel_latency: float = 0.0
+    #: (mode, Huber k, p_fa) of navsofe.ins.robust for the positions
+    gating: tuple = ("gate", 3.0, 1e-3)
 
     def __post_init__(self) -> None:
         if self.use is None:
@@ -88,9 +91,9 @@ class GnssFixes:
         H[_I3, _I3] = -1.0
         H[:, 6:9] = point.skew(arm)
         if self.horizontal:
-            eng.update("gnss_pos", _ENU, H, y, self.cov_pos[i], self.gate)
+            robust_update(eng, "gnss_pos", _ENU, H, y, self.cov_pos[i], self.gate, *self.gating)
         else:
-            eng.update("gnss_pos", ["U"], H[2:], y[2:], self.cov_pos[i][2:, 2:], self.gate)
+            robust_update(eng, "gnss_pos", ["U"], H[2:], y[2:], self.cov_pos[i][2:, 2:], self.gate, *self.gating)
         if self.use_velocity and self.vel is not None:
             va = antenna_velocity(nav, self.lever, eng.omega_b)
             if self.vel_latency:
