@@ -102,6 +102,21 @@ class SequentialFilter:
         self._x_pred = self.x.copy()
         self._P_pred = self.P.copy()
 
+    def append_record(self, t: float, x_pred: np.ndarray, P_pred: np.ndarray, x_filt: np.ndarray, P_filt: np.ndarray,
+                      phi: np.ndarray | None) -> None:
+        """Add the smoother record of an epoch filtered elsewhere (a compiled loop that did the
+        prediction, the updates and :meth:`mark` itself); nothing when not recording."""
+        if self.record:
+            self.history.append(_Record(t, x_pred, P_pred, x_filt, P_filt, phi))
+
+    def resume(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Continue from (x, P) as :meth:`mark` leaves the filter (after an epoch filtered elsewhere)."""
+        self.x = x
+        self.P = P
+        self._phi_acc = None
+        self._x_pred = x.copy()
+        self._P_pred = P.copy()
+
     def update_scalar(self, h: np.ndarray, residual: float, r: float, threshold: float | None = None) -> ScalarResult:
         """Update with one scalar: ``residual`` = z - h(x); rejected if |residual| > threshold * sigma."""
         h = np.asarray(h, dtype=float)

@@ -33,7 +33,11 @@ import numpy as np
 
 from navsofe import earth
 from navsofe._numba import jit
-from navsofe.trajectory._strapdown_kernels import geo, mechanise
+from navsofe.estimation._kernels import HAVE_NUMBA as _ENGINE_COMPILED
+from navsofe.trajectory._strapdown_kernels import geo, mechanise, qmul4, quat_rotvec
+
+if _ENGINE_COMPILED:
+    from navsofe.estimation._kernels import ud_sequence
 
 __all__ = ["propagate_epoch", "discretise", "error_dynamics_into", "integrals"]
 
@@ -389,3 +393,296 @@ def propagate_epoch(imu_t, gyro, accel, cum_g, cum_a, t0, dt, m, t1, hint, nav, 
         vel_hist[j, 1] = sa_ * vel[j, 0] + ca * vel[j, 1]
         vel_hist[j, 2] = vel[j, 2]
     return hint
+
+
+# -- the whole forward filter for the standard aiding sources ------------------------------------
+
+#: kind codes of the compiled loop's updates (the names of IntegrationEngine.update's ``kind``)
+KINDS = ("gnss_pos", "gnss_vel", "zupt", "zaru", "nhc")
+#: component labels by kind (an update's components are indices into these)
+COMPONENTS = ("ENU", "ENU", "ENU", "xyz", "xyz")
+
+
+@jit
+def _dcm_bn(q, wander, c):  # pragma: no cover - compiled
+    """C_b^n = C_t^n C_b^t (navstate.NavState.c_bn) into c (3, 3)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    b00 = w * w + x * x - y * y - z * z
+    b01 = 2 * (x * y - w * z)
+    b02 = 2 * (x * z + w * y)
+    b10 = 2 * (x * y + w * z)
+    b11 = w * w - x * x + y * y - z * z
+    b12 = 2 * (y * z - w * x)
+    ca, sa = math.cos(wander), math.sin(wander)
+    c[0, 0] = ca * b00 - sa * b10
+    c[0, 1] = ca * b01 - sa * b11
+    c[0, 2] = ca * b02 - sa * b12
+    c[1, 0] = sa * b00 + ca * b10
+    c[1, 1] = sa * b01 + ca * b11
+    c[1, 2] = sa * b02 + ca * b12
+    c[2, 0] = 2 * (x * z - w * y)
+    c[2, 1] = 2 * (y * z + w * x)
+    c[2, 2] = w * w - x * x - y * y + z * z
+
+
+@jit
+def _radii(lat):  # pragma: no cover - compiled
+    s = math.sin(lat)
+    den = 1.0 - earth.E2 * s * s
+    return earth.A * (1.0 - earth.E2) / den ** 1.5, earth.A / math.sqrt(den)
+
+
+@jit
+def _update(P, x, H, y, R, gate, t, kind, comp0, inn_t, inn_kind, inn_comp, inn_val, inn_sig, inn_ok,
+            ninn):  # pragma: no cover - compiled
+    """IntegrationEngine.update: y - H x_hat, the U-D scalar updates, the innovation records
+    (components comp0, comp0 + 1, ...); returns the new record count."""
+    m = y.shape[0]
+    n = x.shape[0]
+    yy = y.copy()
+    for i in range(m):
+        for j in range(n):
+            yy[i] -= H[i, j] * x[j]
+    out_r = np.empty(m)
+    out_s = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    gated = not math.isnan(gate)
+    ud_sequence(P, x, H, yy, R, gated, gate if gated else 0.0, out_r, out_s, ok)
+    for j in range(m):
+        inn_t[ninn + j] = t
+        inn_kind[ninn + j] = kind
+        inn_comp[ninn + j] = comp0 + j
+        inn_val[ninn + j] = out_r[j]
+        inn_sig[ninn + j] = out_s[j]
+        inn_ok[ninn + j] = ok[j]
+    return ninn + m
+
+
+@jit
+def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, state, P, phi_rec,
+               sf, clk, lam_g, q_g, lam_a, q_a, ng2, na2, psd0, psd1,
+               order, fix_index, fix_llh, fix_vel, fix_cov_pos, fix_cov_vel, lever, gnss_flags, gnss_gate,
+               vel_latency, static, zupt_window, zupt_sigma_v, zupt_sigma_w, zupt_gate, nhc_sigma, nhc_lever_x,
+               nhc_min_speed, nhc_gate, nhc_static, nav_minus, nav_plus, P_filt, X_filt, P_pred, phi_out, omega_out,
+               f_out, aided, inn_t, inn_kind, inn_comp, inn_val, inn_sig, inn_ok, ninn):  # pragma: no cover
+    """IntegrationEngine.step at every time of ``times`` with the aiding sources of ``order``
+    (codes 0 GnssFixes, 1 Zupt, 2 Nhc, in the order they apply), as the Python loop does.
+
+    ``state`` (26: t, lat, lon, alt, wander, vel_t, quat, bg, ba, sg, sa, clk) is the
+    navigation state, updated in place; P likewise. Per epoch k the states before and after the
+    updates go to nav_minus[k], nav_plus[k] (the layout of ``state``), P and x after the updates
+    (before the feedback) to P_filt[k], X_filt[k], P after the propagation to P_pred[k], the
+    epoch's Phi to phi_out[k] (when ``phi_rec``), the compensated rate and specific force to
+    omega_out[k], f_out[k], the kinds applied to aided[k] (-1 padded) and the innovations to the
+    inn_* records from ``ninn``. GNSS: ``fix_index[k]`` the fix of epoch k (-1: none or
+    withheld), ``gnss_flags`` = (all three position components, use velocity). ZUPT/ZARU:
+    ``static[k]``, ZARU when zupt_sigma_w >= 0; NHC skips static epochs when ``nhc_static``.
+    NaN gates mean none. Returns (the record count, the IMU index hint) or (-1 - k, ...) when the
+    strapdown did not converge at epoch k.
+    """
+    n = P.shape[0]
+    x = np.zeros(n)
+    c = np.empty((3, 3))
+    wb = np.empty(3)
+    fb = np.empty(3)
+    out_nav = np.empty(4)
+    out_vel = np.empty(3)
+    out_quat = np.empty(4)
+    vt = state[5:8].copy()
+    q = state[8:12].copy()
+    bg = state[12:15].copy()
+    ba = state[15:18].copy()
+    sg = state[18:21].copy()
+    sa = state[21:24].copy()
+    has_clk = clk >= 0
+    for k in range(times.shape[0]):
+        t = times[k]
+        t_nav = state[0]
+        span = t - t_nav
+        m = max(1, int(math.ceil(span / imu_dt - 1e-6)))
+        dt = span / m
+        g = max(1, int(round(cov_dt / dt)))
+        phi = np.eye(n)
+        vel_hist = np.empty((m + 1, 3))
+        tt = np.empty(m + 1)
+        hint = propagate_epoch(imu_t, gyro, accel, cum_g, cum_a, t_nav, dt, m, t, hint, state[1:5], vt, q, bg, ba,
+                               sg, sa, sf, clk, lam_g, q_g, lam_a, q_a, ng2, na2, psd0, psd1, g, x, P, phi,
+                               out_nav, out_vel, out_quat, wb, fb, vel_hist, tt)
+        if hint < 0:
+            return -1 - k, 0
+        state[0] = t_nav + dt * m
+        state[1:5] = out_nav
+        vt[:] = out_vel
+        q[:] = out_quat
+        if has_clk:  # nominal receiver clock: b(t + T) = b(t) + d T
+            state[24] = state[24] + state[25] * span
+        state[5:8] = vt
+        state[8:12] = q
+        for i in range(n):
+            for j in range(n):
+                P_pred[k, i, j] = P[i, j]
+        if phi_rec:
+            phi_out[k] = phi
+        omega_out[k] = wb
+        f_out[k] = fb
+        nav_minus[k] = state
+        lat, lon, alt, wander = state[1], state[2], state[3], state[4]
+        t_now = state[0]
+        _dcm_bn(q, wander, c)
+        ca, sa_ = math.cos(wander), math.sin(wander)
+        vn = np.array([ca * vt[0] - sa_ * vt[1], sa_ * vt[0] + ca * vt[1], vt[2]])
+        na = 0
+        for src in order:
+            if src == 0:  # GnssFixes.apply
+                i = fix_index[k]
+                if i < 0:
+                    continue
+                arm = c @ lever
+                rm, rt = _radii(lat)
+                lat_a = lat + arm[1] / (rm + alt)
+                lon_a = lon + arm[0] / ((rt + alt) * math.cos(lat))
+                alt_a = alt + arm[2]
+                rm0, rt0 = _radii(lat_a)
+                dlon = fix_llh[i, 1] - lon_a
+                dlon = dlon - 2.0 * math.pi * np.round(dlon / (2.0 * math.pi))
+                y = np.array([dlon * (rt0 + alt_a) * math.cos(lat_a), (fix_llh[i, 0] - lat_a) * (rm0 + alt_a),
+                              fix_llh[i, 2] - alt_a])
+                H = np.zeros((3, n))
+                for a in range(3):
+                    H[a, a] = -1.0
+                H[0, 7], H[0, 8], H[1, 6], H[1, 8], H[2, 6], H[2, 7] = -arm[2], arm[1], arm[2], -arm[0], -arm[1], arm[0]
+                if gnss_flags[0]:
+                    ninn = _update(P, x, H, y, fix_cov_pos[i], gnss_gate, t_now, 0, 0, inn_t, inn_kind, inn_comp,
+                                   inn_val, inn_sig, inn_ok, ninn)
+                else:
+                    ninn = _update(P, x, np.ascontiguousarray(H[2:]), np.ascontiguousarray(y[2:]),
+                                   np.ascontiguousarray(fix_cov_pos[i, 2:, 2:]), gnss_gate, t_now, 0, 2, inn_t,
+                                   inn_kind, inn_comp, inn_val, inn_sig, inn_ok, ninn)
+                aided[k, na] = 0
+                na += 1
+                if gnss_flags[1]:
+                    # antenna velocity v + C_b^n ((omega_ib - C_n^b w_in) x l), w_in = w_ie + w_en
+                    rm, rt = rm + alt, rt + alt
+                    w_in = np.array([-vn[1] / rm, earth.OMEGA * math.cos(lat) + vn[0] / rt,
+                                     earth.OMEGA * math.sin(lat) + vn[0] * math.tan(lat) / rt])
+                    w_nb = wb - c.T @ w_in
+                    cr = np.array([w_nb[1] * lever[2] - w_nb[2] * lever[1], w_nb[2] * lever[0] - w_nb[0] * lever[2],
+                                   w_nb[0] * lever[1] - w_nb[1] * lever[0]])
+                    va = vn + c @ cr
+                    if vel_latency != 0.0:  # IntegrationEngine.velocity_at(t - tau)
+                        tq = t - vel_latency
+                        if tq <= tt[0]:
+                            v_at = vel_hist[0].copy()
+                        elif tq >= tt[m]:
+                            v_at = vel_hist[m].copy()
+                        else:
+                            j = np.searchsorted(tt, tq, side="right") - 1
+                            w = (tq - tt[j]) / (tt[j + 1] - tt[j])
+                            v_at = vel_hist[j] + w * (vel_hist[j + 1] - vel_hist[j])
+                        va = va - (vn - v_at)
+                    y = fix_vel[i] - va
+                    b = c @ np.array([wb[1] * lever[2] - wb[2] * lever[1], wb[2] * lever[0] - wb[0] * lever[2],
+                                      wb[0] * lever[1] - wb[1] * lever[0]])
+                    H = np.zeros((3, n))
+                    for a in range(3):
+                        H[a, 3 + a] = -1.0
+                    H[0, 7], H[0, 8], H[1, 6], H[1, 8], H[2, 6], H[2, 7] = -b[2], b[1], b[2], -b[0], -b[1], b[0]
+                    sl = np.zeros((3, 3))
+                    sl[0, 1], sl[0, 2], sl[1, 0], sl[1, 2], sl[2, 0], sl[2, 1] = (-lever[2], lever[1], lever[2],
+                                                                                 -lever[0], -lever[1], lever[0])
+                    H[:, 9:12] = c @ sl
+                    ninn = _update(P, x, H, y, fix_cov_vel[i], gnss_gate, t_now, 1, 0, inn_t, inn_kind, inn_comp,
+                                   inn_val, inn_sig, inn_ok, ninn)
+                    aided[k, na] = 1
+                    na += 1
+            elif src == 1:  # Zupt.apply
+                if not static[k]:
+                    continue
+                H = np.zeros((3, n))
+                for a in range(3):
+                    H[a, 3 + a] = -1.0
+                ninn = _update(P, x, H, -vn, np.eye(3) * zupt_sigma_v ** 2, zupt_gate, t_now, 2, 0, inn_t, inn_kind,
+                               inn_comp, inn_val, inn_sig, inn_ok, ninn)
+                aided[k, na] = 2
+                na += 1
+                if zupt_sigma_w >= 0.0:  # ZARU: the window-mean rate against the Earth rate
+                    i0 = np.searchsorted(imu_t, t - zupt_window)
+                    i1 = np.searchsorted(imu_t, t)
+                    mean = np.zeros(3)
+                    for j in range(i0, i1):
+                        mean += gyro[j]
+                    mean /= i1 - i0
+                    w_c = (mean - bg) / (1.0 + sg)
+                    y = w_c - c.T @ np.array([0.0, earth.OMEGA * math.cos(lat), earth.OMEGA * math.sin(lat)])
+                    H = np.zeros((3, n))
+                    for a in range(3):
+                        H[a, 9 + a] = 1.0
+                    ninn = _update(P, x, H, y, np.eye(3) * zupt_sigma_w ** 2, zupt_gate, t_now, 3, 0, inn_t,
+                                   inn_kind, inn_comp, inn_val, inn_sig, inn_ok, ninn)
+                    aided[k, na] = 3
+                    na += 1
+            else:  # Nhc.apply
+                if math.sqrt(vn[0] * vn[0] + vn[1] * vn[1] + vn[2] * vn[2]) < nhc_min_speed:
+                    continue
+                if nhc_static and static[k]:
+                    continue
+                vb = c.T @ vn
+                H = np.zeros((2, n))
+                sv = np.zeros((3, 3))
+                sv[0, 1], sv[0, 2], sv[1, 0], sv[1, 2], sv[2, 0], sv[2, 1] = -vn[2], vn[1], vn[2], -vn[0], -vn[1], vn[0]
+                cnb = c.T.copy()
+                rows = cnb[1:3]
+                H[:, 3:6] = -rows
+                H[:, 6:9] = -(rows @ sv)
+                s_lat = math.hypot(nhc_sigma[0], nhc_lever_x * wb[2])
+                R = np.array([[s_lat ** 2, 0.0], [0.0, nhc_sigma[1] ** 2]])
+                ninn = _update(P, x, H, np.ascontiguousarray(-vb[1:3]), R, nhc_gate, t_now, 4, 1, inn_t, inn_kind, inn_comp, inn_val,
+                               inn_sig, inn_ok, ninn)
+                aided[k, na] = 4
+                na += 1
+        # feedback (navstate.apply_correction) and the records
+        for i in range(n):
+            X_filt[k, i] = x[i]
+            for j in range(n):
+                P_filt[k, i, j] = P[i, j]
+        nonzero = False
+        for i in range(n):
+            if x[i] != 0.0:
+                nonzero = True
+        if nonzero:
+            rm, rt = _radii(lat)
+            state[1] = lat - x[1] / (rm + alt)
+            state[2] = lon - x[0] / ((rt + alt) * math.cos(lat))
+            state[3] = alt - x[2]
+            # C_n^t = C_t^n(-wander)
+            d0 = ca * x[3] + sa_ * x[4]
+            d1 = -sa_ * x[3] + ca * x[4]
+            vt[0] -= d0
+            vt[1] -= d1
+            vt[2] -= x[5]
+            p0 = -(ca * x[6] + sa_ * x[7])
+            p1 = -(-sa_ * x[6] + ca * x[7])
+            p2 = -x[8]
+            zq = quat_rotvec(p0, p1, p2)
+            nq = qmul4(zq[0], zq[1], zq[2], zq[3], q[0], q[1], q[2], q[3])
+            nrm = math.sqrt(nq[0] * nq[0] + nq[1] * nq[1] + nq[2] * nq[2] + nq[3] * nq[3])
+            for a in range(4):
+                q[a] = nq[a] / nrm
+            for a in range(3):
+                bg[a] += x[9 + a]
+                ba[a] += x[12 + a]
+                if sf:
+                    sg[a] += x[15 + a]
+                    sa[a] += x[18 + a]
+            if has_clk:
+                state[24] -= x[clk]
+                state[25] -= x[clk + 1]
+            state[5:8] = vt
+            state[8:12] = q
+            state[12:15] = bg
+            state[15:18] = ba
+            state[18:21] = sg
+            state[21:24] = sa
+        x[:] = 0.0
+        nav_plus[k] = state
+    return ninn, hint

@@ -254,6 +254,14 @@ class IntegrationEngine:
 
     def run(self, times: np.ndarray, aiding: list, progress=None) -> None:
         """Process every epoch time (> the current time) in order."""
+        if self._kernel is not None:  # the standard sources: the whole loop compiled
+            from navsofe.ins import compiled_loop
+
+            codes = compiled_loop.source_codes(aiding)
+            if codes is not None:
+                with threadpool_limits(1):
+                    compiled_loop.run(self, times, aiding, codes, progress)
+                return
         for a in aiding:  # sources that can precompute what depends only on the epoch times
             if hasattr(a, "prepare"):
                 a.prepare(np.asarray(times, dtype=float))

@@ -5,7 +5,8 @@ true-frame rotation zeta by the trapezoid rule, velocity and position by the tra
 solved sequentially: the implicit trapezoid terms of step k -> k+1 by fixed-point iteration on
 the state at k+1, starting from the linear extrapolation of the last two states, until the
 velocity changes by less than ``tol_vel`` and the position by less than ``tol_pos`` (the
-iteration contracts by about dt |d f / d x| ~ 1e-6 per pass, so two or three passes). The
+iteration contracts by about dt |d f / d x| ~ 1e-6 per pass: 1.4 to 1.7 passes on average on
+the fighter flight); the rates at the new point are those of the last pass. The
 NumPy implementation solves the same implicit scheme over windows by waveform iteration; the
 two agree to the tolerances (tests/trajectory/test_strapdown.py).
 
@@ -40,11 +41,48 @@ def geo(lat, alt, alpha):  # pragma: no cover - compiled
     c = math.cos(lat)
     s2 = s * s
     den = 1.0 - _E2 * s2
-    rm = _A * (1.0 - _E2) / den ** 1.5 + alt
-    rt = _A / math.sqrt(den) + alt
-    g0 = _GE * (1.0 + _K * s2) / math.sqrt(den)
+    sq = math.sqrt(den)
+    rm = _A * (1.0 - _E2) / (den * sq) + alt
+    rt = _A / sq + alt
+    g0 = _GE * (1.0 + _K * s2) / sq
     grav = g0 * (1.0 - 2.0 / _A * (1.0 + _F + _M - 2.0 * _F * s2) * alt + 3.0 * alt * alt / _A ** 2)
     return s, c, math.sin(alpha), math.cos(alpha), rm, rt, grav
+
+
+@jit
+def _geo_terms(s, c, sa, ca, alt):  # pragma: no cover - compiled
+    """geo() from the sines and cosines of L and alpha."""
+    s2 = s * s
+    den = 1.0 - _E2 * s2
+    sq = math.sqrt(den)
+    rm = _A * (1.0 - _E2) / (den * sq) + alt
+    rt = _A / sq + alt
+    g0 = _GE * (1.0 + _K * s2) / sq
+    grav = g0 * (1.0 - 2.0 / _A * (1.0 + _F + _M - 2.0 * _F * s2) * alt + 3.0 * alt * alt / _A ** 2)
+    return s, c, sa, ca, rm, rt, grav
+
+
+@jit
+def _sin_cos_near(s0, c0, d):  # pragma: no cover - compiled
+    """sin and cos of x0 + d from those of x0, |d| < 1e-3 rad: the angle sum with the series
+    of sin d and cos d to d^5 (the remainder below 2e-22)."""
+    d2 = d * d
+    cd = 1.0 - d2 * (0.5 - d2 / 24.0)
+    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 / 120.0))
+    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+
+
+@jit
+def geo_near(g0, lat0, alpha0, lat, alt, alpha):  # pragma: no cover - compiled
+    """geo(lat, alt, alpha) using the terms g0 at (lat0, alpha0) for the sines and cosines
+    when the point is within 1e-3 rad (one mechanisation step is ~1e-6 rad)."""
+    dl = lat - lat0
+    da = alpha - alpha0
+    if abs(dl) > 1e-3 or abs(da) > 1e-3:
+        return geo(lat, alt, alpha)
+    s, c = _sin_cos_near(g0[0], g0[1], dl)
+    sa, ca = _sin_cos_near(g0[2], g0[3], da)
+    return _geo_terms(s, c, sa, ca, alt)
 
 
 @jit
@@ -167,8 +205,10 @@ def mechanise(dth, dv, dt, pth0, pdv0, lat0, lon0, alt0, alpha0, vel0, quat0, mo
         z0 = z1 = z2 = 0.0
         nlon = lon[k]
         it = 0
+        g1 = g_k
+        rn = r_k
         while True:
-            g1 = geo(gl, gh, ga)
+            g1 = geo_near(g_k, la, al, gl, gh, ga)
             r1 = _rates(g1, gv0, gv1, gv2)
             z0 = half * (r_k[0] + r1[0])
             z1 = half * (r_k[1] + r1[1])
@@ -211,8 +251,14 @@ def mechanise(dth, dv, dt, pth0, pdv0, lat0, lon0, alt0, alpha0, vel0, quat0, mo
         alt[k + 1] = gh
         alpha[k + 1] = ga
         vel[k + 1, 0], vel[k + 1, 1], vel[k + 1, 2] = gv0, gv1, gv2
-        g_k = geo(gl, gh, ga)
-        r_k = _rates(g_k, gv0, gv1, gv2)
+        # the terms at the new point: from the last pass (its position moved by < tol_pos since);
+        # the sines and cosines exactly every 256 steps, by the angle sums in between
+        if (k & 255) == 255:
+            g_k = geo(gl, gh, ga)
+            r_k = _rates(g_k, gv0, gv1, gv2)
+        else:
+            g_k = g1
+            r_k = rn
         a_k = _accel(r_k, g_k[6], gv0, gv1, gv2)
         p0, p1, p2 = t0, t1, t2
         u0, u1, u2 = d0, d1, d2
