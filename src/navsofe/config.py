@@ -12,7 +12,11 @@ and processing configurations (:mod:`navsofe.scenarios.processing`) are all read
   choices, strings, file paths), each error naming the file, the table and the key.
 
 Every number read from a file passes through :meth:`Table._number`, the one place where a
-value is checked for being a number at all (today: finite; NaN and inf are refused).
+value is checked for being a number at all (today: finite; NaN and inf are refused). Numbers
+that models read from their ``options`` tables do not pass through a :class:`Table`; for them
+:func:`read_toml` walks the whole parsed file (:func:`check_numbers`: no NaN or inf anywhere,
+integers within int64), and :func:`navsofe.units.to_si` refuses a quantity whose value
+overflows (``"1e400 m"``), so no path from a file to a model bypasses the finite check.
 
 This module imports only :mod:`navsofe.errors` and :mod:`navsofe.units`, so any package
 (trajectory/, ins/, scenarios/) may use it without pointing upwards.
@@ -33,7 +37,7 @@ from navsofe.errors import ScenarioError, UserError
 from navsofe.units import to_si
 
 __all__ = ["REQUIRED", "Style", "BRACKETS", "NAMED", "TABLE_KEY", "resolve_file", "read_toml", "ConfigSource",
-           "Table"]
+           "Table", "check_numbers"]
 
 
 class _Required:
@@ -78,15 +82,45 @@ def resolve_file(name_or_path: str | Path, library: Path, what: str,
     raise error(f"{name_or_path}: no such {what} file, and not a shipped {what} (shipped: {names})")
 
 
-def read_toml(path: str | Path, error: type[UserError] = ScenarioError) -> dict:
-    """The parsed TOML file; an unreadable or invalid file raises ``error`` naming it (and the line)."""
+def read_toml(path: str | Path, error: type[UserError] = ScenarioError, style: Style = BRACKETS) -> dict:
+    """The parsed TOML file; an unreadable or invalid file raises ``error`` naming it (and the line),
+    and so does a number that is not finite (:func:`check_numbers`; ``style`` names its key)."""
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: invalid TOML: {exc}") from None
     except OSError as exc:
         raise error(f"{path}: cannot read: {exc.strerror}") from None
+    check_numbers(data, path, error, style)
+    return data
+
+
+#: Integers in a file must fit in int64 (a 400-digit TOML integer is valid TOML).
+INT_LIMIT = 2**63
+
+
+def check_numbers(data: Any, source: str | Path, error: type[UserError] = ScenarioError,
+                  style: Style = BRACKETS) -> None:
+    """Every number anywhere in a parsed file is finite (no ``nan``, ``inf``) and every integer fits
+    in int64, else one line naming the file and the key (``FILE [truth.options.R]: ...``).
+
+    The walk is iterative (a deeply nested file cannot exhaust the stack) and reports the first
+    offending key in file order; list elements are named ``key[i]``.
+    """
+    ctx = ConfigSource(source, style=style, error=error)
+    stack: list[tuple[str, str | None, Any]] = [("", None, data)]  # (table, key in it, value)
+    while stack:
+        table, key, v = stack.pop()
+        if isinstance(v, dict):
+            sub = table if key is None else (f"{table}.{key}" if table else key)
+            stack.extend(reversed([(sub, str(k), x) for k, x in v.items()]))
+        elif isinstance(v, list):
+            stack.extend(reversed([(table, f"{key}[{i}]", x) for i, x in enumerate(v)]))
+        elif isinstance(v, float) and not math.isfinite(v):
+            raise ctx.error(f"expected a finite number, got {v!r}", table, key)
+        elif isinstance(v, int) and not isinstance(v, bool) and abs(v) >= INT_LIMIT:
+            raise ctx.error("integer out of range (|value| must be < 2^63)", table, key)
 
 
 class ConfigSource:

@@ -116,7 +116,10 @@ def to_si(value: str | float | int, expected: str | tuple | None = None, where: 
         want = expected if isinstance(expected, tuple) else _parse_unit(expected)[1]
         if not all(abs(a - b) < 1e-12 for a, b in zip(dims, want, strict=True)):
             raise ScenarioError(f"{where}: wrong unit in {value!r}{_exp(expected)}")
-    return number * factor
+    si = number * factor
+    if not math.isfinite(si):  # "1e400 m": the text is a number, its value overflows
+        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
+    return si
 
 
 def convert(value: float, from_unit: str, to_unit: str) -> float:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from navsofe.config import ConfigSource, Table, read_toml, resolve_file
+from navsofe.config import ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
 from navsofe.estimation.problem import FILTER_PATHS, FilterDesign, InitialCondition, Problem
 from navsofe.estimation.system import Dynamics, Schedule, System
@@ -35,6 +35,8 @@ SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
                "path", "model", "models", "options"}
 RUN_KEYS = {"mode", "runs", "seed", "batch", "save_restart", "workers"}
+#: The longest time line a scenario may ask for, in steps (10 h at 1 ms).
+MAX_STEPS = 1e8
 
 
 @dataclass
@@ -122,6 +124,7 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     """Build a Scenario from an already-parsed TOML mapping."""
     ctx = ConfigSource(source)
+    check_numbers(spec, source)  # a spec built in code has not been through read_toml
     ctx.table(spec, "", TOP_KEYS, noun="table")
     meta = ctx.subtable(spec, "scenario", {"name", "description"})
     name = str(meta.get("name", Path(source).stem))
@@ -160,6 +163,8 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     out_int = tt.quantity("output_interval", "s", 10.0 * dt)
     if dt <= 0 or out_int <= 0:
         raise tt.error(None, "'step' and 'output_interval' must be positive")
+    if (t_end - t0) / dt > MAX_STEPS:
+        raise tt.error(None, f"the run would take {(t_end - t0) / dt:.3g} steps (at most {MAX_STEPS:.0e})")
 
     # ---- trajectory ----
     trajectory = None
@@ -199,9 +204,13 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
                 out.append(factory(dynamics, trajectory, opts, sched, str(ms["name"])))
             except ScenarioError as exc:
                 raise ms.error(None, str(exc)) from None
+            except OverflowError:
+                raise ms.error(None, "a value is out of range (it overflows)") from None
         return out
 
     measurements = build_measurements(dyn)
+    for ms, m in zip(meas_specs, measurements, strict=True):
+        m.threshold = check_threshold(ms, "threshold", m.threshold)
     truth = System(dyn, measurements)
 
     # ---- filter ----
@@ -229,6 +238,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         from navsofe.io.results import read_restart
 
         initial = read_restart(rpath, truth.states, design.system.states)
+        check_restart(ctx, initial, rpath)
 
     return Scenario(
         name=name, description=description, source=source, truth=truth, filter=design,
@@ -334,6 +344,8 @@ def _one_model(ctx: ConfigSource, m: dict, where: str, trajectory) -> Dynamics:
         dyn = factory(trajectory, opts)
     except ScenarioError as exc:
         raise m.error("options", str(exc)) from None
+    except OverflowError:  # a finite option whose square or product is not (sigma0 = "1e200 m")
+        raise m.error("options", "P0 is not finite (a value overflows)") from None
     _check_p0(ctx, dyn.initial_covariance(), f"{where}: P0")
     return dyn
 
@@ -351,8 +363,31 @@ def _read_almanac(ctx: ConfigSource, path, where: str):
     return read_yuma(p)
 
 
+def check_restart(ctx: ConfigSource, initial: InitialCondition, path: Path) -> None:
+    """A restart file's covariances pass the checks of a P0 from the scenario file
+    (:func:`_check_p0`): the filter's P, and the joint truth/error covariance when saved."""
+    where = f"initial.restart ({path})"
+    _check_p0(ctx, np.asarray(initial.p_filter, float), f"{where}: restart_p_filter")
+    joint = np.block([[initial.p_tt, initial.p_te], [np.asarray(initial.p_te).T, initial.p_ee]])
+    _check_p0(ctx, np.asarray(joint, float), f"{where}: restart_p_tt/p_te/p_ee")
+
+
+def check_threshold(tab: Table, key: str, value) -> float | None:
+    """A residual-monitoring threshold k (reject |r| > k sigma): None (no monitoring) or a finite
+    number > 0; ``nan`` or ``-1`` would reject every update and let the filter diverge silently."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise tab.error(key, f"expected a positive number of sigmas, got {value!r}")
+    if not (np.isfinite(value) and value > 0):
+        raise tab.error(key, f"expected a finite positive number of sigmas, got {value!r}")
+    return float(value)
+
+
 def _check_p0(ctx: ConfigSource, P0: np.ndarray, where: str) -> None:
     d = np.diagonal(P0)
+    if not np.all(np.isfinite(P0)):
+        raise ctx.error("the initial covariance has entries that are not finite (NaN or inf)", where)
     if np.any(d < 0):
         raise ctx.error("negative variance in the initial covariance", where)
     if not np.allclose(P0, P0.T, rtol=1e-10, atol=0):
@@ -479,7 +514,7 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None) -> Fi
             truth.measurement(mname)
         except KeyError:
             raise tab.error(mname, "no such measurement") from None
-        thr[mname] = tab.quantity(mname, "1")
+        thr[mname] = check_threshold(tab, mname, tab.quantity(mname, "1"))
     update = fspec.choice("update", ("ud", "joseph"), "ud")
     prec = fspec.choice("precision", ("float64", "float32"), "float64")
     lin = fspec.choice("linearization", ("estimate", "nominal"), "estimate")

@@ -82,7 +82,7 @@ def load_config(path: str | Path) -> dict:
     """Read and check the tables and keys of a processing configuration; the file's path is
     kept under ``"_path"`` (relative paths and messages start from it)."""
     path = resolve_config(path)
-    cfg = read_toml(path, UserError)
+    cfg = read_toml(path, UserError, TABLE_KEY)
     src = ConfigSource(path, style=TABLE_KEY, error=UserError)
     src.table(cfg, "", TOP_KEYS, noun="table")
     for k, v in cfg.items():

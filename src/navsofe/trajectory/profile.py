@@ -432,7 +432,7 @@ def resolve_profile_path(name_or_path: str | Path) -> Path:
 def load_profile(name_or_path: str | Path) -> Plan:
     """Read and plan a TOML profile (file path or shipped name)."""
     path = resolve_profile_path(name_or_path)
-    return plan_profile(read_toml(path), str(path))
+    return plan_profile(read_toml(path, style=NAMED), str(path))
 
 
 def plan_profile(spec: dict, source: str = "<profile>") -> Plan:

@@ -13,6 +13,7 @@ Public names: :class:`LN93Dynamics`, :func:`build`, :func:`static_trajectory`,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -75,6 +76,14 @@ def static_trajectory(
     return ds
 
 
+def _finite(options: Mapping[str, Any], key: str, default: float, what: str = "a number") -> float:
+    """The plain number ``options[key]`` (TOML integer or float, finite), else ``default``."""
+    v = options.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ScenarioError(f"ln93: option {key!r} must be {what} (finite), got {v!r}")
+    return float(v)
+
+
 @register_model("ln93")
 def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> LN93Dynamics:
     """Model factory for scenario files (see the module docstring for the options)."""
@@ -87,10 +96,7 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> L
     p0 = options.get("p0", "static")
     if p0 not in P0_SETS:
         raise ScenarioError(f"ln93: option 'p0' must be one of {', '.join(P0_SETS)}, got {p0!r}")
-    try:
-        cycle = float(options.get("vertical_cycle", 1.0))
-    except (TypeError, ValueError):
-        raise ScenarioError("ln93: option 'vertical_cycle' must be a number of seconds") from None
+    cycle = _finite(options, "vertical_cycle", 1.0, "a number of seconds")
     if not cycle > 0:
         raise ScenarioError("ln93: option 'vertical_cycle' must be positive")
     if trajectory is None:
@@ -99,15 +105,15 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> L
                 "ln93: needs a trajectory, or option 'latitude_deg' (with optional "
                 "'longitude_deg', 'altitude_m', 'yaw_deg') for a static position"
             )
-        try:
-            trajectory = static_trajectory(
-                np.radians(float(options["latitude_deg"])),
-                np.radians(float(options.get("longitude_deg", 0.0))),
-                float(options.get("altitude_m", 0.0)),
-                np.radians(float(options.get("yaw_deg", 0.0))),
-            )
-        except (TypeError, ValueError) as exc:
-            raise ScenarioError(f"ln93: static position options must be numbers ({exc})") from None
+        lat = _finite(options, "latitude_deg", 0.0)
+        if not -90.0 < lat < 90.0:
+            raise ScenarioError(f"ln93: option 'latitude_deg' must be strictly between -90 and 90, got {lat!r}")
+        trajectory = static_trajectory(
+            np.radians(lat),
+            np.radians(_finite(options, "longitude_deg", 0.0)),
+            _finite(options, "altitude_m", 0.0),
+            np.radians(_finite(options, "yaw_deg", 0.0)),
+        )
     elif any(k in options for k in ("latitude_deg", "longitude_deg", "altitude_m", "yaw_deg")):
         raise ScenarioError("ln93: option 'latitude_deg' etc. only apply without a trajectory")
     try:
