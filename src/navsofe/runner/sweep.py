@@ -127,13 +127,15 @@ def run_local(spec: dict, source: str, points: Sequence[Point], mode: str, runs,
         procs.append(pr)
         conns.append(parent)
     try:
-        errors = []
+        errors, ready = [], []
         for c in conns:
             kind, msg = _recv(c)
             if kind != "built":
                 errors.append((kind, msg))
+            else:
+                ready.append(c)
         go.set()
-        for c in conns:
+        for c in ready:  # a worker that failed to build has exited
             c.send("stop" if errors else "run")
         if errors:
             kind, msg = errors[0]
