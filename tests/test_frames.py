@@ -48,6 +48,11 @@ def test_litton_from_nav_columns_are_east_north_up_in_litton_axes():
     assert np.allclose(frames.DCM_LITTON_FROM_GPS @ [0, 0, 1], [0, 1, 0])
     assert np.allclose(frames.DCM_LITTON_FROM_GPS @ [1, 0, 0], [0, 0, 1])
     assert np.allclose(frames.dcm_gps_from_nav(lat, lon), frames.DCM_GPS_FROM_LITTON @ C)
+    # C_g^n: its rows are the east, north and up unit vectors in GPS ECEF (vectorised over points)
+    g = frames.dcm_nav_from_gps(np.array([lat, -0.3]), np.array([lon, 2.0]))
+    assert g.shape == (2, 3, 3) and np.array_equal(g[0], frames.dcm_gps_from_nav(lat, lon).T)
+    for row, v in zip(g[0], (east, north, up), strict=True):
+        assert np.allclose(row, v / np.linalg.norm(v), atol=1e-6)
 
 
 def test_true_frame_and_spin_axis_row():

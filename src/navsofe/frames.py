@@ -50,6 +50,12 @@ def dcm_gps_from_nav(lat: ArrayLike, lon: ArrayLike) -> np.ndarray:
     return DCM_GPS_FROM_LITTON @ dcm_litton_from_nav(lat, lon)
 
 
+def dcm_nav_from_gps(lat: ArrayLike, lon: ArrayLike) -> np.ndarray:
+    """C_g^n = (C_n^g)^T: east-north-up components from GPS ECEF components; its rows are the
+    east, north and up unit vectors in GPS ECEF."""
+    return np.ascontiguousarray(np.swapaxes(dcm_gps_from_nav(lat, lon), -1, -2))
+
+
 def dcm_nav_from_true(wander_angle: ArrayLike) -> np.ndarray:
     """C_t^n of seed eq 2.8: the true frame is the navigation frame rotated by +alpha about up."""
     a = np.asarray(wander_angle, dtype=float)

@@ -20,9 +20,11 @@ from navsofe.estimation.problem import FilterDesign, Problem
 from navsofe.estimation.system import Schedule, State, StateSpace, System
 from navsofe.models.base import LinearMeasurement, LinearTimeInvariant
 
-# numba is a declared dependency; these tests only skip under NAVSOFE_NO_NUMBA=1 (the NumPy-only
-# mode, where the compiled loop does not exist and run_covariance uses the event loop)
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: no compiled loop to test")
+# numba is a declared dependency. Under NAVSOFE_NO_NUMBA=1 (the NumPy-only mode) the compiled loop
+# does not exist and run_covariance runs the event loop: only the tests of the compiled loop skip;
+# Thornton's MWGS (a plain Python loop there), single precision, the extended-precision yardstick
+# and the decaying state run on the event loop.
+compiled_only = pytest.mark.skipif(not HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: no compiled loop to test")
 
 
 def _random_ud(rng, n):
@@ -31,6 +33,7 @@ def _random_ud(rng, n):
     return U, d
 
 
+@compiled_only
 def test_agee_turner_rank_one_update(rng):
     from navsofe.estimation._matched_kernels import _agee_turner
 
@@ -59,6 +62,7 @@ def test_mwgs_block(rng):
     assert np.max(np.abs((U * d) @ U.T - ref)) < 1e-12 * np.max(np.abs(ref))
 
 
+@compiled_only
 def test_block_ud_time_update_equals_dense_propagation(rng):
     """One U-D time update in kernel order equals Phi P Phi^T + Qd, with noisy drivers,
     quiet drivers, Markov states and biases; then a sparse Bierman update equals Joseph."""
@@ -126,6 +130,7 @@ def _close(a, b, tol):
     return np.max(np.abs(a - b) / scale) < tol
 
 
+@compiled_only
 @pytest.mark.parametrize("update", ["ud", "joseph"])
 def test_compiled_equals_event_loop_lti(rng, update):
     prob = _lti_problem(rng, update=update)
@@ -167,17 +172,20 @@ def _extended_precision_reference(prob):
 def test_compiled_ud_is_the_most_accurate(rng):
     """P0 = 1e8 on one state: every scalar update then cancels digits in covariance form.
     Against an extended-precision reference the compiled U-D run (factors never re-formed)
-    is accurate to 1e-10 and better than the event loop, which re-forms P at each epoch."""
+    is accurate to 1e-10 and better than the event loop, which re-forms P at each epoch (and
+    is itself within 1e-6 of the reference: the part that runs without numba)."""
     prob = _lti_problem(rng, duration=200.0)
     ref = _extended_precision_reference(prob)
     err = {}
     for update in ("ud", "joseph"):
         prob.filter.update = update
-        for compiled in (True, False):
+        for compiled in (True, False) if HAVE_NUMBA else (False,):
             s = _run_covariance(prob, path=None if compiled else "event-loop").sigma_filter
             err[update, compiled] = np.max(np.abs(s / ref - 1))
-    assert err["ud", True] < 1e-10
-    assert err["ud", True] <= min(err.values())
+    assert max(err["ud", False], err["joseph", False]) < 1e-6, err
+    if HAVE_NUMBA:
+        assert err["ud", True] < 1e-10
+        assert err["ud", True] <= min(err.values())
 
 
 def test_compiled_single_precision(rng):
@@ -188,6 +196,7 @@ def test_compiled_single_precision(rng):
     assert _close(got.sigma_filter[-1], ref.sigma_filter[-1], 2e-3)
 
 
+@compiled_only
 def test_all_diagonal_and_all_coupled_models(rng):
     for nc in (0, None):
         n = 12
@@ -208,6 +217,7 @@ def test_all_diagonal_and_all_coupled_models(rng):
             assert _close(run_covariance(prob).sigma_filter, _run_covariance(prob, path="event-loop").sigma_filter, 1e-9)
 
 
+@compiled_only
 def test_tiny_transition_hands_over_to_the_covariance_form(rng):
     """A Markov state with tau = 0.1 s over 100 s steps (exp(-1000) underflows): the U-D
     block update would divide by it, so the run goes on in covariance form, with the
@@ -229,6 +239,7 @@ def test_tiny_transition_hands_over_to_the_covariance_form(rng):
     assert _close(got.sigma_filter, _run_covariance(prob, path="event-loop").sigma_filter, 1e-10)
 
 
+@compiled_only
 @pytest.mark.parametrize("update", ["ud", "joseph"])
 def test_compiled_equals_event_loop_gps_ins(update):
     """115 states, time-varying LN-93 F and GPS H, a channel reset at 862 s, exactly-zero
@@ -270,9 +281,10 @@ def test_decaying_noise_free_state():
     finite and equals the event loop."""
     prob = _decaying_state_problem()
     got = run_covariance(prob).sigma_filter
-    ref = _run_covariance(prob, path="event-loop").sigma_filter
     assert np.all(np.isfinite(got))
-    assert _close(got, ref, 1e-9)
+    if HAVE_NUMBA:
+        ref = _run_covariance(prob, path="event-loop").sigma_filter
+        assert _close(got, ref, 1e-9)
 
 
 def test_factors_out_of_range_hand_over_to_the_covariance_form(monkeypatch):
@@ -282,6 +294,8 @@ def test_factors_out_of_range_hand_over_to_the_covariance_form(monkeypatch):
     assert not st.sound()
     st.L[2, 0] = np.nan
     assert not st.sound()
+    if not HAVE_NUMBA:
+        return  # the rest is the compiled loop's hand-over
     prob = _decaying_state_problem()
     ref = _run_covariance(prob, path="event-loop")
     calls = {"n": 0}
@@ -298,6 +312,7 @@ def test_factors_out_of_range_hand_over_to_the_covariance_form(monkeypatch):
     assert _close(got.residual_sigma, ref.residual_sigma, 1e-9)
 
 
+@compiled_only
 def test_ln93_static_nav_hands_over_and_matches_the_event_loop():
     """10 h static navigation: the noise-free LN-93 Markov states decay (P -> 0) while they
     stay correlated with the navigation errors, so their U columns outgrow the range; the

@@ -7,8 +7,9 @@ from __future__ import annotations
 import numpy as np
 
 from navsofe.earth import C_LIGHT, geodetic_to_ecef
+from navsofe.frames import dcm_nav_from_gps
 from navsofe.gnss.ephemeris import SatState
-from navsofe.gnss.geometry import enu_rotation, sagnac_rotate
+from navsofe.gnss.geometry import sagnac_rotate
 
 RX = geodetic_to_ecef(np.deg2rad(40.0), np.deg2rad(-105.0), 1600.0)
 CLOCK = 1234.5  # receiver clock bias [m]
@@ -37,7 +38,7 @@ def synthetic_epoch(n: int = 20, faults: dict[int, float] | None = None, sigma: 
     el = np.deg2rad(rng.uniform(10.0, 85.0, n))
     az = np.deg2rad(np.linspace(0.0, 360.0, n, endpoint=False) + rng.uniform(0, 10, n))
     lat, lon = np.deg2rad(40.0), np.deg2rad(-105.0)
-    c_ne = enu_rotation(lat, lon).T  # ENU -> ECEF
+    c_ne = dcm_nav_from_gps(lat, lon).T  # ENU -> ECEF
     u_enu = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
     u = u_enu @ c_ne.T
     # range to a 26,560-km orbit along u

@@ -7,8 +7,8 @@ import pytest
 import xarray as xr
 
 from navsofe.earth import ecef_to_geodetic
+from navsofe.frames import dcm_nav_from_gps
 from navsofe.gnss.ephemeris import BroadcastEphemeris, PreciseEphemeris
-from navsofe.gnss.geometry import enu_rotation
 from navsofe.gnss.spp import SppOptions, solve_spp
 from navsofe.gpstime import datetime64_to_gps_seconds
 from navsofe.io.rinex import read_rinex_nav, read_rinex_obs
@@ -89,7 +89,7 @@ def test_spp_single_frequency_broadcast_geonet(shared_data, station):
     assert rms3d < 10.0, rms3d  # issue 6 acceptance; measured ~1.0 m (0759) and ~1.3 m (3040)
     assert rms3d < 2.0  # regression guard on the models (Klobuchar, Saastamoinen, T_GD, weights)
     lat, lon, _ = ecef_to_geodetic(truth)
-    enu = d @ enu_rotation(lat, lon).T
+    enu = d @ dcm_nav_from_gps(lat, lon).T
     assert np.all(np.abs(enu.mean(axis=0)) < 1.5)
     assert float(sol["gdop"].max()) < 6.0
 

@@ -153,7 +153,7 @@ def test_tightly_coupled_jacobians(turn):
     vs = np.cross(np.array([0, 0, 1.0]), ps) * 1e-4
     ep = RawEpoch(turn["time"].values[2], np.array(["G01", "G02", "G03", "G04"]), np.linalg.norm(ps - r, axis=1) + 5.0,
                   np.full(4, 1.0), ps, vs, np.zeros(4), np.zeros(4))
-    inp = TightInput(np.array([ep.t]), [ep], None, (0.5, 0.5), 0.1, 0.0, (0.0, 0.0), "L1", 0.0, use=np.array([True]))
+    inp = TightInput(np.array([ep.t]), [ep], None, (0.5, 0.5), 0.1, 0.0, (0.0, 0.0), "L1", use=np.array([True]))
     w = np.array([0.01, 0.02, 0.3])
     ra = RawAiding(inp, lever, 0.0)
     eng = _Eng(nav, lay, w)

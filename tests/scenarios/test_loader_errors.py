@@ -103,6 +103,20 @@ def test_shipped_scenarios_all_load():
         assert desc, f"{n} has no description"
 
 
+def test_a_broken_shipped_scenario_is_an_error_not_a_hidden_line(tmp_path, monkeypatch):
+    from navsofe.scenarios import loader
+
+    monkeypatch.setattr(loader, "library_dir", lambda: tmp_path)
+    (tmp_path / "good.toml").write_text('[scenario]\ndescription = "first line\\nsecond"\n')
+    assert list_scenarios() == [("good", "first line")]
+    (tmp_path / "nodesc.toml").write_text('[scenario]\ndescription = 3\n')
+    with pytest.raises(ScenarioError, match=r"nodesc.toml \[scenario.description\]: expected a string"):
+        list_scenarios()
+    (tmp_path / "nodesc.toml").write_text("[scenario\n")
+    with pytest.raises(ScenarioError, match=r"nodesc.toml: invalid TOML"):
+        list_scenarios()
+
+
 def test_cli_exit_status_2_and_one_line(tmp_path):
     p = write(tmp_path, GOOD.replace('R = "4 m^2"', 'R = "-4 m^2"'))
     r = subprocess.run([sys.executable, "-m", "navsofe.cli.main", "run", str(p), "--out", str(tmp_path / "x.nc")],

@@ -47,6 +47,7 @@ def _write(tmp_path, text):
     ("[process]\nmode = 'tightly'\n", ["[process] mode", "expected 'loose' or 'tight'"]),
     ("[constraints]\nnhc_sigma = '0.1 m/s'\n", ["[constraints] nhc_sigma", "two values"]),
     ("[outages]\nstart = '1e400 s'\n", ["[outages] start", "finite"]),
+    ("use_position = true\n", ["[gnss] use_position", "no longer taken", "count them twice"]),
 ])
 def test_bad_settings_name_file_table_and_key(tmp_path, extra, fragments):
     p = _write(tmp_path, extra)

@@ -11,11 +11,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from navsofe.earth import C_LIGHT, ecef_to_geodetic
-from navsofe.frames import DCM_LITTON_FROM_GPS
+from navsofe.frames import DCM_LITTON_FROM_GPS, dcm_nav_from_gps
 from navsofe.gnss.ephemeris import OMEGA_E_GPS
 
 __all__ = [
-    "enu_rotation",
     "line_of_sight",
     "elevation_azimuth",
     "visible",
@@ -25,19 +24,6 @@ __all__ = [
     "gps_to_litton",
     "litton_to_gps",
 ]
-
-
-def enu_rotation(lat: ArrayLike, lon: ArrayLike) -> np.ndarray:
-    """C_e^n: rows are the east, north, up unit vectors in ECEF, shape (..., 3, 3)."""
-    lat = np.asarray(lat, dtype=float)
-    lon = np.asarray(lon, dtype=float)
-    sl, cl = np.sin(lat), np.cos(lat)
-    so, co = np.sin(lon), np.cos(lon)
-    z = np.zeros_like(sl * so)
-    east = np.stack([-so + z, co + z, z], axis=-1)
-    north = np.stack([-sl * co, -sl * so, cl + z], axis=-1)
-    up = np.stack([cl * co, cl * so, sl + z], axis=-1)
-    return np.stack([east, north, up], axis=-2)
 
 
 def line_of_sight(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -55,7 +41,7 @@ def elevation_azimuth(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np
     r_rx = np.asarray(r_rx, dtype=float)
     lat, lon, _ = ecef_to_geodetic(r_rx)
     u, _ = line_of_sight(r_rx, r_sat)
-    c = enu_rotation(lat, lon)
+    c = dcm_nav_from_gps(lat, lon)
     enu = np.einsum("...ij,...j->...i", c, u)
     el = np.arcsin(np.clip(enu[..., 2], -1.0, 1.0))
     az = np.mod(np.arctan2(enu[..., 0], enu[..., 1]), 2.0 * np.pi)
@@ -113,7 +99,7 @@ def dops(los: ArrayLike, r_rx: ArrayLike | None = None, weights: ArrayLike | Non
     out["tdop"] = float(np.sqrt(q[3, 3]))
     if r_rx is not None:
         lat, lon, _ = ecef_to_geodetic(np.asarray(r_rx, dtype=float))
-        c = enu_rotation(lat, lon)
+        c = dcm_nav_from_gps(lat, lon)
         qn = c @ q[:3, :3] @ c.T
         out["hdop"] = float(np.sqrt(qn[0, 0] + qn[1, 1]))
         out["vdop"] = float(np.sqrt(qn[2, 2]))

@@ -35,6 +35,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe.earth import C_LIGHT, ecef_to_geodetic
+from navsofe.frames import dcm_nav_from_gps
 from navsofe.gnss.atmosphere import klobuchar_delay, tropo_delay
 from navsofe.gnss.ephemeris import (
     GAMMA_L1L2,
@@ -43,7 +44,7 @@ from navsofe.gnss.ephemeris import (
     state_at_transmission,
 )
 from navsofe.gnss.fde import Fit, detect, exhaustive_exclusion, irls, iterative_exclusion
-from navsofe.gnss.geometry import dops, enu_rotation, line_of_sight, sagnac_rotate
+from navsofe.gnss.geometry import dops, line_of_sight, sagnac_rotate
 from navsofe.gpstime import datetime64_to_gps_seconds, day_of_year
 
 __all__ = ["SppOptions", "EpochSolution", "solve_epoch", "solve_spp", "select_pseudoranges",
@@ -207,7 +208,7 @@ def _model(x, ep: _Epoch, sub, fac=None):
     w = np.ones(n)
     if near_earth:  # elevation_azimuth(r, rs), with the one geodetic conversion of r
         lat, lon, h = ecef_to_geodetic(r)
-        enu = np.einsum("...ij,...j->...i", enu_rotation(lat, lon), los)
+        enu = np.einsum("...ij,...j->...i", dcm_nav_from_gps(lat, lon), los)
         el = np.arcsin(np.clip(enu[..., 2], -1.0, 1.0))
         az = np.mod(np.arctan2(enu[..., 0], enu[..., 1]), 2.0 * np.pi)
         if options.troposphere != "none":
@@ -393,7 +394,7 @@ def _multi_dops(g: np.ndarray, r: np.ndarray) -> dict:
     except np.linalg.LinAlgError:
         return out
     lat, lon, _ = ecef_to_geodetic(r)
-    c = enu_rotation(lat, lon)
+    c = dcm_nav_from_gps(lat, lon)
     qn = c @ q[:3, :3] @ c.T
     out.update(gdop=float(np.sqrt(np.trace(q))), pdop=float(np.sqrt(np.trace(q[:3, :3]))), tdop=float(np.sqrt(q[3, 3])),
                hdop=float(np.sqrt(qn[0, 0] + qn[1, 1])), vdop=float(np.sqrt(qn[2, 2])))

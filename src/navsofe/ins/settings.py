@@ -47,8 +47,6 @@ class GnssSettings:
     elevation_mask: float = float(np.deg2rad(10.0))
     #: receiver clock bias and drift PSDs [m^2/s, m^2/s^3] (None: a TCXO, navsofe.ins.tight)
     clock_psd: tuple[float, float] | None = None
-    #: also use the raw data's single-point position
-    use_position: bool = False
     #: gating of the GNSS position fixes and pseudoranges: "gate" (the scalar gate), "huber"
     #: (inflate R of outliers) or "fde" (iterative chi-square exclusion), navsofe.ins.robust
     gating: str = "gate"

@@ -75,10 +75,8 @@ class TightInput:
     elevation_mask: float
     clock_psd: tuple[float, float]
     combination: str
-    geoid: float
     gate: float | None = None
     use: np.ndarray | None = None
-    use_position: bool = True
     spp: dict = field(default_factory=dict)
     clock_sigma0: tuple[float, float] = (30.0, 3.0)
     #: (mode, Huber k, p_fa) of navsofe.ins.robust
@@ -123,7 +121,7 @@ class TightInput:
         if psd is None:
             psd = (TCXO_H0 / 2 * earth.C_LIGHT**2, 2 * np.pi**2 * TCXO_HM2 * earth.C_LIGHT**2)
         return cls(t_abs, epochs, eph, (float(a), float(b)), g.doppler_sigma, g.elevation_mask,
-                   (float(psd[0]), float(psd[1])), comb, 0.0, gate=g.gate, use_position=g.use_position,
+                   (float(psd[0]), float(psd[1])), comb, gate=g.gate,
                    gating=(g.gating, g.huber_k, g.p_fa))
 
     # -- single-point solution of the same raw data (for alignment and the initial clock) --------

@@ -56,8 +56,8 @@ _NUM = re.compile(r"[+-]?(?:\d+\.\d*|\.\d+)(?:[EeDd][+-]?\d+)?")
 _NAV_LINES = {"G": 8, "E": 8, "C": 8, "J": 8, "I": 8, "R": 4, "S": 4}
 
 
-def _read_lines(path: Path) -> list[str]:
-    return read_lines(path, "a RINEX text file")
+#: What :func:`navsofe.io.text.read_lines` calls a RINEX file in its messages.
+_WHAT = "a RINEX text file"
 
 
 def _err(path: Path, lineno: int, msg: str) -> DataFormatError:
@@ -140,7 +140,7 @@ def _parse_header(path: Path, lines: list[str]) -> _Header:
 def rinex_header(path: str | Path) -> dict:
     """The header of a RINEX file as ``{label: [text, ...]}`` plus ``version`` and ``filetype``."""
     path = Path(path)
-    lines = _read_lines(path)
+    lines = read_lines(path, _WHAT)
     hdr = _parse_header(path, lines)
     out: dict = {"version": hdr.version, "filetype": hdr.filetype, "system": hdr.system}
     for ln in lines[: hdr.end]:
@@ -277,7 +277,7 @@ def read_rinex_obs(path: str | Path, *, systems: str = "G", meas: list[str] | No
     ``marker``, ``file``.
     """
     path = Path(path)
-    lines = _read_lines(path)
+    lines = read_lines(path, _WHAT)
     hdr = _parse_header(path, lines)
     if hdr.filetype != "O":
         raise DataFormatError(f"{path.name}: RINEX type {hdr.filetype!r}, not an observation file")
@@ -406,7 +406,7 @@ def read_rinex_nav(path: str | Path) -> xr.Dataset:
     ``leap_seconds``, ``time_system``, ``file``, ``reader``.
     """
     path = Path(path)
-    lines = _read_lines(path)
+    lines = read_lines(path, _WHAT)
     hdr = _parse_header(path, lines)
     if hdr.filetype not in ("N", "G", "E") or (hdr.version >= 3 and hdr.filetype != "N"):
         raise DataFormatError(f"{path.name}: RINEX type {hdr.filetype!r}, not a GPS navigation file")

@@ -64,12 +64,12 @@ def plot_spp_errors(sol: xr.Dataset, reference: np.ndarray, *, title: str | None
     import matplotlib.pyplot as plt
 
     from navsofe.earth import ecef_to_geodetic
-    from navsofe.gnss.geometry import enu_rotation
+    from navsofe.frames import dcm_nav_from_gps
 
     xyz = np.stack([sol["ecef_x"].values, sol["ecef_y"].values, sol["ecef_z"].values], axis=1)
     ref = np.broadcast_to(np.asarray(reference, dtype=float), xyz.shape)
     lat, lon, _ = ecef_to_geodetic(ref[0])
-    enu = (xyz - ref) @ enu_rotation(lat, lon).T
+    enu = (xyz - ref) @ dcm_nav_from_gps(lat, lon).T
     tmin = _minutes(sol["time"].values)
     fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
     for k, name in enumerate(("east", "north", "up")):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import fnmatch
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -93,16 +92,16 @@ def library_dir() -> Path:
 
 
 def list_scenarios() -> list[tuple[str, str]]:
-    """(name, one-line description) of every shipped scenario."""
+    """(name, first line of ``[scenario] description``) of every shipped scenario.
+
+    Each file is read by :func:`navsofe.config.read_toml`: a shipped file that does not parse,
+    or whose description is not a string, raises :class:`~navsofe.errors.ScenarioError`
+    naming it (a broken shipped scenario is a bug to show, not a line to hide)."""
     out = []
     for p in sorted(library_dir().glob("*.toml")):
-        try:
-            with open(p, "rb") as fh:
-                spec = tomllib.load(fh)
-            desc = str(spec.get("scenario", {}).get("description", "")).strip().splitlines()
-            out.append((p.stem, desc[0] if desc else ""))
-        except (OSError, tomllib.TOMLDecodeError):
-            out.append((p.stem, "(unreadable)"))
+        src = ConfigSource(p)
+        desc = src.subtable(read_toml(p), "scenario").string("description", "").strip().splitlines()
+        out.append((p.stem, desc[0] if desc else ""))
     return out
 
 

@@ -49,7 +49,7 @@ KEYS = {
             "gyro_scale_sigma", "accel_scale_sigma", "noise_from_allan", "name", "source"},
     "gnss": {"pos", "ubx", "height", "geoid_undulation", "lever_arm", "use_velocity", "gate", "sigma_scale",
              "max_quality", "constellations", "elevation_mask", "code_sigma", "doppler_sigma", "clock_psd",
-             "cn0_mask", "use_position", "vel_latency", "code", "gating", "huber_k", "p_fa"},
+             "cn0_mask", "vel_latency", "code", "gating", "huber_k", "p_fa"},
     "alignment": {"static_speed", "align_speed", "heading_sigma_extra", "tilt_sigma", "gyrocompass",
                   "static_margin"},
     "constraints": {"nhc", "nhc_sigma", "nhc_lever_x", "nhc_min_speed", "nhc_gate", "zupt", "zupt_window",
@@ -57,6 +57,12 @@ KEYS = {
     "filter": {"imu_dt", "cov_dt", "smoother", "scale_factors"},
     "outages": {"enabled", "start", "duration", "period", "stop_before_end", "remove_position"},
     "output": {"pos", "kml"},
+}
+#: Keys that configurations no longer take, with the reason their message gives.
+REMOVED = {
+    ("gnss", "use_position"): "no longer taken: the tightly coupled filter uses the pseudoranges and "
+                              "Doppler themselves (a single-point position of the same pseudoranges would count "
+                              "them twice); for position fixes give pos = '<file>.pos' with mode = 'loose'",
 }
 
 
@@ -85,6 +91,9 @@ def load_config(path: str | Path) -> dict:
     cfg = read_toml(path, UserError)
     src = ConfigSource(path, style=TABLE_KEY, error=UserError)
     src.table(cfg, "", TOP_KEYS, noun="table")
+    for (table, key), why in REMOVED.items():
+        if isinstance(cfg.get(table), dict) and key in cfg[table]:
+            raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
     for k in ("imu", "gnss"):
@@ -140,7 +149,7 @@ def _gnss_settings(g: Table) -> GnssSettings:
         cn0_mask=g.quantity("cn0_mask", "1", d.cn0_mask), code_sigma=_pair(g, "code_sigma", "m", list(d.code_sigma)),
         doppler_sigma=g.quantity("doppler_sigma", "m/s", d.doppler_sigma),
         elevation_mask=g.quantity("elevation_mask", "rad", d.elevation_mask),
-        clock_psd=_pair(g, "clock_psd", None, None), use_position=g.boolean("use_position", d.use_position),
+        clock_psd=_pair(g, "clock_psd", None, None),
         gating=g.choice("gating", ("gate", "huber", "fde"), d.gating), huber_k=g.quantity("huber_k", "1", d.huber_k),
         p_fa=g.quantity("p_fa", "1", d.p_fa),
     )

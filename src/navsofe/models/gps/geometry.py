@@ -27,7 +27,6 @@ import numpy as np
 import xarray as xr
 
 from navsofe import earth, frames
-from navsofe.gnss.geometry import enu_rotation
 
 #: Order of the INS states this module reads (local names of the LN-93 model).
 INS_LOCAL = ("dtheta_x", "dtheta_y", "dtheta_z", "dV_x", "dV_y", "dV_z", "dh")
@@ -139,7 +138,7 @@ def angle_map(lat: float, alpha: float) -> np.ndarray:
 
 def _enu_axes(lat, lon):
     """East, north and up unit vectors (..., 3) in GPS ECEF: the columns of C_n^g (eq 2.6)."""
-    c_en = enu_rotation(lat, lon)  # rows: east, north, up in ECEF
+    c_en = frames.dcm_nav_from_gps(lat, lon)  # rows: east, north, up in ECEF
     return c_en[..., 0, :], c_en[..., 1, :], c_en[..., 2, :], np.sin(lat), np.cos(lat)
 
 
