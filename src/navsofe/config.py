@@ -14,8 +14,9 @@ and processing configurations (:mod:`navsofe.scenarios.processing`) are all read
 Every number read from a file passes through :meth:`Table._number`, the one place where a
 value is checked for being a number at all (today: finite; NaN and inf are refused).
 
-This module imports only :mod:`navsofe.errors` and :mod:`navsofe.units`, so any package
-(trajectory/, ins/, scenarios/) may use it without pointing upwards.
+This module imports only :mod:`navsofe.errors` and :mod:`navsofe.units` (NumPy only when a list
+of quantities is read), so any package (trajectory/, ins/, scenarios/) may use it without
+pointing upwards, and ``navsofe scenarios`` lists the shipped files without the numerical stack.
 """
 
 from __future__ import annotations
@@ -25,12 +26,13 @@ import tomllib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from navsofe.errors import ScenarioError, UserError
 from navsofe.units import to_si
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["REQUIRED", "Style", "BRACKETS", "NAMED", "TABLE_KEY", "resolve_file", "read_toml", "ConfigSource",
            "Table"]
@@ -244,6 +246,8 @@ class Table(Mapping):
         if value is None:
             return None
         if isinstance(value, list):
+            import numpy as np  # here, so that reading a configuration imports no numerical library
+
             return np.array([self._quantity(key, x, unit, read) for x in value])
         return self._quantity(key, value, unit, read)
 

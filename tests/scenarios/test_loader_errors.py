@@ -104,9 +104,9 @@ def test_shipped_scenarios_all_load():
 
 
 def test_a_broken_shipped_scenario_is_an_error_not_a_hidden_line(tmp_path, monkeypatch):
-    from navsofe.scenarios import loader
+    from navsofe.scenarios import catalog
 
-    monkeypatch.setattr(loader, "library_dir", lambda: tmp_path)
+    monkeypatch.setattr(catalog, "library_dir", lambda: tmp_path)
     (tmp_path / "good.toml").write_text('[scenario]\ndescription = "first line\\nsecond"\n')
     assert list_scenarios() == [("good", "first line")]
     (tmp_path / "nodesc.toml").write_text('[scenario]\ndescription = 3\n')

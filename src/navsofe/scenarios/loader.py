@@ -9,7 +9,6 @@ from __future__ import annotations
 import copy
 import fnmatch
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ from navsofe.models.registry import (
     model_factory,
     model_names,
 )
+from navsofe.scenarios.catalog import library_dir, list_scenarios  # noqa: F401 (re-exported)
 from navsofe.units import power_per_second
 
 TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial"}
@@ -85,24 +85,6 @@ class Scenario:
 
     def copy(self) -> Scenario:
         return copy.deepcopy(self)
-
-
-def library_dir() -> Path:
-    return Path(str(resources.files("navsofe.scenarios") / "library"))
-
-
-def list_scenarios() -> list[tuple[str, str]]:
-    """(name, first line of ``[scenario] description``) of every shipped scenario.
-
-    Each file is read by :func:`navsofe.config.read_toml`: a shipped file that does not parse,
-    or whose description is not a string, raises :class:`~navsofe.errors.ScenarioError`
-    naming it (a broken shipped scenario is a bug to show, not a line to hide)."""
-    out = []
-    for p in sorted(library_dir().glob("*.toml")):
-        src = ConfigSource(p)
-        desc = src.subtable(read_toml(p), "scenario").string("description", "").strip().splitlines()
-        out.append((p.stem, desc[0] if desc else ""))
-    return out
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
