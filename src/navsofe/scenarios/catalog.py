@@ -6,9 +6,10 @@ Kept apart from :mod:`navsofe.scenarios.loader` (which builds models and imports
 
 from __future__ import annotations
 
-import tomllib
 from importlib import resources
 from pathlib import Path
+
+from navsofe.config import ConfigSource, read_toml
 
 __all__ = ["library_dir", "list_scenarios"]
 
@@ -19,14 +20,13 @@ def library_dir() -> Path:
 
 
 def list_scenarios() -> list[tuple[str, str]]:
-    """(name, one-line description) of every shipped scenario."""
+    """(name, first line of ``[scenario] description``) of every shipped scenario.
+
+    Each file is read by :func:`navsofe.config.read_toml`: a shipped file that does not parse,
+    or whose description is not a string, raises :class:`~navsofe.errors.ScenarioError`
+    naming it (a broken shipped scenario is a bug to show, not a line to hide)."""
     out = []
     for p in sorted(library_dir().glob("*.toml")):
-        try:
-            with open(p, "rb") as fh:
-                spec = tomllib.load(fh)
-            desc = str(spec.get("scenario", {}).get("description", "")).strip().splitlines()
-            out.append((p.stem, desc[0] if desc else ""))
-        except (OSError, tomllib.TOMLDecodeError):
-            out.append((p.stem, "(unreadable)"))
+        desc = ConfigSource(p).subtable(read_toml(p), "scenario").string("description", "").strip().splitlines()
+        out.append((p.stem, desc[0] if desc else ""))
     return out
