@@ -36,13 +36,15 @@ def test_same_numbers_with_one_and_two_workers_and_any_block_grouping():
     sc = navsofe.load_scenario("demo")
     prob = sc.problem()
     prep = Prepared(prob)
-    a = run_block(prob, 5, range(25, 26), 0, prep)
-    b = run_block(prob, 5, range(20, 30), 0, prep)
-    c = run_block(prob, 5, range(20, 25), 0, prep)
-    d = run_block(prob, 5, range(26, 30), 0, prep)
-    # the mean of block b equals the combination of c, a and d (Chan merge) to rounding
+    a = run_block(prob, 5, range(5, 6), 0, prep)
+    b = run_block(prob, 5, range(0, 10), 0, prep)
+    c = run_block(prob, 5, range(0, 5), 0, prep)
+    d = run_block(prob, 5, range(6, 10), 0, prep)
+    # block b equals c, a and d combined, bit for bit (one fixed reduction tree over the runs)
     merged = combine_blocks(prep, [_renumber(c, 0), _renumber(a, 1), _renumber(d, 2)])
-    assert np.allclose(merged.error_mean, b.err_mean, rtol=1e-12, atol=1e-12)
+    whole = combine_blocks(prep, [b])
+    assert np.array_equal(merged.error_mean, whole.error_mean)
+    assert np.array_equal(merged.error_std, whole.error_std)
 
 
 def _renumber(blk, k):

@@ -2,10 +2,11 @@
 
 Each run r draws from its own random streams, derived from the study seed and r alone
 (``numpy.random.SeedSequence(seed, spawn_key=(r,))``), so a run's numbers do not depend on
-how runs are grouped into blocks or spread over workers. Runs are processed in fixed blocks;
-each block returns sums (means and centred second moments per block), and blocks are
-combined in block order (Chan et al. 1979), so the study's result is the same bit for bit
-whatever the number of workers or the order in which blocks finish.
+how runs are grouped into blocks or spread over workers. Runs are processed in blocks; each
+block returns the means and centred second moments of the aligned dyadic intervals of runs it
+covers, and the study's statistics are reduced along one fixed tree over the run numbers
+(:mod:`navsofe.estimation.reduction`), so they are the same bit for bit whatever the batch
+size, the number of workers, the order in which blocks finish or where a study resumed.
 
 Per run: x0 ~ N(mean, P0); x_{k+1} = Phi x_k + w_k with w_k = L_Qd xi_k drawn exactly from
 Qd; z = h_truth(x) + v, v ~ N(0, R_truth). The filter is either an extended Kalman filter
@@ -27,6 +28,7 @@ from navsofe.estimation.filter_covariance import (
     reset_filter_covariance,
 )
 from navsofe.estimation.problem import FILTER_PATHS, Prepared, Problem, blas_single_thread, substeps
+from navsofe.estimation.reduction import combine_pieces, dyadic_pieces, piece_means, piece_moments
 from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov, ud_update_inplace
 from navsofe.estimation.whitening import decorrelate
 
@@ -36,13 +38,17 @@ NOISE_CHUNK = 256
 
 @dataclass
 class BlockResult:
-    """Sums over one block of runs (see :func:`combine_blocks`), model order.
+    """Moments over one block of runs (see :func:`combine_blocks`), model order, per piece:
+    ``pieces`` (k, 2) holds the (first run, number of runs) of the aligned dyadic intervals the
+    block covers (:func:`navsofe.estimation.reduction.dyadic_pieces`), and every statistic has
+    that leading axis k.
 
-    Per output time (n_out, n_f): ``err_mean`` and ``err_m2``, the mean and centred second
+    Per output time (k, n_out, n_f): ``err_mean`` and ``err_m2``, the mean and centred second
     moment of the estimation error e = T x - x_hat (states' units, squared); ``sigf_mean`` the
-    mean filter-computed sigma; ``nees_mean`` (n_out,) the mean NEES. ``derived``: name ->
-    (mean, second moment, mean filter sigma). Per scalar update (n_scalar,): residual mean and
-    second moment, mean predicted sigma, mean NIS and the count of rejecting runs.
+    mean filter-computed sigma; ``nees_mean`` (k, n_out) the mean NEES. ``derived``: name ->
+    (mean, second moment, mean filter sigma). Per scalar update (k, n_scalar): residual mean and
+    second moment, mean predicted sigma, mean NIS; ``rejected`` (n_scalar,) the block's count of
+    rejecting runs.
     """
 
     block: int
@@ -57,6 +63,7 @@ class BlockResult:
     res_sigma_mean: np.ndarray | None = None
     nis_mean: np.ndarray | None = None
     rejected: np.ndarray | None = None  # counts
+    pieces: np.ndarray | None = None  # (k, 2): first run, number of runs
 
 
 def run_streams(seed: int, run: int) -> tuple[np.random.Generator, ...]:
@@ -78,11 +85,6 @@ def run_streams(seed: int, run: int) -> tuple[np.random.Generator, ...]:
     """
     ss = np.random.SeedSequence(seed, spawn_key=(run,))
     return tuple(np.random.default_rng(s) for s in ss.spawn(4))
-
-
-def _mean_m2(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    m = a.mean(axis=0)
-    return m, ((a - m) ** 2).sum(axis=0)
 
 
 def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared: Prepared | None = None) -> BlockResult:
@@ -125,16 +127,18 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
 
 def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None) -> BlockResult:
     prep = prepared or Prepared(problem)
-    streams = [run_streams(seed, r) for r in runs]
+    # A block of one run is simulated twice over: matrix products of one row take other BLAS
+    # paths (gemv) than those of several (gemm), and a run's numbers must not depend on its block.
+    streams = [run_streams(seed, r) for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
     X, Xh, Pf0 = _initial_draws(prep, streams)
     design = problem.filter
     if design.linearization == "estimate":
-        filt = _RunFilters(Pf0, len(runs), design.update, design.dtype)
+        filt = _RunFilters(Pf0, len(streams), design.update, design.dtype)
     else:
         filt = _SharedFilter(Pf0, design.update, design.dtype)
     Xh = Xh.astype(design.dtype)
     noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
-    sums = _BlockSums(prep)
+    sums = _BlockSums(prep, runs)
     t = problem.t0
     isc = 0
     for ev in prep.events:
@@ -356,58 +360,62 @@ class _SharedFilter:
 
 
 class _BlockSums:
-    """The block's output statistics: per output time the mean and centred second moment of
-    the estimation error e = T x - x_hat, the mean filter sigma and NEES; per scalar update
-    the residual's mean and second moment, the mean predicted sigma, NIS and rejections."""
+    """The block's output statistics, per dyadic piece of its runs: per output time the mean and
+    centred second moment of the estimation error e = T x - x_hat, the mean filter sigma and
+    NEES; per scalar update the residual's mean and second moment, the mean predicted sigma,
+    NIS and rejections."""
 
-    def __init__(self, prep: Prepared) -> None:
+    def __init__(self, prep: Prepared, runs: range) -> None:
         n_out, nf, n_sc = len(prep.output_times), prep.nf, len(prep.scalars)
-        self.err_mean = np.zeros((n_out, nf))
-        self.err_m2 = np.zeros((n_out, nf))
-        self.sigf_mean = np.zeros((n_out, nf))
-        self.nees_mean = np.zeros(n_out)
-        self.derived = {n: (np.zeros(n_out), np.zeros(n_out), np.zeros(n_out))
+        self.pieces = dyadic_pieces(runs.start, runs.stop)
+        self.layout = [(s - runs.start, n) for s, n in self.pieces]
+        self.n_runs = len(runs)
+        k = len(self.pieces)
+        self.err_mean = np.zeros((k, n_out, nf))
+        self.err_m2 = np.zeros((k, n_out, nf))
+        self.sigf_mean = np.zeros((k, n_out, nf))
+        self.nees_mean = np.zeros((k, n_out))
+        self.derived = {n: (np.zeros((k, n_out)), np.zeros((k, n_out)), np.zeros((k, n_out)))
                         for n, _u, _r in prep.derived_rows(prep.problem.t0)}
-        self.res_mean = np.zeros(n_sc)
-        self.res_m2 = np.zeros(n_sc)
-        self.res_sig = np.zeros(n_sc)
-        self.nis = np.zeros(n_sc)
+        self.res_mean = np.zeros((k, n_sc))
+        self.res_m2 = np.zeros((k, n_sc))
+        self.res_sig = np.zeros((k, n_sc))
+        self.nis = np.zeros((k, n_sc))
         self.rejected = np.zeros(n_sc, dtype=np.int64)
 
     def scalar(self, isc: int, r, sig, ok) -> None:
-        rm, r2 = _mean_m2(r)
-        self.res_mean[isc] = rm
-        self.res_m2[isc] = r2
-        self.res_sig[isc] = sig.mean()
-        self.nis[isc] = np.mean((r / sig) ** 2)
-        self.rejected[isc] = int(np.count_nonzero(~ok))
+        lay = self.layout
+        self.res_mean[:, isc], self.res_m2[:, isc] = piece_moments(np.asarray(r, float), lay)
+        self.res_sig[:, isc] = piece_means(np.asarray(sig, float), lay)
+        self.nis[:, isc] = piece_means(np.asarray((r / sig) ** 2, float), lay)
+        self.rejected[isc] = int(np.count_nonzero(~ok[:self.n_runs]))
 
     def output(self, prep: Prepared, k: int, t: float, X, Xh, P) -> None:
         """Record output time k; P is the filter covariance, per run (B, n, n) or shared (n, n)."""
-        sf_inv = prep.sf.inverse
+        sf_inv, lay = prep.sf.inverse, self.layout
         per_run = P.ndim == 3
         E = X @ prep.T.T - Xh.astype(float)
-        em, e2 = _mean_m2(E)
-        self.err_mean[k] = em[sf_inv]
-        self.err_m2[k] = e2[sf_inv]
+        em, e2 = piece_moments(E, lay)
+        self.err_mean[:, k] = em[:, sf_inv]
+        self.err_m2[:, k] = e2[:, sf_inv]
         P = P.astype(float)
         sd = np.sqrt(np.clip(np.diagonal(P, axis1=-2, axis2=-1), 0, None))
-        self.sigf_mean[k] = (sd.mean(axis=0) if per_run else sd)[sf_inv]
-        self.nees_mean[k] = float(np.mean(_nees(E, P)))
+        self.sigf_mean[:, k] = (piece_means(sd, lay) if per_run else np.broadcast_to(sd, (len(lay), sd.size)))[:, sf_inv]
+        self.nees_mean[:, k] = piece_means(_nees(E, P), lay)
         for name, _u, row in prep.derived_rows(t):
-            vals = E @ row
-            dm, d2m = _mean_m2(vals)
-            self.derived[name][0][k] = dm
-            self.derived[name][1][k] = d2m
+            dm, d2m = piece_moments(E @ row, lay)
+            self.derived[name][0][:, k] = dm
+            self.derived[name][1][:, k] = d2m
             if per_run:
                 s2 = np.einsum("i,bij,j->b", row, P, row)
-                self.derived[name][2][k] = np.sqrt(np.clip(s2, 0, None)).mean()
+                self.derived[name][2][:, k] = piece_means(np.sqrt(np.clip(s2, 0, None)), lay)
             else:
-                self.derived[name][2][k] = np.sqrt(max(float(row @ P @ row), 0.0))
+                self.derived[name][2][:, k] = np.sqrt(max(float(row @ P @ row), 0.0))
 
     def result(self, block: int, n_runs: int) -> BlockResult:
         return BlockResult(block, n_runs, self.err_mean, self.err_m2, self.sigf_mean, self.nees_mean,
-                           self.derived, self.res_mean, self.res_m2, self.res_sig, self.nis, self.rejected)
+                           self.derived, self.res_mean, self.res_m2, self.res_sig, self.nis, self.rejected,
+                           np.array(self.pieces, dtype=np.int64).reshape(-1, 2))
 
 
 def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -492,62 +500,58 @@ def combine_blocks(prep: Prepared, blocks: list[BlockResult]) -> MonteCarloResul
     Returns
     -------
     MonteCarloResult
-        Means, standard deviations (ddof = 1) and mean filter sigmas over all runs; the same
-        bit for bit whatever the order in which the blocks finished.
+        Means, standard deviations (ddof = 1) and mean filter sigmas over all runs, reduced
+        along one fixed tree over the run numbers (:func:`navsofe.estimation.reduction.combine_pieces`):
+        the same bit for bit whatever the batch size, the workers, the order in which the
+        blocks finished or the point a study resumed from.
 
     References
     ----------
     Chan, Golub & LeVeque (1979): pairwise update of the mean and the centred second moment.
     """
     blocks = sorted(blocks, key=lambda b: b.block)
+    if any(b.pieces is None for b in blocks):
+        raise UserError("a checkpointed block has no run pieces (written by an older navsofe): run the study "
+                        "again without --resume")
+    has_sc = len(prep.scalars) > 0
+    names = list(blocks[0].derived)
 
-    def merge(pairs):
-        n, mean, m2 = 0, None, None
-        for nb, mb, m2b in pairs:
-            if mean is None:
-                n, mean, m2 = nb, mb.copy(), m2b.copy()
-                continue
-            delta = mb - mean
-            tot = n + nb
-            mean = mean + delta * (nb / tot)
-            m2 = m2 + m2b + delta**2 * (n * nb / tot)
-            n = tot
-        return n, mean, m2
+    def moments(b: BlockResult, i: int) -> list:
+        q = [(b.err_mean[i], b.err_m2[i]), (b.sigf_mean[i], None), (b.nees_mean[i], None)]
+        for name in names:
+            dm, d2, ds = b.derived[name]
+            q += [(dm[i], d2[i]), (ds[i], None)]
+        if has_sc:
+            q += [(b.res_mean[i], b.res_m2[i]), (b.res_sigma_mean[i], None), (b.nis_mean[i], None)]
+        return q
 
-    def wmean(arrs):
-        tot = sum(b.n_runs for b in blocks)
-        acc = None
-        for b, a in zip(blocks, arrs, strict=True):
-            acc = a * b.n_runs if acc is None else acc + a * b.n_runs
-        return acc / tot
-
-    n, em, e2 = merge([(b.n_runs, b.err_mean, b.err_m2) for b in blocks])
+    n, q = combine_pieces([(int(s0), int(size), moments(b, i)) for b in blocks
+                           for i, (s0, size) in enumerate(b.pieces)])
     ddof = 1 if n > 1 else 0
+    (em, e2), (sigf, _), (nees, _) = q[:3]
     std = np.sqrt(e2 / max(n - ddof, 1))
     derived = {}
     units = {name: unit for name, unit, _ in prep.derived_rows(prep.problem.t0)}
-    for name in blocks[0].derived:
-        _, dm, d2 = merge([(b.n_runs, b.derived[name][0], b.derived[name][1]) for b in blocks])
-        sf = wmean([b.derived[name][2] for b in blocks])
+    for j, name in enumerate(names):
+        (dm, d2), (sf, _) = q[3 + 2 * j: 5 + 2 * j]
         derived[name] = (units.get(name, ""), dm, np.sqrt(d2 / max(n - ddof, 1)), sf)
-    has_sc = len(prep.scalars) > 0
     if has_sc:
-        _, rm, r2 = merge([(b.n_runs, b.res_mean, b.res_m2) for b in blocks])
+        (rm, r2), (rsig, _), (nis, _) = q[3 + 2 * len(names):]
         rstd = np.sqrt(r2 / max(n - ddof, 1))
     else:
-        rm = rstd = np.zeros(0)
+        rm = rstd = rsig = nis = np.zeros(0)
     return MonteCarloResult(
         times=prep.output_times,
         **prep.result_labels(),
         n_runs=n,
         error_mean=em,
         error_std=std,
-        sigma_filter=wmean([b.sigf_mean for b in blocks]),
-        nees_mean=wmean([b.nees_mean for b in blocks]),
+        sigma_filter=sigf,
+        nees_mean=nees,
         derived=derived,
         residual_mean=rm,
         residual_std=rstd,
-        residual_sigma=wmean([b.res_sigma_mean for b in blocks]) if has_sc else np.zeros(0),
-        nis_mean=wmean([b.nis_mean for b in blocks]) if has_sc else np.zeros(0),
+        residual_sigma=rsig,
+        nis_mean=nis,
         rejected=sum(b.rejected for b in blocks) if has_sc else np.zeros(0, dtype=np.int64),
     )
