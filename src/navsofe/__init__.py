@@ -1,13 +1,13 @@
 """navsofe: design and evaluate GPS/INS Kalman filters.
 
-Public front door: :func:`load_scenario`, :func:`run`, :func:`generate_profile`.
+Public front door: :func:`load_scenario`, :func:`run`, :func:`budget`, :func:`generate_profile`.
 """
 
 from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "load_scenario", "run", "generate_profile"]
+__all__ = ["__version__", "load_scenario", "run", "budget", "generate_profile"]
 
 
 def __getattr__(name: str):  # lazy imports keep ``import navsofe`` fast
@@ -19,6 +19,10 @@ def __getattr__(name: str):  # lazy imports keep ``import navsofe`` fast
         from navsofe.runner.api import run
 
         return run
+    if name == "budget":
+        from navsofe.analysis.budget import budget
+
+        return budget
     if name == "generate_profile":
         from navsofe.trajectory.generator import generate_profile
 

@@ -12,6 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="print a summary of a results file")
     p.add_argument("file", type=Path)
     p.add_argument("--states", default="*", help="shell pattern of states to list (default: all)")
+    p.add_argument("--at", type=float, action="append", metavar="T",
+                   help="budget files: also tabulate at the output time nearest T [s] (repeatable)")
     p.set_defaults(func=main)
 
 
@@ -30,6 +32,10 @@ def main(args: argparse.Namespace) -> int:
     if "time" in ds.coords:
         t = ds["time"].values
         print(f"  {'time':<22} {t[0]:g} .. {t[-1]:g} s, {len(t)} outputs")
+    if a.get("mode") == "budget":
+        from navsofe.cli.budget_info import print_budget
+
+        return print_budget(ds, args.at or [])
     if "state" not in ds.coords:
         for name, var in ds.data_vars.items():
             print(f"  {name:<22} {var.dims} [{var.attrs.get('units', '')}]")

@@ -15,7 +15,7 @@ import sys
 from navsofe.errors import UserError
 
 #: Subcommand modules, in the order ``navsofe --help`` lists them.
-COMMAND_MODULES = ["run", "scenarios", "plot", "info", "profile", "spp", "process"]
+COMMAND_MODULES = ["run", "budget", "scenarios", "plot", "info", "profile", "spp", "process"]
 
 
 def build_parser() -> argparse.ArgumentParser:

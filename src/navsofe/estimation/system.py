@@ -163,6 +163,15 @@ class Dynamics(ABC):
         """Times at which :meth:`reset` has something to do (default: none)."""
         return []
 
+    def error_sources(self) -> tuple[list[str], list[str]]:
+        """Error-budget groups: for every state, the group of its initial error and the group
+        of the process noise driving it (labels such as ``"ins.gyro_drift"``). Default: the
+        states' groups for both. Models declare physical groups (LN-93 gyro drifts, GPS
+        clock, ...); ``navsofe budget`` reports one contribution per group.
+        """
+        groups = list(self.states.groups)
+        return groups, list(groups)
+
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         """Derived output variables as linear combinations of the states at time t.
 

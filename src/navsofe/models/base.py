@@ -106,6 +106,16 @@ class CompositeDynamics(Dynamics):
                 out.extend(int(self.offsets[k]) + int(i) for i in (f() if callable(f) else f))
         return out
 
+    def error_sources(self) -> tuple[list[str], list[str]]:
+        """The parts' error-budget groups, concatenated."""
+        initial: list[str] = []
+        process: list[str] = []
+        for p in self.parts:
+            a, b = p.error_sources()
+            initial += a
+            process += b
+        return initial, process
+
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         n = len(self.states)
         out = []

@@ -30,7 +30,8 @@ from navsofe.models.registry import (
 )
 from navsofe.units import power_per_second
 
-TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial"}
+TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial",
+            "budget"}  # [budget]: read by navsofe.analysis.budget
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
                "path", "model", "models", "options"}

@@ -52,6 +52,11 @@ BIAS_DRIFT_STATES = ("bias", "drift")
 MAPPED_STATES = ("iono", "tropo", "mp")
 _UNITS = {"atm": "m", "iono": "m", "tropo": "m", "code": "m", "sat_x": "m", "sat_y": "m", "sat_z": "m",
           "bias": "m", "drift": "m/s", "mp": "m", "sa": "m", "sa_rate": "m/s"}
+#: Error-budget group of each per-channel state (one group over all channels).
+BUDGET_GROUPS = {"atm": "atmosphere", "iono": "atmosphere", "tropo": "atmosphere", "code": "code_loop",
+                 "sat_x": "satellite_position", "sat_y": "satellite_position", "sat_z": "satellite_position",
+                 "bias": "pseudorange_bias", "drift": "pseudorange_bias", "mp": "multipath",
+                 "sa": "selective_availability", "sa_rate": "selective_availability"}
 _DESCRIPTIONS = {
     "atm": "atmospheric delay, first-order Markov (eq 4.2)",
     "iono": "ionospheric delay, zenith-equivalent first-order Markov (slant = obliquity x state)",
@@ -260,6 +265,15 @@ class GPSErrorDynamics(Dynamics):
 
     def reset_times(self) -> list[float]:
         return list(self._reset_times)
+
+    def error_sources(self) -> tuple[list[str], list[str]]:
+        """Error-budget groups (:data:`BUDGET_GROUPS`): the user clock, and over all channels
+        the atmosphere, code loop, satellite position and the optional error models."""
+        p = f"{self.states.prefix}." if self.states.prefix else ""
+        groups = [p + "clock"] * self.n_global
+        for _k in range(self.n_channels):
+            groups += [p + BUDGET_GROUPS[s] for s in self.per_channel_states]
+        return groups, list(groups)
 
     def reset(self, t: float) -> list[tuple[list[int], np.ndarray]]:
         """Channels that start tracking a new satellite at t: their states get P0 again."""

@@ -24,7 +24,7 @@ from navsofe.estimation.system import Dynamics, StateSpace
 from navsofe.ln93_vertical import DELTA0_INITIAL_FPS, loop_gains, next_delta0
 
 from . import parameters as par
-from .states import N_STATES, state_space
+from .states import N_STATES, budget_groups, state_space
 
 # Column layout of the per-time term table.
 _C = slice(0, 9)  # C_b^t row-major
@@ -308,6 +308,14 @@ class LN93Dynamics(Dynamics):
 
     def initial_covariance(self) -> np.ndarray:
         return self._P0.copy()
+
+    def error_sources(self) -> tuple[list[str], list[str]]:
+        """Error-budget groups of the 93 states (:data:`~navsofe.models.ln93.states.BUDGET_GROUPS`):
+        navigation initial errors, gyro drifts, accelerometer biases, gyro and accelerometer
+        scale factors and misalignments, gyro compliance, gravity, the vertical channel, baro;
+        the white noise on the tilts and velocities (seed Table D.1) is ``gyro_noise`` and
+        ``accel_noise``."""
+        return budget_groups(self.states.prefix)
 
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         """Seed §3.2.1 (eqs 3.26-3.38) as rows: positions in ft, velocities in ft/s,

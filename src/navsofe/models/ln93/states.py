@@ -150,3 +150,48 @@ def idx(name: str) -> int:
 def state_space(prefix: str = "ins") -> StateSpace:
     """The 93 LN-93 states as a :class:`StateSpace` (names ``<prefix>.<name>``)."""
     return StateSpace([State(n, u, g, d) for n, u, g, _s, d in _TABLE], prefix=prefix)
+
+
+def _budget_group(name: str) -> tuple[str, str]:
+    """(initial group, process group) of an LN-93 state for error budgets."""
+    if name.startswith(("dtheta", "dphi", "dV_")) or name == "dh":
+        noise = "gyro_noise" if name.startswith("dphi") else "accel_noise" if name.startswith("dV_") else "navigation"
+        return "navigation", noise
+    if name in ("dh_L", "dS3", "dS4"):
+        group = "vertical_channel"
+    elif name.startswith("dg_"):
+        group = "gravity"
+    elif name == "dh_c":
+        group = "baro"
+    elif name.startswith("F_"):
+        group = "gyro_compliance"
+    elif name.startswith(("b_", "b")) and not name.startswith("nabla"):
+        group = "gyro_drift"
+    elif name.startswith("nabla"):
+        group = "accel_bias"
+    elif name.startswith(("S_g", "D_", "SQb")):
+        group = "gyro_scale_factor"
+    elif name.startswith(("chi", "nu")):
+        group = "gyro_misalignment"
+    elif name.startswith(("S_A", "SQA", "f_")):
+        group = "accel_scale_factor"
+    elif name.startswith(("mu", "sigma")):
+        group = "accel_misalignment"
+    else:  # pragma: no cover - every state is listed above
+        raise ValueError(f"no budget group for {name}")
+    return group, group
+
+
+#: (initial, process) error-budget group of each state, seed order.
+BUDGET_GROUPS: list[tuple[str, str]] = [_budget_group(n) for n in NAMES]
+
+
+def budget_groups(prefix: str = "ins") -> tuple[list[str], list[str]]:
+    """Per state (seed order) the error-budget group of its initial error and of its noise,
+    as ``<prefix>.<group>``: navigation (tilts, velocity, altitude), vertical_channel,
+    gravity, baro, gyro_drift (correlated, trend, repeatability, thermal), accel_bias (the same
+    kinds), gyro/accel scale_factor (with non-linearity and asymmetry), gyro/accel
+    misalignment, gyro_compliance; the white noise of the tilts and velocities is gyro_noise
+    and accel_noise."""
+    p = f"{prefix}." if prefix else ""
+    return [p + a for a, _ in BUDGET_GROUPS], [p + b for _, b in BUDGET_GROUPS]

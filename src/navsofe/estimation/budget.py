@@ -1,0 +1,627 @@
+"""Error budget: the true error covariance split exactly into the contributions of its sources.
+
+With the filter's gain sequence held fixed, the estimation error is linear in the truth's
+initial state x0, the process noise w and the measurement noise v (Maybeck 1979 §6.8;
+MSOFE's and ODTBX's error budgets, PSINS ``kfstat``). For independent groups of these inputs
+the true covariance is the sum of one covariance per group, each propagated through the same
+transitions and the same gains with only its own input switched on:
+
+* ``initial:G``: P_G(t0) = P0 restricted to the truth states of group G (rows and columns),
+  no process or measurement noise; a reset of a state of G (a receiver channel changing
+  satellite) re-initialises it with its fresh covariance in this contribution;
+* ``process:G``: P_G(t0) = 0, Qd_G = the discretisation of Qc restricted to G (Qd is linear in
+  Qc, so the Qd_G sum to Qd);
+* ``measurement:M``: P_M(t0) = 0, the noise r of every scalar of measurement type M.
+
+Between events every contribution propagates as P <- Phi P Phi^T (+ Qd_G); at an epoch of m
+scalar updates with gains k_1..k_m (computed by the filter from its own covariance, exactly as
+the nominal covariance run does) the map A = (I - k_m h_m)...(I - k_1 h_1) = I - W H is
+applied at once, W's column j being A_m...A_{j+1} k_j:
+
+    P <- (I - W H) P (I - W H)^T + sum_{j in M} r_j W_j W_j^T
+
+(the last term only for the measurement type's own contribution). For a matched filter (the
+filter is the truth model) the contributions are the error covariance's; for a mismatched one
+each contribution is a joint [x; e] covariance propagated by the equations of
+:mod:`navsofe.estimation.covariance`. The sum over the sources equals the total (tests check
+1e-9 relative): the groups must not be correlated with each other in P0, Qc or a reset's
+covariance (:func:`make_sources` merges the groups that are).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from navsofe.estimation.discretize import Transition, _psd_sqrt, discretize
+from navsofe.estimation.filter_covariance import (
+    FilterCovariance,
+    TransitionCast,
+    reset_filter_covariance,
+)
+from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
+from navsofe.estimation.whitening import decorrelate_pair
+
+#: The kinds of error source, in the order the budget lists them.
+SOURCE_KINDS = ("initial", "process", "measurement")
+
+
+@dataclass(frozen=True)
+class Source:
+    """One error source of a budget.
+
+    Parameters
+    ----------
+    label : str
+        ``"<kind>:<group>"``, e.g. ``"initial:ins.gyro_drift"``, ``"measurement:pseudorange"``.
+    kind : {"initial", "process", "measurement"}
+        Initial conditions (and re-initialisations at resets), process noise, measurement noise.
+    states : tuple of int
+        Truth states (model order) whose P0 / Qc the source carries (initial, process).
+    measurement : str
+        The measurement type whose noise it carries (measurement).
+    """
+
+    label: str
+    kind: str
+    states: tuple[int, ...] = ()
+    measurement: str = ""
+
+    @property
+    def group(self) -> str:
+        """The label without its kind."""
+        return self.label.split(":", 1)[1]
+
+
+@dataclass
+class BudgetResult:
+    """What :func:`run_budget` computed (filter states in model order).
+
+    ``budget`` (time, n_f, source): each source's contribution to the true error variance of
+    every filter state; ``derived``: name -> (unit, (time, source) contributions);
+    ``sigma_true`` / ``sigma_filter`` (time, n_f) and ``derived_sigma``: name -> (unit,
+    true sigma, filter sigma) of the nominal run computed in the same pass (the true
+    covariance is propagated as one more member with every source on).
+    """
+
+    times: np.ndarray
+    sources: list[Source]
+    state_names: list[str]
+    state_units: list[str]
+    state_groups: list[str]
+    budget: np.ndarray
+    derived: dict[str, tuple[str, np.ndarray]]
+    sigma_true: np.ndarray
+    sigma_filter: np.ndarray
+    derived_sigma: dict[str, tuple[str, np.ndarray, np.ndarray]]
+    scalar_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    scalar_types: list[str] = field(default_factory=list)
+    scalar_components: list[str] = field(default_factory=list)
+    nonpositive_innovations: int = 0
+
+
+# ----- sources ---------------------------------------------------------------------------
+
+def _merge(labels: list[str], coupling: np.ndarray, active: np.ndarray) -> dict[str, list[int]]:
+    """Groups of states by label, merging the labels that ``coupling`` (n, n bool) links."""
+    parent = {lab: lab for lab in labels}
+
+    def find(a: str) -> str:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for i, j in zip(*np.nonzero(coupling), strict=True):
+        a, b = find(labels[i]), find(labels[j])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    members: dict[str, list[str]] = {}
+    for lab in dict.fromkeys(labels):
+        members.setdefault(find(lab), []).append(lab)
+    out: dict[str, list[int]] = {}
+    for root, labs in members.items():
+        idx = [i for i, lab in enumerate(labels) if find(lab) == root and active[i]]
+        if idx:
+            out["+".join(labs)] = idx
+    return out
+
+
+def make_sources(problem: Problem, initial_labels: list[str], process_labels: list[str]) -> list[Source]:
+    """The sources of a budget from per-truth-state group labels.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (its truth P0, Qc along the run, resets and measurement names are read).
+    initial_labels, process_labels : list of str
+        For every truth state (model order): the group of its initial error and of its
+        process noise.
+
+    Returns
+    -------
+    list of Source
+        ``initial:G`` for each group with a nonzero P0 or reset covariance, ``process:G`` for
+        each group with nonzero Qc at one of 13 times spread over the run, ``measurement:M``
+        for each processed measurement type. Groups correlated in P0, a reset covariance or
+        Qc are merged into one source labelled ``a+b``.
+    """
+    dyn = problem.truth.dynamics
+    n = len(dyn.states)
+    if len(initial_labels) != n or len(process_labels) != n:
+        raise ValueError(f"need one initial and one process group label per truth state ({n})")
+    P0 = np.asarray(dyn.initial_covariance(), dtype=float)
+    c0 = P0 != 0
+    active0 = np.diagonal(c0).copy()
+    for t in dyn.reset_times():
+        if problem.t0 < t <= problem.t_end:
+            for idx, cov in dyn.reset(t):
+                idx = np.asarray(idx)
+                c0[np.ix_(idx, idx)] |= np.asarray(cov) != 0
+                active0[idx] |= np.diagonal(np.asarray(cov)) != 0
+    cq = np.zeros((n, n), dtype=bool)
+    for t in np.linspace(problem.t0, problem.t_end, 13):
+        cq |= np.asarray(dyn.matrices(float(t))[1]) != 0
+    sources = [Source(f"initial:{g}", "initial", tuple(idx)) for g, idx in _merge(initial_labels, c0, active0).items()]
+    sources += [Source(f"process:{g}", "process", tuple(idx))
+                for g, idx in _merge(process_labels, cq, np.diagonal(cq).copy()).items()]
+    sources += [Source(f"measurement:{mt.name}", "measurement", measurement=mt.name)
+                for mt, _mf in problem.active_measurements()]
+    return sources
+
+
+# ----- batched products on (members, n, k) stacks ----------------------------------------
+
+def _left(tr: Transition, X: np.ndarray) -> np.ndarray:
+    """Phi @ X for a stack X (B, n, k)."""
+    c = tr.nc
+    out = np.empty_like(X)
+    out[:, :c] = np.matmul(tr.phi_cc, X[:, :c])
+    if tr.has_cd:
+        out[:, :c] += np.matmul(tr.phi_cd, X[:, c:])
+    out[:, c:] = tr.lam[None, :, None] * X[:, c:]
+    return out
+
+
+def _right_t(tr: Transition, X: np.ndarray) -> np.ndarray:
+    """X @ Phi^T for a stack X (B, k, n)."""
+    return np.swapaxes(_left(tr, np.swapaxes(X, 1, 2)), 1, 2)
+
+
+def _sandwich_inplace(tr: Transition, P: np.ndarray) -> None:
+    """P <- Phi P Phi^T for a stack of symmetric P (B, n, n), block by block.
+
+    Y = P Phi_c^T is one matrix product over the whole stack (P is symmetric, so
+    Phi_c P = Y^T); the diagonal block only scales by lam lam^T.
+    """
+    tr._prepare()
+    B, n, _ = P.shape
+    c = tr.nc
+    if c == 0:
+        P *= tr._lamlam
+        return
+    Y = (P.reshape(B * n, n) @ tr._phi_c.T).reshape(B, n, c)  # (Phi_c P)^T
+    pcc = np.matmul(tr._phi_c, Y)
+    pcd = np.swapaxes(Y[:, c:, :], 1, 2) * tr.lam
+    P[:, c:, c:] *= tr._lamlam
+    P[:, :c, :c] = 0.5 * (pcc + np.swapaxes(pcc, 1, 2))
+    P[:, :c, c:] = pcd
+    P[:, c:, :c] = np.swapaxes(pcd, 1, 2)
+
+
+class _SourceNoise:
+    """Qd of each process source for the current truth transition (internal order, dense),
+    recomputed when the transition's Qd changes (the transition object keeps its Qd arrays
+    when only noise-free drivers change, so their identity is the key)."""
+
+    def __init__(self, prep: Prepared, sources: list[Source]) -> None:
+        self.prep = prep
+        n = prep.nt
+        inv = prep.st.inverse
+        self.masks = []
+        for s in sources:
+            m = np.zeros(n, dtype=bool)
+            m[list(s.states)] = True  # model order
+            self.masks.append(m)
+        self._key = None
+        self._keep = None
+        self.qd: np.ndarray | None = None
+        self._inv = inv
+
+    def __call__(self, tr: Transition, ts: float, h: float) -> np.ndarray:
+        key = (id(tr.qd_cc), id(tr.qd_cd), id(tr.qd_dd), round(h, 12))
+        if key != self._key:
+            dyn = self.prep.problem.truth.dynamics
+            _F, Qc = dyn.matrices(ts + 0.5 * h)
+            F = _F
+            Qc = np.asarray(Qc)
+            covered = np.zeros(Qc.shape, dtype=bool)
+            out = np.empty((len(self.masks), *Qc.shape))
+            for j, m in enumerate(self.masks):
+                mm = np.outer(m, m)
+                covered |= mm
+                out[j] = discretize(F, np.where(mm, Qc, 0.0), h, self.prep.st).qd()
+            if np.any(Qc[~covered] != 0):
+                raise RuntimeError("process noise outside every process source (Qc couples groups or a "
+                                   "group's noise appeared after the start): declare the groups together")
+            self.qd = out
+            self._key = key
+            self._keep = (tr.qd_cc, tr.qd_cd, tr.qd_dd)
+        return self.qd
+
+
+# ----- the pass --------------------------------------------------------------------------
+
+def run_budget(problem: Problem, sources: list[Source], progress=None) -> BudgetResult:
+    """Split the true error covariance of ``problem`` into the contributions of ``sources``.
+
+    Parameters
+    ----------
+    problem : Problem
+        Truth, filter design and time line (as for
+        :func:`~navsofe.estimation.covariance.run_covariance`).
+    sources : list of Source
+        Independent groups of initial conditions, process noise and measurement noise
+        (:func:`make_sources`); together they must cover every input of the truth.
+    progress : callable, optional
+        Called with the current time [s].
+
+    Returns
+    -------
+    BudgetResult
+        Per source and output time, the contribution to the true variance of every filter
+        state and derived output; the nominal true and filter sigmas of the same pass.
+
+    Notes
+    -----
+    One pass: the contributions are a stack propagated together through the transitions
+    and gains of the nominal run (the filter's covariance is propagated and updated exactly
+    as on the event loop of :func:`~navsofe.estimation.covariance.run_covariance`, Bierman or
+    Joseph per ``update``). Every scalar is taken as accepted, as in covariance analysis.
+
+    References
+    ----------
+    Maybeck (1979) §6.8 (true error covariance of a fixed-gain filter); the "sandpile" error
+    budgets of NASA ODTBX (``lincov_kf``); seed §2.6 (MSOFE).
+    """
+    labels = [s.label for s in sources]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"duplicate source labels: {sorted({x for x in labels if labels.count(x) > 1})}")
+    with blas_single_thread():
+        prep = Prepared(problem)
+        if problem.initial is not None:
+            raise ValueError("an error budget starts from the models' P0 (a restart has no split of its covariance)")
+        if prep.matched:
+            return _matched(problem, prep, sources, progress)
+        return _joint(problem, prep, sources, progress)
+
+
+def _initial_stack(prep: Prepared, sources: list[Source]) -> np.ndarray:
+    """P_s(t0) (S, n_t, n_t), internal truth order: P0 on each initial source's block."""
+    _, P0 = prep.truth_initial()
+    inv = prep.st.inverse
+    out = np.zeros((len(sources), prep.nt, prep.nt))
+    for j, s in enumerate(sources):
+        if s.kind == "initial":
+            idx = inv[list(s.states)]
+            out[j][np.ix_(idx, idx)] = P0[np.ix_(idx, idx)]
+    return out
+
+
+def _owners(prep: Prepared, sources: list[Source]) -> np.ndarray:
+    """Internal truth index -> position of the initial source owning it (-1: none)."""
+    own = np.full(prep.nt, -1)
+    for j, s in enumerate(sources):
+        if s.kind == "initial":
+            own[prep.st.inverse[list(s.states)]] = j
+    return own
+
+
+def _outputs(prep, t, k, P_src, Pe_true, Pf, out):
+    """Record output k: the contributions' diagonals and derived rows, the nominal sigmas."""
+    budget, derived, sig_t, sig_f, dsig = out
+    inv_f = prep.sf.inverse
+    budget[k] = np.diagonal(P_src, axis1=1, axis2=2)[:, inv_f].T
+    sig_t[k] = np.sqrt(np.clip(np.diagonal(Pe_true), 0.0, None))[inv_f]
+    sig_f[k] = np.sqrt(np.clip(np.diagonal(Pf), 0.0, None))[inv_f]
+    rows = prep.derived_rows(t)
+    if rows:
+        R = np.array([r for _n, _u, r in rows])  # (q, n)
+        Y = np.matmul(P_src, R.T)  # (S, n, q)
+        contrib = np.einsum("qi,siq->sq", R, Y)
+        for q, (name, _unit, row) in enumerate(rows):
+            derived[name][1][k] = contrib[:, q]
+            dsig[name][1][k] = np.sqrt(max(float(row @ Pe_true @ row), 0.0))
+            dsig[name][2][k] = np.sqrt(max(float(row @ Pf @ row), 0.0))
+
+
+def _alloc(prep: Prepared, S: int, problem: Problem):
+    n_out = len(prep.output_times)
+    nf = prep.nf
+    rows = prep.derived_rows(problem.t0)
+    budget = np.zeros((n_out, nf, S))
+    derived = {name: (unit, np.zeros((n_out, S))) for name, unit, _ in rows}
+    dsig = {name: (unit, np.zeros(n_out), np.zeros(n_out)) for name, unit, _ in rows}
+    return budget, derived, np.zeros((n_out, nf)), np.zeros((n_out, nf)), dsig
+
+
+def _result(prep, sources, out, nonpositive) -> BudgetResult:
+    budget, derived, sig_t, sig_f, dsig = out
+    lab = prep.result_labels()
+    return BudgetResult(times=prep.output_times, sources=list(sources), budget=budget, derived=derived,
+                        sigma_true=sig_t, sigma_filter=sig_f, derived_sigma=dsig,
+                        nonpositive_innovations=nonpositive, **lab)
+
+
+def _epoch_rows(prep: Prepared, ev, t: float):
+    """The epoch's scalars: (truth row, truth r, filter row, filter r, measurement name) each."""
+    rows = []
+    for i, comps in ev.updates:
+        Ht, Rt, Hf, Rf = prep.measurement_rows(i, t)
+        name = prep.pairs[i][0].name
+        Ht, rt_vec, Hf, rf_vec = decorrelate_pair(Ht, Rt, Hf, Rf, name)
+        for j in range(len(comps)):
+            rows.append((Ht[j], float(rt_vec[j]), Hf[j], float(rf_vec[j]), name))
+    return rows
+
+
+def _initial_factor(prep: Prepared, sources: list[Source]) -> tuple[np.ndarray, np.ndarray]:
+    """X (n_t, q) with X X^T = P0 and each column in one initial source (its position in
+    ``col``): a square root of each source's P0 block, internal truth order."""
+    _, P0 = prep.truth_initial()
+    inv = prep.st.inverse
+    cols, col = [], []
+    for j, s in enumerate(sources):
+        if s.kind != "initial":
+            continue
+        idx = inv[list(s.states)]
+        L = _psd_sqrt(P0[np.ix_(idx, idx)])
+        for c in range(L.shape[1]):
+            if np.any(L[:, c] != 0):
+                x = np.zeros(prep.nt)
+                x[idx] = L[:, c]
+                cols.append(x)
+                col.append(j)
+    X = np.array(cols).T if cols else np.zeros((prep.nt, 0))
+    return X, np.array(col, dtype=int)
+
+
+def _matched(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult:
+    """Matched filter: e = x - x_hat. The initial sources travel as one square-root factor X
+    (e = X xi, xi ~ N(0, I): X <- Phi X, X <- A X), which keeps the digits that a 1e14
+    initial variance would cost a covariance; the process and measurement sources as a stack
+    of covariances, with one more member for the total (the filter's gains come from it)."""
+    design = problem.filter
+    S = len(sources)
+    X, col = _initial_factor(prep, sources)
+    cov_src = np.array([j for j, s in enumerate(sources) if s.kind != "initial"], dtype=int)
+    member = {int(j): i for i, j in enumerate(cov_src)}  # source -> member of the stack
+    nb = len(cov_src)
+    C = np.zeros((nb, prep.nt, prep.nt))
+    filt = FilterCovariance(prep.filter_initial(), design.update, design.dtype)
+    ftrans = TransitionCast(design.dtype)
+    proc = np.array([member[j] for j, s in enumerate(sources) if s.kind == "process"], dtype=int)
+    noise = _SourceNoise(prep, [s for s in sources if s.kind == "process"])
+    meas_member = {s.measurement: member[j] for j, s in enumerate(sources) if s.kind == "measurement"}
+    owner = _owners(prep, sources)
+    out = _alloc(prep, S, problem)
+    onehot = np.zeros((0, S))
+    t = problem.t0
+    for ev in prep.events:
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            tr_t, tr_f = prep.transitions(ts, h)
+            filt.P = ftrans(tr_f).propagate_cov(filt.P)
+            X = tr_t.left(X)
+            _sandwich_inplace(tr_t, C)
+            if len(proc):
+                C[proc] += noise(tr_t, ts, h)
+        t = ev.time
+        if progress is not None:
+            progress(t)
+        if ev.reset:
+            rt, rf = prep.resets(t)
+            filt.P = reset_filter_covariance(filt.P, rf)
+            C[:] = reset_filter_covariance(C, [(idx, np.zeros((len(idx), len(idx)))) for idx, _c in rt])
+            for idx, cov in rt:
+                idx = np.asarray(idx)
+                cov = np.asarray(cov)
+                X[idx, :] = 0.0
+                for j in np.unique(owner[idx]):
+                    sel = owner[idx] == j
+                    if j < 0:
+                        if np.any(cov[np.ix_(sel, sel)] != 0):
+                            raise RuntimeError("a reset re-initialises states of no initial source")
+                        continue
+                    L = _psd_sqrt(cov[np.ix_(sel, sel)])
+                    new = np.zeros((prep.nt, L.shape[1]))
+                    new[idx[sel]] = L
+                    X = np.hstack([X, new])
+                    col = np.concatenate([col, np.full(L.shape[1], j)])
+        if ev.updates:
+            rows = _epoch_rows(prep, ev, t)
+            ks = []
+            filt.begin_epoch()
+            for _ht, _rt, hf, rf, _name in rows:
+                k, _s = filt.update(hf, rf)
+                ks.append(np.asarray(k, dtype=float))
+            filt.end_epoch()
+            H = np.array([r[2] for r in rows], dtype=float)
+            W = _composite_gain(ks, H)
+            X = X - W @ (H @ X)
+            owners = [meas_member[r[4]] for r in rows]
+            _apply_gains(C, W, H, [r[1] for r in rows], owners)
+        if ev.output is not None:
+            if onehot.shape[0] != len(col):
+                onehot = np.zeros((len(col), S))
+                onehot[np.arange(len(col)), col] = 1.0
+            _outputs_matched(prep, t, ev.output, X, onehot, C, cov_src, np.asarray(filt.P, dtype=float), out)
+    return _result(prep, sources, out, filt.nonpositive)
+
+
+def _outputs_matched(prep, t, k, X, onehot, C, cov_src, Pe, out):
+    """Record output k of the matched pass (the filter's covariance is the true one)."""
+    budget, derived, sig_t, sig_f, dsig = out
+    inv = prep.sf.inverse
+    b = (X * X) @ onehot  # (n, S)
+    b[:, cov_src] = np.diagonal(C, axis1=1, axis2=2).T
+    budget[k] = b[inv]
+    sig = np.sqrt(np.clip(np.diagonal(Pe), 0.0, None))[inv]
+    sig_t[k] = sig
+    sig_f[k] = sig
+    rows = prep.derived_rows(t)
+    if rows:
+        R = np.array([r for _n, _u, r in rows])  # (q, n)
+        RX = R @ X
+        contrib = ((RX * RX) @ onehot).T  # (S, q)
+        Y = np.matmul(C, R.T)  # (nb, n, q)
+        contrib[cov_src] = np.einsum("qi,biq->bq", R, Y)
+        for q, (name, _unit, row) in enumerate(rows):
+            derived[name][1][k] = contrib[:, q]
+            v = np.sqrt(max(float(row @ Pe @ row), 0.0))
+            dsig[name][1][k] = v
+            dsig[name][2][k] = v
+
+
+def _composite_gain(ks: list[np.ndarray], H: np.ndarray) -> np.ndarray:
+    """W (n, m) with (I - k_m h_m) ... (I - k_1 h_1) = I - W H: W_j = A_m ... A_{j+1} k_j."""
+    m = len(ks)
+    K = np.array(ks, dtype=float).T
+    W = K.copy()
+    for j in range(m - 1):
+        w = W[:, j]
+        for i in range(j + 1, m):
+            w = w - K[:, i] * float(H[i] @ w)
+        W[:, j] = w
+    return W
+
+
+def _apply_gains(P: np.ndarray, W: np.ndarray, H: np.ndarray, rs: list[float], owners: list[int]) -> None:
+    """One epoch of fixed-gain scalar updates on a stack of covariances, in place.
+
+    With A = I - W H (:func:`_composite_gain`), A P A^T = P - W Z^T - Z W^T where
+    Z = P H^T - W (H P H^T) / 2; the noise of scalar j, r_j W_j W_j^T, goes to the member
+    ``owners[j]`` (an index past the stack: none).
+    """
+    B, n, _ = P.shape
+    m = H.shape[0]
+    Y = (P.reshape(B * n, n) @ H.T).reshape(B, n, m)  # P H^T
+    M = np.matmul(H, Y)  # (B, m, m)
+    Z = Y - 0.5 * np.matmul(W, M)
+    WZ = (Z.reshape(B * n, m) @ W.T).reshape(B, n, n)  # Z W^T
+    P -= WZ
+    P -= np.swapaxes(WZ, 1, 2)
+    for j in range(m):
+        if owners[j] < B:
+            P[owners[j]] += rs[j] * np.outer(W[:, j], W[:, j])
+
+
+def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult:
+    """Mismatched filter: per source the joint covariance (Ptt, Pte, Pee) of [x; e], the
+    equations of :mod:`navsofe.estimation.covariance`; one more member carries the total."""
+    design = problem.filter
+    S = len(sources)
+    B = S + 1
+    T = prep.T
+    nt = prep.nt
+    Ptt = np.zeros((B, nt, nt))
+    Ptt[:S] = _initial_stack(prep, sources)
+    _, Ptt[S] = prep.truth_initial()
+    Pte = np.matmul(Ptt, T.T)
+    Pee = np.matmul(np.matmul(T, Ptt), T.T)
+    filt = FilterCovariance(prep.filter_initial(), design.update, design.dtype)
+    ftrans = TransitionCast(design.dtype)
+    proc = np.array([j for j, s in enumerate(sources) if s.kind == "process"], dtype=int)
+    noise = _SourceNoise(prep, [sources[j] for j in proc])
+    meas_pos = {s.measurement: j for j, s in enumerate(sources) if s.kind == "measurement"}
+    owner = _owners(prep, sources)
+    out = _alloc(prep, S, problem)
+    t = problem.t0
+    cache: dict = {}
+    for ev in prep.events:
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            tr_t, tr_f = prep.transitions(ts, h)
+            filt.P = ftrans(tr_f).propagate_cov(filt.P)
+            key = id(tr_t), id(tr_f)
+            if key not in cache:
+                cache.clear()
+                Qt = np.zeros((B, nt, nt))
+                if len(proc):
+                    Qt[proc] = noise(tr_t, ts, h)
+                Qt[S] = tr_t.qd()
+                M = T @ tr_t.phi() - tr_f.phi() @ T
+                cache[key] = (Qt, np.matmul(Qt, T.T), np.matmul(np.matmul(T, Qt), T.T), M, bool(np.any(M)),
+                              (tr_t, tr_f))
+            Qt, QtT, TQtT, M, has_m, _keep = cache[key]
+            Z = _right_t(tr_f, Pte)
+            if has_m:
+                Y = np.matmul(Ptt, M.T)
+                MZ = np.matmul(M, Z)
+                Pee_new = np.matmul(M, Y) + MZ + np.swapaxes(MZ, 1, 2) + tr_f.sandwich(Pee) + TQtT
+                Pte = _left(tr_t, Y + Z) + QtT
+            else:
+                Pee_new = tr_f.sandwich(Pee) + TQtT
+                Pte = _left(tr_t, Z) + QtT
+            Pee = 0.5 * (Pee_new + np.swapaxes(Pee_new, 1, 2))
+            Ptt = tr_t.sandwich(Ptt) + Qt
+        t = ev.time
+        if progress is not None:
+            progress(t)
+        if ev.reset:
+            rt, rf = prep.resets(t)
+            Ptt, Pte, Pee = _joint_resets(Ptt, Pte, Pee, T, rt, rf, owner, S)
+            filt.P = reset_filter_covariance(filt.P, rf)
+        if ev.updates:
+            filt.begin_epoch()
+            for ht, rt_j, hf, rf, name in _epoch_rows(prep, ev, t):
+                k, _s = filt.update(hf, rf)
+                k = np.asarray(k, dtype=float)
+                g = ht - hf @ T
+                u = Pee @ hf
+                w = np.einsum("bij,i->bj", Pte, g)
+                Ptg = Ptt @ g
+                alpha = u @ hf + Ptg @ g + 2.0 * (w @ hf)
+                alpha[meas_pos[name]] += rt_j
+                alpha[S] += rt_j
+                c = u + w
+                Pte = Pte - (Pte @ hf + Ptg)[:, :, None] * k[None, None, :]
+                kc = k[None, :, None] * c[:, None, :]
+                Pee = Pee - kc - np.swapaxes(kc, 1, 2) + alpha[:, None, None] * np.outer(k, k)[None]
+            filt.end_epoch()
+        if ev.output is not None:
+            _outputs(prep, t, ev.output, Pee[:S], Pee[S], np.asarray(filt.P, dtype=float), out)
+    return _result(prep, sources, out, filt.nonpositive)
+
+
+def _joint_resets(Ptt, Pte, Pee, T, rt, rf, owner, S):
+    """The reset transform of :func:`navsofe.estimation.covariance._apply_resets` on every
+    member; the fresh covariance goes to the owning initial source and to the total."""
+    B, nt, _ = Ptt.shape
+    nf = Pee.shape[1]
+    A = np.eye(nt)
+    Qn = np.zeros((B, nt, nt))
+    for idx, cov in rt:
+        idx = np.asarray(idx)
+        cov = np.asarray(cov)
+        A[idx, idx] = 0.0
+        Qn[S][np.ix_(idx, idx)] = cov
+        for j in np.unique(owner[idx]):
+            sel = owner[idx] == j
+            if j < 0:
+                if np.any(cov[np.ix_(sel, sel)] != 0):
+                    raise RuntimeError("a reset re-initialises states of no initial source")
+                continue
+            Qn[j][np.ix_(idx[sel], idx[sel])] = cov[np.ix_(sel, sel)]
+    Af = np.eye(nf)
+    for idx, _cov in rf:
+        Af[idx, idx] = 0.0
+    J = np.zeros((nt + nf, nt + nf))
+    J[:nt, :nt] = A
+    J[nt:, :nt] = T @ A - Af @ T
+    J[nt:, nt:] = Af
+    Bn = np.vstack([np.eye(nt), T])
+    P = np.concatenate([np.concatenate([Ptt, Pte], axis=2),
+                        np.concatenate([np.swapaxes(Pte, 1, 2), Pee], axis=2)], axis=1)
+    P = np.matmul(np.matmul(J, P), J.T) + np.matmul(np.matmul(Bn, Qn), Bn.T)
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    return P[:, :nt, :nt], P[:, :nt, nt:], P[:, nt:, nt:]
