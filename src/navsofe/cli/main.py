@@ -15,7 +15,8 @@ import sys
 from navsofe.errors import UserError
 
 #: Subcommand modules, in the order ``navsofe --help`` lists them.
-COMMAND_MODULES = ["run", "budget", "scenarios", "plot", "info", "profile", "spp", "process", "compile"]
+COMMAND_MODULES = ["run", "budget", "sweep", "scenarios", "plot", "info", "report", "profile", "spp", "process",
+                   "compile"]
 
 
 def build_parser() -> argparse.ArgumentParser:
