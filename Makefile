@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-nonumba lint bench clean
+.PHONY: demo test test-nonumba lint bench docs clean
 
 # The NumPy fallback of every compiled kernel (NAVSOFE_NO_NUMBA=1): the engine's tests (Bierman,
 # U-D factors, the event loop that replaces the compiled covariance analysis), Monte Carlo runs
@@ -36,6 +36,10 @@ test: $(BIN)/activate
 
 test-nonumba: $(BIN)/activate
 	NAVSOFE_NO_NUMBA=1 $(BIN)/python -m pytest $(NONUMBA_TESTS)
+
+# The API reference (docs/api.md): pdoc over the public names, offline, into out/api (not committed).
+docs: $(BIN)/activate
+	$(BIN)/python docs/api.py out/api
 
 lint: $(BIN)/activate
 	$(BIN)/ruff check src tests benchmarks

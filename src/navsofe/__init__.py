@@ -1,26 +1,19 @@
 """navsofe: design and evaluate GPS/INS Kalman filters.
 
-Public front door: :func:`load_scenario`, :func:`run`, :func:`generate_profile`.
+Public front door: :func:`load_scenario`, :func:`run`, :func:`generate_profile` (imported on
+first use, so that ``import navsofe`` stays fast). Each subpackage lists its own public names
+in ``__all__`` (README "Layout"; the API reference of docs/api.md).
 """
 
 from __future__ import annotations
 
+from navsofe._exports import lazy_exports
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "load_scenario", "run", "generate_profile"]
-
-
-def __getattr__(name: str):  # lazy imports keep ``import navsofe`` fast
-    if name == "load_scenario":
-        from navsofe.scenarios.loader import load_scenario
-
-        return load_scenario
-    if name == "run":
-        from navsofe.runner.api import run
-
-        return run
-    if name == "generate_profile":
-        from navsofe.trajectory.generator import generate_profile
-
-        return generate_profile
-    raise AttributeError(f"module 'navsofe' has no attribute {name!r}")
+_names, __getattr__, __dir__ = lazy_exports(__name__, {
+    "scenarios.loader": ("load_scenario",),
+    "runner.api": ("run",),
+    "trajectory.generator": ("generate_profile",),
+})
+__all__ = ["__version__", *_names]

@@ -27,7 +27,26 @@ __all__ = ["outage_schedule", "outage_mask", "EvaluationResult", "evaluate", "so
 
 def outage_schedule(t_first: float, t_last: float, start: float = 40.0, duration: float = 15.0,
                     period: float = 45.0, stop_before_end: float = 30.0) -> list[tuple[float, float]]:
-    """Outage intervals (t_a, t_b] [s] (same time scale as the inputs); see the module docstring."""
+    """Simulated GNSS outage intervals (module docstring).
+
+    Parameters
+    ----------
+    t_first, t_last : float
+        The span of the GNSS fixes [s].
+    start : float
+        Time after ``t_first`` of the first outage [s].
+    duration : float
+        Length of each outage [s].
+    period : float
+        Time from one outage's start to the next [s].
+    stop_before_end : float
+        No outage ends later than this before ``t_last`` [s].
+
+    Returns
+    -------
+    list of (float, float)
+        Intervals (t_a, t_b] [s], same time scale as the inputs.
+    """
     if duration <= 0 or period < duration:
         raise ValueError("need 0 < duration <= period")
     out = []
@@ -39,7 +58,20 @@ def outage_schedule(t_first: float, t_last: float, start: float = 40.0, duration
 
 
 def outage_mask(t: np.ndarray, outages: list[tuple[float, float]]) -> np.ndarray:
-    """True for times inside an outage, t_a < t <= t_b (the fix at t_a is still used)."""
+    """Which times fall inside an outage.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Times [s].
+    outages : list of (float, float)
+        Intervals (t_a, t_b] [s].
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        True for t_a < t <= t_b (the fix at t_a is still used).
+    """
     t = np.asarray(t, dtype=float)
     m = np.zeros(t.shape, dtype=bool)
     for a, b in outages:
@@ -96,10 +128,33 @@ def solution_point(sol: xr.Dataset, t: np.ndarray, lever_b: np.ndarray | None, s
 def evaluate(sol: xr.Dataset, ref_t: np.ndarray, ref_lat: np.ndarray, ref_lon: np.ndarray, ref_alt: np.ndarray,
              lever_b: np.ndarray | None = None, outages: list[tuple[float, float]] | None = None,
              suffix: str = "", ref_valid: np.ndarray | None = None) -> EvaluationResult:
-    """Errors of the solution (variables ``lat``, ``lon``, ``alt``, ``roll``, ``pitch``,
-    ``heading`` + ``suffix`` over its ``t`` [s]) at the reference epochs ref_t [s, same scale];
-    reference lat/lon [rad], alt [m, the same height system]. ``ref_valid`` masks reference
-    epochs to use (e.g. RTK fixed only)."""
+    """Errors of a navigation solution at the reference epochs.
+
+    Parameters
+    ----------
+    sol : xarray.Dataset
+        Variables ``lat``, ``lon`` [rad], ``alt`` [m], ``roll``, ``pitch``, ``heading`` [rad]
+        (each + ``suffix``) over ``t`` [s].
+    ref_t : numpy.ndarray
+        Reference epochs [s, the solution's time scale].
+    ref_lat, ref_lon : numpy.ndarray
+        Reference latitude and longitude [rad].
+    ref_alt : numpy.ndarray
+        Reference height [m, the solution's height system].
+    lever_b : numpy.ndarray, optional
+        Body-frame lever arm from the solution's point to the reference point [m].
+    outages : list of (float, float), optional
+        GNSS outage intervals (t_a, t_b] [s]; errors inside them are also summarised apart.
+    suffix : str
+        Which solution: ``""`` (forward) or ``"_smoothed"``.
+    ref_valid : numpy.ndarray, optional
+        Mask of the reference epochs to use (e.g. RTK fixed only).
+
+    Returns
+    -------
+    EvaluationResult
+        East/north/up and attitude errors at the used epochs and their statistics (m, rad).
+    """
     ref_t = np.asarray(ref_t, dtype=float)
     lat, lon, alt, valid = solution_point(sol, ref_t, lever_b, suffix)
     if ref_valid is not None:

@@ -19,6 +19,13 @@ COMMAND_MODULES = ["run", "scenarios", "plot", "info", "profile", "spp", "proces
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``navsofe`` argument parser, one sub-parser per subcommand module.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; each subcommand sets ``func``, its entry function.
+    """
     from navsofe import __version__
 
     parser = argparse.ArgumentParser(

@@ -22,9 +22,9 @@ protocol class does not load the compiled kernels):
 
 from __future__ import annotations
 
-import importlib
+from navsofe._exports import lazy_exports
 
-_WHERE = {
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "system": ("State", "StateSpace", "Dynamics", "Measurement", "Schedule", "System"),
     "problem": ("Problem", "FilterDesign", "InitialCondition", "Prepared", "FILTER_PATHS"),
     "covariance": ("run_covariance", "CovarianceResult", "NonPositiveInnovationWarning", "choose_path"),
@@ -33,20 +33,4 @@ _WHERE = {
     "whitening": ("decorrelate",),
     "discretize": ("Structure", "Transition", "Discretizer", "van_loan"),
     "sequential": ("SequentialFilter", "rts_smooth"),
-}
-_MODULE = {name: module for module, names in _WHERE.items() for name in names}
-
-__all__ = sorted(_MODULE)
-
-
-def __getattr__(name: str):
-    module = _MODULE.get(name)
-    if module is None:
-        raise AttributeError(f"module 'navsofe.estimation' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"navsofe.estimation.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+})

@@ -31,10 +31,23 @@ __all__ = [
 
 def klobuchar_delay(alpha: ArrayLike, beta: ArrayLike, lat: float, lon: float, el: ArrayLike,
                     az: ArrayLike, t_gps: float) -> np.ndarray:
-    """Klobuchar L1 ionospheric group delay [m] (IS-GPS-200 §20.3.3.5.2.5).
+    """Klobuchar L1 ionospheric group delay (IS-GPS-200 §20.3.3.5.2.5).
 
-    ``lat``, ``lon`` geodetic receiver position, ``el``, ``az`` satellite elevation/azimuth, all
-    in rad; ``t_gps`` receiver GPS time [s since the GPS epoch] (only its time of day is used).
+    Parameters
+    ----------
+    alpha, beta : array_like
+        The four broadcast coefficients each (s, s/semicircle^n).
+    lat, lon : float
+        Geodetic receiver position [rad].
+    el, az : array_like
+        Satellite elevation and azimuth [rad].
+    t_gps : float
+        Receiver GPS time [s since the GPS epoch] (only its time of day is used).
+
+    Returns
+    -------
+    numpy.ndarray
+        The slant delay [m], shape of ``el``.
     """
     a = np.asarray(alpha, dtype=float)
     b = np.asarray(beta, dtype=float)
@@ -123,10 +136,26 @@ def niell_mapping(el: ArrayLike, lat: float, height: float, doy: float) -> tuple
 
 def tropo_delay(el: ArrayLike, lat: float, height: float, doy: float,
                 met: tuple[float, float, float] | None = None) -> np.ndarray:
-    """Slant tropospheric delay [m]: Saastamoinen zenith delays x Niell mapping.
+    """Slant tropospheric delay: Saastamoinen zenith delays x Niell mapping.
 
-    ``met`` = (temperature deg C, pressure hPa, RH %) at the receiver, default the standard
-    atmosphere at ``height``.
+    Parameters
+    ----------
+    el : array_like
+        Satellite elevation [rad].
+    lat : float
+        Geodetic receiver latitude [rad].
+    height : float
+        Receiver height [m].
+    doy : float
+        Day of year (Niell's seasonal term).
+    met : tuple of float, optional
+        (temperature deg C, pressure hPa, RH %) at the receiver; default the standard
+        atmosphere at ``height``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The slant delay [m], shape of ``el``.
     """
     t_c, p, rh = met if met is not None else standard_atmosphere(height)
     zhd, zwd = saastamoinen_zenith(t_c, p, rh, lat, height)

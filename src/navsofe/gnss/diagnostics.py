@@ -123,16 +123,32 @@ def pseudorange_diagnostics(obs: xr.Dataset, source: BroadcastEphemeris | Precis
                             tgd_source: BroadcastEphemeris | None = None) -> xr.Dataset:
     """Per-satellite pseudorange residuals against a known receiver position.
 
-    ``receiver_position`` ECEF [m], shape (3,) for a static receiver or (ntime, 3).
-    ``options`` choose the code (``dual_frequency``), troposphere/ionosphere models and the
-    elevation mask (default 0: keep every satellite); ``apply_models=False`` gives the raw
-    pseudorange-minus-range of the seed's Figure 5.1 (only the satellite clock is applied).
+    Parameters
+    ----------
+    obs : xarray.Dataset
+        Observations of :func:`navsofe.io.read_rinex_obs`.
+    source : BroadcastEphemeris or PreciseEphemeris
+        The satellite orbits and clocks.
+    receiver_position : array_like
+        ECEF [m], (3,) for a static receiver or (ntime, 3).
+    options : SppOptions, optional
+        The code (``dual_frequency``), troposphere/ionosphere models and elevation mask
+        (default 0: keep every satellite).
+    apply_models : bool
+        False gives the raw pseudorange-minus-range of the seed's Figure 5.1 (only the
+        satellite clock is applied).
+    k_outlier : float
+        Outlier threshold [sigma of the detrended residual].
+    tgd_source : BroadcastEphemeris, optional
+        Group delays when ``source`` is precise.
 
-    Returns a Dataset over (``time``, ``sv``): ``residual`` [m] (common clock removed),
-    ``residual_detrended`` [m] (bias and drift fit removed), ``fit`` [m], ``range_rate`` [m/s],
-    ``elevation`` [rad], ``outlier``, ``cycle_slip``; over ``sv``: ``bias`` [m], ``drift`` [m/s],
-    ``fit_rms`` [m], ``n_obs``; over ``time``: ``clock`` [m]; ``attrs``: ``time_tag_offset`` and
-    ``time_tag_offset_sigma`` [s].
+    Returns
+    -------
+    xarray.Dataset
+        Over (``time``, ``sv``): ``residual`` [m] (common clock removed), ``residual_detrended``
+        [m], ``fit`` [m], ``range_rate`` [m/s], ``elevation`` [rad], ``outlier``, ``cycle_slip``;
+        over ``sv``: ``bias`` [m], ``drift`` [m/s], ``fit_rms`` [m], ``n_obs``; over ``time``:
+        ``clock`` [m]; ``attrs``: ``time_tag_offset`` and ``time_tag_offset_sigma`` [s].
     """
     opts = options or SppOptions(elevation_mask=0.0)
     pr, _, is_gps, svs = select_pseudoranges(obs, opts)

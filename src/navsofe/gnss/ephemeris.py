@@ -313,11 +313,30 @@ class PreciseEphemeris:
 
 def state_at_transmission(source: BroadcastEphemeris | PreciseEphemeris, sv: ArrayLike, t_rx: ArrayLike,
                           pseudorange: ArrayLike, iterations: int = 2) -> tuple[SatState, np.ndarray]:
-    """Satellite states at the transmission of pseudoranges P [m] received at GPS time ``t_rx`` [s].
+    """Satellite states at the transmission of pseudoranges received at GPS time ``t_rx``.
 
     IS-GPS-200 §20.3.3.3.3.1: the satellite time of transmission is t_sv = t_r - P/c and the GPS
     time t_tx = t_sv - dt_s(t_tx), solved by ``iterations`` fixed-point steps from dt_s(t_sv)
-    (NaN clocks count as 0). Returns the states at t_tx (clock with relativistic term) and t_sv.
+    (NaN clocks count as 0). SPP, the diagnostics and the tightly coupled filter all use this.
+
+    Parameters
+    ----------
+    source : BroadcastEphemeris or PreciseEphemeris
+        The orbits and clocks.
+    sv : array_like of str
+        The satellites.
+    t_rx : array_like
+        Receiver time [GPS s].
+    pseudorange : array_like
+        P [m].
+    iterations : int
+        Fixed-point steps.
+
+    Returns
+    -------
+    tuple of (SatState, numpy.ndarray)
+        The states at t_tx (position [m], velocity [m/s], clock with the relativistic term [s],
+        clock rate [s/s], validity) and t_sv [GPS s].
     """
     t_sv = t_rx - np.asarray(pseudorange, dtype=float) / C_LIGHT
     st = source.state(sv, t_sv)

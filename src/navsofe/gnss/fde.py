@@ -124,12 +124,33 @@ def iterative_exclusion(solve: Callable[[np.ndarray, np.ndarray], Fit], fit: Fit
                         min_remaining: int | None = None) -> FdeResult:
     """Exclude the worst standardised residual and re-solve while the test fails (module docstring).
 
-    ``fit`` is the solution with every measurement; ``min_remaining`` (default m + 1, so that the
-    test keeps one degree of freedom) bounds the exclusions, and ``max_exclusions`` (-1: none
-    beyond that) too. Each exclusion re-solves the linearised problem (:func:`_linear_step`);
-    once the test passes, ``solve`` relinearises on the remaining measurements and the test is
-    applied again (and the exclusions go on if it fails). ``excluded`` holds indices into the
-    original measurements; ``solves`` counts the subset solutions, linear and full.
+    Each exclusion re-solves the linearised problem; once the test passes, ``solve``
+    relinearises on the remaining measurements and the test is applied again (and the
+    exclusions go on if it fails).
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(rows, x0) -> Fit``: the full (relinearised) solution on a subset of measurements.
+    fit : Fit
+        The solution with every measurement.
+    test : {"chi2", "rms"}
+        The consistency test: chi-square of the weighted residuals at false-alarm probability
+        ``p_fa``, or their RMS against ``rms_limit`` [m].
+    p_fa : float
+        False-alarm probability of the chi-square test.
+    rms_limit : float
+        RMS threshold [m].
+    max_exclusions : int
+        At most this many exclusions (-1: no limit beyond ``min_remaining``).
+    min_remaining : int, optional
+        Least measurements kept (default m + 1: the test keeps one degree of freedom).
+
+    Returns
+    -------
+    FdeResult
+        The final fit, ``excluded`` (indices into the original measurements), whether the test
+        passed, and ``solves`` (the subset solutions, linear and full).
     """
     m = fit.G.shape[1]
     floor = m + 1 if min_remaining is None else min_remaining

@@ -34,9 +34,21 @@ def line_of_sight(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np.nda
 
 
 def elevation_azimuth(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Elevation and azimuth [rad] of satellites ``r_sat`` (..., 3) seen from ``r_rx`` (3,) or (..., 3).
+    """Elevation and azimuth of satellites seen from a receiver.
 
     Geodetic (ellipsoid-normal) local level; azimuth clockwise from north in [0, 2 pi).
+
+    Parameters
+    ----------
+    r_rx : array_like
+        Receiver ECEF position (3,) or (..., 3) [m].
+    r_sat : array_like
+        Satellite ECEF positions (..., 3) [m].
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (elevation, azimuth) [rad], shape (...).
     """
     r_rx = np.asarray(r_rx, dtype=float)
     lat, lon, _ = ecef_to_geodetic(r_rx)
@@ -74,12 +86,26 @@ def sagnac_range_correction(r_rx: ArrayLike, r_sat: ArrayLike) -> np.ndarray:
 
 
 def dops(los: ArrayLike, r_rx: ArrayLike | None = None, weights: ArrayLike | None = None) -> dict[str, float]:
-    """Dilution of precision from the receiver-to-satellite unit vectors ``los`` (n, 3) in ECEF.
+    """Dilution of precision from the receiver-to-satellite unit vectors.
 
     G = [-los, 1]; Q = (G^T W G)^-1 (W = I unless ``weights``); GDOP = sqrt(tr Q),
     PDOP = sqrt(Q_xx+Q_yy+Q_zz), TDOP = sqrt(Q_tt); with the receiver position ``r_rx`` also
     HDOP and VDOP from Q rotated to east-north-up (Misra & Enge 2nd ed. §6.1.4).
-    NaN where fewer than 4 satellites or the geometry is singular.
+
+    Parameters
+    ----------
+    los : array_like
+        (n, 3) unit vectors in ECEF.
+    r_rx : array_like, optional
+        Receiver ECEF position [m] (for HDOP and VDOP).
+    weights : array_like, optional
+        (n,) measurement weights [1/m^2].
+
+    Returns
+    -------
+    dict of str to float
+        ``gdop``, ``pdop``, ``tdop`` (and ``hdop``, ``vdop``); NaN where fewer than 4
+        satellites or the geometry is singular.
     """
     u = np.asarray(los, dtype=float)
     n = u.shape[0]

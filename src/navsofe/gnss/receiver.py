@@ -104,12 +104,34 @@ def min_gdop_set(r_rx: np.ndarray, sat_pos: np.ndarray, candidates: list[int], k
 def select_channels(sat_pos: ArrayLike, r_rx: ArrayLike, times: ArrayLike, prns: ArrayLike, *,
                     elevation: ArrayLike | None = None, n_channels: int = 5, n_nav: int = 4,
                     mask_angle: float = np.deg2rad(5.0), reselect: str = "full") -> xr.Dataset:
-    """Assign satellites to receiver channels over time.
+    """Assign satellites to receiver channels over time (the rules of the module docstring).
 
-    ``sat_pos`` (nt, nsat, 3) ECEF [m] (e.g. :meth:`navsofe.gnss.almanac.Constellation.state`),
-    ``r_rx`` receiver position (3,) or (nt, 3), ``times`` (nt,) (GPS s or datetime64; stored as
-    the ``time`` coordinate), ``prns`` (nsat,). ``elevation`` (nt, nsat) [rad] may be given to
-    save recomputing it. See the module docstring for the rules and the output.
+    Parameters
+    ----------
+    sat_pos : array_like
+        (nt, nsat, 3) satellite ECEF positions [m] (e.g. :meth:`Constellation.state`).
+    r_rx : array_like
+        Receiver ECEF position (3,) or (nt, 3) [m].
+    times : array_like
+        (nt,) GPS s or datetime64, stored as the ``time`` coordinate.
+    prns : array_like
+        (nsat,) satellite numbers.
+    elevation : array_like, optional
+        (nt, nsat) elevations [rad], to save recomputing them.
+    n_channels : int
+        Receiver channels.
+    n_nav : int
+        Channels of the navigation set (>= 4, <= n_channels).
+    mask_angle : float
+        Elevation mask [rad].
+    reselect : {"full", "replace"}
+        What happens when a satellite sets.
+
+    Returns
+    -------
+    xarray.Dataset
+        Over (``time``, ``channel``): ``prn`` (0 = idle), ``changed``, ``elevation`` [rad]; per
+        epoch ``gdop`` and ``n_visible``.
     """
     if n_nav < 4 or n_channels < n_nav:
         raise ValueError(f"need n_channels >= n_nav >= 4, got n_channels={n_channels}, n_nav={n_nav}")

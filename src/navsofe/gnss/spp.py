@@ -260,10 +260,39 @@ def solve_epoch(t_rx: float, svs: np.ndarray, pr: np.ndarray, source: BroadcastE
                 options: SppOptions, x0: np.ndarray | None = None, doppler: np.ndarray | None = None,
                 tgd_source: BroadcastEphemeris | None = None, *, cn0: np.ndarray | None = None,
                 sigma: np.ndarray | None = None, wavelength: np.ndarray | None = None) -> EpochSolution:
-    """Solve one epoch. ``t_rx`` receiver time tag [GPS s], ``pr`` [m] per satellite ``svs``;
-    ``cn0`` [dB-Hz] or ``sigma`` [m] per satellite for those weightings; ``wavelength`` [m] of
-    each Doppler (default the GPS L1 wavelength). With satellites of
-    several systems there is one receiver clock per system (x = x, y, z, b_1, b_2, ...)."""
+    """Solve one epoch by iterated weighted least squares (with fault detection if asked).
+
+    Parameters
+    ----------
+    t_rx : float
+        Receiver time tag [GPS s].
+    svs : numpy.ndarray of str
+        The satellites ("G05", ...).
+    pr : numpy.ndarray
+        Pseudoranges [m] per satellite.
+    source : BroadcastEphemeris, PreciseEphemeris or MultiEphemeris
+        The satellite orbits and clocks.
+    options : SppOptions
+        Settings.
+    x0 : numpy.ndarray, optional
+        Starting state (x, y, z, b, ...) [m] (default the Earth's centre).
+    doppler : numpy.ndarray, optional
+        Doppler [Hz] per satellite, for the velocity and clock drift.
+    tgd_source : BroadcastEphemeris, optional
+        Group delays when ``source`` is precise.
+    cn0 : numpy.ndarray, optional
+        C/N0 [dB-Hz] per satellite (``weighting = "cn0"``).
+    sigma : numpy.ndarray, optional
+        Pseudorange sigma [m] per satellite (``weighting = "sigma"``).
+    wavelength : numpy.ndarray, optional
+        Carrier wavelength [m] of each Doppler (default GPS L1).
+
+    Returns
+    -------
+    EpochSolution
+        x = (x, y, z, b_1, b_2, ...) [m], one receiver clock per system; residuals, elevations,
+        DOPs, the satellites used.
+    """
     svs = np.asarray(svs).astype(str)
     pr = np.asarray(pr, dtype=float)
     n_all = svs.size
@@ -405,10 +434,23 @@ def solve_spp(obs: xr.Dataset, source: BroadcastEphemeris | PreciseEphemeris, op
               *, tgd_source: BroadcastEphemeris | None = None) -> xr.Dataset:
     """Single-point positioning for every epoch of a RINEX observation Dataset.
 
-    ``obs`` from :func:`navsofe.io.rinex.read_rinex_obs`; ``source`` a
-    :class:`~navsofe.gnss.ephemeris.BroadcastEphemeris` or
-    :class:`~navsofe.gnss.ephemeris.PreciseEphemeris`. Returns the Dataset described in the
-    module docstring; ``attrs`` record the settings.
+    Parameters
+    ----------
+    obs : xarray.Dataset
+        Observations of :func:`navsofe.io.read_rinex_obs` (time, sv).
+    source : BroadcastEphemeris, PreciseEphemeris or MultiEphemeris
+        The satellite orbits and clocks.
+    options : SppOptions, optional
+        Codes, models, weighting, mask and fault detection (default :class:`SppOptions`).
+    tgd_source : BroadcastEphemeris, optional
+        Where the group delays come from when ``source`` is precise.
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``time``: ECEF position [m], geodetic position [rad, m], receiver clock(s) [m],
+        velocity [m/s] and clock drift when Doppler is used, DOPs, residuals [m] over (time, sv);
+        ``attrs`` record the settings (module docstring).
     """
     options = options or SppOptions()
     lam = None

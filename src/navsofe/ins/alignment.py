@@ -79,11 +79,33 @@ class StaticAlignment:
 def static_alignment(gyro: np.ndarray, accel: np.ndarray, lat: float, alt: float, fs: float,
                      accel_noise: float, gyro_noise: float, accel_bias_sigma: float,
                      gyrocompassing: bool = False) -> StaticAlignment:
-    """Level (and optionally gyrocompass) from static samples; calibrate the biases we can.
+    """Level (and optionally gyrocompass) from static samples; calibrate the biases that can be.
 
     sigma of roll/pitch: the horizontal accelerometer bias over g (not separable from tilt) and
     the mean's noise N_a / sqrt(T) / g. Heading from gyrocompassing: its sigma is
-    (gyro bias noise N_g / sqrt(T)) / (Omega cos L).
+    (gyro bias noise N_g / sqrt(T)) / (Omega cos L) (Groves 2013 §14.2).
+
+    Parameters
+    ----------
+    gyro, accel : numpy.ndarray
+        (n, 3) static body-frame rates [rad/s] and specific forces [m/s^2].
+    lat : float
+        Latitude [rad].
+    alt : float
+        Height [m] (normal gravity).
+    fs : float
+        Sample rate [Hz].
+    accel_noise, gyro_noise : float
+        White-noise densities [m/s^2/sqrt(Hz)], [rad/s/sqrt(Hz)].
+    accel_bias_sigma : float
+        Accelerometer bias sigma [m/s^2].
+    gyrocompassing : bool
+        Also find the heading from the Earth's rate.
+
+    Returns
+    -------
+    StaticAlignment
+        Roll, pitch (and heading) [rad], the gyro and accelerometer biases [SI], their sigmas.
     """
     gyro = np.asarray(gyro, dtype=float)
     accel = np.asarray(accel, dtype=float)

@@ -89,7 +89,25 @@ def fit_allan(taus: np.ndarray, adev: np.ndarray, n: int | None = None, fs: floa
     """Fit N, B, K (module docstring) to one Allan deviation curve by weighted NNLS on sigma^2.
 
     With the record length n and rate fs the weights include the number of independent
-    clusters, (n / (m)) ~ the inverse relative variance of each sigma^2 estimate.
+    clusters, (n / m) ~ the inverse relative variance of each sigma^2 estimate (IEEE Std
+    952-1997 Annex C).
+
+    Parameters
+    ----------
+    taus : numpy.ndarray
+        Cluster times [s].
+    adev : numpy.ndarray
+        Allan deviation at ``taus`` [units of the rate signal y].
+    n : int, optional
+        Samples in the record.
+    fs : float, optional
+        Sample rate [Hz].
+
+    Returns
+    -------
+    AllanFit
+        White noise N [y/sqrt(Hz)], bias instability B [y], rate random walk K [y/s/sqrt(Hz)]
+        and the cluster time of the curve's minimum [s].
     """
     taus = np.asarray(taus, dtype=float)
     adev = np.asarray(adev, dtype=float)

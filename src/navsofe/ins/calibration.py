@@ -103,11 +103,36 @@ def calibrate_innovations(run: Callable[[np.ndarray, float], xr.Dataset], scales
                           tau0: float = 0.0, *, kinds: tuple[str, ...] = GNSS_KINDS, latency: bool = True,
                           latency_tol: float = 1e-3, latency_iterations: int = 4, xatol: float = 0.03,
                           max_runs: int = 40, progress: Callable[[str], None] | None = None) -> NoiseCalibration:
-    """Latency fixed point, then maximum likelihood of the noise scales (module docstring).
+    """Latency fixed point, then maximum likelihood of the GNSS noise scales (module docstring).
 
-    ``run(scales, tau)`` runs the filter with all GNSS and returns its solution Dataset
-    (innovations and forward velocities). ``scales0`` is the starting point of the search
-    (it changes the number of runs, not the optimum); ``xatol`` the tolerance in ln s.
+    Parameters
+    ----------
+    run : callable
+        ``run(scales, tau) -> xarray.Dataset``: the filter with all GNSS, returning its solution
+        (innovations and forward velocities).
+    scales0 : numpy.ndarray
+        Starting point of the search (it changes the number of runs, not the optimum).
+    tau0 : float
+        Starting GNSS velocity latency [s].
+    kinds : tuple of str
+        Innovation kinds whose likelihood is maximised.
+    latency : bool
+        Estimate the velocity latency too.
+    latency_tol : float
+        Convergence of the latency [s].
+    latency_iterations : int
+        Most latency steps.
+    xatol : float
+        Tolerance of the search in ln s.
+    max_runs : int
+        Most filter runs.
+    progress : callable, optional
+        Called with a message per run.
+
+    Returns
+    -------
+    NoiseCalibration
+        The scales, the latency [s], -ln L at the optimum and every run.
     """
     runs: list = []
     cache: dict = {}

@@ -329,7 +329,30 @@ def check_aided(eng: IntegrationEngine, settings: ProcessSettings) -> None:
 
 
 def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> ProcessResult:
-    """Align, filter and smooth recorded IMU and GNSS data (the steps of the module docstring)."""
+    """Align, filter and smooth recorded IMU and GNSS data (the steps of the module docstring).
+
+    Parameters
+    ----------
+    data : ProcessInput
+        The IMU samples and the GNSS fixes and/or raw observations (as the readers of
+        :mod:`navsofe.io` return them).
+    settings : ProcessSettings
+        Every setting, SI units (:func:`navsofe.scenarios.process_settings` makes them from a
+        configuration file).
+    progress : callable, optional
+        Called with a message at each step.
+
+    Returns
+    -------
+    ProcessResult
+        The solution Dataset (forward and smoothed navigation states, sigmas, innovations), the
+        outages, the time origin and the reference fixes.
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        Data that cannot be processed (no GNSS epoch, no static segment, ...; one line).
+    """
     tight, t_gnss_abs, t_ref, imu, track, stat, t_move = _prepare(data, settings)
     allan, fits = _allan_dict(imu, stat)
     model = noise_model(settings, allan, fits)

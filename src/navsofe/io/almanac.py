@@ -90,7 +90,21 @@ def _build(path: Path, recs: list[dict], kind: str, week_reference) -> xr.Datase
 
 
 def read_yuma(path: str | Path, *, week_reference=None) -> xr.Dataset:
-    """Read a YUMA almanac (see the module docstring for the variables)."""
+    """Read a YUMA almanac.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    week_reference : optional
+        Epoch that resolves the 10-bit week (:func:`navsofe.gpstime.resolve_week_rollover`;
+        default the latest week not in the future).
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``prn``: the variables of the module docstring (SI: rad, s, m^0.5).
+    """
     path = Path(path)
     lines = read_lines(path, "an almanac text file")
     recs: list[dict] = []
@@ -131,7 +145,20 @@ def read_yuma(path: str | Path, *, week_reference=None) -> xr.Dataset:
 
 
 def read_sem(path: str | Path, *, week_reference=None) -> xr.Dataset:
-    """Read a SEM almanac (semicircles converted to radians, inclination made total)."""
+    """Read a SEM almanac (semicircles converted to radians, inclination made total).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    week_reference : optional
+        Epoch that resolves the 10-bit week (see :func:`read_yuma`).
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``prn``: the YUMA variables plus ``svn``, ``ura`` and ``config``.
+    """
     path = Path(path)
     lines = read_lines(path, "an almanac text file")
     tokens: list[tuple[int, str]] = []  # (line number, non-blank line)
@@ -181,7 +208,18 @@ def read_sem(path: str | Path, *, week_reference=None) -> xr.Dataset:
 
 
 def read_default_almanac(*, week_reference=None) -> xr.Dataset:
-    """Read the YUMA almanac shipped with navsofe (:data:`DEFAULT_ALMANAC`)."""
+    """Read the YUMA almanac shipped with navsofe (:data:`DEFAULT_ALMANAC`).
+
+    Parameters
+    ----------
+    week_reference : optional
+        Epoch that resolves the 10-bit week (see :func:`read_yuma`).
+
+    Returns
+    -------
+    xarray.Dataset
+        As :func:`read_yuma`.
+    """
     ref = resources.files("navsofe").joinpath("gnss", "data", DEFAULT_ALMANAC)
     with resources.as_file(ref) as p:
         return read_yuma(p, week_reference=week_reference)

@@ -121,9 +121,21 @@ def _parse_rows(lines: list[str], name: str) -> np.ndarray:
 def read_imu_log(path: str | Path, tag: str | Path | TimeTag | None = None, *, time_offset: float = 0.0) -> xr.Dataset:
     """Read a raw IMU CSV log and map its ticks to GPS time with the tag file.
 
-    ``tag`` defaults to ``<path>.tag``. Returns a Dataset over ``time`` (``datetime64[ns]``, GPST)
-    with ``accel`` (time, axis) [m/s^2], ``gyro`` (time, axis) [rad/s], ``tick`` [ms] and
-    ``t_gps`` [s since the GPS epoch]; ``axis`` = x, y, z of the sensor frame.
+    Parameters
+    ----------
+    path : str or Path
+        The CSV log.
+    tag : str, Path or TimeTag, optional
+        The time-tag file (default ``<path>.tag``) or its contents.
+    time_offset : float
+        Added to every GPS time [s] (a known latency of the log).
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``time`` (``datetime64[ns]``, GPST): ``accel`` (time, axis) [m/s^2], ``gyro``
+        (time, axis) [rad/s], ``tick`` [ms] and ``t_gps`` [s since the GPS epoch]; ``axis`` =
+        x, y, z of the sensor frame.
     """
     path = Path(path)
     lines = read_lines(path, "an IMU CSV log")

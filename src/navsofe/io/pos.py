@@ -35,7 +35,23 @@ _TIME_SCALES = {"GPST": "GPS", "UTC": "UTC", "JST": "JST"}
 
 def read_pos(path: str | Path, *, height_reference: str = "ellipsoidal",
              geoid_undulation: float | None = None) -> xr.Dataset:
-    """Read an RTKLIB ``.pos`` file (see the module docstring)."""
+    """Read an RTKLIB ``.pos`` solution file (module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    height_reference : {"ellipsoidal", "msl"}
+        What the file's height is (the caller's statement: the file cannot tell).
+    geoid_undulation : float, optional
+        N [m]: an MSL height becomes ellipsoidal, h = H + N.
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``time``: ``lat``, ``lon`` [rad], ``height`` [m] or ``ecef_x/y/z`` [m], ``q``,
+        ``ns``, the standard deviations [m] and, when present, velocities [m/s].
+    """
     if height_reference not in ("ellipsoidal", "msl"):
         raise ValueError(f"height_reference must be 'ellipsoidal' or 'msl', got {height_reference!r}")
     path = Path(path)

@@ -50,8 +50,23 @@ def _coords(res) -> dict:
 
 
 def covariance_dataset(res, truth_states: StateSpace | None = None) -> xr.Dataset:
-    """Dataset of a :class:`~navsofe.estimation.covariance.CovarianceResult` (built in one
-    constructor call: assigning variables one by one re-aligns the dataset each time)."""
+    """The Dataset of a covariance analysis (built in one constructor call: assigning variables one
+    by one re-aligns the dataset each time).
+
+    Parameters
+    ----------
+    res : CovarianceResult
+        From :func:`navsofe.estimation.run_covariance`.
+    truth_states : StateSpace, optional
+        Names of the truth states of the restart covariances.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``sigma_filter``, ``sigma_true`` (time, state), derived sigmas, residual sigmas,
+        restart covariances; attrs ``covariance_path``, ``covariance_form``,
+        ``nonpositive_innovations`` (module docstring).
+    """
     coords = _coords(res)
     v = {
         "sigma_filter": (("time", "state"), res.sigma_filter,
@@ -78,7 +93,19 @@ def covariance_dataset(res, truth_states: StateSpace | None = None) -> xr.Datase
 
 
 def montecarlo_dataset(res) -> xr.Dataset:
-    """Dataset of a :class:`~navsofe.estimation.montecarlo.MonteCarloResult`."""
+    """The Dataset of a Monte Carlo study.
+
+    Parameters
+    ----------
+    res : MonteCarloResult
+        From :func:`navsofe.estimation.combine_blocks`.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``error_mean``, ``error_std``, ``sigma_filter`` (time, state), ``nees_mean``, derived
+        statistics, residual statistics and rejection counts (module docstring).
+    """
     coords = _coords(res)
     u = STATE_UNITS_NOTE
     v = {
@@ -120,7 +147,20 @@ def _restart_vars(v: dict, coords: dict, final: dict, truth_states: StateSpace |
 
 
 def write_results(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write to netCDF atomically (a temporary file renamed into place)."""
+    """Write results to netCDF atomically (a temporary file renamed into place).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Results of :func:`covariance_dataset` or :func:`montecarlo_dataset`.
+    path : str or Path
+        The file to write (its folder is created).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -150,7 +190,23 @@ def netcdf_write_engine() -> str:
 
 
 def read_results(path: str | Path) -> xr.Dataset:
-    """Open a results file written by :func:`write_results` (loaded into memory)."""
+    """Open a results file written by :func:`write_results` (loaded into memory, file closed).
+
+    Parameters
+    ----------
+    path : str or Path
+        A navsofe netCDF results file.
+
+    Returns
+    -------
+    xarray.Dataset
+        The results (layout: module docstring).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        If the file is missing or not netCDF.
+    """
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such file")
@@ -162,7 +218,25 @@ def read_results(path: str | Path) -> xr.Dataset:
 
 
 def read_restart(path: str | Path, truth_states: StateSpace, filter_states: StateSpace) -> InitialCondition:
-    """Initial statistics for a new run from the final covariances saved in ``path``."""
+    """Initial statistics for a new run from the final covariances saved in ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A covariance-mode results file with ``restart_*`` variables.
+    truth_states, filter_states : StateSpace
+        The new scenario's states: the file's must be the same, in order.
+
+    Returns
+    -------
+    InitialCondition
+        P_tt, P_te, P_ee and the filter's P (model order, states' units squared).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        No restart covariances, or states that differ (one line).
+    """
     ds = read_results(path)
     if "restart_p_filter" not in ds:
         raise UserError(f"{path}: has no restart covariances (was it a covariance-mode run?)")

@@ -267,14 +267,32 @@ def _obs_units(ds: xr.Dataset) -> None:
 
 def read_rinex_obs(path: str | Path, *, systems: str = "G", meas: list[str] | None = None,
                    indicators: bool = True) -> xr.Dataset:
-    """Read a RINEX 2/3 observation file with ``georinex.load``.
+    """Read a RINEX 2/3 observation file (with ``georinex.load``, checked first line by line).
 
-    Returns a Dataset with dims ``(time, sv)``; one variable per observation code (``C1``, ``P2``,
-    ``L1``, ``D1``, ``S1`` in RINEX 2; ``C1C``, ``L1C``, ... in RINEX 3) with ``units`` m (code),
-    cycles (phase), Hz (Doppler), dB-Hz (C/N0), and with ``indicators`` the loss-of-lock
-    indicators ``<code>lli``. ``time`` holds the receiver time tags (GPST for GPS files),
-    ``attrs``: ``position`` (APPROX POSITION XYZ, m), ``time_system``, ``version``, ``interval``,
-    ``marker``, ``file``.
+    Parameters
+    ----------
+    path : str or Path
+        The file (``.gz`` is decompressed).
+    systems : str
+        The constellations to keep ("G", "GREC", ...).
+    meas : list of str, optional
+        Observation codes to keep (default all).
+    indicators : bool
+        Also return the loss-of-lock indicators ``<code>lli``.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dims ``(time, sv)``; one variable per observation code (``C1``, ``P2``, ``L1``, ``D1``,
+        ``S1`` in RINEX 2; ``C1C``, ``L1C``, ... in RINEX 3) with ``units`` m (code), cycles
+        (phase), Hz (Doppler), dB-Hz (C/N0). ``time`` holds the receiver time tags (GPST for GPS
+        files); ``attrs``: ``position`` (APPROX POSITION XYZ, m), ``time_system``, ``version``,
+        ``interval``, ``marker``, ``file``.
+
+    Raises
+    ------
+    navsofe.errors.DataFormatError
+        A malformed line (named by its number).
     """
     path = Path(path)
     lines = read_lines(path, _WHAT)
@@ -399,11 +417,24 @@ def _nav_header_attrs(lines: list[str], end: int) -> dict:
 def read_rinex_nav(path: str | Path) -> xr.Dataset:
     """Read the GPS broadcast ephemerides of a RINEX 2/3 navigation file.
 
-    Returns a Dataset with one entry per ephemeris along dimension ``record`` (sorted by ``sv``,
-    then ``toc``): ``sv`` ('G05'), ``prn``, ``toc`` (datetime64, GPST), ``t_toc``/``t_toe``
-    (s since the GPS epoch) and the fields of :data:`NAV_FIELDS` with ``units``. ``attrs``:
-    ``ion_alpha``/``ion_beta`` (Klobuchar coefficients, when the header has them),
-    ``leap_seconds``, ``time_system``, ``file``, ``reader``.
+    Parameters
+    ----------
+    path : str or Path
+        The file (``.gz`` is decompressed).
+
+    Returns
+    -------
+    xarray.Dataset
+        One entry per ephemeris along dimension ``record`` (sorted by ``sv``, then ``toc``):
+        ``sv`` ('G05'), ``prn``, ``toc`` (datetime64, GPST), ``t_toc``/``t_toe`` (s since the GPS
+        epoch) and the fields of :data:`NAV_FIELDS` with ``units``. ``attrs``:
+        ``ion_alpha``/``ion_beta`` (Klobuchar coefficients, when the header has them),
+        ``leap_seconds``, ``time_system``, ``file``, ``reader``.
+
+    Raises
+    ------
+    navsofe.errors.DataFormatError
+        A malformed line (named by its number).
     """
     path = Path(path)
     lines = read_lines(path, _WHAT)

@@ -48,7 +48,25 @@ def _num(text: str) -> float:
 
 
 def read_rinex3_nav(path: str | Path, *, leap_seconds: int | None = None) -> dict[str, xr.Dataset]:
-    """Read a RINEX 3 navigation file (any system or mixed) into record tables per system."""
+    """Read a RINEX 3 navigation file (any system or mixed) into record tables per system.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (``.gz`` is decompressed).
+    leap_seconds : int, optional
+        GPST - UTC [s], needed for GLONASS (on UTC) when the header does not declare it.
+
+    Returns
+    -------
+    dict of str to xarray.Dataset
+        System letter ("G", "E", "C", "R", ...) -> its record table (module docstring).
+
+    Raises
+    ------
+    navsofe.errors.DataFormatError
+        Not a RINEX 3 navigation file, or a malformed line (named by its number).
+    """
     path = Path(path)
     lines = read_lines(path, "a RINEX text file")
     if not lines or "RINEX VERSION" not in lines[0][60:]:

@@ -37,8 +37,26 @@ def _track(ds: xr.Dataset, suffix: str, position: Track | None) -> Track:
 
 def write_pos(ds: xr.Dataset, path: str | Path, suffix: str | None = None, *, position: Track | None = None,
               point: str = "IMU") -> Path:
-    """Write the solution (smoothed if present, unless ``suffix`` says) as an RTKLIB .pos file;
-    ``position`` (lat, lon [rad], alt [m]) replaces the solution's, ``point`` names it."""
+    """Write a solution as an RTKLIB ``.pos`` file.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A solution of :func:`navsofe.ins.process`.
+    path : str or Path
+        The file to write.
+    suffix : str, optional
+        Which solution ("" forward, "_smoothed"); default the smoothed one if present.
+    position : tuple of arrays, optional
+        (lat, lon [rad], alt [m]) that replaces the solution's (e.g. the antenna's track).
+    point : str
+        What the position is of, written in the header.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     suffix = best_suffix(ds, suffix)
     path = Path(path)
     lat, lon, alt = _track(ds, suffix, position)
@@ -61,7 +79,24 @@ def write_pos(ds: xr.Dataset, path: str | Path, suffix: str | None = None, *, po
 
 
 def write_kml(ds: xr.Dataset, path: str | Path, suffix: str | None = None, *, position: Track | None = None) -> Path:
-    """Write the track (the solution's, or ``position``) as a KML LineString."""
+    """Write a track as a KML LineString.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A solution of :func:`navsofe.ins.process`.
+    path : str or Path
+        The file to write.
+    suffix : str, optional
+        Which solution ("" forward, "_smoothed"); default the smoothed one if present.
+    position : tuple of arrays, optional
+        (lat, lon [rad], alt [m]) that replaces the solution's.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     suffix = best_suffix(ds, suffix)
     path = Path(path)
     lat, lon, alt = _track(ds, suffix, position)

@@ -35,11 +35,24 @@ def _sv_id(token: str) -> str:
 
 
 def read_sp3(path: str | Path) -> xr.Dataset:
-    """Read an SP3-a/c/d file into a Dataset with dims ``(time, sv, axis)``.
+    """Read an SP3-a/c/d precise orbit file.
 
-    Variables: ``position`` (time, sv, axis) [m], ``clock`` (time, sv) [s], and if the file has
-    V records ``velocity`` [m/s] and ``clock_rate`` [s/s]. ``attrs``: ``version``, ``frame``,
-    ``orbit_type``, ``agency``, ``time_system``, ``interval`` [s], ``file``.
+    Parameters
+    ----------
+    path : str or Path
+        The file (``.gz`` is decompressed).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dims ``(time, sv, axis)``: ``position`` [m], ``clock`` (time, sv) [s], and with V records
+        ``velocity`` [m/s] and ``clock_rate`` [s/s]. ``attrs``: ``version``, ``frame``,
+        ``orbit_type``, ``agency``, ``time_system``, ``interval`` [s], ``file``.
+
+    Raises
+    ------
+    navsofe.errors.DataFormatError
+        A malformed line (named by its number).
     """
     path = Path(path)
     lines = read_lines(path, "an SP3 text file")

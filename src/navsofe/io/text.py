@@ -45,11 +45,28 @@ def is_binary(raw: bytes) -> bool:
 
 
 def read_lines(path: str | Path, what: str = "a text file") -> list[str]:
-    """The lines of a text file; ``what`` names the expected kind in the messages ("a RINEX text file").
+    """The lines of a text file, read in the one place that knows gzip and binary data.
 
     A ``.gz`` file is decompressed first. Binary data (:func:`is_binary`) is refused. The text
     is decoded as ASCII with undecodable bytes replaced, so that a corrupted byte shows up as a
     parse error on its line rather than as a UnicodeDecodeError.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        The expected kind of file, for the messages ("a RINEX text file").
+
+    Returns
+    -------
+    list of str
+        The lines, without line ends.
+
+    Raises
+    ------
+    navsofe.errors.DataFormatError
+        Missing, unreadable or binary (one line naming the file and ``what``).
     """
     path = Path(path)
     raw = read_bytes(path)

@@ -35,7 +35,20 @@ def _check(ds: xr.Dataset, path: Path) -> xr.Dataset:
 
 
 def write_trajectory(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write a trajectory Dataset to netCDF-4 (h5netcdf)."""
+    """Write a trajectory Dataset to netCDF-4 (h5netcdf).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A trajectory (e.g. :func:`navsofe.trajectory.generate_profile`).
+    path : str or Path
+        The file to write.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     ds.to_netcdf(path, engine="h5netcdf")
@@ -43,7 +56,18 @@ def write_trajectory(ds: xr.Dataset, path: str | Path) -> Path:
 
 
 def read_trajectory(path: str | Path) -> xr.Dataset:
-    """Read a trajectory written by :func:`write_trajectory` (loaded into memory)."""
+    """Read a trajectory written by :func:`write_trajectory` (loaded into memory).
+
+    Parameters
+    ----------
+    path : str or Path
+        A trajectory netCDF file.
+
+    Returns
+    -------
+    xarray.Dataset
+        The trajectory (SI: rad, m, m/s, s), with its ``imu_*`` increments when it has them.
+    """
     path = Path(path)
     if not path.exists():
         raise DataFormatError(f"{path}: no such file")

@@ -277,7 +277,22 @@ def _ephemerides(sf: pd.DataFrame, week_ref: int | None) -> xr.Dataset | None:
 
 
 def read_ubx(path: str | Path, *, decode_ephemeris: bool = True) -> UbxLog:
-    """Read a UBX log (RXM-RAWX, RXM-SFRBX, NAV-PVT; other messages are skipped)."""
+    """Read a u-blox UBX log (RXM-RAWX, RXM-SFRBX, NAV-PVT; other messages are skipped).
+
+    Parameters
+    ----------
+    path : str or Path
+        The binary log.
+    decode_ephemeris : bool
+        Decode the broadcast ephemerides of the RXM-SFRBX subframes (GPS LNAV, Galileo I/NAV,
+        BeiDou D1).
+
+    Returns
+    -------
+    UbxLog
+        Raw measurements (time, sv) [m, Hz, dB-Hz], receiver solutions, subframes and the decoded
+        ephemeris record tables.
+    """
     from pyubx2 import UBXReader
     from pyubx2.exceptions import UBXMessageError, UBXParseError, UBXStreamError, UBXTypeError
 

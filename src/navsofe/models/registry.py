@@ -37,6 +37,18 @@ _loaded = False
 
 
 def register_model(name: str) -> Callable[[Callable], Callable]:
+    """Register a model factory under ``name`` (a decorator).
+
+    Parameters
+    ----------
+    name : str
+        The name scenario files give as ``model = "<name>"``.
+
+    Returns
+    -------
+    callable
+        The decorator; it returns the factory unchanged.
+    """
     def deco(fn: Callable) -> Callable:
         MODEL_FACTORIES[name] = fn
         return fn
@@ -45,6 +57,18 @@ def register_model(name: str) -> Callable[[Callable], Callable]:
 
 
 def register_measurement(name: str) -> Callable[[Callable], Callable]:
+    """Register a measurement factory under ``name`` (a decorator).
+
+    Parameters
+    ----------
+    name : str
+        The name scenario files give as ``[[measurements]] type = "<name>"``.
+
+    Returns
+    -------
+    callable
+        The decorator; it returns the factory unchanged.
+    """
     def deco(fn: Callable) -> Callable:
         MEASUREMENT_FACTORIES[name] = fn
         return fn
@@ -66,20 +90,68 @@ def _load_plugins() -> None:
 
 
 def model_factory(name: str) -> Callable:
+    """The model factory registered under ``name`` (the plug-in modules are imported first).
+
+    Parameters
+    ----------
+    name : str
+        A registered model name.
+
+    Returns
+    -------
+    callable
+        ``factory(trajectory, options) -> Dynamics``.
+
+    Raises
+    ------
+    KeyError
+        If no factory has that name.
+    """
     _load_plugins()
     return MODEL_FACTORIES[name]
 
 
 def measurement_factory(name: str) -> Callable:
+    """The measurement factory registered under ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A registered measurement type.
+
+    Returns
+    -------
+    callable
+        ``factory(dynamics, trajectory, options, schedule, name) -> Measurement``.
+
+    Raises
+    ------
+    KeyError
+        If no factory has that name.
+    """
     _load_plugins()
     return MEASUREMENT_FACTORIES[name]
 
 
 def model_names() -> list[str]:
+    """The registered model names.
+
+    Returns
+    -------
+    list of str
+        Sorted.
+    """
     _load_plugins()
     return sorted(MODEL_FACTORIES)
 
 
 def measurement_names() -> list[str]:
+    """The registered measurement types.
+
+    Returns
+    -------
+    list of str
+        Sorted.
+    """
     _load_plugins()
     return sorted(MEASUREMENT_FACTORIES)

@@ -20,8 +20,25 @@ def plot_pseudorange_diagnostics(diag: xr.Dataset, svs: list[str] | None = None,
     """One panel per satellite: residual (pseudorange - range - common clock) against time.
 
     Shows the bias + drift fit (dashed), outliers (red x), cycle slips (grey vertical lines)
-    and, in the panel title, bias [m], drift [mm/s] and the fit RMS [m]. ``diag`` from
-    :func:`navsofe.gnss.diagnostics.pseudorange_diagnostics`.
+    and, in the panel title, bias [m], drift [mm/s] and the fit RMS [m].
+
+    Parameters
+    ----------
+    diag : xarray.Dataset
+        From :func:`navsofe.gnss.pseudorange_diagnostics`.
+    svs : list of str, optional
+        The satellites to draw (default all).
+    detrended : bool
+        Draw the residual with the bias and drift fit removed.
+    ncols : int
+        Panels per row.
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     import matplotlib.pyplot as plt
 
@@ -60,7 +77,22 @@ def plot_pseudorange_diagnostics(diag: xr.Dataset, svs: list[str] | None = None,
 
 
 def plot_spp_errors(sol: xr.Dataset, reference: np.ndarray, *, title: str | None = None):
-    """East/north/up error of an SPP solution against a reference ECEF position (3,) or (nt, 3)."""
+    """East/north/up error of an SPP solution against a reference position.
+
+    Parameters
+    ----------
+    sol : xarray.Dataset
+        A solution of :func:`navsofe.gnss.solve_spp`.
+    reference : numpy.ndarray
+        Reference ECEF position (3,) or (nt, 3) [m].
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure (errors [m] and satellites used against time).
+    """
     import matplotlib.pyplot as plt
 
     from navsofe.earth import ecef_to_geodetic

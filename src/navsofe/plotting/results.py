@@ -97,7 +97,20 @@ def _finish(fig, path: Path, files: list[Path]) -> None:
 
 
 def plot_results(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
-    """Write all plots of a results Dataset into ``out_dir``; returns the file paths."""
+    """Write all plots of a results Dataset.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Covariance or Monte Carlo results (:mod:`navsofe.io.results`).
+    out_dir : str or Path
+        Folder for the PNG files (created).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []

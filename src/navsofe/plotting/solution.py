@@ -41,7 +41,20 @@ def _enu(lat, lon, alt, lat0, lon0, alt0):
 
 
 def plot_solution(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
-    """Draw the plots of the module docstring into ``out_dir``; returns the files written."""
+    """Draw the plots of the module docstring for a recorded-data solution.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A solution of :func:`navsofe.ins.process`.
+    out_dir : str or Path
+        Folder for the PNG files (created).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []

@@ -40,7 +40,20 @@ def _segments(ds: xr.Dataset) -> list[dict]:
 
 
 def plot_trajectory(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
-    """Draw the trajectory plots into ``out_dir``; returns the PNG paths."""
+    """Draw the trajectory plots (ground track, altitude, speed, attitude).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A trajectory (:func:`navsofe.trajectory.generate_profile`).
+    out_dir : str or Path
+        Folder for the PNG files (created).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = _thin(ds)

@@ -1,0 +1,14 @@
+"""Running a scenario: the :func:`run` API (covariance or Monte Carlo), the executors of Monte
+Carlo blocks (serial, local processes, Dask) and checkpoints. Public names (imported on first
+use) are listed in ``__all__``.
+"""
+
+from __future__ import annotations
+
+from navsofe._exports import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "api": ("run",),
+    "executors": ("run_serial", "run_processes", "run_dask"),
+    "checkpoint": ("Checkpoint",),
+})

@@ -41,13 +41,41 @@ def run(
     batch: int | None = None,
     progress: bool | None = None,
 ) -> xr.Dataset:
-    """Run ``scenario`` (a shipped name, a TOML path or a loaded :class:`Scenario`).
+    """Run ``scenario``: a covariance analysis or a Monte Carlo study.
 
-    mode: "covariance" or "montecarlo" (default: the scenario's ``[run] mode``);
-    runs, seed, batch: Monte Carlo size, seed and block size; workers: local processes
-    (default: the number of CPUs, 1 for a single block); scheduler: a Dask scheduler address
-    or ``distributed.Client``; out: write the netCDF file there (Monte Carlo blocks are
-    checkpointed beside it, and ``resume=True`` continues an interrupted study).
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A shipped scenario's name, a TOML path or a loaded :class:`~navsofe.scenarios.loader.Scenario`.
+    mode : {"covariance", "montecarlo"}, optional
+        Default: the scenario's ``[run] mode``.
+    runs : int, optional
+        Monte Carlo runs (default the scenario's).
+    seed : int, optional
+        Monte Carlo seed; each run's streams depend on it and the run's number only
+        (:func:`navsofe.estimation.run_streams`).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or client: the blocks run there.
+    out : str or Path, optional
+        Write the netCDF results there; Monte Carlo blocks are checkpointed beside it.
+    resume : bool
+        Continue an interrupted Monte Carlo study from its checkpoints.
+    workers : int, optional
+        Local worker processes (default the number of CPUs, 1 for a single block).
+    batch : int, optional
+        Runs per block (the block size changes no number of the result).
+    progress : bool, optional
+        Show a progress bar (default: when standard error is a terminal).
+
+    Returns
+    -------
+    xarray.Dataset
+        The results (layout: :mod:`navsofe.io.results`), with the run's settings in ``attrs``.
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        For a bad scenario or setting (one line).
     """
     sc = load_scenario(scenario)
     mode = mode or sc.run.mode

@@ -20,6 +20,23 @@ from navsofe.estimation.montecarlo import BlockResult
 
 
 class Checkpoint:
+    """Checkpoints of a Monte Carlo study: each finished block saved in ``<out>.partial/``.
+
+    Parameters
+    ----------
+    out : str or Path
+        The study's results file; the checkpoints sit beside it.
+    manifest : dict
+        What identifies the study (scenario, seed, runs, blocks): a resumed study must match it.
+    resume : bool
+        Keep the blocks already saved (else they are removed).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        Resuming a study whose manifest differs (the message names the differing keys).
+    """
+
     def __init__(self, out: str | Path, manifest: dict, resume: bool) -> None:
         self.dir = Path(str(out) + ".partial")
         self.manifest = manifest

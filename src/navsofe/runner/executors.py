@@ -30,12 +30,47 @@ def _worker_block(seed: int, block: int, start: int, stop: int) -> BlockResult:
 
 
 def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]]) -> Iterator[BlockResult]:
+    """Run Monte Carlo blocks one after the other in this process.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem of every block.
+    seed : int
+        The study's seed.
+    blocks : sequence of (int, int, int)
+        (block number, first run, end run) of each block.
+
+    Yields
+    ------
+    BlockResult
+        Each block's sums, in the order given.
+    """
     prep = Prepared(problem)
     for b, a, z in blocks:
         yield run_block(problem, seed, range(a, z), b, prep)
 
 
 def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], workers: int) -> Iterator[BlockResult]:
+    """Run Monte Carlo blocks on local worker processes.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem of every block (sent to each worker once, pickled).
+    seed : int
+        The study's seed.
+    blocks : sequence of (int, int, int)
+        (block number, first run, end run) of each block.
+    workers : int
+        Worker processes (fork on POSIX, spawn elsewhere).
+
+    Yields
+    ------
+    BlockResult
+        Each block's sums as it finishes (:func:`navsofe.estimation.combine_blocks` merges them
+        in block order, so the result does not depend on the order).
+    """
     payload = cloudpickle.dumps(problem)
     # fork (POSIX): workers inherit the imported modules, start fast, and plain scripts
     # without an ``if __name__ == "__main__"`` guard work; spawn elsewhere.
@@ -57,7 +92,24 @@ def _dask_block(payload: bytes, seed: int, block: int, start: int, stop: int) ->
 
 
 def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], scheduler) -> Iterator[BlockResult]:
-    """Run blocks on a Dask distributed cluster (``scheduler``: an address or a Client)."""
+    """Run Monte Carlo blocks on a Dask distributed cluster.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem of every block (scattered to the workers once).
+    seed : int
+        The study's seed.
+    blocks : sequence of (int, int, int)
+        (block number, first run, end run) of each block.
+    scheduler : str or distributed.Client
+        A scheduler address or a client.
+
+    Yields
+    ------
+    BlockResult
+        Each block's sums as it finishes.
+    """
     from distributed import Client
     from distributed import as_completed as das_completed
 

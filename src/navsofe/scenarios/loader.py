@@ -90,12 +90,44 @@ class Scenario:
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
-    """A scenario file: a TOML path, or the name of a shipped scenario."""
+    """The file of a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A TOML path, or the name of a shipped scenario.
+
+    Returns
+    -------
+    Path
+        The existing file.
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        If neither exists (the message lists the shipped names).
+    """
     return resolve_file(name_or_path, library_dir(), "scenario")
 
 
 def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
-    """Load and validate a scenario: a shipped name, a TOML path, or a Scenario (returned as is)."""
+    """Load and validate a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str, Path or Scenario
+        A shipped scenario's name, a TOML path, or a Scenario (returned as is).
+
+    Returns
+    -------
+    Scenario
+        Truth system, filter design, time line and run settings (SI units).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        One line naming the file, the table and the key of the first mistake.
+    """
     if isinstance(name_or_path, Scenario):
         return name_or_path
     path = resolve_scenario_path(name_or_path)
@@ -103,7 +135,26 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 
 
 def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
-    """Build a Scenario from an already-parsed TOML mapping."""
+    """Build a Scenario from an already-parsed TOML mapping.
+
+    Parameters
+    ----------
+    spec : dict
+        The parsed scenario file (docs/user-guide.md); quantities carry units.
+    source : str
+        How messages name the file.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; the models are built through :mod:`navsofe.models.registry`
+        and the files they need (trajectory, almanac) are read here.
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        One line naming the file, the table and the key.
+    """
     ctx = ConfigSource(source)
     check_numbers(spec, source)  # a spec built in code has not been through read_toml
     ctx.table(spec, "", TOP_KEYS, noun="table")

@@ -71,7 +71,23 @@ def _library() -> Path:
 
 
 def resolve_config(name_or_path: str | Path) -> Path:
-    """A configuration file, or the name of a shipped one (``library/process/<name>.toml``)."""
+    """The file of a processing configuration.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A TOML path, or the name of a shipped configuration (``library/process/<name>.toml``).
+
+    Returns
+    -------
+    Path
+        The existing file.
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        If neither exists (the message lists the shipped names).
+    """
     return resolve_file(name_or_path, _library(), "processing configuration", UserError)
 
 
@@ -85,8 +101,24 @@ def config_table(cfg: dict, name: str) -> Table:
 
 
 def load_config(path: str | Path) -> dict:
-    """Read and check the tables and keys of a processing configuration; the file's path is
-    kept under ``"_path"`` (relative paths and messages start from it)."""
+    """Read and check the tables and keys of a processing configuration (docs/real-data.md).
+
+    Parameters
+    ----------
+    path : str or Path
+        A TOML path or the name of a shipped configuration.
+
+    Returns
+    -------
+    dict
+        The parsed tables; the file's path is kept under ``"_path"`` (relative paths and
+        messages start from it).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        An unknown or removed table or key, invalid TOML (one line naming file and key).
+    """
     path = resolve_config(path)
     cfg = read_toml(path, UserError, TABLE_KEY)
     src = ConfigSource(path, style=TABLE_KEY, error=UserError)
@@ -156,7 +188,23 @@ def _gnss_settings(g: Table) -> GnssSettings:
 
 
 def process_settings(cfg: dict) -> ProcessSettings:
-    """The pipeline settings of a configuration (every value checked, errors naming file and key)."""
+    """The pipeline settings of a configuration.
+
+    Parameters
+    ----------
+    cfg : dict
+        A configuration from :func:`load_config`.
+
+    Returns
+    -------
+    ProcessSettings
+        Every value checked and in SI units (rad, m, s).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        One line naming the file, the table and the key.
+    """
     src = _source(cfg)
     proc, imu, gnss, al, con, filt, out = (src.subtable(cfg, k) for k in
                                            ("process", "imu", "gnss", "alignment", "constraints", "filter",
@@ -202,8 +250,26 @@ def process_settings(cfg: dict) -> ProcessSettings:
 
 
 def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessInput:
-    """Read the files a configuration names: the IMU log (and its time tags), the GNSS fixes
-    (``pos``) and, in the tight mode, the raw GNSS log (``ubx``)."""
+    """Read the files a configuration names.
+
+    Parameters
+    ----------
+    cfg : dict
+        A configuration from :func:`load_config`.
+    settings : ProcessSettings, optional
+        Its settings (default :func:`process_settings` of ``cfg``).
+
+    Returns
+    -------
+    ProcessInput
+        The IMU log (with its time tags), the GNSS fixes (``pos``) and, in the tight mode, the
+        raw GNSS observations and ephemerides of the UBX log (``ubx``).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        A missing or unreadable file (one line).
+    """
     from navsofe.io.imu_log import read_imu_log
     from navsofe.io.pos import read_pos
 
@@ -234,8 +300,23 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
 
 
 def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress=None) -> ProcessResult:
-    """Process a configuration (a checked mapping, a file or a shipped name); ``outages``
-    overrides ``[outages] enabled``."""
+    """Process a configuration: read its files, then run :func:`navsofe.ins.process`.
+
+    Parameters
+    ----------
+    cfg : dict, str or Path
+        A checked mapping (:func:`load_config`), a file or a shipped name.
+    outages : bool, optional
+        Overrides ``[outages] enabled`` (simulated GNSS outages for the evaluation).
+    progress : callable, optional
+        Called with a message at each step.
+
+    Returns
+    -------
+    ProcessResult
+        The solution Dataset (forward and smoothed), its evaluation against the reference, the
+        settings.
+    """
     if not isinstance(cfg, dict):
         cfg = load_config(cfg)
     settings = process_settings(cfg)

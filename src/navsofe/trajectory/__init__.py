@@ -3,31 +3,20 @@
 * :func:`navsofe.trajectory.generator.generate_profile` - TOML profile -> xarray.Dataset
 * :func:`navsofe.trajectory.generator.static_trajectory`, ``straight_trajectory``,
   ``level_turn_trajectory`` - simple verification trajectories
-* :func:`navsofe.trajectory.strapdown.strapdown` (module ``navsofe.trajectory.strapdown``),
-  :func:`mechanize_trajectory`, :class:`ImuErrors` - increments -> navigation solution
+* :func:`load_profile`, :func:`plan_profile` - a TOML profile (file or mapping) -> its plan
+* :func:`navsofe.trajectory.strapdown.strapdown` (module ``navsofe.trajectory.strapdown``; not
+  exported here because it shares its module's name), :func:`mechanize_trajectory`,
+  :class:`ImuErrors` - increments -> navigation solution
+
+These public names are imported on first use.
 """
 
 from __future__ import annotations
 
-import importlib
+from navsofe._exports import lazy_exports
 
-__all__ = [
-    "generate_profile",
-    "static_trajectory",
-    "straight_trajectory",
-    "level_turn_trajectory",
-    "mechanize_trajectory",
-    "ImuErrors",
-]
-
-_GENERATOR = ("generate_profile", "static_trajectory", "straight_trajectory",
-              "level_turn_trajectory")
-_STRAPDOWN = ("mechanize_trajectory", "ImuErrors")
-
-
-def __getattr__(name: str):
-    if name in _GENERATOR:
-        return getattr(importlib.import_module("navsofe.trajectory.generator"), name)
-    if name in _STRAPDOWN:
-        return getattr(importlib.import_module("navsofe.trajectory.strapdown"), name)
-    raise AttributeError(f"module 'navsofe.trajectory' has no attribute {name!r}")
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "generator": ("generate_profile", "static_trajectory", "straight_trajectory", "level_turn_trajectory"),
+    "profile": ("load_profile", "plan_profile"),
+    "strapdown": ("mechanize_trajectory", "ImuErrors"),
+})

@@ -339,11 +339,27 @@ def generate_plan(plan: Plan, rate: float = 1.0, imu_rate: float = 100.0) -> xr.
 
 def generate_profile(name_or_path: str | Path, rate: float = 1.0,
                      imu_rate: float = 100.0) -> xr.Dataset:
-    """Generate a trajectory from a TOML profile file or the name of a shipped profile.
+    """Generate a trajectory from a TOML profile (PROFGEN's successor, docs/profgen.md).
 
-    ``rate`` is the output rate of the trajectory variables (default 1 Hz), ``imu_rate`` the
-    rate of the ideal increments (default 100 Hz); imu_rate must be an integer multiple of
-    rate. Raises :class:`navsofe.errors.ScenarioError` for a bad profile.
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A profile file or the name of a shipped profile.
+    rate : float
+        Output rate of the trajectory variables [Hz].
+    imu_rate : float
+        Rate of the ideal IMU increments [Hz]; an integer multiple of ``rate``.
+
+    Returns
+    -------
+    xarray.Dataset
+        Position [rad, m], velocity [m/s], attitude [rad], specific force and angular rate, and
+        the ideal increments ``dv``, ``dtheta`` on ``time_imu`` (SI).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        A bad profile (one line naming the file, the segment and the key).
     """
     return generate_plan(load_profile(name_or_path), rate=rate, imu_rate=imu_rate)
 
@@ -370,10 +386,28 @@ def _simple_plan(name: str, lat: float, lon: float, alt: float, heading: float, 
 
 def static_trajectory(lat: float, lon: float, alt: float, duration: float, rate: float = 1.0,
                       heading: float = 0.0, imu_rate: float | None = None) -> xr.Dataset:
-    """A vehicle at rest at (lat, lon [rad], alt [m]) with the given heading [rad].
+    """A vehicle at rest.
 
-    ``imu_rate`` defaults to ``rate`` for these verification helpers (one increment per output
-    interval keeps a 10-hour static run small); pass 100.0 for 100 Hz increments.
+    Parameters
+    ----------
+    lat, lon : float
+        Position [rad].
+    alt : float
+        Height [m].
+    duration : float
+        Length [s].
+    rate : float
+        Output rate [Hz].
+    heading : float
+        True heading [rad].
+    imu_rate : float, optional
+        Increment rate [Hz]; default ``rate`` for these verification helpers (one increment per
+        output interval keeps a 10-hour static run small); pass 100.0 for 100 Hz increments.
+
+    Returns
+    -------
+    xarray.Dataset
+        The trajectory, as :func:`generate_profile` returns it.
     """
     return generate_plan(_simple_plan("static", lat, lon, alt, heading, 0.0, duration),
                          rate=rate, imu_rate=rate if imu_rate is None else imu_rate)
@@ -382,9 +416,29 @@ def static_trajectory(lat: float, lon: float, alt: float, duration: float, rate:
 def straight_trajectory(lat: float, lon: float, alt: float, heading: float, speed: float,
                         duration: float, rate: float = 1.0,
                         imu_rate: float | None = None) -> xr.Dataset:
-    """Level flight at constant speed [m/s] and constant true heading [rad] (a rhumb line).
+    """Level flight at constant speed and constant true heading (a rhumb line).
 
-    ``imu_rate`` defaults to ``rate`` (see :func:`static_trajectory`).
+    Parameters
+    ----------
+    lat, lon : float
+        Start position [rad].
+    alt : float
+        Height [m].
+    heading : float
+        True heading [rad].
+    speed : float
+        Ground speed [m/s].
+    duration : float
+        Length [s].
+    rate : float
+        Output rate [Hz].
+    imu_rate : float, optional
+        Increment rate [Hz], default ``rate`` (see :func:`static_trajectory`).
+
+    Returns
+    -------
+    xarray.Dataset
+        The trajectory, as :func:`generate_profile` returns it.
     """
     return generate_plan(_simple_plan("straight", lat, lon, alt, heading, speed, duration),
                          rate=rate, imu_rate=rate if imu_rate is None else imu_rate)
@@ -396,8 +450,33 @@ def level_turn_trajectory(lat: float, lon: float, alt: float, speed: float, dura
                           imu_rate: float | None = None) -> xr.Dataset:
     """A steady coordinated level turn from t = 0 at load factor n (bank = acos(1/n)).
 
-    The turn rate is g_ref tan(bank)/V with g_ref the normal gravity at lat on the ellipsoid.
-    ``imu_rate`` defaults to ``rate`` (see :func:`static_trajectory`).
+    The turn rate is g_ref tan(bank) / V with g_ref the normal gravity at lat on the ellipsoid.
+
+    Parameters
+    ----------
+    lat, lon : float
+        Start position [rad].
+    alt : float
+        Height [m].
+    speed : float
+        Speed [m/s].
+    duration : float
+        Length [s].
+    load_factor : float
+        n [g], > 1.
+    heading : float
+        Initial true heading [rad].
+    direction : {"right", "left"}
+        Turn direction.
+    rate : float
+        Output rate [Hz].
+    imu_rate : float, optional
+        Increment rate [Hz], default ``rate`` (see :func:`static_trajectory`).
+
+    Returns
+    -------
+    xarray.Dataset
+        The trajectory, as :func:`generate_profile` returns it.
     """
     if load_factor < 1.0:
         raise ValueError("load_factor must be >= 1")

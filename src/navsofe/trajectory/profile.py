@@ -430,13 +430,47 @@ def resolve_profile_path(name_or_path: str | Path) -> Path:
 
 
 def load_profile(name_or_path: str | Path) -> Plan:
-    """Read and plan a TOML profile (file path or shipped name)."""
+    """Read and plan a TOML profile.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A profile file or the name of a shipped profile.
+
+    Returns
+    -------
+    Plan
+        The initial state and the segments (SI), ready for the generator.
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        One line naming the file, the segment and the key.
+    """
     path = resolve_profile_path(name_or_path)
     return plan_profile(read_toml(path, style=NAMED), str(path))
 
 
 def plan_profile(spec: dict, source: str = "<profile>") -> Plan:
-    """Plan a profile given as a dictionary (the parsed TOML)."""
+    """Plan a profile given as a dictionary (the parsed TOML).
+
+    Parameters
+    ----------
+    spec : dict
+        The profile's tables (docs/profgen.md); quantities carry units.
+    source : str
+        How messages name it.
+
+    Returns
+    -------
+    Plan
+        The initial state and the segments (SI).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        One line naming the file, the segment and the key.
+    """
     src = ConfigSource(source, style=NAMED)
     src.table(spec, "", TOP_KEYS, noun="top-level key")
     init = spec.get("initial")

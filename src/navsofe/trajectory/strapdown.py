@@ -552,6 +552,25 @@ def mechanize_trajectory(ds: xr.Dataset, vertical: str = "reference",
     trajectory's true altitude at the IMU interval boundaries: taken directly when the
     trajectory rate equals the IMU rate, otherwise by cubic Hermite interpolation of ``alt``
     with its derivative ``vel_up`` (vertical velocity likewise from ``vel_up``).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A trajectory with increments (:func:`navsofe.trajectory.generate_profile`).
+    vertical : {"reference", "baro", "free"}
+        The vertical channel: reference altitude, the LN-93 baro loop (seed eqs 3.12-3.14), or
+        free (unstable).
+    errors : ImuErrors, optional
+        Sensor errors added to the increments.
+    alt_ref : numpy.ndarray, optional
+        Reference altitude [m] at the IMU interval boundaries.
+    **kwargs
+        Passed to :func:`strapdown`.
+
+    Returns
+    -------
+    StrapdownResult
+        The navigation solution at the IMU rate (SI).
     """
     from scipy.interpolate import CubicHermiteSpline
 

@@ -113,7 +113,23 @@ def _bool(opts: Mapping, key: str, default: bool) -> bool:
 
 
 def parse_epoch(value: Any) -> float:
-    """GPS seconds from an ISO date-time on the GPS time scale or a number of GPS seconds."""
+    """GPS seconds of the ``epoch`` option.
+
+    Parameters
+    ----------
+    value : str or float
+        An ISO date-time on the GPS time scale ("2020-01-03T18:00:00") or GPS seconds.
+
+    Returns
+    -------
+    float
+        Seconds since the GPS epoch (1980-01-06).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        Neither a date-time nor a number.
+    """
     from navsofe.gpstime import datetime64_to_gps_seconds
 
     if isinstance(value, bool):
@@ -141,7 +157,27 @@ def _constellation(almanac: Any):
 
 @register_model("gps")
 def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> GPSErrorDynamics:
-    """Model factory for scenario files (options: see the module docstring)."""
+    """Model factory of ``model = "gps"`` (the receiver error states, seed ch. IV).
+
+    Parameters
+    ----------
+    trajectory : xarray.Dataset
+        The scenario's trajectory (required: it fixes the satellite geometry).
+    options : mapping
+        The options of the module docstring, quantities with units; ``almanac`` is the almanac
+        Dataset the scenario loader read.
+
+    Returns
+    -------
+    GPSErrorDynamics
+        The GPS error model (clock, per-channel atmosphere/code/satellite states and the
+        receiver error models beyond the seed that the options choose).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        An unknown option or a bad value (one line naming the option).
+    """
     opts = dict(options or {})
     bad = sorted(set(opts) - _MODEL_OPTIONS)
     if bad:
@@ -252,7 +288,25 @@ def _receiver_options(opts: Mapping) -> dict[str, Any]:
 
 
 def find_gps(dynamics: Dynamics, prefix: str = "gps") -> GPSErrorDynamics:
-    """The GPS error model inside a (composite) dynamics model."""
+    """The GPS error model inside a (composite) dynamics model.
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        A model or a composite of models.
+    prefix : str
+        The GPS model's state prefix ("" : the first one).
+
+    Returns
+    -------
+    GPSErrorDynamics
+        The model.
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        If there is none.
+    """
     stack = [dynamics]
     while stack:
         d = stack.pop(0)
@@ -301,7 +355,27 @@ def _quantization(options: Mapping) -> str | float | None:
 
 @register_measurement("pseudorange")
 def build_pseudorange(dynamics: Dynamics, trajectory, options: Mapping, schedule: Schedule, name: str) -> Pseudorange:
-    """Pseudorange per tracking channel (seed eqs 4.19-4.26)."""
+    """Measurement factory of ``type = "pseudorange"``: one per tracking channel (seed eqs
+    4.19-4.26).
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        The system's dynamics; it must hold a ``gps`` model and the LN-93 ``ins.*`` states.
+    trajectory : xarray.Dataset
+        The scenario's trajectory.
+    options : mapping
+        The ``[[measurements]]`` table's keys (module docstring), quantities with units.
+    schedule : Schedule
+        When the measurement is taken.
+    name : str
+        The measurement's name.
+
+    Returns
+    -------
+    Pseudorange
+        z = rho_INS - rho_GPS per channel [m], R default 1026 ft^2.
+    """
     _check(options, _CH_KEYS | {"quantization"}, "pseudorange")
     args, kw = _channel_args(dynamics, options, schedule, name, parameters.PSEUDORANGE_R)
     kw["quantization"] = _quantization(options)
@@ -313,7 +387,27 @@ def build_pseudorange(dynamics: Dynamics, trajectory, options: Mapping, schedule
 
 @register_measurement("delta_range")
 def build_delta_range(dynamics: Dynamics, trajectory, options: Mapping, schedule: Schedule, name: str) -> DeltaRange:
-    """Delta-range per tracking channel (seed eqs 4.27-4.31)."""
+    """Measurement factory of ``type = "delta_range"``: one per tracking channel (seed eqs
+    4.27-4.31).
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        The system's dynamics; it must hold a ``gps`` model and the LN-93 ``ins.*`` states.
+    trajectory : xarray.Dataset
+        The scenario's trajectory.
+    options : mapping
+        The ``[[measurements]]`` table's keys (module docstring), quantities with units.
+    schedule : Schedule
+        When the measurement is taken.
+    name : str
+        The measurement's name.
+
+    Returns
+    -------
+    DeltaRange
+        Range change over the count interval per channel [m], R default 0.16 ft^2.
+    """
     _check(options, _CH_KEYS | {"interval", "model"}, "delta_range")
     args, kw = _channel_args(dynamics, options, schedule, name, parameters.DELTA_RANGE_R)
     model = options.get("model", "rate")
@@ -327,7 +421,26 @@ def build_delta_range(dynamics: Dynamics, trajectory, options: Mapping, schedule
 
 @register_measurement("baro")
 def build_baro(dynamics: Dynamics, trajectory, options: Mapping, schedule: Schedule, name: str):
-    """Baro altitude (seed eqs 4.32-4.33)."""
+    """Measurement factory of ``type = "baro"`` (seed eqs 4.32-4.33).
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        The system's dynamics; it must hold a ``gps`` model and the LN-93 ``ins.*`` states.
+    trajectory : xarray.Dataset
+        The scenario's trajectory.
+    options : mapping
+        The ``[[measurements]]`` table's keys (module docstring), quantities with units.
+    schedule : Schedule
+        When the measurement is taken.
+    name : str
+        The measurement's name.
+
+    Returns
+    -------
+    LinearMeasurement
+        z = h_INS - h_baro = delta h + v [m], R default 1e-4 ft^2.
+    """
     _check(options, {"R", "threshold", "ins"}, "baro")
     ins = str(options.get("ins", "ins"))
     try:

@@ -143,17 +143,28 @@ def _enu_axes(lat, lon):
 
 
 def ins_indicated(nominal_row: np.ndarray, xi: np.ndarray | None, jacobian: bool = False):
-    """INS-indicated GPS-ECEF position and velocity from the 7 INS states ``xi`` (..., 7).
+    """INS-indicated GPS-ECEF position and velocity from the 7 INS states ``xi``.
 
-    ``nominal_row`` = (lat, lon, alt, alpha, Vx, Vy, Vz) (true values); ``xi`` in the order of
-    :data:`INS_LOCAL` (None: zero errors). Returns (r (..., 3), v (..., 3)) and with
-    ``jacobian`` also J_r = ∂r/∂xi and J_v = ∂v/∂xi (..., 3, 7), exact derivatives of the
-    functions in the module docstring.
+    With E, N, U the east/north/up unit vectors at (Phi_c, lambda_c) and (V_e, V_n) the
+    true-frame velocity rotated by alpha_c, v = V_e E + V_n N + V_z U (C_t^g = [E N U]
+    C_t^n(alpha), seed eqs 2.6, 2.8), and dE/dlambda = s_Phi N - c_Phi U, dN/dPhi = -U,
+    dN/dlambda = -s_Phi E, dU/dPhi = N, dU/dlambda = c_Phi E; dr/dPhi = (M + h) N,
+    dr/dlambda = (N_e + h) c_Phi E, dr/dh = U (WGS-84 radii M, N_e).
 
-    With E, N, U the east/north/up unit vectors at (Φ_c, λ_c) and (V_e, V_n) the true-frame
-    velocity rotated by α_c, v = V_e E + V_n N + V_z U (C_t^g = [E N U] C_t^n(α), eqs 2.6,
-    2.8), and ∂E/∂λ = s_Φ N − c_Φ U, ∂N/∂Φ = −U, ∂N/∂λ = −s_Φ E, ∂U/∂Φ = N, ∂U/∂λ = c_Φ E;
-    ∂r/∂Φ = (M + h) N, ∂r/∂λ = (N_e + h) c_Φ E, ∂r/∂h = U (WGS-84 radii M, N_e).
+    Parameters
+    ----------
+    nominal_row : numpy.ndarray
+        (lat, lon [rad], alt [m], alpha [rad], Vx, Vy, Vz [m/s]): the true values.
+    xi : numpy.ndarray or None
+        (..., 7) INS errors in the order of :data:`INS_LOCAL` (None: zero errors).
+    jacobian : bool
+        Also return the exact derivatives.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (r (..., 3) [m], v (..., 3) [m/s]) and with ``jacobian`` also J_r = dr/dxi and
+        J_v = dv/dxi (..., 3, 7).
     """
     lat, lon, alt, alpha = (float(v) for v in nominal_row[:4])
     vel = np.asarray(nominal_row[4:7], dtype=float)

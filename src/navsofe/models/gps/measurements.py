@@ -424,6 +424,27 @@ def _norm_difference(a: np.ndarray, b: np.ndarray, a_minus_b: np.ndarray) -> np.
 
 def baro_measurement(name: str, states: StateSpace, R: float, schedule: Schedule,
                      threshold: float | None = None, ins_prefix: str = "ins") -> LinearMeasurement:
-    """Baro altitude (seed eqs 4.32-4.33): z = h_INS − h_measured = δh + v (H = e_δh)."""
+    """Baro altitude (seed eqs 4.32-4.33): z = h_INS - h_measured = delta h + v (H = e_dh).
+
+    Parameters
+    ----------
+    name : str
+        The measurement's name.
+    states : StateSpace
+        The system's states (it holds ``<ins_prefix>.dh``).
+    R : float
+        Noise variance [m^2].
+    schedule : Schedule
+        When it is taken.
+    threshold : float, optional
+        Residual monitoring threshold [sigma].
+    ins_prefix : str
+        Prefix of the LN-93 states.
+
+    Returns
+    -------
+    LinearMeasurement
+        The measurement.
+    """
     return LinearMeasurement.of_states(name, states, {f"{ins_prefix}.dh": 1.0}, R, schedule,
                                        threshold=threshold, unit="m")

@@ -45,10 +45,28 @@ _OPTIONS = {"p0", "vertical_cycle", "latitude_deg", "longitude_deg", "altitude_m
 def static_trajectory(
     lat: float, lon: float = 0.0, alt: float = 0.0, yaw: float = 0.0, wander_angle: float = 0.0
 ) -> xr.Dataset:
-    """A one-sample stationary trajectory (SI: rad, m) with the generator's variable names.
+    """A one-sample stationary trajectory with the generator's variable names.
 
-    The body is level; it rotates with the Earth (ω_ib^b = C_t^b Ω^t) and senses
+    The body is level; it rotates with the Earth (omega_ib^b = C_t^b Omega^t) and senses
     f^t = (0, 0, g) with g the WGS-84 normal gravity.
+
+    Parameters
+    ----------
+    lat : float
+        Latitude [rad].
+    lon : float
+        Longitude [rad].
+    alt : float
+        Height [m].
+    yaw : float
+        Yaw [rad].
+    wander_angle : float
+        Wander angle alpha [rad].
+
+    Returns
+    -------
+    xarray.Dataset
+        One time sample (SI).
     """
     from navsofe import frames
 
@@ -86,7 +104,26 @@ def _finite(options: Mapping[str, Any], key: str, default: float, what: str = "a
 
 @register_model("ln93")
 def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> LN93Dynamics:
-    """Model factory for scenario files (see the module docstring for the options)."""
+    """Model factory of ``model = "ln93"`` (the 93-state INS error model, seed ch. III).
+
+    Parameters
+    ----------
+    trajectory : xarray.Dataset or None
+        The scenario's trajectory (None: a static position from the options).
+    options : mapping
+        The options of the module docstring.
+
+    Returns
+    -------
+    LN93Dynamics
+        The model: F(t) from the trajectory (seed eqs 3.1-3.14, Appendix A), Q and P0
+        (Appendix B).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        An unknown option or a bad value (one line naming the option).
+    """
     options = dict(options or {})
     unknown = sorted(set(options) - _OPTIONS)
     if unknown:

@@ -154,11 +154,23 @@ def _var(ds: xr.Dataset, name: str, n: int, vector: bool = False) -> np.ndarray 
 
 
 def trajectory_terms(ds: xr.Dataset, vertical_cycle: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """(time [s] (T,), terms (T, 36)) of §3.1.2 from a trajectory Dataset (SI in and out).
+    """The trajectory terms of seed §3.1.2 from a trajectory Dataset (SI in and out).
 
     Uses ``omega_ib_b`` and ``f_b``/``f_t`` when present (exact); otherwise eqs 3.7-3.9
     from the Euler angle rates. ``gravity`` (the trajectory's own) removes gravity in
     eq 3.10, so that A_z' is exactly zero on a static trajectory; eq 3.11 otherwise.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A trajectory.
+    vertical_cycle : float
+        Period of the vertical-channel Delta_0 algorithm [s] (eq 3.14).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (time [s] (T,), terms (T, 36)).
     """
     time = ds["time"].values
     if np.issubdtype(time.dtype, np.timedelta64):

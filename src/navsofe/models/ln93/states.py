@@ -148,5 +148,16 @@ def idx(name: str) -> int:
 
 
 def state_space(prefix: str = "ins") -> StateSpace:
-    """The 93 LN-93 states as a :class:`StateSpace` (names ``<prefix>.<name>``)."""
+    """The 93 LN-93 states as a :class:`~navsofe.estimation.system.StateSpace`.
+
+    Parameters
+    ----------
+    prefix : str
+        Names are ``<prefix>.<name>``.
+
+    Returns
+    -------
+    StateSpace
+        The states in seed order (Appendix A), with their units and groups.
+    """
     return StateSpace([State(n, u, g, d) for n, u, g, _s, d in _TABLE], prefix=prefix)
