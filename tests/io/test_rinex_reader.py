@@ -13,10 +13,10 @@ from navsofe.io.rinex import (
     NAV_FIELDS,
     _nav2_records,
     _parse_header,
-    _read_lines,
     read_rinex_nav,
     read_rinex_obs,
 )
+from navsofe.io.text import read_lines
 
 ARL = "GPSTk-ARL1-rinex-2015"
 GEO = "RTKLIB-test-rinex-GEONET-2005"
@@ -50,7 +50,7 @@ def test_nav_arl_matches_own_parser(shared_data):
     assert ds["sqrtA"].attrs["units"] == "m^0.5"
     np.testing.assert_allclose(ds.attrs["ion_alpha"], [7.45058e-09, 7.11478e-09, -6.03921e-09, -3.84468e-09])
     # independent check of georinex's values: navsofe's own parser of the same file
-    hdr = _parse_header(path, _read_lines(path))
+    hdr = _parse_header(path, read_lines(path))
     svs, tocs, vals = _nav2_records(path, hdr)
     order = np.lexsort((np.array(tocs).astype("int64"), np.array(svs)))
     own = np.array(vals)[order]
