@@ -1,8 +1,8 @@
 """navsofe: design and evaluate GPS/INS Kalman filters.
 
-Public front door: :func:`load_scenario`, :func:`run`, :func:`generate_profile` (imported on
-first use, so that ``import navsofe`` stays fast). Each subpackage lists its own public names
-in ``__all__`` (README "Layout"; the API reference of docs/api.md).
+Public front door: :func:`load_scenario`, :func:`run`, :func:`sweep`, :func:`generate_profile`
+(imported on first use, so that ``import navsofe`` stays fast). Each subpackage lists its own
+public names in ``__all__`` (README "Layout"; the API reference of docs/api.md).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ __version__ = "0.1.0"
 _names, __getattr__, __dir__ = lazy_exports(__name__, {
     "scenarios.loader": ("load_scenario",),
     "runner.api": ("run",),
+    "runner.sweep": ("sweep",),
     "trajectory.generator": ("generate_profile",),
 })
 __all__ = ["__version__", *_names]
