@@ -20,6 +20,13 @@ COMMAND_MODULES = ["run", "budget", "sweep", "scenarios", "plot", "info", "repor
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``navsofe`` argument parser, one sub-parser per subcommand module.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; each subcommand sets ``func``, its entry function.
+    """
     from navsofe import __version__
 
     parser = argparse.ArgumentParser(
