@@ -15,10 +15,18 @@ import sys
 from navsofe.errors import UserError
 
 #: Subcommand modules, in the order ``navsofe --help`` lists them.
-COMMAND_MODULES = ["run", "scenarios", "plot", "info", "profile", "spp", "process", "compile"]
+COMMAND_MODULES = ["run", "budget", "sweep", "scenarios", "plot", "info", "report", "profile", "spp", "process",
+                   "compile"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``navsofe`` argument parser, one sub-parser per subcommand module.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; each subcommand sets ``func``, its entry function.
+    """
     from navsofe import __version__
 
     parser = argparse.ArgumentParser(

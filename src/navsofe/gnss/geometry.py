@@ -11,11 +11,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from navsofe.earth import C_LIGHT, ecef_to_geodetic
-from navsofe.frames import DCM_LITTON_FROM_GPS
+from navsofe.frames import DCM_LITTON_FROM_GPS, dcm_nav_from_gps
 from navsofe.gnss.ephemeris import OMEGA_E_GPS
 
 __all__ = [
-    "enu_rotation",
     "line_of_sight",
     "elevation_azimuth",
     "visible",
@@ -27,19 +26,6 @@ __all__ = [
 ]
 
 
-def enu_rotation(lat: ArrayLike, lon: ArrayLike) -> np.ndarray:
-    """C_e^n: rows are the east, north, up unit vectors in ECEF, shape (..., 3, 3)."""
-    lat = np.asarray(lat, dtype=float)
-    lon = np.asarray(lon, dtype=float)
-    sl, cl = np.sin(lat), np.cos(lat)
-    so, co = np.sin(lon), np.cos(lon)
-    z = np.zeros_like(sl * so)
-    east = np.stack([-so + z, co + z, z], axis=-1)
-    north = np.stack([-sl * co, -sl * so, cl + z], axis=-1)
-    up = np.stack([cl * co, cl * so, sl + z], axis=-1)
-    return np.stack([east, north, up], axis=-2)
-
-
 def line_of_sight(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Unit vector from receiver to satellite (..., 3) and the range (...) [m]."""
     d = np.asarray(r_sat, dtype=float) - np.asarray(r_rx, dtype=float)
@@ -48,14 +34,26 @@ def line_of_sight(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np.nda
 
 
 def elevation_azimuth(r_rx: ArrayLike, r_sat: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Elevation and azimuth [rad] of satellites ``r_sat`` (..., 3) seen from ``r_rx`` (3,) or (..., 3).
+    """Elevation and azimuth of satellites seen from a receiver.
 
     Geodetic (ellipsoid-normal) local level; azimuth clockwise from north in [0, 2 pi).
+
+    Parameters
+    ----------
+    r_rx : array_like
+        Receiver ECEF position (3,) or (..., 3) [m].
+    r_sat : array_like
+        Satellite ECEF positions (..., 3) [m].
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (elevation, azimuth) [rad], shape (...).
     """
     r_rx = np.asarray(r_rx, dtype=float)
     lat, lon, _ = ecef_to_geodetic(r_rx)
     u, _ = line_of_sight(r_rx, r_sat)
-    c = enu_rotation(lat, lon)
+    c = dcm_nav_from_gps(lat, lon)
     enu = np.einsum("...ij,...j->...i", c, u)
     el = np.arcsin(np.clip(enu[..., 2], -1.0, 1.0))
     az = np.mod(np.arctan2(enu[..., 0], enu[..., 1]), 2.0 * np.pi)
@@ -88,12 +86,26 @@ def sagnac_range_correction(r_rx: ArrayLike, r_sat: ArrayLike) -> np.ndarray:
 
 
 def dops(los: ArrayLike, r_rx: ArrayLike | None = None, weights: ArrayLike | None = None) -> dict[str, float]:
-    """Dilution of precision from the receiver-to-satellite unit vectors ``los`` (n, 3) in ECEF.
+    """Dilution of precision from the receiver-to-satellite unit vectors.
 
     G = [-los, 1]; Q = (G^T W G)^-1 (W = I unless ``weights``); GDOP = sqrt(tr Q),
     PDOP = sqrt(Q_xx+Q_yy+Q_zz), TDOP = sqrt(Q_tt); with the receiver position ``r_rx`` also
     HDOP and VDOP from Q rotated to east-north-up (Misra & Enge 2nd ed. §6.1.4).
-    NaN where fewer than 4 satellites or the geometry is singular.
+
+    Parameters
+    ----------
+    los : array_like
+        (n, 3) unit vectors in ECEF.
+    r_rx : array_like, optional
+        Receiver ECEF position [m] (for HDOP and VDOP).
+    weights : array_like, optional
+        (n,) measurement weights [1/m^2].
+
+    Returns
+    -------
+    dict of str to float
+        ``gdop``, ``pdop``, ``tdop`` (and ``hdop``, ``vdop``); NaN where fewer than 4
+        satellites or the geometry is singular.
     """
     u = np.asarray(los, dtype=float)
     n = u.shape[0]
@@ -113,7 +125,7 @@ def dops(los: ArrayLike, r_rx: ArrayLike | None = None, weights: ArrayLike | Non
     out["tdop"] = float(np.sqrt(q[3, 3]))
     if r_rx is not None:
         lat, lon, _ = ecef_to_geodetic(np.asarray(r_rx, dtype=float))
-        c = enu_rotation(lat, lon)
+        c = dcm_nav_from_gps(lat, lon)
         qn = c @ q[:3, :3] @ c.T
         out["hdop"] = float(np.sqrt(qn[0, 0] + qn[1, 1]))
         out["vdop"] = float(np.sqrt(qn[2, 2]))
