@@ -56,13 +56,14 @@ def _navsofe(repeat: int, out: str) -> tuple[list[float], str]:
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         cli(argv)  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):
         with contextlib.redirect_stdout(io.StringIO()):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             cli(argv)
             times.append(time.perf_counter() - t)
-    return times, buf.getvalue()
+            cpu.append(time.process_time() - c)
+    return times, cpu, buf.getvalue()
 
 
 def _recorded_run():
@@ -223,13 +224,14 @@ def main() -> None:
     ap.add_argument("--fresh", action="store_true", help="also time the shell command in a fresh process")
     args = ap.parse_args()
     out = tempfile.mkdtemp()
-    times, text = _navsofe(args.repeat, out)
+    times, cpu, text = _navsofe(args.repeat, out)
     best, med = min(times), sorted(times)[len(times) // 2]
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f}")
     print(text.strip())
     print(f"navsofe process drive_0708-lc (in-process, end to end): best {best:.3f} s, median {med:.3f} s "
-          f"= {N_IMU / best:,.0f} IMU samples/s (median {N_IMU / med:,.0f})")
+          f"= {N_IMU / best:,.0f} IMU samples/s (median {N_IMU / med:,.0f}); CPU time of the process best "
+          f"{min(cpu):.3f} s = {N_IMU / min(cpu):,.0f} samples/s (the wall clock of an idle machine)")
     if args.fresh:
         exe = os.path.join(os.path.dirname(sys.executable), "navsofe")
         t = time.perf_counter()

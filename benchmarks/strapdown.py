@@ -33,13 +33,17 @@ import time
 
 import numpy as np
 
+_CPU: list[float] = []  # the process CPU time of each _best call's best run [s]
+
 
 def _best(fn, repeat: int) -> float:
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    _CPU.append(min(cpu))
     return min(times)
 
 
@@ -116,6 +120,7 @@ def main() -> None:
     mechanize_trajectory(ds.isel(time=slice(0, 101), time_imu=slice(0, 100)), vertical="reference")  # warm-up
     res = {}
     t_ref = _best(lambda: res.setdefault("ref", mechanize_trajectory(ds, vertical="reference")), args.repeat)
+    c_ref = _CPU[-1]
     t_free = _best(lambda: mechanize_trajectory(ds, vertical="free"), args.repeat)
     r = res["ref"]
     lat = ds["lat"].values
@@ -125,7 +130,8 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.1f}; numba {'on' if HAVE_NUMBA else 'off (NAVSOFE_NO_NUMBA)'}")
     print(f"fighter-45n: {n} increments at {1 / dt:g} Hz ({n * dt / 3600:.1f} h)")
     print(f"navsofe reference vertical: {t_ref:.3f} s = {n / t_ref:,.0f} samples/s; closure: horizontal error "
-          f"max {herr.max():.3f} m, at the end {herr[-1]:.3f} m (limit 0.25 m)")
+          f"max {herr.max():.3f} m, at the end {herr[-1]:.3f} m (limit 0.25 m); CPU time {c_ref:.3f} s = "
+          f"{n / c_ref:,.0f} samples/s")
     print(f"navsofe free vertical:      {t_free:.3f} s = {n / t_free:,.0f} samples/s")
     if args.inu_samples:
         inu_r = _inu_rate(ds, dt, min(args.inu_samples, n))

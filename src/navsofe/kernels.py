@@ -189,6 +189,14 @@ def _ins_kernels() -> None:
                           np.tile(np.eye(3) + 0.1, (k, 1, 1)), np.tile(np.eye(3) * 0.01, (k, 1, 1)),
                           np.array([0.0, 0.1, 0.0]), vel_latency=0.1)
         eng.run(times, [fixes, Zupt(imu, 1.0, 0.1, 0.1, 0.01, 1e-3), Nhc((0.1, 0.1), min_speed=0.0)])
+    # the error dynamics called on their own (tests/ins/test_kernels.py)
+    from navsofe.ins import _kernels
+
+    lam_g, q_g = map(float, model.gyro.bias_dynamics())
+    lam_a, q_a = map(float, model.accel.bias_dynamics())
+    F, Q = np.zeros((15, 15)), np.zeros((15, 15))
+    _kernels.error_dynamics_into(F, Q, 0.8, 350.0, 1.0, 2.0, 3.0, np.ones(3), np.eye(3), np.ones(3), np.ones(3), False,
+                                 -1, lam_g, q_g, lam_a, q_a, np.full(3, 1e-6), np.full(3, 1e-4), 4.0, 0.1)
 
 
 def warm_up(verbose: bool = False) -> dict:
