@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.errors import UserError
+from navsofe.estimation.faults import ZeroStream
 from navsofe.estimation.filter_covariance import (
     FilterCovariance,
     TransitionCast,
@@ -87,7 +88,8 @@ def run_streams(seed: int, run: int) -> tuple[np.random.Generator, ...]:
     return tuple(np.random.default_rng(s) for s in ss.spawn(4))
 
 
-def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared: Prepared | None = None) -> BlockResult:
+def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared: Prepared | None = None,
+              noise_free: bool = False) -> BlockResult:
     """Simulate one block of Monte Carlo runs and return their sums.
 
     Parameters
@@ -105,6 +107,9 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
         The block's number; :func:`combine_blocks` merges blocks in this order.
     prepared : Prepared, optional
         ``Prepared(problem)``, to share between blocks.
+    noise_free : bool
+        Draw zeros for every random number (x0 = mean, w = v = 0): the deterministic response
+        to the problem's faults (:mod:`navsofe.estimation.faults`).
 
     Returns
     -------
@@ -122,14 +127,16 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
                         "loop (path 'auto' or 'event-loop')" if path in FILTER_PATHS else
                         f"filter path must be one of {', '.join(map(repr, FILTER_PATHS))}, got {path!r}")
     with blas_single_thread():
-        return _run_block(problem, seed, runs, block, prepared)
+        return _run_block(problem, seed, runs, block, prepared, noise_free)
 
 
-def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None) -> BlockResult:
+def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None,
+               noise_free: bool = False) -> BlockResult:
     prep = prepared or Prepared(problem)
     # A block of one run is simulated twice over: matrix products of one row take other BLAS
     # paths (gemv) than those of several (gemm), and a run's numbers must not depend on its block.
-    streams = [run_streams(seed, r) for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
+    streams = [run_streams(seed, r) if not noise_free else (ZeroStream(),) * 4
+               for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
     X, Xh, Pf0 = _initial_draws(prep, streams)
     design = problem.filter
     if design.linearization == "estimate":
@@ -203,6 +210,9 @@ def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _Noi
     for ts, h in substeps(t, t_next, prep.step_limit):
         tr_t, tr_f = prep.transitions(ts, h)
         X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
+        for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
+            if f.kind == "state_jump" and ts < f.time <= ts + h:
+                X[:, prep.st.inverse[f.state]] += f.size
         trf = filt.cast(tr_f)
         Xh = trf.propagate_states(Xh)
         filt.propagate(trf)

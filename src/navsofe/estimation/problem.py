@@ -117,6 +117,8 @@ class Problem:
         For time-invariant models propagate straight from event to event (exact).
     stages : list of (name, start, end)
         Labels of consecutive phases, recorded with the results.
+    faults : list of Fault
+        Faults injected in the truth (:mod:`navsofe.estimation.faults`).
     """
 
     truth: System
@@ -133,6 +135,9 @@ class Problem:
     #: (exact: Phi(a + b) = Phi(a) Phi(b)); ``dt`` then only bounds steps of time-varying models.
     merge_steps: bool = True
     stages: list[tuple[str, float, float]] = field(default_factory=list)
+    #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
+    #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
+    faults: list = field(default_factory=list)
 
     def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
         """(truth, filter) measurement pairs in processing order."""

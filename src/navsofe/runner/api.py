@@ -20,6 +20,7 @@ from navsofe.estimation.problem import Prepared
 from navsofe.io.results import covariance_dataset, montecarlo_dataset, write_results
 from navsofe.runner.checkpoint import Checkpoint
 from navsofe.runner.executors import run_dask, run_processes, run_serial
+from navsofe.runner.fault_report import add_fault_results
 from navsofe.scenarios.loader import Scenario, load_scenario
 
 
@@ -78,7 +79,7 @@ def run(
         res = run_covariance(problem, progress=tick if show else None)
         if bar is not None:
             bar.close()
-        ds = covariance_dataset(res, problem.truth.states)
+        ds = add_fault_results(covariance_dataset(res, problem.truth.states), problem)
     else:
         prep = Prepared(problem)
         blocks = [(b, a, min(a + batch, runs)) for b, a in enumerate(range(0, runs, batch))]
@@ -112,7 +113,7 @@ def run(
         if bar is not None:
             bar.close()
         mc = combine_blocks(prep, list(finished.values()))
-        ds = montecarlo_dataset(mc)
+        ds = add_fault_results(montecarlo_dataset(mc), problem, mc)
         if ck is not None:
             ck_finish = ck
         else:

@@ -16,6 +16,7 @@ import numpy as np
 
 from navsofe.config import ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
+from navsofe.estimation.faults import FAULT_KINDS, Fault, with_faults
 from navsofe.estimation.problem import FILTER_PATHS, FilterDesign, InitialCondition, Problem
 from navsofe.estimation.system import Dynamics, Schedule, System
 from navsofe.models.base import CompositeDynamics
@@ -29,7 +30,8 @@ from navsofe.models.registry import (
 from navsofe.scenarios.catalog import library_dir, list_scenarios  # noqa: F401 (re-exported)
 from navsofe.units import power_per_second
 
-TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial"}
+TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial",
+            "faults"}
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
                "path", "model", "models", "options"}
@@ -70,10 +72,11 @@ class Scenario:
     initial: InitialCondition | None = None
     stages: list[tuple[str, float, float]] = field(default_factory=list)
     spec: dict = field(default_factory=dict)
+    faults: list[Fault] = field(default_factory=list)
 
     def problem(self) -> Problem:
         return Problem(
-            truth=self.truth,
+            truth=with_faults(self.truth, self.faults),
             filter=self.filter,
             t0=self.t0,
             t_end=self.t_end,
@@ -83,6 +86,7 @@ class Scenario:
             name=self.name,
             keep_truth=self.run.save_restart,
             stages=list(self.stages),
+            faults=list(self.faults),
         )
 
     def copy(self) -> Scenario:
@@ -225,7 +229,50 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         name=name, description=description, source=source, truth=truth, filter=design,
         t0=t0, t_end=t_end, dt=dt, output_interval=out_int, run=run, trajectory=trajectory,
         initial=initial, stages=[(s[0], s[1], s[2]) for s in stages], spec=spec,
+        faults=_faults(ctx, spec, truth, t0, t_end),
     )
+
+
+FAULT_KEYS = {"kind", "time", "size", "rate", "measurement", "component", "state"}
+
+
+def _faults(ctx: ConfigSource, spec: dict, truth: System, t0: float, t_end: float) -> list[Fault]:
+    """The ``[[faults]]`` tables: faults injected in the truth (:mod:`navsofe.estimation.faults`)."""
+    specs = spec.get("faults", [])
+    if not isinstance(specs, list):
+        raise ctx.error("expected an array of tables [[faults]]", "faults")
+    out = []
+    for i, fs in enumerate(specs):
+        ft = ctx.table(fs, f"faults[{i}]", FAULT_KEYS)
+        kind = ft.choice("kind", FAULT_KINDS)
+        time = ft.quantity("time", "s")
+        if not t0 <= time <= t_end:
+            raise ft.error("time", f"expected a time within the run ({t0:g} to {t_end:g} s), got {time:g} s")
+        if kind == "state_jump":
+            name = ft.string("state")
+            if name not in truth.states:
+                raise ft.error("state", f"no truth state {name!r}")
+            idx = truth.states.index(name)
+            out.append(Fault(kind, time, size=ft.quantity("size", truth.states.units[idx] or None), state=idx,
+                             label=f"{kind} of {name} at {time:g} s"))
+            continue
+        mname = ft.string("measurement")
+        try:
+            m = truth.measurement(mname)
+        except KeyError:
+            raise ft.error("measurement", f"no such measurement {mname!r}") from None
+        comp = ft.lookup("component", 0)
+        if isinstance(comp, bool) or not isinstance(comp, int | str) or (isinstance(comp, int) and comp < 0):
+            raise ft.error("component", f"expected a component label or a non-negative position, got {comp!r}")
+        unit = getattr(m, "unit", "") or None
+        size = rate = 0.0
+        if kind == "ramp":
+            rate = ft.quantity("rate", f"{unit}/s" if unit else None)
+        else:
+            size = ft.quantity("size", unit)
+        out.append(Fault(kind, time, size=size, rate=rate, measurement=mname, component=comp,
+                         label=f"{kind} on {mname} {comp} at {time:g} s"))
+    return out
 
 
 def _load_trajectory(ctx: ConfigSource, tspec: dict, t0: float, t_end: float):
