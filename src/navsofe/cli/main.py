@@ -15,10 +15,18 @@ import sys
 from navsofe.errors import UserError
 
 #: Subcommand modules, in the order ``navsofe --help`` lists them.
-COMMAND_MODULES = ["run", "scenarios", "plot", "info", "profile", "spp", "process"]
+COMMAND_MODULES = ["run", "budget", "sweep", "scenarios", "plot", "info", "report", "profile", "spp", "process",
+                   "compile"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``navsofe`` argument parser, one sub-parser per subcommand module.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; each subcommand sets ``func``, its entry function.
+    """
     from navsofe import __version__
 
     parser = argparse.ArgumentParser(
@@ -41,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if argv is None and args.command != "compile":  # the console command: warm numba's cache if cold
+        from navsofe.kernels import start_background_warm_up
+
+        start_background_warm_up()
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

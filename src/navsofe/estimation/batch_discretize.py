@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navsofe.estimation._kernels import HAVE_NUMBA
+from navsofe._numba import HAVE_NUMBA, jit
 from navsofe.estimation.discretize import Structure, Transition, discretize
 
 #: Taylor truncation target (relative, norm-wise): 2^-56, below the double round-off 2^-53
@@ -472,12 +472,7 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 phi_cd[k, i, jj] = acc * sc[i]
 
 
-if HAVE_NUMBA:  # pragma: no cover - compiled
-    import numba
-
-    _series_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")(_series_kernel_py)
-else:  # pragma: no cover
-    _series_kernel = _series_kernel_py
+_series_kernel = jit(_series_kernel_py)
 
 
 def blocks_from_entries(entries, structure: Structure):

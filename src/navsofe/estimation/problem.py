@@ -11,8 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from navsofe.estimation._kernels import HAVE_NUMBA
-from navsofe.estimation.batch_discretize import PlannedDiscretizer
 from navsofe.estimation.discretize import Discretizer, Structure, Transition
 from navsofe.estimation.system import Measurement, System
 
@@ -121,6 +119,8 @@ class Problem:
         For time-invariant models propagate straight from event to event (exact).
     stages : list of (name, start, end)
         Labels of consecutive phases, recorded with the results.
+    faults : list of Fault
+        Faults injected in the truth (:mod:`navsofe.estimation.faults`).
     """
 
     truth: System
@@ -141,6 +141,9 @@ class Problem:
     #: models"): ``"series"``, a window of steps per compiled call (balanced Taylor series with
     #: doubling); ``"expm"``, the Van Loan exponential step by step (the reference).
     discretization: str = "series"
+    #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
+    #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
+    faults: list = field(default_factory=list)
 
     def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
         """(truth, filter) measurement pairs in processing order."""
@@ -230,12 +233,22 @@ class Prepared:
         if problem.discretization not in DISCRETIZATIONS:
             raise ValueError(f"discretization must be one of {DISCRETIZATIONS}, got {problem.discretization!r}")
         self._planned_t = self._planned_f = None
-        if problem.discretization == "series" and HAVE_NUMBA:
-            plan = self.step_plan()
-            if not tdyn.time_invariant:
-                self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan)
-            if not fdyn.time_invariant and not self.matched:
-                self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan)
+        if problem.discretization == "series" and not (tdyn.time_invariant and fdyn.time_invariant):
+            self._plan_time_varying(tdyn, fdyn)
+
+    def _plan_time_varying(self, tdyn, fdyn) -> None:
+        """Discretise the time-varying models a window of planned steps at a time (compiled;
+        without numba they stay on the step-by-step Van Loan reference)."""
+        from navsofe._numba import HAVE_NUMBA
+        from navsofe.estimation.batch_discretize import PlannedDiscretizer
+
+        if not HAVE_NUMBA:
+            return
+        plan = self.step_plan()
+        if not tdyn.time_invariant:
+            self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan)
+        if not fdyn.time_invariant and not self.matched:
+            self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan)
 
     def step_plan(self) -> list[tuple[float, float]]:
         """(start, length) [s] of every propagation step of the time line, in order."""

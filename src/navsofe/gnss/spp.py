@@ -35,6 +35,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe.earth import C_LIGHT, ecef_to_geodetic
+from navsofe.frames import dcm_nav_from_gps
 from navsofe.gnss.atmosphere import klobuchar_delay, tropo_delay
 from navsofe.gnss.ephemeris import (
     GAMMA_L1L2,
@@ -43,7 +44,7 @@ from navsofe.gnss.ephemeris import (
     state_at_transmission,
 )
 from navsofe.gnss.fde import Fit, detect, exhaustive_exclusion, irls, iterative_exclusion
-from navsofe.gnss.geometry import dops, enu_rotation, line_of_sight, sagnac_rotate
+from navsofe.gnss.geometry import dops, line_of_sight, sagnac_rotate
 from navsofe.gpstime import datetime64_to_gps_seconds, day_of_year
 
 __all__ = ["SppOptions", "EpochSolution", "solve_epoch", "solve_spp", "select_pseudoranges",
@@ -207,7 +208,7 @@ def _model(x, ep: _Epoch, sub, fac=None):
     w = np.ones(n)
     if near_earth:  # elevation_azimuth(r, rs), with the one geodetic conversion of r
         lat, lon, h = ecef_to_geodetic(r)
-        enu = np.einsum("...ij,...j->...i", enu_rotation(lat, lon), los)
+        enu = np.einsum("...ij,...j->...i", dcm_nav_from_gps(lat, lon), los)
         el = np.arcsin(np.clip(enu[..., 2], -1.0, 1.0))
         az = np.mod(np.arctan2(enu[..., 0], enu[..., 1]), 2.0 * np.pi)
         if options.troposphere != "none":
@@ -259,10 +260,39 @@ def solve_epoch(t_rx: float, svs: np.ndarray, pr: np.ndarray, source: BroadcastE
                 options: SppOptions, x0: np.ndarray | None = None, doppler: np.ndarray | None = None,
                 tgd_source: BroadcastEphemeris | None = None, *, cn0: np.ndarray | None = None,
                 sigma: np.ndarray | None = None, wavelength: np.ndarray | None = None) -> EpochSolution:
-    """Solve one epoch. ``t_rx`` receiver time tag [GPS s], ``pr`` [m] per satellite ``svs``;
-    ``cn0`` [dB-Hz] or ``sigma`` [m] per satellite for those weightings; ``wavelength`` [m] of
-    each Doppler (default the GPS L1 wavelength). With satellites of
-    several systems there is one receiver clock per system (x = x, y, z, b_1, b_2, ...)."""
+    """Solve one epoch by iterated weighted least squares (with fault detection if asked).
+
+    Parameters
+    ----------
+    t_rx : float
+        Receiver time tag [GPS s].
+    svs : numpy.ndarray of str
+        The satellites ("G05", ...).
+    pr : numpy.ndarray
+        Pseudoranges [m] per satellite.
+    source : BroadcastEphemeris, PreciseEphemeris or MultiEphemeris
+        The satellite orbits and clocks.
+    options : SppOptions
+        Settings.
+    x0 : numpy.ndarray, optional
+        Starting state (x, y, z, b, ...) [m] (default the Earth's centre).
+    doppler : numpy.ndarray, optional
+        Doppler [Hz] per satellite, for the velocity and clock drift.
+    tgd_source : BroadcastEphemeris, optional
+        Group delays when ``source`` is precise.
+    cn0 : numpy.ndarray, optional
+        C/N0 [dB-Hz] per satellite (``weighting = "cn0"``).
+    sigma : numpy.ndarray, optional
+        Pseudorange sigma [m] per satellite (``weighting = "sigma"``).
+    wavelength : numpy.ndarray, optional
+        Carrier wavelength [m] of each Doppler (default GPS L1).
+
+    Returns
+    -------
+    EpochSolution
+        x = (x, y, z, b_1, b_2, ...) [m], one receiver clock per system; residuals, elevations,
+        DOPs, the satellites used.
+    """
     svs = np.asarray(svs).astype(str)
     pr = np.asarray(pr, dtype=float)
     n_all = svs.size
@@ -393,7 +423,7 @@ def _multi_dops(g: np.ndarray, r: np.ndarray) -> dict:
     except np.linalg.LinAlgError:
         return out
     lat, lon, _ = ecef_to_geodetic(r)
-    c = enu_rotation(lat, lon)
+    c = dcm_nav_from_gps(lat, lon)
     qn = c @ q[:3, :3] @ c.T
     out.update(gdop=float(np.sqrt(np.trace(q))), pdop=float(np.sqrt(np.trace(q[:3, :3]))), tdop=float(np.sqrt(q[3, 3])),
                hdop=float(np.sqrt(qn[0, 0] + qn[1, 1])), vdop=float(np.sqrt(qn[2, 2])))
@@ -404,10 +434,23 @@ def solve_spp(obs: xr.Dataset, source: BroadcastEphemeris | PreciseEphemeris, op
               *, tgd_source: BroadcastEphemeris | None = None) -> xr.Dataset:
     """Single-point positioning for every epoch of a RINEX observation Dataset.
 
-    ``obs`` from :func:`navsofe.io.rinex.read_rinex_obs`; ``source`` a
-    :class:`~navsofe.gnss.ephemeris.BroadcastEphemeris` or
-    :class:`~navsofe.gnss.ephemeris.PreciseEphemeris`. Returns the Dataset described in the
-    module docstring; ``attrs`` record the settings.
+    Parameters
+    ----------
+    obs : xarray.Dataset
+        Observations of :func:`navsofe.io.read_rinex_obs` (time, sv).
+    source : BroadcastEphemeris, PreciseEphemeris or MultiEphemeris
+        The satellite orbits and clocks.
+    options : SppOptions, optional
+        Codes, models, weighting, mask and fault detection (default :class:`SppOptions`).
+    tgd_source : BroadcastEphemeris, optional
+        Where the group delays come from when ``source`` is precise.
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``time``: ECEF position [m], geodetic position [rad, m], receiver clock(s) [m],
+        velocity [m/s] and clock drift when Doppler is used, DOPs, residuals [m] over (time, sv);
+        ``attrs`` record the settings (module docstring).
     """
     options = options or SppOptions()
     lam = None

@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import copy
 import fnmatch
-import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from navsofe.config import ConfigSource, Table, read_toml, resolve_file
+from navsofe.config import ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
+from navsofe.estimation.faults import FAULT_KINDS, Fault, with_faults
 from navsofe.estimation.problem import FILTER_PATHS, FilterDesign, InitialCondition, Problem
 from navsofe.estimation.system import Dynamics, Schedule, System
 from navsofe.models.base import CompositeDynamics
@@ -28,13 +27,17 @@ from navsofe.models.registry import (
     model_factory,
     model_names,
 )
+from navsofe.scenarios.catalog import library_dir, list_scenarios  # noqa: F401 (re-exported)
 from navsofe.units import power_per_second
 
-TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial"}
+TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial",
+            "faults", "budget"}  # [budget]: read by navsofe.analysis.budget
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
                "path", "model", "models", "options"}
 RUN_KEYS = {"mode", "runs", "seed", "batch", "save_restart", "workers"}
+#: The longest time line a scenario may ask for, in steps (10 h at 1 ms).
+MAX_STEPS = 1e8
 
 
 @dataclass
@@ -69,10 +72,11 @@ class Scenario:
     initial: InitialCondition | None = None
     stages: list[tuple[str, float, float]] = field(default_factory=list)
     spec: dict = field(default_factory=dict)
+    faults: list[Fault] = field(default_factory=list)
 
     def problem(self) -> Problem:
         return Problem(
-            truth=self.truth,
+            truth=with_faults(self.truth, self.faults),
             filter=self.filter,
             t0=self.t0,
             t_end=self.t_end,
@@ -82,37 +86,52 @@ class Scenario:
             name=self.name,
             keep_truth=self.run.save_restart,
             stages=list(self.stages),
+            faults=list(self.faults),
         )
 
     def copy(self) -> Scenario:
         return copy.deepcopy(self)
 
 
-def library_dir() -> Path:
-    return Path(str(resources.files("navsofe.scenarios") / "library"))
-
-
-def list_scenarios() -> list[tuple[str, str]]:
-    """(name, one-line description) of every shipped scenario."""
-    out = []
-    for p in sorted(library_dir().glob("*.toml")):
-        try:
-            with open(p, "rb") as fh:
-                spec = tomllib.load(fh)
-            desc = str(spec.get("scenario", {}).get("description", "")).strip().splitlines()
-            out.append((p.stem, desc[0] if desc else ""))
-        except (OSError, tomllib.TOMLDecodeError):
-            out.append((p.stem, "(unreadable)"))
-    return out
-
-
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
-    """A scenario file: a TOML path, or the name of a shipped scenario."""
+    """The file of a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A TOML path, or the name of a shipped scenario.
+
+    Returns
+    -------
+    Path
+        The existing file.
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        If neither exists (the message lists the shipped names).
+    """
     return resolve_file(name_or_path, library_dir(), "scenario")
 
 
 def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
-    """Load and validate a scenario: a shipped name, a TOML path, or a Scenario (returned as is)."""
+    """Load and validate a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str, Path or Scenario
+        A shipped scenario's name, a TOML path, or a Scenario (returned as is).
+
+    Returns
+    -------
+    Scenario
+        Truth system, filter design, time line and run settings (SI units).
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        One line naming the file, the table and the key of the first mistake.
+    """
     if isinstance(name_or_path, Scenario):
         return name_or_path
     path = resolve_scenario_path(name_or_path)
@@ -120,8 +139,28 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 
 
 def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
-    """Build a Scenario from an already-parsed TOML mapping."""
+    """Build a Scenario from an already-parsed TOML mapping.
+
+    Parameters
+    ----------
+    spec : dict
+        The parsed scenario file (docs/user-guide.md); quantities carry units.
+    source : str
+        How messages name the file.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; the models are built through :mod:`navsofe.models.registry`
+        and the files they need (trajectory, almanac) are read here.
+
+    Raises
+    ------
+    navsofe.errors.ScenarioError
+        One line naming the file, the table and the key.
+    """
     ctx = ConfigSource(source)
+    check_numbers(spec, source)  # a spec built in code has not been through read_toml
     ctx.table(spec, "", TOP_KEYS, noun="table")
     meta = ctx.subtable(spec, "scenario", {"name", "description"})
     name = str(meta.get("name", Path(source).stem))
@@ -160,6 +199,8 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     out_int = tt.quantity("output_interval", "s", 10.0 * dt)
     if dt <= 0 or out_int <= 0:
         raise tt.error(None, "'step' and 'output_interval' must be positive")
+    if (t_end - t0) / dt > MAX_STEPS:
+        raise tt.error(None, f"the run would take {(t_end - t0) / dt:.3g} steps (at most {MAX_STEPS:.0e})")
 
     # ---- trajectory ----
     trajectory = None
@@ -199,9 +240,13 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
                 out.append(factory(dynamics, trajectory, opts, sched, str(ms["name"])))
             except ScenarioError as exc:
                 raise ms.error(None, str(exc)) from None
+            except OverflowError:
+                raise ms.error(None, "a value is out of range (it overflows)") from None
         return out
 
     measurements = build_measurements(dyn)
+    for ms, m in zip(meas_specs, measurements, strict=True):
+        m.threshold = check_threshold(ms, "threshold", m.threshold)
     truth = System(dyn, measurements)
 
     # ---- filter ----
@@ -229,12 +274,56 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         from navsofe.io.results import read_restart
 
         initial = read_restart(rpath, truth.states, design.system.states)
+        check_restart(ctx, initial, rpath)
 
     return Scenario(
         name=name, description=description, source=source, truth=truth, filter=design,
         t0=t0, t_end=t_end, dt=dt, output_interval=out_int, run=run, trajectory=trajectory,
         initial=initial, stages=[(s[0], s[1], s[2]) for s in stages], spec=spec,
+        faults=_faults(ctx, spec, truth, t0, t_end),
     )
+
+
+FAULT_KEYS = {"kind", "time", "size", "rate", "measurement", "component", "state"}
+
+
+def _faults(ctx: ConfigSource, spec: dict, truth: System, t0: float, t_end: float) -> list[Fault]:
+    """The ``[[faults]]`` tables: faults injected in the truth (:mod:`navsofe.estimation.faults`)."""
+    specs = spec.get("faults", [])
+    if not isinstance(specs, list):
+        raise ctx.error("expected an array of tables [[faults]]", "faults")
+    out = []
+    for i, fs in enumerate(specs):
+        ft = ctx.table(fs, f"faults[{i}]", FAULT_KEYS)
+        kind = ft.choice("kind", FAULT_KINDS)
+        time = ft.quantity("time", "s")
+        if not t0 <= time <= t_end:
+            raise ft.error("time", f"expected a time within the run ({t0:g} to {t_end:g} s), got {time:g} s")
+        if kind == "state_jump":
+            name = ft.string("state")
+            if name not in truth.states:
+                raise ft.error("state", f"no truth state {name!r}")
+            idx = truth.states.index(name)
+            out.append(Fault(kind, time, size=ft.quantity("size", truth.states.units[idx] or None), state=idx,
+                             label=f"{kind} of {name} at {time:g} s"))
+            continue
+        mname = ft.string("measurement")
+        try:
+            m = truth.measurement(mname)
+        except KeyError:
+            raise ft.error("measurement", f"no such measurement {mname!r}") from None
+        comp = ft.lookup("component", 0)
+        if isinstance(comp, bool) or not isinstance(comp, int | str) or (isinstance(comp, int) and comp < 0):
+            raise ft.error("component", f"expected a component label or a non-negative position, got {comp!r}")
+        unit = getattr(m, "unit", "") or None
+        size = rate = 0.0
+        if kind == "ramp":
+            rate = ft.quantity("rate", f"{unit}/s" if unit else None)
+        else:
+            size = ft.quantity("size", unit)
+        out.append(Fault(kind, time, size=size, rate=rate, measurement=mname, component=comp,
+                         label=f"{kind} on {mname} {comp} at {time:g} s"))
+    return out
 
 
 def _load_trajectory(ctx: ConfigSource, tspec: dict, t0: float, t_end: float):
@@ -334,6 +423,8 @@ def _one_model(ctx: ConfigSource, m: dict, where: str, trajectory) -> Dynamics:
         dyn = factory(trajectory, opts)
     except ScenarioError as exc:
         raise m.error("options", str(exc)) from None
+    except OverflowError:  # a finite option whose square or product is not (sigma0 = "1e200 m")
+        raise m.error("options", "P0 is not finite (a value overflows)") from None
     _check_p0(ctx, dyn.initial_covariance(), f"{where}: P0")
     return dyn
 
@@ -351,8 +442,31 @@ def _read_almanac(ctx: ConfigSource, path, where: str):
     return read_yuma(p)
 
 
+def check_restart(ctx: ConfigSource, initial: InitialCondition, path: Path) -> None:
+    """A restart file's covariances pass the checks of a P0 from the scenario file
+    (:func:`_check_p0`): the filter's P, and the joint truth/error covariance when saved."""
+    where = f"initial.restart ({path})"
+    _check_p0(ctx, np.asarray(initial.p_filter, float), f"{where}: restart_p_filter")
+    joint = np.block([[initial.p_tt, initial.p_te], [np.asarray(initial.p_te).T, initial.p_ee]])
+    _check_p0(ctx, np.asarray(joint, float), f"{where}: restart_p_tt/p_te/p_ee")
+
+
+def check_threshold(tab: Table, key: str, value) -> float | None:
+    """A residual-monitoring threshold k (reject |r| > k sigma): None (no monitoring) or a finite
+    number > 0; ``nan`` or ``-1`` would reject every update and let the filter diverge silently."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise tab.error(key, f"expected a positive number of sigmas, got {value!r}")
+    if not (np.isfinite(value) and value > 0):
+        raise tab.error(key, f"expected a finite positive number of sigmas, got {value!r}")
+    return float(value)
+
+
 def _check_p0(ctx: ConfigSource, P0: np.ndarray, where: str) -> None:
     d = np.diagonal(P0)
+    if not np.all(np.isfinite(P0)):
+        raise ctx.error("the initial covariance has entries that are not finite (NaN or inf)", where)
     if np.any(d < 0):
         raise ctx.error("negative variance in the initial covariance", where)
     if not np.allclose(P0, P0.T, rtol=1e-10, atol=0):
@@ -479,7 +593,7 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None) -> Fi
             truth.measurement(mname)
         except KeyError:
             raise tab.error(mname, "no such measurement") from None
-        thr[mname] = tab.quantity(mname, "1")
+        thr[mname] = check_threshold(tab, mname, tab.quantity(mname, "1"))
     update = fspec.choice("update", ("ud", "joseph"), "ud")
     prec = fspec.choice("precision", ("float64", "float32"), "float64")
     lin = fspec.choice("linearization", ("estimate", "nominal"), "estimate")
