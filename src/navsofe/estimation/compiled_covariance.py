@@ -26,6 +26,7 @@ import numpy as np
 from navsofe.estimation.covariance import CovarianceResult
 from navsofe.estimation.filter_covariance import reset_filter_covariance
 from navsofe.estimation.problem import Prepared, Problem, substeps
+from navsofe.estimation.scaled_ud import EXP_LIMIT, power_of_two_scale, scale_ud_tables
 from navsofe.estimation.ud import ud_factor
 from navsofe.estimation.whitening import decorrelate_pair
 
@@ -33,6 +34,12 @@ from navsofe.estimation.whitening import decorrelate_pair
 CHUNK_EVENTS = 256
 #: smallest diagonal-state transition exp(lambda dt) the U-D block update divides by
 _MIN_LAM = 1e-150
+#: events per compiled call for scaled (single-precision) U-D factors: the scale follows the
+#: variances between calls, so a state decaying by orders of magnitude is re-scaled often
+SCALED_CHUNK_EVENTS = 16
+#: scaled U-D: a variance below the scale floor (2^-2 EXP_LIMIT, sigma < 8e-31 in SI units) is
+#: set to zero with its correlations, before the factors of a decaying state underflow
+NEGLIGIBLE_VARIANCE = 2.0 ** (-2 * EXP_LIMIT)
 
 
 def kernel_order(prep: Prepared) -> np.ndarray:
@@ -125,12 +132,23 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
             tables = chunk.tables_arrays(ud=True)
             if tables is not None:
                 saved = state.snapshot()
-                n_bad = kernels.run_events_ud(state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], drows, sig,
+                dr, outs = drows, ev[-1][ev[-1] >= 0]
+                if state.scaled:  # single precision: the factors of S^-1 P S^-1 (scaled_ud)
+                    state.rescale()
+                    s_k = state.s.astype(dtype)
+                    tables = scale_ud_tables(tables, state.s, c, dtype)
+                    ev = (*ev[:3], (ev[3].astype(float) * state.s).astype(dtype), *ev[4:])
+                    dr = drows.copy()
+                    dr[outs] = (drows[outs].astype(float) * state.s).astype(dtype)
+                n_bad = kernels.run_events_ud(state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], dr, sig,
                                               dsig, res_sig, chunk.sc_offset)
                 if state.sound():
                     bad["n"] += n_bad
+                    if state.scaled:
+                        sig[outs] = sig[outs] * s_k
                     return
                 state.restore(saved)
+                ev = chunk.event_arrays(nf)
             state.to_covariance_form()  # and repeat this chunk in that form
             nonlocal form
             form = f"U-D factors until t = {chunk.t_start:.9g} s, covariance form after (factors out of range)"
@@ -166,7 +184,8 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
             for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
                 drows[ev.output, j] = np.asarray(row)[q]
         chunk.end_event(-1 if ev.output is None else ev.output)
-        if chunk.n_events >= CHUNK_EVENTS or chunk.n_tables >= CHUNK_EVENTS:
+        limit = SCALED_CHUNK_EVENTS if state.scaled and state.ud else CHUNK_EVENTS
+        if chunk.n_events >= limit or chunk.n_tables >= limit:
             flush()
             chunk.t_start = t
             if progress is not None:
@@ -200,16 +219,45 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
 
 
 class _State:
-    """The filter covariance in kernel order: U-D factors (L = U^T, d) or blocks (P_cc, P_cd, P_dd)."""
+    """The filter covariance in kernel order: U-D factors (L = U^T, d) or blocks (P_cc, P_cd, P_dd).
+
+    Single-precision U-D factors are those of the scaled P' = S^-1 P S^-1 (``s``, powers of two
+    near the sigmas, renewed before every chunk: :mod:`navsofe.estimation.scaled_ud`); in double
+    precision ``s`` stays 1 (the factors of P itself)."""
 
     def __init__(self, P: np.ndarray, c: int, ud: bool, dtype) -> None:
         self.c, self.ud, self.dtype = c, ud, dtype
+        self.scaled = ud and np.dtype(dtype) != np.float64
+        self.s = np.ones(P.shape[0])
+        if self.scaled:
+            self.s = power_of_two_scale(np.diagonal(P))
         self.set(P)
+
+    def rescale(self) -> None:
+        """New scale factors from the current variances (exact: powers of two)."""
+        if not (self.scaled and self.ud):
+            return
+        W = self.L.astype(float) * np.sqrt(np.clip(self.d.astype(float), 0.0, None))[:, None]
+        var = (W * W).sum(axis=0) * self.s**2
+        gone = (var > 0) & (var < NEGLIGIBLE_VARIANCE)
+        if gone.any():  # a decaying state whose variance reached the scale floor: exactly zero
+            P = (W.T @ W) * np.outer(self.s, self.s)
+            P[gone, :] = 0.0
+            P[:, gone] = 0.0
+            self.s = power_of_two_scale(np.diagonal(P))
+            self.set(P)
+            return
+        s_new = power_of_two_scale(var)
+        r = s_new / self.s
+        self.L[...] = (self.L.astype(float) * (r[:, None] / r[None, :])).astype(self.dtype)
+        self.d[...] = (self.d.astype(float) / r**2).astype(self.dtype)
+        self.s = s_new
 
     def set(self, P: np.ndarray) -> None:
         c, dt = self.c, self.dtype
         if self.ud:
-            U, d = ud_factor(np.asarray(P, dtype=float))
+            P = np.asarray(P, dtype=float) / np.outer(self.s, self.s)
+            U, d = ud_factor(P)
             self.L = np.ascontiguousarray(U.T, dtype=dt)  # the kernels keep L = U^T
             self.d = np.ascontiguousarray(d, dtype=dt)
         else:
@@ -217,15 +265,17 @@ class _State:
             self.blocks = [np.ascontiguousarray(P[:c, :c]), np.ascontiguousarray(P[:c, c:]),
                            np.ascontiguousarray(P[c:, c:])]
 
-    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.L.copy(), self.d.copy()
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.L.copy(), self.d.copy(), self.s.copy()
 
-    def restore(self, saved: tuple[np.ndarray, np.ndarray]) -> None:
-        self.L[...], self.d[...] = saved
+    def restore(self, saved: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.L[...], self.d[...] = saved[:2]
+        self.s = saved[2].copy()
 
     def to_covariance_form(self) -> None:
         P = self.covariance()
         self.ud = False
+        self.s = np.ones_like(self.s)
         self.set(P)
 
     def sound(self) -> bool:
@@ -238,7 +288,7 @@ class _State:
         if self.ud:
             # P = L^T D L formed from sqrt(d)-scaled rows: no U^2 overflow
             W = self.L.astype(float) * np.sqrt(np.clip(self.d.astype(float), 0.0, None))[:, None]
-            return W.T @ W
+            return (W.T @ W) * np.outer(self.s, self.s)
         Pcc, Pcd, Pdd = self.blocks
         return np.block([[Pcc, Pcd], [Pcd.T, Pdd]])
 

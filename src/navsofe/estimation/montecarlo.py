@@ -437,7 +437,9 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     filter's own account). A shared covariance (2-D) is inverted on its numerical range
     (eigenvalues of the correlation matrix above 1e-10: a rank-deficient P, e.g. two states
     that are exactly correlated, gives e^T P^+ e with dof = rank); per-run covariances are
-    solved directly (pseudo-inverse only where singular).
+    solved directly (pseudo-inverse only where singular); a run whose solution gives a negative
+    (or NaN) NEES, a covariance that lost positive definiteness in single precision, is
+    evaluated on the numerical range of its correlation matrix instead, so NEES >= 0 always.
     """
     d = np.diagonal(P, axis1=-2, axis2=-1)
     keep = np.any(d > 0, axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d > 0
@@ -459,7 +461,14 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         Ci = np.linalg.pinv(C, rcond=1e-10, hermitian=True)
         sol = np.einsum("bij,bj->bi", Ci, Ek)
-    return np.einsum("bi,bi->b", Ek, sol)
+    q = np.einsum("bi,bi->b", Ek, sol)
+    bad = ~(q >= 0)  # a covariance that lost definiteness (single precision): its numerical range only
+    if bad.any():
+        w, V = np.linalg.eigh(0.5 * (C[bad] + np.swapaxes(C[bad], -1, -2)))
+        ok = w > 1e-10 * np.maximum(w[:, -1:], 1e-300)
+        proj = np.einsum("bij,bi->bj", V, Ek[bad])
+        q[bad] = np.sum(np.where(ok, proj**2 / np.where(ok, w, 1.0), 0.0), axis=1)
+    return q
 
 
 def _chol_psd(P: np.ndarray) -> np.ndarray:
