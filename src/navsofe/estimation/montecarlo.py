@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.errors import UserError
+from navsofe.estimation.ekf import relinearization
 from navsofe.estimation.filter_covariance import (
     FilterCovariance,
     TransitionCast,
@@ -135,10 +136,11 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
     Xh = Xh.astype(design.dtype)
     noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
     sums = _BlockSums(prep)
+    relin = relinearization(prep) if design.linearization == "estimate" else None
     t = problem.t0
     isc = 0
     for ev in prep.events:
-        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise)
+        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise, relin)
         t = ev.time
         if ev.reset:
             X, Xh = _resets(prep, t, X, Xh, filt, streams)
@@ -193,11 +195,15 @@ class _NoisePlan:
         return xi
 
 
-def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan):
+def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan, relin=None):
     """Truth x+ = Phi_t x + w (w drawn exactly from Qd), estimates x_hat+ = Phi_f x_hat and
-    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``."""
+    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``. With
+    ``relin`` (the EKF, :mod:`navsofe.estimation.ekf`) each run's Phi_f and Qd_f are those of
+    its own trajectory, the reference corrected by its estimation error at the step's start."""
     for ts, h in substeps(t, t_next, prep.step_limit):
         tr_t, tr_f = prep.transitions(ts, h)
+        if relin is not None:
+            tr_f = relin(ts, h, tr_f, X, Xh)
         X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
         trf = filt.cast(tr_f)
         Xh = trf.propagate_states(Xh)

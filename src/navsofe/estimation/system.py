@@ -163,6 +163,25 @@ class Dynamics(ABC):
         """Times at which :meth:`reset` has something to do (default: none)."""
         return []
 
+    def trajectory_sensitivity(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """How F depends on the trajectory it is evaluated on, for the extended Kalman filter.
+
+        A model whose F is a function of the vehicle trajectory (an INS error model) returns
+        ``(k, G)``: the indices k (m,) of the states whose errors move the trajectory and
+        G (m, n, n) = dF/de_k at the reference trajectory, where the filter's own trajectory
+        is the reference corrected by the estimation error e = x - x_hat (seed §2.6.1, §4.4.1,
+        eqs 4.7-4.18). Default: None, F does not depend on the trajectory.
+        """
+        return None
+
+    def matrices_along(self, t: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(F (B, n, n), Qc) evaluated exactly on the filter trajectories given by the
+        estimation errors ``errors`` (B, n) (see :meth:`trajectory_sensitivity`). Default: the
+        trajectory-independent :meth:`matrices` for every run."""
+        F, Qc = self.matrices(t)
+        B = np.atleast_2d(errors).shape[0]
+        return np.broadcast_to(F, (B,) + F.shape).copy(), Qc
+
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         """Derived output variables as linear combinations of the states at time t.
 

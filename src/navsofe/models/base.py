@@ -106,6 +106,44 @@ class CompositeDynamics(Dynamics):
                 out.extend(int(self.offsets[k]) + int(i) for i in (f() if callable(f) else f))
         return out
 
+    def trajectory_sensitivity(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The parts' dF/de_k (:meth:`Dynamics.trajectory_sensitivity`) in composite indices;
+        None when no part depends on the trajectory (couplings are taken as independent of it)."""
+        n = len(self.states)
+        sens_parts = [p.trajectory_sensitivity(t) for p in self.parts]
+        ids = tuple(None if s is None else id(s[1]) for s in sens_parts)
+        hit = getattr(self, "_sens_cache", None)
+        if hit is not None and hit[0] == ids and all(
+                a is None or a is s[1] for a, s in zip(hit[2], sens_parts, strict=True)):
+            return hit[1]
+        ks, Gs = [], []
+        for k, sens in enumerate(sens_parts):
+            if sens is None:
+                continue
+            idx, G = sens
+            sl = self._slice(k)
+            full = np.zeros((len(idx), n, n))
+            full[:, sl, sl] = G
+            ks.append(np.asarray(idx, dtype=int) + int(self.offsets[k]))
+            Gs.append(full)
+        out = (np.concatenate(ks), np.concatenate(Gs)) if ks else None
+        if out is not None:
+            out[1].setflags(write=False)
+        self._sens_cache = (ids, out, [None if s is None else s[1] for s in sens_parts])
+        return out
+
+    def matrices_along(self, t: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F (B, n, n) with each part's block evaluated on the filter trajectories; Qc as
+        :meth:`matrices` (the parts' Qc do not depend on the trajectory error)."""
+        errors = np.atleast_2d(errors)
+        F, Qc = self.matrices(t)
+        F = np.broadcast_to(F, (errors.shape[0],) + F.shape).copy()
+        for k, p in enumerate(self.parts):
+            if p.trajectory_sensitivity(t) is not None:
+                sl = self._slice(k)
+                F[:, sl, sl] = p.matrices_along(t, errors[:, sl])[0]
+        return F, Qc
+
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         n = len(self.states)
         out = []

@@ -150,6 +150,19 @@ class ReducedFilter(Dynamics):
         F, Q = self.parent.matrices(t)
         return F[self._ix], Q[self._ix] * self._qmul + np.diag(self.q_add)
 
+    def trajectory_sensitivity(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The parent's dF/de_k restricted to the kept states (the errors of states the filter
+        does not carry do not move its trajectory)."""
+        sens = self.parent.trajectory_sensitivity(t)
+        if sens is None:
+            return None
+        idx, G = sens
+        pos = {int(j): i for i, j in enumerate(self.keep)}
+        sel = [m for m, j in enumerate(np.asarray(idx).tolist()) if j in pos]
+        if not sel:
+            return None
+        return np.array([pos[int(idx[m])] for m in sel]), np.asarray(G)[sel][:, self.keep][:, :, self.keep]
+
     def initial_covariance(self) -> np.ndarray:
         P = np.array(self.parent.initial_covariance()[self._ix])
         for i, var in self.p0_override.items():

@@ -23,6 +23,7 @@ from navsofe import frames
 from navsofe.estimation.system import Dynamics, StateSpace
 from navsofe.ln93_vertical import DELTA0_INITIAL_FPS, loop_gains, next_delta0
 
+from . import linearize
 from . import parameters as par
 from .states import N_STATES, state_space
 
@@ -308,6 +309,24 @@ class LN93Dynamics(Dynamics):
 
     def initial_covariance(self) -> np.ndarray:
         return self._P0.copy()
+
+    def trajectory_sensitivity(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """dF/de of the navigation block at the reference trajectory (:mod:`.linearize`,
+        seed §4.4.1): the position-angle, velocity and altitude errors move the trajectory."""
+        v = self.terms_at(float(t))
+        key = v.tobytes()
+        hit = getattr(self, "_sens", None)
+        if hit is None or hit[0] != key:
+            G = linearize.f_sensitivity(v)
+            G.setflags(write=False)
+            hit = self._sens = (key, (linearize.TRAJECTORY_STATES, G))
+        return hit[1]
+
+    def matrices_along(self, t: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F (B, 93, 93) on the filter trajectories true + e (eqs 4.7-4.18 to first order in e),
+        Qc unchanged (the specific force, attitude, k1-k4 and beta_dg stay the true ones)."""
+        F0, Qc = self.matrices(t)
+        return linearize.f_along(F0, self.terms_at(float(t)), errors), Qc
 
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         """Seed §3.2.1 (eqs 3.26-3.38) as rows: positions in ft, velocities in ft/s,

@@ -1,0 +1,317 @@
+"""The extended Kalman filter's dynamics: Phi and Qd of each run on its own trajectory.
+
+MSOFE's EKF (seed §2.6.1, §4.4.1) evaluates F at the filter's estimate after each update: the
+filter propagates along the reference trajectory corrected by its estimation error e, not
+along the true one. A model states how its F depends on that trajectory through
+:meth:`~navsofe.estimation.system.Dynamics.trajectory_sensitivity`: G_k = dF/de_k for the few
+states k whose errors move the trajectory (LN-93: position angles, velocity, altitude). For a
+run with error e the filter's F is F0 + sum_k e_k G_k, and its transition over a step is
+
+    Phi(e) = Phi0 + sum_k e_k dPhi_k,   Qd(e) = Qd0 + sum_k e_k dQd_k,
+
+the first-order terms being Frechet derivatives of the engine's block discretisation
+(:mod:`navsofe.estimation.discretize`) in the directions G_k: with Van Loan's
+M = [[-F, Qc], [0, F^T]] dt on S = C + noisy drivers and its derivative
+dM_k = [[-G_k, 0], [0, G_k^T]] dt, (E, dE_k) = (expm(M), L_expm(M, dM_k)) give
+dPhi_S = dE22^T and dQd_S = dPhi_S E12 + Phi_S dE12; the noise-free drivers' columns
+Phi_cd = Psi(lambda) F_cd give dPhi_cd = dPsi F_cd + Psi G_cd with dPsi the Frechet
+derivative of expm([[F_cc, I], [0, lambda I]] dt) (Al-Mohy & Higham 2009, scipy's
+``expm_frechet``). The remainder is second order in e: for the LN-93 with 1 nmi and 1 deg
+errors, e_k ~ 3e-4 rad, it is about 1e-7 of the first-order correction
+(``tests/estimation/test_ekf.py`` checks it against the exact Van Loan of F(e), run by run).
+
+The derivatives are computed once per distinct (F0, Qc, G, dt) and shared by every run (a
+static trajectory computes them once); each run then costs a few multiply-adds on the coupled
+rows. The truth propagates on the true trajectory as before.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm_frechet
+
+from navsofe.errors import UserError
+from navsofe.estimation.discretize import Structure, Transition, _noise_pattern, reachability
+
+
+@dataclass
+class TransitionDerivative:
+    """dPhi/de_k and dQd/de_k of a block transition for the m trajectory states, internal order.
+
+    Attributes
+    ----------
+    states : ndarray of int, shape (m,)
+        Internal indices of the states whose errors move the trajectory.
+    phi_cc, phi_cd : ndarray, shapes (m, nc, nc), (m, nc, nd)
+        Derivatives of the coupled rows of Phi.
+    qd_cc, qd_cd : ndarray, shapes (m, nc, nc), (m, nc, nd)
+        Derivatives of the coupled rows of Qd (the diagonal states' Qd does not depend on F_cc).
+    """
+
+    states: np.ndarray
+    phi_cc: np.ndarray
+    phi_cd: np.ndarray
+    qd_cc: np.ndarray
+    qd_cd: np.ndarray
+
+
+def _van_loan_frechet(F: np.ndarray, Qc: np.ndarray, G: np.ndarray, dt: float):
+    """(Phi, Qd, dPhi, dQd) of Van Loan's discretisation and its derivative along F + eps G."""
+    n = F.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -F
+    M[:n, n:] = Qc
+    M[n:, n:] = F.T
+    dM = np.zeros_like(M)
+    dM[:n, :n] = -G
+    dM[n:, n:] = G.T
+    E, dE = expm_frechet(M * dt, dM * dt)
+    Phi = E[n:, n:].T
+    dPhi = dE[n:, n:].T
+    Qd = Phi @ E[:n, n:]
+    dQd = dPhi @ E[:n, n:] + Phi @ dE[:n, n:]
+    return Phi, 0.5 * (Qd + Qd.T), dPhi, 0.5 * (dQd + dQd.T)
+
+
+def _psi_frechet(A: np.ndarray, Gcc: np.ndarray, lam: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Psi(lambda) and its derivative along A + eps Gcc (top-right blocks of expm and L_expm)."""
+    c = A.shape[0]
+    M = np.zeros((2 * c, 2 * c))
+    M[:c, :c] = A
+    M[:c, c:] = np.eye(c)
+    M[c:, c:] = lam * np.eye(c)
+    dM = np.zeros_like(M)
+    dM[:c, :c] = Gcc
+    E, dE = expm_frechet(M * dt, dM * dt)
+    return E[:c, c:], dE[:c, c:]
+
+
+def transition_derivative(F: np.ndarray, Qc: np.ndarray, dt: float, structure: Structure,
+                          states: np.ndarray, G: np.ndarray, cache: dict | None = None) -> TransitionDerivative:
+    """Frechet derivatives of :func:`~navsofe.estimation.discretize.discretize` along G_k.
+
+    Parameters
+    ----------
+    F, Qc : ndarray, shape (n, n)
+        The reference dynamics (model order) [1/s], (units^2/s).
+    dt : float
+        Step [s].
+    structure : Structure
+        The filter's partition; G_k must vanish on the diagonal states' rows (their Phi is
+        diag(exp(lambda dt)), shared by the runs).
+    states : ndarray of int, shape (m,)
+        Model indices k of the trajectory states.
+    G : ndarray, shape (m, n, n)
+        dF/de_k (model order).
+    cache : dict, optional
+        Keeps the exponentials between calls, keyed by (dt, F and Qc on S, G): a step whose F
+        changed only in the noise-free drivers' columns (the LN-93 trends, Table C.2) then
+        costs the products dPsi F_cd only.
+
+    Returns
+    -------
+    TransitionDerivative
+        In internal order.
+    """
+    st = structure
+    c = st.nc
+    rows = st.order[:c]
+    Fc = np.asarray(F, dtype=float)[rows][:, st.order]  # coupled rows, internal columns
+    cache = {} if cache is None else cache
+    lam_c = np.diagonal(np.asarray(F, dtype=float))[st.order[c:]]
+    q_d = np.diagonal(np.asarray(Qc))[st.order[c:]]
+    drives = np.any(Fc[:, c:] != 0, axis=0)
+    key = (round(dt, 12), Fc[:, :c].tobytes(), drives.tobytes(), q_d.tobytes(), lam_c.tobytes(),
+           Fc[:, c:][:, drives & (q_d != 0)].tobytes(), id(G))
+    basis = cache.get(key)
+    if basis is None or basis[0] is not G:
+        if len(cache) > 64:
+            cache.clear()
+        basis = cache[key] = (G, _DerivativeBasis(F, Qc, dt, st, states, G))
+    return basis[1].at(Fc[:, c:])
+
+
+class _DerivativeBasis:
+    """The F_cd-independent part of :func:`transition_derivative` for one (dt, F_S, Qc, G)."""
+
+    def __init__(self, F, Qc, dt: float, st: Structure, states, G) -> None:
+        c, n = st.nc, st.n
+        Fi = st.permute(np.asarray(F, dtype=float))
+        Qi = st.permute(np.asarray(Qc, dtype=float))
+        Gi = np.stack([st.permute(g) for g in G]) if len(G) else np.zeros((0, n, n))
+        if np.any(Gi[:, c:, :]):
+            raise UserError("a trajectory-dependent F changes rows of diagonal (bias/Markov) states; the "
+                            "extended Kalman filter supports trajectory terms in the coupled rows only")
+        lam_c = np.diagonal(Fi[c:, c:]).copy()
+        q_d = np.diagonal(Qi[c:, c:]).copy()
+        Gany = np.any(Gi != 0, axis=0)
+        drives = np.any(Fi[:c, c:] != 0, axis=0) | np.any(Gany[:c, c:], axis=0)
+        noisy = np.flatnonzero(drives & (q_d != 0))
+        S = np.concatenate([np.arange(c), c + noisy]).astype(int)
+        reach = reachability(((Fi != 0) | Gany)[np.ix_(S, S)].astype(float))
+        qpat = _noise_pattern(reach, Qi[np.ix_(S, S)])
+        m = len(Gi)
+        self.states = st.inverse[np.asarray(states, dtype=int)]
+        self.phi_cc = np.zeros((m, c, c))
+        self.phi_cd = np.zeros((m, c, n - c))
+        self.qd_cc = np.zeros((m, c, c))
+        self.qd_cd = np.zeros((m, c, n - c))
+        F_S, Q_S = Fi[np.ix_(S, S)], Qi[np.ix_(S, S)]
+        A = Fi[:c, :c]
+        for k in range(m):
+            _, _, dPhi, dQd = _van_loan_frechet(F_S, Q_S, Gi[k][np.ix_(S, S)], dt)
+            dPhi = np.where(reach, dPhi, 0.0)
+            dQd = np.where(qpat, dQd, 0.0)
+            self.phi_cc[k] = dPhi[:c, :c]
+            self.qd_cc[k] = dQd[:c, :c]
+            self.phi_cd[k][:, noisy] = dPhi[:c, c:]
+            self.qd_cd[k][:, noisy] = dQd[:c, c:]
+        # noise-free drivers: Phi_cd = Psi(lambda) F_cd per distinct lambda
+        quiet = np.flatnonzero(q_d == 0)
+        keys = np.round(lam_c[quiet] * dt, 14)
+        r = reach[:c, :c]
+        self.groups = []  # (columns, Psi, dPsi (m, c, c), G_cd (m, c, cols))
+        for key in np.unique(keys):
+            cols = quiet[keys == key]
+            if not np.any(Gi[:, :c, c:][:, :, cols]) and not np.any(Fi[:c, c + cols]) and not np.any(Gi[:, :c, :c]):
+                continue
+            psi = dpsis = None
+            dpsis = np.zeros((m, c, c))
+            for k in range(m):
+                psi, dpsi = _psi_frechet(A, Gi[k][:c, :c], lam_c[cols[0]], dt)
+                dpsis[k] = np.where(r, dpsi, 0.0)
+            psi = np.where(r, psi, 0.0) if psi is not None else np.zeros((c, c))
+            self.groups.append((cols, psi, dpsis, Gi[:, :c, c:][:, :, cols].copy()))
+
+    def at(self, Fcd: np.ndarray) -> TransitionDerivative:
+        """The derivatives with the noise-free drivers' columns of the current F_cd (c, nd)."""
+        phi_cd = self.phi_cd
+        if self.groups:
+            phi_cd = phi_cd.copy()
+            for cols, psi, dpsis, gcd in self.groups:
+                phi_cd[:, :, cols] = dpsis @ Fcd[:, cols] + psi @ gcd
+        return TransitionDerivative(self.states, self.phi_cc, phi_cd, self.qd_cc, self.qd_cd)
+
+
+class RunTransitions:
+    """Phi and Qd of each run, Phi0 + sum_k e_k dPhi_k (coupled rows per run, diagonal states
+    shared), with the products the Monte Carlo filter needs.
+
+    Parameters
+    ----------
+    base : Transition
+        The reference transition (internal order).
+    deriv : TransitionDerivative
+        Its derivatives along the trajectory states.
+    E : ndarray, shape (B, n)
+        The runs' estimation errors e = T x - x_hat (internal order) at the step's start.
+    """
+
+    def __init__(self, base: Transition, deriv: TransitionDerivative | None, E: np.ndarray | None,
+                 _arrays: tuple | None = None) -> None:
+        self.nc = base.nc
+        self.lam = base.lam
+        self.qd_dd = base.qd_dd
+        if _arrays is not None:
+            self.phi_cc, self.phi_cd, self.qd_cc, self.qd_cd = _arrays
+            return
+        ek = np.asarray(E, dtype=float)[:, deriv.states]  # (B, m)
+        self.phi_cc = base.phi_cc + np.einsum("bk,kij->bij", ek, deriv.phi_cc)
+        self.phi_cd = base.phi_cd + np.einsum("bk,kij->bij", ek, deriv.phi_cd)
+        self.qd_cc = base.qd_cc + np.einsum("bk,kij->bij", ek, deriv.qd_cc)
+        self.qd_cd = base.qd_cd + np.einsum("bk,kij->bij", ek, deriv.qd_cd)
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.nc + len(self.lam)
+
+    def astype(self, dtype) -> RunTransitions:
+        """A copy in ``dtype`` (single-precision filters)."""
+        out = RunTransitions.__new__(RunTransitions)
+        out.nc = self.nc
+        out.lam = np.asarray(self.lam, dtype=dtype)
+        out.qd_dd = np.asarray(self.qd_dd, dtype=dtype)
+        out.phi_cc, out.phi_cd, out.qd_cc, out.qd_cd = (
+            np.asarray(a, dtype=dtype) for a in (self.phi_cc, self.phi_cd, self.qd_cc, self.qd_cd))
+        return out
+
+    def propagate_states(self, X: np.ndarray) -> np.ndarray:
+        """x+ = Phi_r x for each run r, X (B, n)."""
+        c = self.nc
+        out = np.empty_like(X)
+        out[:, :c] = np.einsum("bij,bj->bi", self.phi_cc, X[:, :c]) + np.einsum("bij,bj->bi", self.phi_cd, X[:, c:])
+        out[:, c:] = X[:, c:] * self.lam
+        return out
+
+    def propagate_cov(self, P: np.ndarray) -> np.ndarray:
+        """Phi_r P_r Phi_r^T + Qd_r for each run, P (B, n, n), by blocks (seed eq 2.25)."""
+        c = self.nc
+        out = np.empty_like(P)
+        phi_c = np.concatenate([self.phi_cc, self.phi_cd], axis=2)  # (B, c, n)
+        R = phi_c @ P
+        pcc = R @ np.swapaxes(phi_c, 1, 2)
+        out[:, :c, :c] = 0.5 * (pcc + np.swapaxes(pcc, 1, 2)) + self.qd_cc
+        pcd = R[:, :, c:] * self.lam + self.qd_cd
+        out[:, :c, c:] = pcd
+        out[:, c:, :c] = np.swapaxes(pcd, 1, 2)
+        out[:, c:, c:] = P[:, c:, c:] * np.outer(self.lam, self.lam)
+        d = np.arange(c, self.n)
+        out[:, d, d] += self.qd_dd
+        return out
+
+
+class DynamicsRelinearization:
+    """The Monte Carlo EKF's filter transitions, per run on its own trajectory (seed §4.4.1).
+
+    Built by :func:`relinearization` for a problem whose filter dynamics depend on the
+    trajectory; call it with (step start [s], length [s], the reference filter transition,
+    truth X (B, n_t) and estimates X_hat (B, n_f), internal orders).
+    """
+
+    def __init__(self, prep) -> None:
+        self.prep = prep
+        self.dyn = prep.problem.filter.system.dynamics
+        self._cache: dict = {}
+        self._masked: tuple | None = None
+
+    def derivative(self, t: float, dt: float) -> TransitionDerivative | None:
+        """dPhi/de and dQd/de over [t, t + dt] (model evaluated at the midpoint), cached."""
+        tm = t + 0.5 * dt
+        sens = self.dyn.trajectory_sensitivity(tm)
+        if sens is None:
+            return None
+        idx, G = sens
+        F, Qc = self.dyn.matrices(tm)
+        return transition_derivative(F, Qc, dt, self.prep.sf, idx, self._active(F, G), self._cache)
+
+    def _active(self, F: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """G on the entries of F that are nonzero on the reference trajectory (cached by the
+        pattern): a coupling the model does not have there (the transport rate of a vehicle
+        at rest) is not created by the relinearisation."""
+        pat = F != 0
+        hit = self._masked
+        if hit is not None and hit[0] is G and np.array_equal(hit[1], pat):
+            return hit[2]
+        Gm = np.where(pat, G, 0.0)
+        Gm.setflags(write=False)
+        self._masked = (G, pat, Gm)
+        return Gm
+
+    def __call__(self, t: float, dt: float, tr_f: Transition, X: np.ndarray, Xh: np.ndarray):
+        deriv = self.derivative(t, dt)
+        if deriv is None:
+            return tr_f
+        E = X @ self.prep.T.T - Xh.astype(float)
+        return RunTransitions(tr_f, deriv, E)
+
+
+def relinearization(prep) -> DynamicsRelinearization | None:
+    """The EKF relinearisation of ``prep``'s filter dynamics, or None when its F does not
+    depend on the trajectory (``trajectory_sensitivity`` returns None at t0)."""
+    dyn = prep.problem.filter.system.dynamics
+    if dyn.trajectory_sensitivity(prep.problem.t0) is None:
+        return None
+    return DynamicsRelinearization(prep)
