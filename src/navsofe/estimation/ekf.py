@@ -16,9 +16,16 @@ dM_k = [[-G_k, 0], [0, G_k^T]] dt, (E, dE_k) = (expm(M), L_expm(M, dM_k)) give
 dPhi_S = dE22^T and dQd_S = dPhi_S E12 + Phi_S dE12; the noise-free drivers' columns
 Phi_cd = Psi(lambda) F_cd give dPhi_cd = dPsi F_cd + Psi G_cd with dPsi the Frechet
 derivative of expm([[F_cc, I], [0, lambda I]] dt) (Al-Mohy & Higham 2009, scipy's
-``expm_frechet``). The remainder is second order in e: for the LN-93 with 1 nmi and 1 deg
-errors, e_k ~ 3e-4 rad, it is about 1e-7 of the first-order correction
-(``tests/estimation/test_ekf.py`` checks it against the exact Van Loan of F(e), run by run).
+``expm_frechet``). The remainder is second order in e: for the LN-93 at 1 nmi, a 1 deg
+wander-angle error, 0.5 m/s and 30 m it is 9e-8 on entries of Phi of order 1 (10% of the
+9e-7 first-order correction; Qd 19%), a quarter of that at half the errors;
+``tests/estimation/test_ekf.py`` checks it against the exact Van Loan of F(e), run by run.
+
+Only the entries of G on the reference's nonzero entries of F are used: a coupling the
+model does not have on the reference trajectory (the transport rate rho of a vehicle at rest)
+is not created. Creating it would drive the wander angle error dtheta_z (zero P0, no noise, so
+a filter variance of 1e-32 rad^2 at rest) by rho_hat x_hat with rho_hat ~ e_V / R, and the
+1e-14 rad of estimate it gives would dominate the ensemble NEES by ten orders of magnitude.
 
 The derivatives are computed once per distinct (F0, Qc, G, dt) and shared by every run (a
 static trajectory computes them once); each run then costs a few multiply-adds on the coupled
