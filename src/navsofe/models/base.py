@@ -144,6 +144,16 @@ class CompositeDynamics(Dynamics):
                 F[:, sl, sl] = p.matrices_along(t, errors[:, sl])[0]
         return F, Qc
 
+    def error_sources(self) -> tuple[list[str], list[str]]:
+        """The parts' error-budget groups, concatenated."""
+        initial: list[str] = []
+        process: list[str] = []
+        for p in self.parts:
+            a, b = p.error_sources()
+            initial += a
+            process += b
+        return initial, process
+
     def derived_outputs(self, t: float) -> list[tuple[str, str, np.ndarray]]:
         n = len(self.states)
         out = []
