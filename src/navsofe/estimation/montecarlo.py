@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.errors import UserError
+from navsofe.estimation.ekf import relinearization
 from navsofe.estimation.faults import ZeroStream
 from navsofe.estimation.filter_covariance import (
     FilterCovariance,
@@ -146,10 +147,11 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
     Xh = Xh.astype(design.dtype)
     noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
     sums = _BlockSums(prep, runs)
+    relin = relinearization(prep) if design.linearization == "estimate" else None
     t = problem.t0
     isc = 0
     for ev in prep.events:
-        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise)
+        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise, relin)
         t = ev.time
         if ev.reset:
             X, Xh = _resets(prep, t, X, Xh, filt, streams)
@@ -204,11 +206,15 @@ class _NoisePlan:
         return xi
 
 
-def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan):
+def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan, relin=None):
     """Truth x+ = Phi_t x + w (w drawn exactly from Qd), estimates x_hat+ = Phi_f x_hat and
-    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``."""
+    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``. With
+    ``relin`` (the EKF, :mod:`navsofe.estimation.ekf`) each run's Phi_f and Qd_f are those of
+    its own trajectory, the reference corrected by its estimation error at the step's start."""
     for ts, h in substeps(t, t_next, prep.step_limit):
         tr_t, tr_f = prep.transitions(ts, h)
+        if relin is not None:
+            tr_f = relin(ts, h, tr_f, X, Xh)
         X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
         for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
             if f.kind == "state_jump" and ts < f.time <= ts + h:
@@ -437,7 +443,9 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     filter's own account). A shared covariance (2-D) is inverted on its numerical range
     (eigenvalues of the correlation matrix above 1e-10: a rank-deficient P, e.g. two states
     that are exactly correlated, gives e^T P^+ e with dof = rank); per-run covariances are
-    solved directly (pseudo-inverse only where singular).
+    solved directly (pseudo-inverse only where singular); a run whose solution gives a negative
+    (or NaN) NEES, a covariance that lost positive definiteness in single precision, is
+    evaluated on the numerical range of its correlation matrix instead, so NEES >= 0 always.
     """
     d = np.diagonal(P, axis1=-2, axis2=-1)
     keep = np.any(d > 0, axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d > 0
@@ -459,7 +467,14 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         Ci = np.linalg.pinv(C, rcond=1e-10, hermitian=True)
         sol = np.einsum("bij,bj->bi", Ci, Ek)
-    return np.einsum("bi,bi->b", Ek, sol)
+    q = np.einsum("bi,bi->b", Ek, sol)
+    bad = ~(q >= 0)  # a covariance that lost definiteness (single precision): its numerical range only
+    if bad.any():
+        w, V = np.linalg.eigh(0.5 * (C[bad] + np.swapaxes(C[bad], -1, -2)))
+        ok = w > 1e-10 * np.maximum(w[:, -1:], 1e-300)
+        proj = np.einsum("bij,bi->bj", V, Ek[bad])
+        q[bad] = np.sum(np.where(ok, proj**2 / np.where(ok, w, 1.0), 0.0), axis=1)
+    return q
 
 
 def _chol_psd(P: np.ndarray) -> np.ndarray:
