@@ -19,7 +19,9 @@ Method (docs/engine.md, "Time-varying models"), per step of length h:
        Phi_S(h0) = sum_k (F_S h0)^k / k!,
        Qd_S(h0) = sum_{k>=1} h0^k / k! Q_k,  Q_1 = Qc_S,  Q_{k+1} = F_S Q_k + Q_k F_S^T
    (Qd' = F Qd + Qd F^T + Qc, Qd(0) = 0), and for each distinct lambda of the noise-free
-   drivers Psi(lambda)(h0) = sum_{k>=1} h0^k / k! T_k, T_1 = I, T_k = A T_{k-1} + lambda^{k-1} I.
+   drivers Psi(lambda)(h0) = int_0^h0 e^{A (h0 - s)} e^{lambda s} ds
+   = h0 sum_k e_k(lambda h0) (A h0)^k, e_k(z) = sum_j z^j / (k + j + 1)! (scalar weights on the
+   same powers of A as Phi_cc).
    The sums stop at the first m with (2 theta)^m / (m + 1)! <= 2^-56 (below the unit round-off).
 3. Double s times: Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h), Psi(2h) = (Phi_cc(h) + e^{lambda h} I)
    Psi(h), Phi(2h) = Phi(h)^2.
@@ -200,6 +202,21 @@ def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=Non
     return out
 
 
+def _psi_coefficient_py(k, z):  # pragma: no cover - compiled
+    """k! e_k(z), e_k(z) = sum_j z^j / (k + j + 1)!: Psi(lambda)(h) = h sum_k e_k(lambda h) (A h)^k."""
+    t = 1.0 / (k + 1)
+    s = t
+    for j in range(1, 80):
+        t *= z / (k + j + 1)
+        s += t
+        if abs(t) <= 1e-18 * abs(s):
+            break
+    return s
+
+
+_psi_coefficient = jit(_psi_coefficient_py)
+
+
 def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd,
                       tol, theta_max):  # pragma: no cover - compiled
     """Steps 1-4 of the module docstring for each of the K steps (outputs filled in place)."""
@@ -222,7 +239,6 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
     grp = np.zeros(nq, dtype=np.int64)
     glam = np.zeros(nq)
     Psi = np.zeros((max(nq, 1), c, c))
-    V = np.zeros((c, c))
     T = np.zeros((c, c))
     for k in range(K):
         hk = h[k]
@@ -308,11 +324,29 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
             m += 1
             bound *= 2.0 * theta / (m + 1)
         # --- 2. Taylor sums at h0 ---
-        # Phi_S: X_0 = I, X_j = (h0/j) F_S X_{j-1}
+        # the distinct lambdas of the noise-free drivers
+        ng = 0
+        for a in range(nq):
+            g = -1
+            for b in range(ng):
+                if glam[b] == lq[a]:
+                    g = b
+                    break
+            if g < 0:
+                g = ng
+                glam[ng] = lq[a]
+                ng += 1
+            grp[a] = g
+        # Phi_S: X_0 = I, X_j = (h0/j) F_S X_{j-1}; Psi(lambda) = sum_j psi_j(lambda h0) X_j[C, C]
         for i in range(ns):
             for j in range(ns):
                 X[i, j] = 1.0 if i == j else 0.0
                 Ph[i, j] = X[i, j]
+        for g in range(ng):
+            cf = _psi_coefficient(0, glam[g] * h0) * h0
+            for i in range(c):
+                for j in range(c):
+                    Psi[g, i, j] = cf if i == j else 0.0
         for it in range(1, m + 1):
             fac = h0 / it
             for i in range(ns):
@@ -328,6 +362,11 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 for j in range(ns):
                     X[i, j] = fac * W[i, j]
                     Ph[i, j] += X[i, j]
+            for g in range(ng):
+                cf = _psi_coefficient(it, glam[g] * h0) * h0
+                for i in range(c):
+                    for j in range(c):
+                        Psi[g, i, j] += cf * X[i, j]
         # Qd_S: Y_1 = h0 Q_S, Y_j = (h0/j) (F_S Y_{j-1} + Y_{j-1} F_S^T)
         for i in range(ns):
             for j in range(ns):
@@ -352,43 +391,6 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                     Qd[i, j] += v
                     if j != i:
                         Qd[j, i] += v
-        # Psi(lambda) for each distinct lambda of the noise-free drivers
-        ng = 0
-        for a in range(nq):
-            g = -1
-            for b in range(ng):
-                if glam[b] == lq[a]:
-                    g = b
-                    break
-            if g < 0:
-                g = ng
-                glam[ng] = lq[a]
-                ng += 1
-            grp[a] = g
-        for g in range(ng):
-            lg = glam[g]
-            # V_1 = h0 I, V_j = (h0/j) (A' V_{j-1} + (h0 lg)^{j-1}/(j-1)! I)
-            pw = 1.0  # (h0 lg)^{j-1}/(j-1)!
-            for i in range(c):
-                for j in range(c):
-                    V[i, j] = h0 if i == j else 0.0
-                    Psi[g, i, j] = V[i, j]
-            for it in range(2, m + 1):
-                fac = h0 / it
-                pw *= h0 * lg / (it - 1)
-                for i in range(c):
-                    for j in range(c):
-                        T[i, j] = 0.0
-                for i in range(c):
-                    for p in range(c):
-                        fip = FS[i, p]
-                        if fip != 0.0:
-                            for j in range(c):
-                                T[i, j] += fip * V[p, j]
-                for i in range(c):
-                    for j in range(c):
-                        V[i, j] = fac * (T[i, j] + (pw if i == j else 0.0))
-                        Psi[g, i, j] += V[i, j]
         # --- 3. doubling ---
         hh = h0
         for _ in range(nsq):
@@ -402,17 +404,22 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                     if fip != 0.0:
                         for j in range(ns):
                             W[i, j] += fip * Qd[p, j]
-            for i in range(ns):
-                for j in range(i, ns):
-                    acc = 0.0
-                    for p in range(ns):
-                        acc += W[i, p] * Ph[j, p]
-                    v = Qd[i, j] + acc
-                    Z[i, j] = v
-                    Z[j, i] = v
+            # Z = Ph W^T (= W Ph^T, symmetric), rows of Ph used sparse
             for i in range(ns):
                 for j in range(ns):
-                    Qd[i, j] = Z[i, j]
+                    Y[i, j] = W[j, i]
+                    Z[i, j] = 0.0
+            for i in range(ns):
+                for p in range(ns):
+                    fip = Ph[i, p]
+                    if fip != 0.0:
+                        for j in range(ns):
+                            Z[i, j] += fip * Y[p, j]
+            for i in range(ns):
+                for j in range(i, ns):
+                    v = Qd[i, j] + 0.5 * (Z[i, j] + Z[j, i])
+                    Qd[i, j] = v
+                    Qd[j, i] = v
             # Psi_g <- (Phi_cc + e^{lg hh} I) Psi_g
             for g in range(ng):
                 e = np.exp(glam[g] * hh)

@@ -374,7 +374,7 @@ class _Chunk:
         if nd and np.any(lam < _MIN_LAM):
             return None
         ilam = (1.0 / lam).astype(dt)
-        factors = [self._noise_factor(tr) for tr in self.tables]
+        factors = self._noise_factors(self.tables)
         ns = max([len(f[0]) for f in factors] + [1])
         S = np.zeros((K, ns), dtype=np.int64)
         G = np.zeros((K, ns, ns), dtype=dt)
@@ -385,34 +385,61 @@ class _Chunk:
             S[k, :L], G[k, :L, :L], g[k, :L], nS[k] = Sk, Gk, gk, L
         return phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS
 
+    def _noise_factors(self, tables) -> list:
+        """:meth:`_noise_factor` of each table; the uncached ones are built stacked and those
+        with one support S factored together (one stacked ``ud_factor``: a time-varying model
+        has a new Qd at every step).
+
+        The support is C and the noisy diagonal states less every state whose Qd variance is
+        zero: a state with no noise of its own has no noise correlations either
+        (|Q_ij| <= sqrt(Q_ii Q_jj)); dropping it keeps round-off in Van Loan's cross terms
+        from feeding a zero-variance state a 1e-36 share of another state's noise (which the
+        U-D factors would carry as a 1e36 regression coefficient).
+        """
+        out: list = [None] * len(tables)
+        pending = []
+        for k, tr in enumerate(tables):
+            key = (id(tr.qd_cc), id(tr.qd_cd), id(tr.qd_dd))
+            hit = self._noise_cache.get(key)
+            if hit is not None and hit[0] is tr.qd_cc:
+                out[k] = hit[1]
+            else:
+                pending.append((k, key, tr))
+        if not pending:
+            return out
+        nc, p = self.nc, self.dperm
+        qcc = np.array([tr.qd_cc for _k, _key, tr in pending]).reshape(len(pending), nc, nc)
+        qcd = np.array([tr.qd_cd for _k, _key, tr in pending]).reshape(len(pending), nc, len(p))[:, :, p]
+        qdd = np.array([tr.qd_dd for _k, _key, tr in pending]).reshape(len(pending), len(p))[:, p]
+        support = np.concatenate([np.diagonal(qcc, axis1=1, axis2=2) > 0, qdd > 0], axis=1)
+        groups: dict[bytes, list[int]] = {}
+        for j, row in enumerate(support):
+            groups.setdefault(row.tobytes(), []).append(j)
+        for members in groups.values():
+            idx = np.array(members)
+            S = np.flatnonzero(support[members[0]]).astype(np.int64)
+            sc, sd = S[S < nc], S[S >= nc] - nc
+            m = len(S)
+            Q = np.zeros((len(idx), m, m))
+            a = len(sc)
+            Q[:, :a, :a] = qcc[idx[:, None, None], sc[None, :, None], sc[None, None, :]]
+            x = qcd[idx[:, None, None], sc[None, :, None], sd[None, None, :]]
+            Q[:, :a, a:] = x
+            Q[:, a:, :a] = np.swapaxes(x, 1, 2)
+            Q[:, np.arange(a, m), np.arange(a, m)] = qdd[idx[:, None], sd[None, :]]
+            if m:
+                Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
+                G, g = ud_factor(Q) if len(idx) > 1 else (x[None] for x in ud_factor(Q[0]))
+            else:
+                G, g = np.zeros((len(idx), 0, 0)), np.zeros((len(idx), 0))
+            for j, jj in enumerate(members):
+                k, key, tr = pending[jj]
+                out[k] = (S, G[j], np.clip(g[j], 0.0, None))
+                if len(self._noise_cache) > 64:
+                    self._noise_cache.clear()
+                self._noise_cache[key] = (tr.qd_cc, out[k])  # keep qd_cc alive so its id stays unique
+        return out
+
     def _noise_factor(self, tr):
         """U-D factors (G, g) of Qd on its support S (kernel order): Qd_SS = G diag(g) G^T."""
-        key = (id(tr.qd_cc), id(tr.qd_cd), id(tr.qd_dd))
-        hit = self._noise_cache.get(key)
-        if hit is not None and hit[0] is tr.qd_cc:
-            return hit[1]
-        nc, p = self.nc, self.dperm
-        qcd = tr.qd_cd[:, p]
-        qdd = tr.qd_dd[p]
-        sel = np.flatnonzero(qdd > 0)
-        S = np.concatenate([np.arange(nc), nc + sel]).astype(np.int64)
-        Q = np.zeros((len(S), len(S)))
-        Q[:nc, :nc] = tr.qd_cc
-        Q[:nc, nc:] = qcd[:, sel]
-        Q[nc:, :nc] = qcd[:, sel].T
-        Q[nc:, nc:] = np.diag(qdd[sel])
-        # A state with no noise of its own has no noise correlations either (|Q_ij| <=
-        # sqrt(Q_ii Q_jj)): drop it, so that round-off in Van Loan's cross terms cannot
-        # feed a zero-variance state a 1e-36 share of another state's noise (which the
-        # U-D factors would carry as a 1e36 regression coefficient).
-        keep = np.diagonal(Q) > 0
-        S, Q = S[keep], Q[np.ix_(keep, keep)]
-        if len(S):
-            G, g = ud_factor(0.5 * (Q + Q.T))
-        else:
-            G, g = np.zeros((0, 0)), np.zeros(0)
-        out = (S, G, np.clip(g, 0.0, None))
-        if len(self._noise_cache) > 64:
-            self._noise_cache.clear()
-        self._noise_cache[key] = (tr.qd_cc, out)  # keep qd_cc alive so its id stays unique
-        return out
+        return self._noise_factors([tr])[0]
