@@ -1,7 +1,7 @@
 """Wall-clock times of shipped scenarios through the public API (what a user waits for).
 
-Run: ``python benchmarks/scenarios.py [names...]``. Each line: scenario, mode, runs, the
-engine's run time (``run_time_s``, after loading) and the load time (model construction,
+Run: ``python benchmarks/scenarios.py [names...]``. Each line: scenario, its trajectory
+(static, or a flight: time-varying F at every step), mode, runs, the engine's run time (``run_time_s``, after loading) and the load time (model construction,
 trajectory generation). The first Monte Carlo or covariance call in a fresh environment
 also compiles the numba kernel (cached on disk afterwards); a warm-up run is made first.
 """
@@ -15,15 +15,18 @@ import time
 
 import navsofe
 
+#: (scenario, mode, runs, trajectory): the static scenarios and the flights beside them
 CASES = [
-    ("demo", "covariance", 1),
-    ("demo", "montecarlo", 1000),
-    ("ln93-alignment", "covariance", 1),
-    ("ln93-static-nav", "covariance", 1),
-    ("ln93-fighter", "covariance", 1),
-    ("ln93-fighter", "montecarlo", 100),
-    ("gps-ins-static", "covariance", 1),
-    ("gps-ins-static", "montecarlo", 100),
+    ("demo", "covariance", 1, "static"),
+    ("demo", "montecarlo", 1000, "static"),
+    ("ln93-alignment", "covariance", 1, "static"),
+    ("ln93-static-nav", "covariance", 1, "static"),
+    ("ln93-fighter", "covariance", 1, "flight"),
+    ("ln93-fighter", "montecarlo", 100, "flight"),
+    ("gps-ins-static", "covariance", 1, "static"),
+    ("gps-ins-static", "montecarlo", 100, "static"),
+    ("gps-ins-fighter", "covariance", 1, "flight"),
+    ("gps-ins-fighter", "montecarlo", 100, "flight"),
 ]
 
 
@@ -34,14 +37,14 @@ def main() -> None:
     known = {n for n, _ in list_scenarios()}
     print(f"# {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}")
     navsofe.run("demo", mode="covariance", progress=False)  # warm-up (numba cache)
-    for name, mode, runs in CASES:
+    for name, mode, runs, kind in CASES:
         if name not in known or (only and name not in only):
             continue
         t = time.perf_counter()
         sc = navsofe.load_scenario(name)
         t_load = time.perf_counter() - t
         ds = navsofe.run(sc, mode=mode, runs=runs, progress=False)
-        print(f"{name:<18} {mode:<11} runs={runs:<5} run_time_s={float(ds.attrs['run_time_s']):8.3f} "
+        print(f"{name:<18} {kind:<7} {mode:<11} runs={runs:<5} run_time_s={float(ds.attrs['run_time_s']):8.3f} "
               f"load_s={t_load:6.2f}")
 
 
