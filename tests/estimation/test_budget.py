@@ -36,9 +36,11 @@ def _sources(problem):
     return make_sources(problem, names, names) if len(set(g)) == 1 else make_sources(problem, g, g)
 
 
-@pytest.mark.parametrize("matched", [True, False])
-def test_sum_over_sources_is_the_true_variance(matched):
+@pytest.mark.parametrize("matched, update", [(True, "ud"), (True, "joseph"), (False, "ud")])
+def test_sum_over_sources_is_the_true_variance(matched, update):
+    """(ud, matched): the gains of the compiled U-D run; (joseph): the event loop's filter."""
     sc = _scenario(matched)
+    sc.filter.update = update
     prob = sc.problem()
     src = _sources(prob)
     kinds = {s.kind for s in src}

@@ -189,27 +189,6 @@ def _right_t(tr: Transition, X: np.ndarray) -> np.ndarray:
     return np.swapaxes(_left(tr, np.swapaxes(X, 1, 2)), 1, 2)
 
 
-def _sandwich_inplace(tr: Transition, P: np.ndarray) -> None:
-    """P <- Phi P Phi^T for a stack of symmetric P (B, n, n), block by block.
-
-    Y = P Phi_c^T is one matrix product over the whole stack (P is symmetric, so
-    Phi_c P = Y^T); the diagonal block only scales by lam lam^T.
-    """
-    tr._prepare()
-    B, n, _ = P.shape
-    c = tr.nc
-    if c == 0:
-        P *= tr._lamlam
-        return
-    Y = (P.reshape(B * n, n) @ tr._phi_c.T).reshape(B, n, c)  # (Phi_c P)^T
-    pcc = np.matmul(tr._phi_c, Y)
-    pcd = np.swapaxes(Y[:, c:, :], 1, 2) * tr.lam
-    P[:, c:, c:] *= tr._lamlam
-    P[:, :c, :c] = 0.5 * (pcc + np.swapaxes(pcc, 1, 2))
-    P[:, :c, c:] = pcd
-    P[:, c:, :c] = np.swapaxes(pcd, 1, 2)
-
-
 class _SourceNoise:
     """Qd of each process source for the current truth transition (internal order, dense),
     recomputed when the transition's Qd changes (the transition object keeps its Qd arrays
@@ -354,15 +333,22 @@ def _result(prep, sources, out, nonpositive) -> BudgetResult:
                         nonpositive_innovations=nonpositive, **lab)
 
 
-def _epoch_rows(prep: Prepared, ev, t: float):
-    """The epoch's scalars: (truth row, truth r, filter row, filter r, measurement name) each."""
+def _epoch_rows(prep: Prepared, ev, t: float, cache: dict | None = None):
+    """The epoch's scalars: (truth row, truth r, filter row, filter r, measurement name) each
+    (the whitened rows of a constant measurement are kept in ``cache``)."""
     rows = []
     for i, comps in ev.updates:
-        Ht, Rt, Hf, Rf = prep.measurement_rows(i, t)
-        name = prep.pairs[i][0].name
-        Ht, rt_vec, Hf, rf_vec = decorrelate_pair(Ht, Rt, Hf, Rf, name)
-        for j in range(len(comps)):
-            rows.append((Ht[j], float(rt_vec[j]), Hf[j], float(rf_vec[j]), name))
+        out = prep.measurement_rows(i, t)
+        hit = cache.get(i) if cache is not None else None
+        if hit is not None and hit[0] is out:
+            white = hit[1]
+        else:
+            name = prep.pairs[i][0].name
+            Ht, rt_vec, Hf, rf_vec = decorrelate_pair(*out, name)
+            white = [(Ht[j], float(rt_vec[j]), Hf[j], float(rf_vec[j]), name) for j in range(Ht.shape[0])]
+            if cache is not None and prep._rows_cache.get(i) is out:
+                cache[i] = (out, white)
+        rows.extend(white[:len(comps)])
     return rows
 
 
@@ -387,45 +373,151 @@ def _initial_factor(prep: Prepared, sources: list[Source]) -> tuple[np.ndarray, 
     return X, np.array(col, dtype=int)
 
 
+@dataclass
+class _Gains:
+    """The nominal run's gains (n_sc, n) in internal order, its sigmas at the outputs."""
+
+    K: np.ndarray
+    sig: np.ndarray  # (n_out, n) internal order
+    dsig: np.ndarray  # (n_out, q)
+    nonpositive: int
+    steps: list  # per event: (start, length, transition) of its propagation steps
+
+
+def _compiled_gains(problem: Problem, prep: Prepared) -> _Gains | None:
+    """The gains of the nominal run on path "ud-carried" (:mod:`._budget_kernels`), the same
+    arithmetic as ``navsofe run``; None when that path does not run this problem (no numba,
+    ``update = "joseph"``, single precision, or U-D factors that leave the floating-point
+    range): the pass then runs the filter on the event loop."""
+    from navsofe.estimation import _kernels
+
+    design = problem.filter
+    if not (_kernels.HAVE_NUMBA and design.update == "ud" and design.dtype == np.float64 and prep.matched):
+        return None
+    from navsofe.estimation import _budget_kernels as kernels
+    from navsofe.estimation.compiled_covariance import CHUNK_EVENTS, _Chunk, _State, kernel_order
+
+    nf, c = prep.nf, prep.sf.nc
+    q = kernel_order(prep)
+    qinv = np.empty_like(q)
+    qinv[q] = np.arange(len(q))
+    state = _State(prep.filter_initial()[np.ix_(q, q)], c, True, np.float64)
+    n_out = len(prep.output_times)
+    sig = np.zeros((n_out, nf))
+    nder = len(prep.derived_rows(problem.t0))
+    dsig = np.zeros((n_out, nder))
+    drows = np.zeros((n_out, nder, nf))
+    K = np.zeros((len(prep.scalars), nf))
+    chunk = _Chunk(np.float64, c, q[c:] - c)
+    counter = {"isc": 0, "bad": 0}
+    rows_cache: dict[int, tuple] = {}
+
+    def flush() -> bool:
+        if chunk.n_events:
+            ev = chunk.event_arrays(nf)
+            tables = chunk.tables_arrays(ud=True)
+            if tables is None:
+                return False
+            counter["bad"] += kernels.ud_gains(state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig,
+                                               K, chunk.sc_offset)
+            if not state.sound():
+                return False
+            chunk.reset()
+        chunk.sc_offset = counter["isc"]
+        return True
+
+    t = problem.t0
+    steps = []  # the truth transitions of every event, for the contributions' pass
+    for ev in prep.events:
+        ev_steps = []
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            tr = prep.transitions(ts, h)[1]
+            chunk.add_transition(tr)
+            ev_steps.append((ts, h, tr))
+        steps.append(ev_steps)
+        if ev.reset:
+            chunk.end_event(-1)
+            if not flush():
+                return None
+            rf = [(qinv[np.asarray(idx)], cov) for idx, cov in prep.resets(ev.time)[1]]
+            state.set(reset_filter_covariance(state.covariance(), rf))
+        t = ev.time
+        for i, comps in ev.updates:
+            if i not in rows_cache or prep._rows_cache.get(i) is not rows_cache[i][0]:
+                out = prep.measurement_rows(i, t)
+                _, _, Hs, rs = decorrelate_pair(*out, prep.pairs[i][0].name)
+                rows_cache[i] = (out, np.asarray(Hs, dtype=float)[:, q], np.asarray(rs, dtype=float))
+            _, Hs, rs = rows_cache[i]
+            for j in range(len(comps)):
+                chunk.add_scalar(Hs[j], rs[j])
+                counter["isc"] += 1
+        if ev.output is not None:
+            for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
+                drows[ev.output, j] = np.asarray(row)[q]
+        chunk.end_event(-1 if ev.output is None else ev.output)
+        if (chunk.n_events >= CHUNK_EVENTS or chunk.n_tables >= CHUNK_EVENTS) and not flush():
+            return None
+    if not flush():
+        return None
+    Ki = np.empty_like(K)
+    Ki[:, q] = K
+    si = np.empty_like(sig)
+    si[:, q] = sig
+    return _Gains(Ki, si, dsig, counter["bad"], steps)
+
+
 def _matched(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult:
     """Matched filter: e = x - x_hat. The initial sources travel as one square-root factor X
     (e = X xi, xi ~ N(0, I): X <- Phi X, X <- A X), which keeps the digits that a 1e14
     initial variance would cost a covariance; the process and measurement sources as a stack
-    of covariances, with one more member for the total (the filter's gains come from it)."""
+    of covariances C[i, member, j] (one matrix product per operation over the whole stack).
+    The gains are the nominal run's (:func:`_compiled_gains`, or the event loop's filter)."""
     design = problem.filter
     S = len(sources)
+    n = prep.nt
     X, col = _initial_factor(prep, sources)
-    cov_src = np.array([j for j, s in enumerate(sources) if s.kind != "initial"], dtype=int)
-    member = {int(j): i for i, j in enumerate(cov_src)}  # source -> member of the stack
+    order = [j for j, s in enumerate(sources) if s.kind == "process"]
+    order += [j for j, s in enumerate(sources) if s.kind == "measurement"]
+    cov_src = np.array(order, dtype=int)  # member -> source
+    member = {int(j): i for i, j in enumerate(cov_src)}
     nb = len(cov_src)
-    C = np.zeros((nb, prep.nt, prep.nt))
-    filt = FilterCovariance(prep.filter_initial(), design.update, design.dtype)
+    npr = sum(1 for s in sources if s.kind == "process")  # the process members come first
+    C = np.zeros((n, nb, n))
+    gains = _compiled_gains(problem, prep)
+    filt = None
+    if gains is None:
+        filt = FilterCovariance(prep.filter_initial(), design.update, design.dtype)
     ftrans = TransitionCast(design.dtype)
-    proc = np.array([member[j] for j, s in enumerate(sources) if s.kind == "process"], dtype=int)
-    noise = _SourceNoise(prep, [s for s in sources if s.kind == "process"])
+    noise = _SourceNoise(prep, [sources[j] for j in cov_src[:npr]])
     meas_member = {s.measurement: member[j] for j, s in enumerate(sources) if s.kind == "measurement"}
     owner = _owners(prep, sources)
     out = _alloc(prep, S, problem)
     onehot = np.zeros((0, S))
+    isc = 0
     t = problem.t0
-    for ev in prep.events:
-        for ts, h in substeps(t, ev.time, prep.step_limit):
-            tr_t, tr_f = prep.transitions(ts, h)
-            filt.P = ftrans(tr_f).propagate_cov(filt.P)
+    rows_cache: dict = {}
+    for e, ev in enumerate(prep.events):
+        if gains is not None:
+            steps = [(ts, h, tr, tr) for ts, h, tr in gains.steps[e]]
+        else:
+            steps = [(ts, h, *prep.transitions(ts, h)) for ts, h in substeps(t, ev.time, prep.step_limit)]
+        for ts, h, tr_t, tr_f in steps:
+            if filt is not None:
+                filt.P = ftrans(tr_f).propagate_cov(filt.P)
             X = tr_t.left(X)
-            _sandwich_inplace(tr_t, C)
-            if len(proc):
-                C[proc] += noise(tr_t, ts, h)
+            _propagate_stack(tr_t, C, noise(tr_t, ts, h) if npr else None, npr)
         t = ev.time
         if progress is not None:
             progress(t)
         if ev.reset:
             rt, rf = prep.resets(t)
-            filt.P = reset_filter_covariance(filt.P, rf)
-            C[:] = reset_filter_covariance(C, [(idx, np.zeros((len(idx), len(idx)))) for idx, _c in rt])
+            if filt is not None:
+                filt.P = reset_filter_covariance(filt.P, rf)
             for idx, cov in rt:
                 idx = np.asarray(idx)
                 cov = np.asarray(cov)
+                C[idx, :, :] = 0.0
+                C[:, :, idx] = 0.0
                 X[idx, :] = 0.0
                 for j in np.unique(owner[idx]):
                     sel = owner[idx] == j
@@ -434,53 +526,166 @@ def _matched(problem: Problem, prep: Prepared, sources: list[Source], progress) 
                             raise RuntimeError("a reset re-initialises states of no initial source")
                         continue
                     L = _psd_sqrt(cov[np.ix_(sel, sel)])
-                    new = np.zeros((prep.nt, L.shape[1]))
+                    new = np.zeros((n, L.shape[1]))
                     new[idx[sel]] = L
                     X = np.hstack([X, new])
                     col = np.concatenate([col, np.full(L.shape[1], j)])
         if ev.updates:
-            rows = _epoch_rows(prep, ev, t)
-            ks = []
-            filt.begin_epoch()
-            for _ht, _rt, hf, rf, _name in rows:
-                k, _s = filt.update(hf, rf)
-                ks.append(np.asarray(k, dtype=float))
-            filt.end_epoch()
+            rows = _epoch_rows(prep, ev, t, rows_cache)
+            m = len(rows)
+            if filt is None:
+                ks = list(gains.K[isc:isc + m])
+            else:
+                ks = []
+                filt.begin_epoch()
+                for _ht, _rt, hf, rf, _name in rows:
+                    k, _s = filt.update(hf, rf)
+                    ks.append(np.asarray(k, dtype=float))
+                filt.end_epoch()
+            isc += m
             H = np.array([r[2] for r in rows], dtype=float)
             W = _composite_gain(ks, H)
             X = X - W @ (H @ X)
-            owners = [meas_member[r[4]] for r in rows]
-            _apply_gains(C, W, H, [r[1] for r in rows], owners)
+            _update_stack(C, W, H, [r[1] for r in rows], [meas_member[r[4]] for r in rows])
         if ev.output is not None:
             if onehot.shape[0] != len(col):
                 onehot = np.zeros((len(col), S))
                 onehot[np.arange(len(col)), col] = 1.0
-            _outputs_matched(prep, t, ev.output, X, onehot, C, cov_src, np.asarray(filt.P, dtype=float), out)
-    return _result(prep, sources, out, filt.nonpositive)
+            if filt is not None:
+                Pf = np.asarray(filt.P, dtype=float)
+                sig = np.sqrt(np.clip(np.diagonal(Pf), 0.0, None))
+                dsig = [np.sqrt(max(float(r @ Pf @ r), 0.0)) for _n, _u, r in prep.derived_rows(t)]
+            else:
+                sig, dsig = gains.sig[ev.output], gains.dsig[ev.output]
+            _outputs_matched(prep, t, ev.output, X, onehot, C, cov_src, sig, dsig, out)
+    return _result(prep, sources, out, filt.nonpositive if filt is not None else gains.nonpositive)
 
 
-def _outputs_matched(prep, t, k, X, onehot, C, cov_src, Pe, out):
-    """Record output k of the matched pass (the filter's covariance is the true one)."""
-    budget, derived, sig_t, sig_f, dsig = out
+def _propagate_stack(tr: Transition, C: np.ndarray, qd: np.ndarray | None, npr: int) -> None:
+    """C[:, b, :] <- Phi C[:, b, :] Phi^T, plus qd[b] for the first ``npr`` members (compiled
+    kernel :func:`._budget_kernels.propagate_stack`, or the NumPy form)."""
+    from navsofe.estimation import _kernels
+
+    if _kernels.HAVE_NUMBA and C.shape[1]:
+        from navsofe.estimation import _budget_kernels as kernels
+
+        tab = getattr(tr, "_budget_tables", None)
+        if tab is None:
+            drv = np.flatnonzero(np.any(tr.phi_cd != 0, axis=0)).astype(np.int64)
+            markov = np.flatnonzero(tr.lam != 1.0).astype(np.int64)
+            tab = tr._budget_tables = (np.ascontiguousarray(tr.phi_cc), np.ascontiguousarray(tr.phi_cd[:, drv]),
+                                       drv, np.ascontiguousarray(tr.lam), markov)
+        if qd is None:
+            qd, qsup, qn = np.zeros((0, 0, 0)), np.zeros((0, 0), dtype=np.int64), np.zeros(0, dtype=np.int64)
+        else:
+            qsup, qn = _support(qd)
+        kernels.propagate_stack(C, tr.nc, *tab, qd, qsup, qn, npr)
+        return
+    _propagate_stack_numpy(tr, C)
+    if npr:
+        C[:, :npr, :] += np.transpose(qd, (1, 0, 2))
+
+
+_SUPPORT: dict[int, tuple] = {}
+
+
+def _support(qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For a stack of Qd (P, n, n): the states where each is nonzero, padded (P, n), and counts."""
+    hit = _SUPPORT.get(id(qd))
+    if hit is not None and hit[0] is qd:
+        return hit[1], hit[2]
+    nz = np.any(qd != 0, axis=2)
+    qn = nz.sum(axis=1).astype(np.int64)
+    qsup = np.zeros(nz.shape, dtype=np.int64)
+    for b in range(nz.shape[0]):
+        idx = np.flatnonzero(nz[b])
+        qsup[b, :len(idx)] = idx
+    _SUPPORT.clear()
+    _SUPPORT[id(qd)] = (qd, qsup, qn)
+    return qsup, qn
+
+
+def _update_stack(C: np.ndarray, W: np.ndarray, H: np.ndarray, rs, owners) -> None:
+    """One epoch of fixed-gain updates on the stack (compiled :func:`._budget_kernels.update_stack`
+    or :func:`_update_stack_numpy`); ``owners[j]``: the member that scalar j's noise goes to."""
+    from navsofe.estimation import _kernels
+
+    if _kernels.HAVE_NUMBA and C.shape[1]:
+        from navsofe.estimation import _budget_kernels as kernels
+
+        kernels.update_stack(C, np.ascontiguousarray(W), np.ascontiguousarray(H), np.asarray(rs, dtype=float),
+                             np.asarray(owners, dtype=np.int64))
+        return
+    _update_stack_numpy(C, W, H, rs, owners)
+
+
+def _propagate_stack_numpy(tr: Transition, C: np.ndarray) -> None:
+    """C[:, b, :] <- Phi C[:, b, :] Phi^T for every member b, block by block, in place.
+
+    With Phi_c = [Phi_cc, Phi_cd] (the coupled rows), R = Phi_c P is one matrix product over
+    the stack laid out as (n, B n); P'_cc = R Phi_c^T, P'_cd = R_d diag(lam),
+    P'_dd = P_dd * (lam lam^T).
+    """
+    tr._prepare()
+    n, B, _ = C.shape
+    c = tr.nc
+    if c:
+        R = (tr._phi_c @ C.reshape(n, B * n)).reshape(c, B, n)
+        pcc = (R.reshape(c * B, n) @ tr._phi_c.T).reshape(c, B, c)
+        pcd = R[:, :, c:] * tr.lam
+    C[c:, :, c:] *= tr._lamlam[:, None, :]
+    if c:
+        C[:c, :, :c] = 0.5 * (pcc + np.transpose(pcc, (2, 1, 0)))
+        C[:c, :, c:] = pcd
+        C[c:, :, :c] = np.transpose(pcd, (2, 1, 0))
+
+
+def _update_stack_numpy(C: np.ndarray, W: np.ndarray, H: np.ndarray, rs, owners) -> None:
+    """One epoch of fixed-gain scalar updates on every member of C (n, B, n), in place.
+
+    With A = I - W H (:func:`_composite_gain`), A P A^T = P - W Z^T - Z W^T where
+    Z = P H^T - W (H P H^T) / 2; the noise of scalar j, r_j W_j W_j^T, goes to the member
+    ``owners[j]``. Each product is one matrix product over the stack.
+    """
+    n, B, _ = C.shape
+    m = H.shape[0]
+    Y = (C.reshape(n * B, n) @ H.T).reshape(n, B, m)  # P H^T
+    M = H @ Y.reshape(n, B * m)  # (m, B m): H P H^T
+    Z = Y - 0.5 * (W @ M).reshape(n, B, m)
+    G1 = Z.reshape(n * B, m) @ W.T  # Z W^T, (n B, n)
+    Zt = np.ascontiguousarray(np.transpose(Z, (2, 1, 0))).reshape(m, B * n)
+    G2 = W @ Zt  # W Z^T, (n, B n)
+    Cf = C.reshape(n, B * n)
+    Cf -= G1.reshape(n, B * n)
+    Cf -= G2
+    for j in range(m):
+        if owners[j] >= 0:
+            C[:, owners[j], :] += rs[j] * np.outer(W[:, j], W[:, j])
+
+
+def _outputs_matched(prep, t, k, X, onehot, C, cov_src, sig, dsig, out):
+    """Record output k of the matched pass; ``sig`` (internal order) and ``dsig`` are the
+    nominal filter's sigmas (the true ones, the filter being matched)."""
+    budget, derived, sig_t, sig_f, dsig_out = out
     inv = prep.sf.inverse
+    n = C.shape[0]
     b = (X * X) @ onehot  # (n, S)
-    b[:, cov_src] = np.diagonal(C, axis1=1, axis2=2).T
+    diag = np.arange(n)
+    b[:, cov_src] = C[diag, :, diag]
     budget[k] = b[inv]
-    sig = np.sqrt(np.clip(np.diagonal(Pe), 0.0, None))[inv]
-    sig_t[k] = sig
-    sig_f[k] = sig
+    sig_t[k] = sig[inv]
+    sig_f[k] = sig[inv]
     rows = prep.derived_rows(t)
     if rows:
         R = np.array([r for _n, _u, r in rows])  # (q, n)
         RX = R @ X
         contrib = ((RX * RX) @ onehot).T  # (S, q)
-        Y = np.matmul(C, R.T)  # (nb, n, q)
-        contrib[cov_src] = np.einsum("qi,biq->bq", R, Y)
-        for q, (name, _unit, row) in enumerate(rows):
+        T1 = (R @ C.reshape(n, -1)).reshape(len(rows), C.shape[1], n)  # (q, B, n)
+        contrib[cov_src] = np.einsum("qbj,qj->bq", T1, R)
+        for q, (name, _unit, _row) in enumerate(rows):
             derived[name][1][k] = contrib[:, q]
-            v = np.sqrt(max(float(row @ Pe @ row), 0.0))
-            dsig[name][1][k] = v
-            dsig[name][2][k] = v
+            dsig_out[name][1][k] = dsig[q]
+            dsig_out[name][2][k] = dsig[q]
 
 
 def _composite_gain(ks: list[np.ndarray], H: np.ndarray) -> np.ndarray:
@@ -494,26 +699,6 @@ def _composite_gain(ks: list[np.ndarray], H: np.ndarray) -> np.ndarray:
             w = w - K[:, i] * float(H[i] @ w)
         W[:, j] = w
     return W
-
-
-def _apply_gains(P: np.ndarray, W: np.ndarray, H: np.ndarray, rs: list[float], owners: list[int]) -> None:
-    """One epoch of fixed-gain scalar updates on a stack of covariances, in place.
-
-    With A = I - W H (:func:`_composite_gain`), A P A^T = P - W Z^T - Z W^T where
-    Z = P H^T - W (H P H^T) / 2; the noise of scalar j, r_j W_j W_j^T, goes to the member
-    ``owners[j]`` (an index past the stack: none).
-    """
-    B, n, _ = P.shape
-    m = H.shape[0]
-    Y = (P.reshape(B * n, n) @ H.T).reshape(B, n, m)  # P H^T
-    M = np.matmul(H, Y)  # (B, m, m)
-    Z = Y - 0.5 * np.matmul(W, M)
-    WZ = (Z.reshape(B * n, m) @ W.T).reshape(B, n, n)  # Z W^T
-    P -= WZ
-    P -= np.swapaxes(WZ, 1, 2)
-    for j in range(m):
-        if owners[j] < B:
-            P[owners[j]] += rs[j] * np.outer(W[:, j], W[:, j])
 
 
 def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult:
