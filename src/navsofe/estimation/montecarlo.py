@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.errors import UserError
+from navsofe.estimation.ekf import relinearization
+from navsofe.estimation.faults import ZeroStream
 from navsofe.estimation.filter_covariance import (
     FilterCovariance,
     TransitionCast,
@@ -87,7 +89,8 @@ def run_streams(seed: int, run: int) -> tuple[np.random.Generator, ...]:
     return tuple(np.random.default_rng(s) for s in ss.spawn(4))
 
 
-def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared: Prepared | None = None) -> BlockResult:
+def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared: Prepared | None = None,
+              noise_free: bool = False) -> BlockResult:
     """Simulate one block of Monte Carlo runs and return their sums.
 
     Parameters
@@ -105,6 +108,9 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
         The block's number; :func:`combine_blocks` merges blocks in this order.
     prepared : Prepared, optional
         ``Prepared(problem)``, to share between blocks.
+    noise_free : bool
+        Draw zeros for every random number (x0 = mean, w = v = 0): the deterministic response
+        to the problem's faults (:mod:`navsofe.estimation.faults`).
 
     Returns
     -------
@@ -122,14 +128,16 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
                         "loop (path 'auto' or 'event-loop')" if path in FILTER_PATHS else
                         f"filter path must be one of {', '.join(map(repr, FILTER_PATHS))}, got {path!r}")
     with blas_single_thread():
-        return _run_block(problem, seed, runs, block, prepared)
+        return _run_block(problem, seed, runs, block, prepared, noise_free)
 
 
-def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None) -> BlockResult:
+def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None,
+               noise_free: bool = False) -> BlockResult:
     prep = prepared or Prepared(problem)
     # A block of one run is simulated twice over: matrix products of one row take other BLAS
     # paths (gemv) than those of several (gemm), and a run's numbers must not depend on its block.
-    streams = [run_streams(seed, r) for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
+    streams = [run_streams(seed, r) if not noise_free else (ZeroStream(),) * 4
+               for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
     X, Xh, Pf0 = _initial_draws(prep, streams)
     design = problem.filter
     if design.linearization == "estimate":
@@ -139,10 +147,11 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
     Xh = Xh.astype(design.dtype)
     noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
     sums = _BlockSums(prep, runs)
+    relin = relinearization(prep) if design.linearization == "estimate" else None
     t = problem.t0
     isc = 0
     for ev in prep.events:
-        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise)
+        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise, relin)
         t = ev.time
         if ev.reset:
             X, Xh = _resets(prep, t, X, Xh, filt, streams)
@@ -197,12 +206,19 @@ class _NoisePlan:
         return xi
 
 
-def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan):
+def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan, relin=None):
     """Truth x+ = Phi_t x + w (w drawn exactly from Qd), estimates x_hat+ = Phi_f x_hat and
-    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``."""
+    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``. With
+    ``relin`` (the EKF, :mod:`navsofe.estimation.ekf`) each run's Phi_f and Qd_f are those of
+    its own trajectory, the reference corrected by its estimation error at the step's start."""
     for ts, h in substeps(t, t_next, prep.step_limit):
         tr_t, tr_f = prep.transitions(ts, h)
+        if relin is not None:
+            tr_f = relin(ts, h, tr_f, X, Xh)
         X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
+        for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
+            if f.kind == "state_jump" and ts < f.time <= ts + h:
+                X[:, prep.st.inverse[f.state]] += f.size
         trf = filt.cast(tr_f)
         Xh = trf.propagate_states(Xh)
         filt.propagate(trf)

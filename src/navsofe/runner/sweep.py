@@ -337,12 +337,41 @@ def sweep(
     resume: bool = False,
     progress: bool | None = None,
 ) -> xr.Dataset:
-    """Run ``scenario`` (a shipped name or a TOML path) at every point of the grid ``parameters``
-    ({TOML key: values}; values as in the file, e.g. ``["50 s", "100 s"]``, or one string
-    ``"50,100 s"``). mode, runs, seed, batch: as :func:`navsofe.run` (every point uses the same
-    seed: common random numbers); workers: local processes (default: CPUs, at most the number
-    of points); scheduler: a Dask address or Client; out: the netCDF file (points checkpointed
-    beside it; ``resume=True`` continues an interrupted sweep)."""
+    """Run ``scenario`` at every point of a grid of scenario parameters.
+
+    Every point uses the same seed (common random numbers), so differences between points are
+    the parameters' effect, not sampling noise.
+
+    Parameters
+    ----------
+    scenario : str or Path
+        A shipped scenario's name or a TOML path.
+    parameters : mapping
+        {TOML key: values}; values as in the file (``["50 s", "100 s"]``) or one string
+        (``"50,100 s"``).
+    mode, runs, seed, batch
+        As :func:`navsofe.run`.
+    workers : int, optional
+        Local processes (default: the CPUs, at most the number of points).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or client.
+    out : str or Path, optional
+        The netCDF file; points are checkpointed beside it.
+    resume : bool
+        Continue an interrupted sweep from its checkpoints.
+    progress : bool, optional
+        Show a progress bar.
+
+    Returns
+    -------
+    xarray.Dataset
+        The results of every point along the grid's dimensions.
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        A bad parameter path, value or setting (one line).
+    """
     params = _params(parameters)
     path = resolve_scenario_path(scenario)
     spec = read_toml(path)
