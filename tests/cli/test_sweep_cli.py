@@ -21,6 +21,12 @@ def test_sweep_writes_the_file_and_the_plots(tmp_path, capsys):
     assert list(ds["filter_update"].values) == ["ud", "joseph"]
     assert sorted(p.name for p in (tmp_path / "p").glob("*.png")) == ["sweep_filter_update.png",
                                                                        "sweep_measurements_range_R.png"]
+    assert main(["info", str(out)]) == 0  # the swept keys and a table of the points
+    text = capsys.readouterr().out
+    assert "measurements[range].R  1 m^2, 4 m^2, 16 m^2  (dimension measurements_range_R [m^2])" in text
+    assert len([ln for ln in text.splitlines() if ln.strip().startswith(("1 ", "4 ", "16 "))]) == 6
+    assert main(["plot", str(out), "--out", str(tmp_path / "q")]) == 0
+    assert len(list((tmp_path / "q").glob("sweep_*.png"))) == 2
 
 
 @pytest.mark.parametrize("args, words", [

@@ -36,6 +36,10 @@ def main(args: argparse.Namespace) -> int:
         from navsofe.cli.budget_info import print_budget
 
         return print_budget(ds, args.at or [])
+    if a.get("navsofe_kind") == "sweep":
+        from navsofe.cli.sweep_info import print_sweep
+
+        return print_sweep(ds)
     if "state" not in ds.coords:
         for name, var in ds.data_vars.items():
             print(f"  {name:<22} {var.dims} [{var.attrs.get('units', '')}]")

@@ -18,7 +18,11 @@ def main(args: argparse.Namespace) -> int:
 
     ds = read_results(args.file)
     out = args.out or args.file.with_suffix("")
-    if ds.attrs.get("navsofe_kind") == "solution":
+    if ds.attrs.get("navsofe_kind") == "sweep":
+        from navsofe.plotting.sweep import plot_sweep
+
+        files = plot_sweep(ds, out)
+    elif ds.attrs.get("navsofe_kind") == "solution":
         from navsofe.plotting.solution import plot_solution
 
         files = plot_solution(ds, out)

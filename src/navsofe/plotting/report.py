@@ -217,31 +217,13 @@ def run_section(ds: xr.Dataset) -> str:
 
 
 def sweep_section(ds: xr.Dataset) -> str:
-    from navsofe.plotting.sweep import end_sigmas, plot_sweep, sweep_dims
+    from navsofe.io.sweep import end_sigma_table, sweep_dims
+    from navsofe.plotting.sweep import plot_sweep
 
-    dims = sweep_dims(ds)
-    derived = _derived(ds)
-    mc = "error_std" in ds
-    coords = [ds[d] for d in dims]
-    rows = []
-    import itertools
-
-    stacked = {d: end_sigmas(ds, d)[:2] for d in derived}
-    for idx in itertools.product(*[range(ds.sizes[d]) for d in dims]):
-        sel = dict(zip(dims, idx, strict=True))
-        row = [str(c.values[i]) if c.dtype.kind not in "fiu" else f"{float(c.values[i]):.6g}"
-               for c, i in zip(coords, idx, strict=True)]
-        for d in derived:
-            tr, fi = stacked[d]
-            row += [float(tr.isel(sel)), float(fi.isel(sel))]
-        rows.append(row)
-    head = [f"{c.attrs.get('toml_key', c.name)} [{c.attrs.get('units', '')}]" for c in coords]
-    for d in derived:
-        u = ds[f"sigma_filter_{d}"].attrs.get("units", "")
-        head += [f"{d} {'std' if mc else 'true σ'} [{u}]", f"{d} filter σ [{u}]"]
+    head, rows = end_sigma_table(ds)
     with tempfile.TemporaryDirectory() as tmp:
         imgs = file_imgs(plot_sweep(ds, tmp))
-    return ("<h3>End-time σ at every point</h3>" + table(head, rows, left=len(dims), cls="sweep")
+    return ("<h3>End-time σ at every point</h3>" + table(head, rows, left=len(sweep_dims(ds)), cls="sweep")
             + "<h3>Sweep plots</h3>" + '<p class="note">true σ solid with dots, filter σ dashed: a dashed line '
               "below its solid line is an over-confident tuning</p>" + imgs)
 

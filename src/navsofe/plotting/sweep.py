@@ -9,7 +9,6 @@ over-confident: it believes it is better than it is.
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 
 import matplotlib
@@ -19,38 +18,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
-from navsofe.errors import UserError  # noqa: E402
+from navsofe.io.sweep import derived_names, end_sigmas, sweep_dims  # noqa: E402
 
 MAX_PANELS = 9
 MAX_LINES = 8
-
-
-def sweep_dims(ds: xr.Dataset) -> list[str]:
-    """The swept dimensions of a sweep Dataset (its ``sweep_dims`` attribute)."""
-    if "sweep_dims" not in ds.attrs:
-        raise UserError("not a sweep file (no sweep_dims attribute)")
-    v = ds.attrs["sweep_dims"]
-    return list(json.loads(v) if isinstance(v, str) else v)
-
-
-def _derived(ds: xr.Dataset) -> list[str]:
-    return sorted(k[len("sigma_filter_"):] for k in ds.data_vars if k.startswith("sigma_filter_"))
-
-
-def end_sigmas(ds: xr.Dataset, output: str) -> tuple[xr.DataArray, xr.DataArray, str]:
-    """(true sigma, filter sigma, unit) of ``output`` (a derived output or a state) at the last time;
-    Monte Carlo: the ensemble std stands for the true sigma."""
-    mc = "error_std" in ds
-    last = {"time": -1}
-    if f"sigma_filter_{output}" in ds:
-        true = ds[f"std_{output}" if mc else f"sigma_{output}"].isel(last)
-        filt = ds[f"sigma_filter_{output}"].isel(last)
-        return true, filt, str(ds[f"sigma_filter_{output}"].attrs.get("units", ""))
-    if "state" in ds.coords and output in [str(s) for s in ds["state"].values]:
-        true = ds["error_std" if mc else "sigma_true"].isel(last).sel(state=output)
-        filt = ds["sigma_filter"].isel(last).sel(state=output)
-        return true, filt, str(ds["state_units"].sel(state=output).values)
-    raise UserError(f"no output {output!r} in the sweep (derived outputs: {', '.join(_derived(ds))})")
 
 
 def _label(ds: xr.Dataset, dim: str) -> str:
@@ -70,7 +41,7 @@ def plot_sweep(ds: xr.Dataset, out_dir: str | Path, outputs: list[str] | None = 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dims = sweep_dims(ds)
-    outputs = outputs or _derived(ds)[:MAX_PANELS]
+    outputs = outputs or derived_names(ds)[:MAX_PANELS]
     for o in outputs:
         end_sigmas(ds, o)  # a bad name fails before any figure
     mc = "error_std" in ds
