@@ -107,3 +107,17 @@ def test_montecarlo_sweep_on_dask_equals_local():
     for v in ("error_std", "error_mean", "sigma_filter"):
         assert np.array_equal(local[v].values, remote[v].values), v
     assert not np.array_equal(local["error_std"][0].values, local["error_std"][1].values)
+
+
+def test_points_with_other_update_records_are_padded():
+    ds = sweep("demo", {"measurements[range].period": ["1 s", "2 s"]}, workers=1, progress=False)
+    n1 = 4 * 300  # four beacons every second; every 2 s gives half as many scalar updates
+    assert ds.sizes["update"] == n1 and ds["update_time"].dims == ("measurements_range_period", "update")
+    t2 = ds["update_time"].isel(measurements_range_period=1).values
+    assert np.all(np.isfinite(t2[: n1 // 2])) and np.all(np.isnan(t2[n1 // 2:]))
+    assert list(ds["update_type"].isel(measurements_range_period=1).values[-2:]) == ["", ""]
+    ref = navsofe.run(build_scenario(
+        {**read_toml(resolve_scenario_path("demo")),
+         "measurements": [{**read_toml(resolve_scenario_path("demo"))["measurements"][0], "period": "2 s"}]},
+        str(resolve_scenario_path("demo"))), progress=False)
+    assert np.array_equal(ds["sigma_true"].isel(measurements_range_period=1).values, ref["sigma_true"].values)

@@ -267,10 +267,47 @@ def _align_updates(dss: list[xr.Dataset]) -> list[xr.Dataset]:
             for k, v in d.data_vars.items():
                 if "update" in v.dims:
                     fill = "" if v.dtype.kind in "US" else (np.nan if v.dtype.kind == "f" else -1)
-                    pads[k] = v.pad(update=(0, m - n), constant_values=fill)
-            d = d.assign(pads)
+                    if v.dtype.kind == "f" or v.dtype.kind in "US":
+                        a = v.values
+                    else:
+                        a = v.values.astype(np.int64)
+                    width = [(0, m - n) if dim == "update" else (0, 0) for dim in v.dims]
+                    pads[k] = (v.dims, np.pad(a, width, constant_values=fill), v.attrs)
+            d = d.drop_dims("update").assign(pads)
         out.append(d)
     return out
+
+
+def _stack_same(dss: list[xr.Dataset], points: Sequence[Point], dims: list[str], shape: list[int]):
+    """The points stacked with NumPy when they share every coordinate and variable (the usual
+    case: xarray's general concatenation re-aligns and compares each variable, and costs as
+    much as a point); None when they do not."""
+    ref = dss[0]
+    for d in dss[1:]:
+        if set(d.data_vars) != set(ref.data_vars) or set(d.coords) != set(ref.coords) or dict(d.sizes) != dict(ref.sizes):
+            return None
+        dv = d.variables
+        for name in ref.coords:
+            if not np.array_equal(dv[name].values, ref.variables[name].values):
+                return None
+    order = np.empty(len(points), dtype=int)
+    for k, p in enumerate(points):
+        order[k] = int(np.ravel_multi_index(p.position, shape))
+    by_flat = [None] * len(points)
+    for k, d in enumerate(dss):
+        by_flat[order[k]] = d
+    attrs = dict(ref.attrs)
+    for d in dss[1:]:
+        for k in list(attrs):
+            if k not in d.attrs or str(d.attrs[k]) != str(attrs[k]):
+                del attrs[k]
+    data = {}
+    for name in ref.data_vars:
+        v = ref.variables[name]
+        arr = np.stack([d.variables[name].values for d in by_flat]).reshape([*shape, *v.shape])
+        data[name] = ([*dims, *v.dims], arr, dict(v.attrs))
+    coords = {name: ref.variables[name] for name in ref.coords}
+    return xr.Dataset(data, coords, attrs)
 
 
 def combine_points(points: Sequence[Point], results: Mapping[int, xr.Dataset],
@@ -293,8 +330,10 @@ def combine_points(points: Sequence[Point], results: Mapping[int, xr.Dataset],
     dims = [dimension_name(k) for k in keys]
     if len(set(dims)) != len(dims):
         raise OverrideError(f"two swept keys have the same dimension name: {', '.join(keys)}")
-    ds = xr.combine_nested(nested.tolist(), concat_dim=dims, data_vars="all", coords="different",
-                           compat="equals", join="outer", combine_attrs="drop_conflicts")
+    ds = _stack_same(dss, points, dims, shape)
+    if ds is None:  # the points differ in their coordinates (states, times, updates): align them
+        ds = xr.combine_nested(nested.tolist(), concat_dim=dims, data_vars="all", coords="different",
+                               compat="equals", join="outer", combine_attrs="drop_conflicts")
     for key, dim in zip(keys, dims, strict=True):
         values, unit = coordinate(key, list(params[key]))
         attrs = {"toml_key": key, "long_name": f"swept {key}", "values_given": json.dumps([str(v) for v in params[key]])}
