@@ -39,6 +39,7 @@ _PACKAGE = Path(__file__).resolve().parent
 
 #: The modules that define compiled kernels (their sources key the stamp).
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
+                  "estimation/batch_discretize.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 
 #: A background warm-up younger than this is taken to be still running [s].
@@ -145,6 +146,10 @@ def _engine_kernels() -> None:
         h.flags.writeable = False
         ud_update_inplace(U, d, h, 1.0)  # read-only h (a broadcast or a view)
     _kernels.ud_factor_semidefinite(np.eye(3))
+    from navsofe.estimation.batch_discretize import discretize_blocks
+
+    Z = np.zeros((1, 2, 2))  # the time-varying models' many-step discretisation
+    discretize_blocks(Z, np.ones((1, 2, 1)), -np.ones((1, 1)), Z + np.eye(2), np.ones((1, 1)), np.ones(1))
     Ub, db = np.tile(np.eye(3), (2, 1, 1)), np.ones((2, 3))
     ud_update_inplace(Ub, db, np.ones(3), 1.0, mask=np.array([True, False]))  # batched, masked
     ud_update_inplace(Ub, db, np.ones(3), 1.0)  # batched
