@@ -129,3 +129,17 @@ def test_files_relative_to_the_configuration_and_its_parents(tmp_path, monkeypat
         t.file("gone", search_parents=True)
     assert t.file("tag", required=False) is None
     assert src.relative("y.nc") == deep / "y.nc"
+
+
+def test_options_of_a_model_factory_called_from_python():
+    """A plain mapping of options (a factory called from Python) is read the same way; its
+    messages name the model, and errors of the reader say they name their place."""
+    from navsofe.config import options_table
+
+    t = options_table({"tau": "100 s"}, "gps", {"tau", "q"})
+    assert t.quantity("tau", "s") == 100.0 and t.quantity("q", "m^2/s", 0.5) == 0.5
+    with pytest.raises(ScenarioError, match=r"^gps \[options\]: unknown option 'x' \(allowed: q, tau\)$"):
+        options_table({"x": 1}, "gps", {"tau", "q"})
+    with pytest.raises(ScenarioError, match=r"^gps \[options\]: option 'tau': wrong unit") as exc:
+        t.quantity("tau", "m")
+    assert exc.value.located

@@ -66,6 +66,8 @@ BRACKETS = Style("{source} [{table}]", "{source} [{table}.{key}]")
 NAMED = Style("{source}: {table}", "{source}: {table}: key '{key}'")
 #: Processing configurations (docs/real-data.md): ``FILE: [gnss] sigma_scale: message``.
 TABLE_KEY = Style("{source}: [{table}]", "{source}: [{table}] {key}")
+#: Model and measurement options (:mod:`navsofe.models`): ``FILE [truth.options]: option 'atm_tau': message``.
+OPTIONS = Style("{source} [{table}]", "{source} [{table}]: option '{key}'")
 
 
 def resolve_file(name_or_path: str | Path, library: Path, what: str,
@@ -149,8 +151,11 @@ class ConfigSource:
         return self.source
 
     def error(self, msg: str, table: str = "", key: str | None = None) -> UserError:
-        """``<where>: <msg>`` as an exception of the source's error class."""
-        return self.error_type(f"{self.where(table, key)}: {msg}")
+        """``<where>: <msg>`` as an exception of the source's error class; its ``located``
+        attribute says that the message already names its place (a caller adds nothing)."""
+        exc = self.error_type(f"{self.where(table, key)}: {msg}")
+        exc.located = True
+        return exc
 
     def table(self, data: Any, name: str, allowed: Iterable[str] | None = None, *,
               unlisted: Iterable[str] = (), noun: str = "key",
@@ -265,7 +270,11 @@ class Table(Mapping):
         return v
 
     def _quantity(self, key: str, value: Any, unit: str | tuple | None, read: bool = True) -> float:
-        v = to_si(value, unit, self.where(key))
+        try:
+            v = to_si(value, unit, self.where(key))
+        except UserError as exc:  # its message names the place already
+            exc.located = True
+            raise
         return self._number(key, v) if read else v
 
     def quantity(self, key: str, unit: str | tuple | None, default: Any = REQUIRED) -> float | None:
@@ -284,6 +293,11 @@ class Table(Mapping):
 
             return np.array([self._quantity(key, x, unit, read) for x in value])
         return self._quantity(key, value, unit, read)
+
+    def convert(self, key: str, value: Any, unit: str | tuple | None) -> float:
+        """One element of the list under ``key`` (``value``, e.g. ``"10 m"``) in SI, checked as
+        every number is: for lists whose elements have different units."""
+        return self._quantity(key, value, unit)
 
     def integer(self, key: str, default: Any = REQUIRED, minimum: int | None = None) -> int | None:
         """An integer (``minimum``: its least value; the message says positive / non-negative)."""
@@ -351,3 +365,26 @@ class Table(Mapping):
         tried = "the configuration's folder, its parents and the working directory" if search_parents else \
             "the configuration's folder"
         raise self.error(key, f"file {value!r} not found (tried relative to {tried})")
+
+
+def options_table(options: Mapping | None, name: str, allowed: Iterable[str] | None = None) -> Table:
+    """The options of a model or measurement factory as a :class:`Table` (:data:`OPTIONS` style).
+
+    Parameters
+    ----------
+    options : mapping or Table or None
+        The scenario loader's table (its messages name the scenario file and table), or a
+        plain mapping (a factory called from Python: the messages name ``name``).
+    name : str
+        The model or measurement type, for the messages of a plain mapping.
+    allowed : iterable of str, optional
+        The option names it takes (others are an error listing these).
+
+    Returns
+    -------
+    Table
+        Typed getters with units; errors are :class:`~navsofe.errors.ScenarioError`.
+    """
+    if isinstance(options, Table):
+        return Table(options.source, options.data, options.name, allowed, noun="option")
+    return ConfigSource(name, style=OPTIONS).table(dict(options or {}), "options", allowed, noun="option")

@@ -55,6 +55,11 @@ def test_good_file_loads_and_runs(tmp_path):
         (('period = "1 s"', 'period = "0 s"'), "measurements[0].period", "positive period"),
         (('duration = "60 s"', 'duration = "1e400 s"'), "time.duration", "expected a finite number"),
         (('period = "1 s"', 'period = nan'), "measurements[0].period", "expected a finite number"),
+        # model and measurement options go through the one configuration reader (navsofe.config)
+        (("[truth.options]", '[truth.options]\nq_accel = "1 m"'), "[truth.options]: option 'q_accel'", "wrong unit"),
+        (("[truth.options]", '[truth.options]\ncolour = 1'), "[truth.options]", "unknown option 'colour'"),
+        (("[truth.options]", '[truth.options]\nprefix = 3'), "[truth.options]: option 'prefix'", "expected a string"),
+        (('R = "4 m^2"', 'R = "4 m"'), "[measurements[0]]: option 'R'", "wrong unit"),
     ],
 )
 def test_bad_values_name_file_and_key(tmp_path, change, key, expect):

@@ -20,10 +20,10 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from navsofe.config import Table, options_table
 from navsofe.errors import ScenarioError
 from navsofe.estimation.system import Dynamics, Measurement, Schedule, State, StateSpace
 from navsofe.models.registry import register_measurement, register_model
-from navsofe.units import to_si
 
 DEMO_STATES = [
     State("pos_east", "m", "position", "east position error"),
@@ -135,67 +135,55 @@ class BeaconRange(Measurement):
         return self._R * np.eye(len(self.beacons))
 
 
-def _get(opts: Mapping, key: str, default=None, required: bool = False):
-    if key in opts:
-        return opts[key]
-    if required:
-        raise ScenarioError(f"missing key {key!r}")
-    return default
-
-
 @register_model("demo_vehicle")
 def build_vehicle(trajectory, options: Mapping) -> VehicleClockDynamics:
     """Factory for the demo vehicle/clock model (options in SI: m, m/s, m^2/s^3 ...)."""
-    known = {"q_accel", "q_bias", "q_drift", "sigma0", "origin", "velocity", "prefix"}
-    bad = set(options) - known
-    if bad:
-        raise ScenarioError(f"unknown key(s) {sorted(bad)} (expected {sorted(known)})")
-    sigma0 = _get(options, "sigma0", [10.0, 10.0, 0.5, 0.5, 30.0, 1.0])
+    opts = options_table(options, "demo_vehicle", {"q_accel", "q_bias", "q_drift", "sigma0", "origin", "velocity",
+                                                   "prefix"})
+    sigma0 = opts.lookup("sigma0", [10.0, 10.0, 0.5, 0.5, 30.0, 1.0])
     units0 = ["m", "m", "m/s", "m/s", "m", "m/s"]
     if not isinstance(sigma0, list) or len(sigma0) != 6:
-        raise ScenarioError("key 'sigma0': expected 6 standard deviations (pos E, N, vel E, N, clock bias, drift)")
-    for i, s in enumerate(sigma0):
-        if to_si(s, units0[i], f"sigma0[{i}]") <= 0:
-            raise ScenarioError(f"key 'sigma0[{i}]': expected a positive standard deviation, got {s!r}")
+        raise opts.error("sigma0", "expected 6 standard deviations (pos E, N, vel E, N, clock bias, drift)")
+    sig = [opts.convert("sigma0", s, units0[i]) for i, s in enumerate(sigma0)]
+    for i, v in enumerate(sig):
+        if v <= 0:
+            raise opts.error("sigma0", f"element {i}: expected a positive standard deviation, got {sigma0[i]!r}")
     return VehicleClockDynamics(
-        q_accel=_nonneg(options, "q_accel", 1e-4, "m^2/s^3"),
-        q_bias=_nonneg(options, "q_bias", 1e-2, "m^2/s"),
-        q_drift=_nonneg(options, "q_drift", 1e-4, "m^2/s^3"),
-        sigma0=[to_si(s, units0[i], f"sigma0[{i}]") for i, s in enumerate(sigma0)],
-        origin=[to_si(v, "m", "origin") for v in _get(options, "origin", [0.0, 0.0])],
-        velocity=[to_si(v, "m/s", "velocity") for v in _get(options, "velocity", [20.0, 5.0])],
-        prefix=str(_get(options, "prefix", "veh")),
+        q_accel=_nonneg(opts, "q_accel", 1e-4, "m^2/s^3"),
+        q_bias=_nonneg(opts, "q_bias", 1e-2, "m^2/s"),
+        q_drift=_nonneg(opts, "q_drift", 1e-4, "m^2/s^3"),
+        sigma0=sig,
+        origin=[opts.convert("origin", v, "m") for v in opts.lookup("origin", [0.0, 0.0])],
+        velocity=[opts.convert("velocity", v, "m/s") for v in opts.lookup("velocity", [20.0, 5.0])],
+        prefix=opts.string("prefix", "veh"),
     )
 
 
 @register_measurement("beacon_range")
 def build_beacon_range(system_dynamics, trajectory, options: Mapping, schedule: Schedule, name: str) -> BeaconRange:
-    known = {"beacons", "R", "prefix", "threshold"}
-    bad = set(options) - known
-    if bad:
-        raise ScenarioError(f"unknown key(s) {sorted(bad)} (expected {sorted(known)})")
+    opts = options_table(options, "beacon_range", {"beacons", "R", "prefix", "threshold"})
     dyn = _find_vehicle(system_dynamics)
-    raw = _get(options, "beacons", required=True)
+    raw = opts.lookup("beacons")
     try:
-        beacons = np.array([[to_si(v, "m", "beacons") for v in b] for b in raw], dtype=float)
+        beacons = np.array([[opts.convert("beacons", v, "m") for v in b] for b in raw], dtype=float)
     except TypeError:
         beacons = np.zeros((0, 0))
     if beacons.ndim != 2 or beacons.shape[1] != 2 or len(beacons) == 0:
-        raise ScenarioError("key 'beacons': expected a list of [east, north] positions in m")
-    R = to_si(_get(options, "R", required=True), "m^2", "R")
+        raise opts.error("beacons", "expected a list of [east, north] positions in m")
+    R = opts.quantity("R", "m^2")
     if R <= 0:
-        raise ScenarioError(f"key 'R': expected a positive variance, got {R}")
+        raise opts.error("R", f"expected a positive variance, got {opts['R']!r}")
     return BeaconRange(
         name, system_dynamics.states, beacons, R, schedule, dyn.nominal_position,
-        prefix=str(_get(options, "prefix", dyn.states.prefix or "veh")),
-        threshold=_get(options, "threshold"),
+        prefix=opts.string("prefix", dyn.states.prefix or "veh"),
+        threshold=opts.get("threshold"),
     )
 
 
-def _nonneg(opts: Mapping, key: str, default: float, unit: str) -> float:
-    v = to_si(_get(opts, key, default), unit, key)
+def _nonneg(opts: Table, key: str, default: float, unit: str) -> float:
+    v = opts.quantity(key, unit, default)
     if v < 0:
-        raise ScenarioError(f"key {key!r}: expected a non-negative spectral density in {unit}, got {opts[key]!r}")
+        raise opts.error(key, f"expected a non-negative spectral density in {unit}, got {opts[key]!r}")
     return v
 
 

@@ -15,59 +15,50 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from navsofe.config import options_table
 from navsofe.errors import ScenarioError
 from navsofe.estimation.system import Dynamics, Measurement, Schedule, State, StateSpace
 from navsofe.models.base import LinearMeasurement, LinearTimeInvariant
 from navsofe.models.registry import register_measurement, register_model
-from navsofe.units import power_per_second, to_si
+from navsofe.units import power_per_second
 
 
 @register_model("lti")
 def build_lti(trajectory, options: Mapping) -> LinearTimeInvariant:
     """States from ``options['states']`` (a list of tables with name, unit, kind, ...)."""
-    known = {"states", "F", "prefix"}
-    bad = set(options) - known
-    if bad:
-        raise ScenarioError(f"unknown key(s) {sorted(bad)} (expected {sorted(known)})")
+    options = options_table(options, "lti", {"states", "F", "prefix"})
     specs = options.get("states")
-    if not specs:
-        raise ScenarioError("key 'states': expected a list of state tables")
+    if not specs or not isinstance(specs, list):
+        raise options.error("states", "expected a list of state tables")
     states = []
     n = len(specs)
     F = np.zeros((n, n))
     Q = np.zeros((n, n))
     P0 = np.zeros((n, n))
-    for i, s in enumerate(specs):
-        where = f"states[{i}]"
+    allowed = {"name", "unit", "kind", "group", "sigma0", "q", "tau", "sigma", "description"}
+    for i, raw in enumerate(specs):
+        s = options.source.table(raw, f"{options.name}.states[{i}]", allowed, noun="key")
         if "name" not in s or "unit" not in s:
-            raise ScenarioError(f"{where}: needs 'name' and 'unit'")
-        unit = s["unit"]
-        kind = s.get("kind", "bias")
-        allowed = {"name", "unit", "kind", "group", "sigma0", "q", "tau", "sigma", "description"}
-        extra = set(s) - allowed
-        if extra:
-            raise ScenarioError(f"{where}: unknown key(s) {sorted(extra)}")
-        states.append(State(s["name"], unit, s.get("group", ""), s.get("description", "")))
-        sig0 = to_si(s.get("sigma0", 0.0), unit, f"{where}.sigma0")
+            raise s.error(None, "needs 'name' and 'unit'")
+        unit = s.string("unit")
+        kind = s.choice("kind", ("bias", "random_walk", "markov"), "bias")
+        states.append(State(s.string("name"), unit, s.string("group", ""), s.string("description", "")))
+        sig0 = s.quantity("sigma0", unit, 0.0)
         if sig0 < 0:
-            raise ScenarioError(f"{where}.sigma0: expected a non-negative standard deviation")
+            raise s.error("sigma0", "expected a non-negative standard deviation")
         P0[i, i] = sig0**2
-        if kind == "bias":
-            pass
-        elif kind == "random_walk":
-            q = to_si(s.get("q", 0.0), power_per_second(unit), f"{where}.q")
+        if kind == "random_walk":
+            q = s.quantity("q", power_per_second(unit), 0.0)
             if q < 0:
-                raise ScenarioError(f"{where}.q: expected a non-negative spectral density")
+                raise s.error("q", "expected a non-negative spectral density")
             Q[i, i] = q
         elif kind == "markov":
-            tau = to_si(s.get("tau", 0.0), "s", f"{where}.tau")
-            sigma = to_si(s.get("sigma", 0.0), unit, f"{where}.sigma")
+            tau = s.quantity("tau", "s", 0.0)
+            sigma = s.quantity("sigma", unit, 0.0)
             if tau <= 0:
-                raise ScenarioError(f"{where}.tau: expected a positive time constant")
+                raise s.error("tau", "expected a positive time constant")
             F[i, i] = -1.0 / tau
             Q[i, i] = 2.0 * sigma**2 / tau
-        else:
-            raise ScenarioError(f"{where}.kind: expected 'bias', 'random_walk' or 'markov', got {kind!r}")
     space = StateSpace(states, options.get("prefix", ""))
     for row_name, cols in (options.get("F") or {}).items():
         try:
@@ -82,10 +73,7 @@ def build_lti(trajectory, options: Mapping) -> LinearTimeInvariant:
 @register_measurement("state")
 def build_state_measurement(dynamics, trajectory, options: Mapping, schedule: Schedule, name: str) -> LinearMeasurement:
     """z = H x + v with rows {state: coefficient}; R as variance(s) with units."""
-    known = {"rows", "states", "R", "threshold", "unit"}
-    bad = set(options) - known
-    if bad:
-        raise ScenarioError(f"unknown key(s) {sorted(bad)} (expected {sorted(known)})")
+    options = options_table(options, "state", {"rows", "states", "R", "threshold", "unit"})
     rows = options.get("rows")
     if rows is None and "states" in options:
         st = options["states"]
@@ -103,9 +91,9 @@ def build_state_measurement(dynamics, trajectory, options: Mapping, schedule: Sc
         raise ScenarioError(f"'R' has {len(Rlist)} values for {len(rows)} rows")
     rv = []
     for j, r in enumerate(Rlist):
-        v = to_si(r, None, f"R[{j}]")
+        v = options.convert("R", r, None)
         if v <= 0:
-            raise ScenarioError(f"R[{j}]: expected a positive variance, got {r!r}")
+            raise options.error("R", f"element {j}: expected a positive variance, got {r!r}")
         rv.append(v)
     try:
         meas = LinearMeasurement.of_states(

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from navsofe.config import ConfigSource, Table, check_numbers, read_toml, resolve_file
+from navsofe.config import OPTIONS, ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
 from navsofe.estimation.problem import FILTER_PATHS, FilterDesign, InitialCondition, Problem
 from navsofe.estimation.system import Dynamics, Schedule, System
@@ -228,7 +228,8 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         out = []
         for ms in meas_specs:
             sched = _schedule(ms, t0, t_end, stages, stage_names)
-            opts = {k: v for k, v in ms.items() if k not in SCHEDULE_KEYS}
+            opts = ConfigSource(ctx.source, style=OPTIONS).table(
+                {k: v for k, v in ms.items() if k not in SCHEDULE_KEYS}, ms.name)
             try:
                 factory = measurement_factory(str(ms["type"]))
             except KeyError:
@@ -236,6 +237,8 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
             try:
                 out.append(factory(dynamics, trajectory, opts, sched, str(ms["name"])))
             except ScenarioError as exc:
+                if getattr(exc, "located", False):
+                    raise
                 raise ms.error(None, str(exc)) from None
             except OverflowError:
                 raise ms.error(None, "a value is out of range (it overflows)") from None
@@ -374,8 +377,10 @@ def _one_model(ctx: ConfigSource, m: dict, where: str, trajectory) -> Dynamics:
     if str(m["model"]) == "gps":  # the loader reads the files models need; models read none
         opts["almanac"] = _read_almanac(ctx, opts.get("almanac"), f"{where}.options")
     try:
-        dyn = factory(trajectory, opts)
+        dyn = factory(trajectory, ConfigSource(ctx.source, style=OPTIONS).table(opts, f"{where}.options"))
     except ScenarioError as exc:
+        if getattr(exc, "located", False):  # the options' reader named the file, table and option
+            raise
         raise m.error("options", str(exc)) from None
     except OverflowError:  # a finite option whose square or product is not (sigma0 = "1e200 m")
         raise m.error("options", "P0 is not finite (a value overflows)") from None

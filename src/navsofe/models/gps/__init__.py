@@ -45,10 +45,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from navsofe.config import Table, options_table
 from navsofe.errors import ScenarioError
 from navsofe.estimation.system import Dynamics, Schedule
 from navsofe.models.registry import register_measurement, register_model
-from navsofe.units import to_si
 
 from . import delays, parameters
 from .clock import PRESETS, AllanClock
@@ -87,28 +87,15 @@ _MODEL_OPTIONS = {
 _CLOCKS = ("seed", "allan", *PRESETS)
 
 
-def _qty(opts: Mapping, key: str, default_si: float, unit: str, positive: bool = True) -> float:
+def _qty(opts: Table, key: str, default_si: float, unit: str, positive: bool = True) -> float:
+    """An option's quantity in SI (``default_si`` when absent), > 0 (or >= 0 with ``positive=False``)."""
     if key not in opts:
         return default_si
-    v = to_si(opts[key], unit, key)
+    v = opts.quantity(key, unit)
     if positive and not v > 0:
-        raise ScenarioError(f"option {key!r}: expected a positive value in {unit}, got {opts[key]!r}")
+        raise opts.error(key, f"expected a positive value in {unit}, got {opts[key]!r}")
     if not positive and v < 0:
-        raise ScenarioError(f"option {key!r}: expected a non-negative value in {unit}, got {opts[key]!r}")
-    return v
-
-
-def _int(opts: Mapping, key: str, default: int) -> int:
-    v = opts.get(key, default)
-    if not isinstance(v, int) or isinstance(v, bool):
-        raise ScenarioError(f"option {key!r}: expected an integer, got {v!r}")
-    return v
-
-
-def _bool(opts: Mapping, key: str, default: bool) -> bool:
-    v = opts.get(key, default)
-    if not isinstance(v, bool):
-        raise ScenarioError(f"option {key!r}: expected true or false, got {v!r}")
+        raise opts.error(key, f"expected a non-negative value in {unit}, got {opts[key]!r}")
     return v
 
 
@@ -178,17 +165,12 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> G
     navsofe.errors.ScenarioError
         An unknown option or a bad value (one line naming the option).
     """
-    opts = dict(options or {})
-    bad = sorted(set(opts) - _MODEL_OPTIONS)
-    if bad:
-        raise ScenarioError(f"gps: unknown option(s) {bad}; options are {', '.join(sorted(_MODEL_OPTIONS))}")
+    opts = options_table(options, "gps", _MODEL_OPTIONS)
     if trajectory is None:
         raise ScenarioError("gps: needs the scenario's [trajectory] (type = 'static', 'profile' or 'file')")
-    reselect = opts.get("reselect", "full")
-    if reselect not in ("full", "replace"):
-        raise ScenarioError(f"gps: option 'reselect' must be 'full' or 'replace', got {reselect!r}")
-    channels = _int(opts, "channels", parameters.N_CHANNELS)
-    nav = _int(opts, "nav_channels", min(4, channels))
+    reselect = opts.choice("reselect", ("full", "replace"), "full")
+    channels = opts.integer("channels", parameters.N_CHANNELS)
+    nav = opts.integer("nav_channels", min(4, channels))
     if not channels >= nav >= 4:
         raise ScenarioError(f"gps: need channels >= nav_channels >= 4, got channels={channels}, nav_channels={nav}")
 
@@ -204,7 +186,7 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> G
             mask_angle=_qty(opts, "mask_angle", np.deg2rad(parameters.MASK_ANGLE_DEG), "rad", positive=False),
             reselect=reselect,
             selection_interval=_qty(opts, "selection_interval", 1.0, "s"),
-            frozen_satellites=_bool(opts, "frozen_satellites", False),
+            frozen_satellites=opts.boolean("frozen_satellites", False),
             clock_bias_var0=sig2("clock_bias_sigma0", parameters.CLOCK_BIAS_VAR0, "m"),
             clock_drift_var0=sig2("clock_drift_sigma0", parameters.CLOCK_DRIFT_VAR0, "m/s"),
             atm_tau=_qty(opts, "atm_tau", parameters.ATM_TAU, "s"),
@@ -214,7 +196,7 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> G
             code_q=_qty(opts, "code_q", parameters.CODE_Q, "m^2/s", positive=False),
             code_var0=sig2("code_sigma0", parameters.CODE_VAR0, "m"),
             sat_var0=sig2("sat_sigma0", parameters.SAT_VAR0, "m"),
-            bias_drift=_bool(opts, "bias_drift", False),
+            bias_drift=opts.boolean("bias_drift", False),
             sv_bias_var0=sig2("sv_bias_sigma0", parameters.SV_BIAS_VAR0, "m"),
             sv_drift_var0=sig2("sv_drift_sigma0", parameters.SV_DRIFT_VAR0, "m/s"),
             prefix=str(opts.get("prefix", "gps")),
@@ -225,16 +207,9 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> G
         raise ScenarioError(f"gps: {exc}") from None
 
 
-def _choice(opts: Mapping, key: str, allowed: tuple[str, ...], default: str) -> str:
-    v = opts.get(key, default)
-    if v not in allowed:
-        raise ScenarioError(f"option {key!r}: expected one of {', '.join(map(repr, allowed))}, got {v!r}")
-    return str(v)
-
-
-def _clock(opts: Mapping) -> AllanClock | None:
+def _clock(opts: Table) -> AllanClock | None:
     """The clock model of the options: None (the seed's noiseless bias and drift), a preset or h-coefficients."""
-    kind = _choice(opts, "clock", _CLOCKS, "seed")
+    kind = opts.choice("clock", _CLOCKS, "seed")
     h_keys = [k for k in ("clock_h0", "clock_hm1", "clock_hm2") if k in opts]
     if h_keys and kind != "allan":
         raise ScenarioError(f"option(s) {h_keys} need clock = 'allan' (clock is {kind!r})")
@@ -247,7 +222,7 @@ def _clock(opts: Mapping) -> AllanClock | None:
         taus = opts["clock_flicker_taus"]
         if not isinstance(taus, list) or not taus:
             raise ScenarioError(f"option 'clock_flicker_taus': expected a list of times, got {taus!r}")
-        kw["flicker_taus"] = tuple(to_si(v, "s", "clock_flicker_taus") for v in taus)
+        kw["flicker_taus"] = tuple(opts.convert("clock_flicker_taus", v, "s") for v in taus)
     if kind == "allan":
         if not h_keys:
             raise ScenarioError("clock = 'allan' needs clock_h0, clock_hm1 and/or clock_hm2")
@@ -256,10 +231,10 @@ def _clock(opts: Mapping) -> AllanClock | None:
     return AllanClock.preset(kind, **kw)
 
 
-def _receiver_options(opts: Mapping) -> dict[str, Any]:
+def _receiver_options(opts: Table) -> dict[str, Any]:
     """The keyword arguments of the receiver error models beyond the seed (docs/gps-ins.md §10-§13)."""
     kw: dict[str, Any] = {"clock": _clock(opts)}
-    kw["atmosphere"] = _choice(opts, "atmosphere", ("seed", "iono-tropo"), "seed")
+    kw["atmosphere"] = opts.choice("atmosphere", ("seed", "iono-tropo"), "seed")
     atm_keys = [k for k in ("iono_sigma", "iono_tau", "iono_shell_height", "tropo_sigma", "tropo_tau", "tropo_mapping")
                 if k in opts]
     if atm_keys and kw["atmosphere"] != "iono-tropo":
@@ -270,12 +245,12 @@ def _receiver_options(opts: Mapping) -> dict[str, Any]:
     kw["iono_shell_height"] = _qty(opts, "iono_shell_height", delays.IONO_SHELL_HEIGHT, "m")
     kw["tropo_sigma"] = _qty(opts, "tropo_sigma", delays.TROPO_SIGMA_ZENITH, "m", positive=False)
     kw["tropo_tau"] = _qty(opts, "tropo_tau", parameters.TROPO_TAU, "s")
-    kw["tropo_mapping"] = _choice(opts, "tropo_mapping", ("black-eisner", "niell"), "black-eisner")
-    kw["multipath"] = _bool(opts, "multipath", False)
+    kw["tropo_mapping"] = opts.choice("tropo_mapping", ("black-eisner", "niell"), "black-eisner")
+    kw["multipath"] = opts.boolean("multipath", False)
     if "multipath_tau" in opts and not kw["multipath"]:
         raise ScenarioError("option 'multipath_tau' needs multipath = true")
     kw["multipath_tau"] = _qty(opts, "multipath_tau", parameters.MULTIPATH_TAU, "s")
-    kw["selective_availability"] = _bool(opts, "selective_availability", False)
+    kw["selective_availability"] = opts.boolean("selective_availability", False)
     sa_keys = [k for k in ("sa_sigma", "sa_omega", "sa_damping") if k in opts]
     if sa_keys and not kw["selective_availability"]:
         raise ScenarioError(f"option(s) {sa_keys} need selective_availability = true")
@@ -321,12 +296,6 @@ def find_gps(dynamics: Dynamics, prefix: str = "gps") -> GPSErrorDynamics:
 _CH_KEYS = {"R", "threshold", "gps", "ins"}
 
 
-def _check(opts: Mapping, allowed: set[str], what: str) -> None:
-    bad = sorted(set(opts) - allowed)
-    if bad:
-        raise ScenarioError(f"{what}: unknown key(s) {bad} (expected some of {sorted(allowed)})")
-
-
 def _threshold(opts: Mapping) -> float | None:
     thr = opts.get("threshold")
     if thr is None:
@@ -336,7 +305,7 @@ def _threshold(opts: Mapping) -> float | None:
     return float(thr)
 
 
-def _channel_args(dynamics, options, schedule, name, default_R):
+def _channel_args(dynamics, options: Table, schedule, name, default_R):
     gp = str(options.get("gps", "gps"))
     ins = str(options.get("ins", "ins"))
     gps = find_gps(dynamics, gp)
@@ -345,7 +314,7 @@ def _channel_args(dynamics, options, schedule, name, default_R):
     return (name, dynamics.states, gps, R, schedule), kw
 
 
-def _quantization(options: Mapping) -> str | float | None:
+def _quantization(options: Table) -> str | float | None:
     """The pseudorange's ``quantization``: None, "float32" or a step in m."""
     q = options.get("quantization")
     if q is None or q == "float32":
@@ -376,7 +345,7 @@ def build_pseudorange(dynamics: Dynamics, trajectory, options: Mapping, schedule
     Pseudorange
         z = rho_INS - rho_GPS per channel [m], R default 1026 ft^2.
     """
-    _check(options, _CH_KEYS | {"quantization"}, "pseudorange")
+    options = options_table(options, "pseudorange", _CH_KEYS | {"quantization"})
     args, kw = _channel_args(dynamics, options, schedule, name, parameters.PSEUDORANGE_R)
     kw["quantization"] = _quantization(options)
     try:
@@ -408,11 +377,9 @@ def build_delta_range(dynamics: Dynamics, trajectory, options: Mapping, schedule
     DeltaRange
         Range change over the count interval per channel [m], R default 0.16 ft^2.
     """
-    _check(options, _CH_KEYS | {"interval", "model"}, "delta_range")
+    options = options_table(options, "delta_range", _CH_KEYS | {"interval", "model"})
     args, kw = _channel_args(dynamics, options, schedule, name, parameters.DELTA_RANGE_R)
-    model = options.get("model", "rate")
-    if model not in ("rate", "difference"):
-        raise ScenarioError(f"delta_range: key 'model' must be 'rate' or 'difference', got {model!r}")
+    model = options.choice("model", ("rate", "difference"), "rate")
     try:
         return DeltaRange(*args, interval=_qty(options, "interval", 1.0, "s"), model=model, **kw)
     except KeyError as exc:
@@ -441,7 +408,7 @@ def build_baro(dynamics: Dynamics, trajectory, options: Mapping, schedule: Sched
     LinearMeasurement
         z = h_INS - h_baro = delta h + v [m], R default 1e-4 ft^2.
     """
-    _check(options, {"R", "threshold", "ins"}, "baro")
+    options = options_table(options, "baro", {"R", "threshold", "ins"})
     ins = str(options.get("ins", "ins"))
     try:
         return baro_measurement(name, dynamics.states, _qty(options, "R", parameters.BARO_R, "m^2"),

@@ -13,7 +13,6 @@ Public names: :class:`LN93Dynamics`, :func:`build`, :func:`static_trajectory`,
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -21,6 +20,7 @@ import numpy as np
 import xarray as xr
 
 from navsofe import earth
+from navsofe.config import Table, options_table
 from navsofe.errors import ScenarioError
 from navsofe.models.registry import register_model
 
@@ -94,12 +94,12 @@ def static_trajectory(
     return ds
 
 
-def _finite(options: Mapping[str, Any], key: str, default: float, what: str = "a number") -> float:
-    """The plain number ``options[key]`` (TOML integer or float, finite), else ``default``."""
-    v = options.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ScenarioError(f"ln93: option {key!r} must be {what} (finite), got {v!r}")
-    return float(v)
+def _number(options: Table, key: str, default: float) -> float:
+    """The plain number ``options[key]`` (TOML integer or float; the reader refuses NaN, inf and
+    strings), else ``default``."""
+    if isinstance(options.get(key), str):
+        raise options.error(key, f"expected a finite plain number (no unit: the key names it), got {options[key]!r}")
+    return options.number(key, default)
 
 
 @register_model("ln93")
@@ -124,32 +124,23 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> L
     navsofe.errors.ScenarioError
         An unknown option or a bad value (one line naming the option).
     """
-    options = dict(options or {})
-    unknown = sorted(set(options) - _OPTIONS)
-    if unknown:
-        raise ScenarioError(
-            f"ln93: unknown option {unknown[0]!r}; options are {', '.join(sorted(_OPTIONS))}"
-        )
-    p0 = options.get("p0", "static")
-    if p0 not in P0_SETS:
-        raise ScenarioError(f"ln93: option 'p0' must be one of {', '.join(P0_SETS)}, got {p0!r}")
-    cycle = _finite(options, "vertical_cycle", 1.0, "a number of seconds")
-    if not cycle > 0:
-        raise ScenarioError("ln93: option 'vertical_cycle' must be positive")
+    options = options_table(options, "ln93", _OPTIONS)
+    p0 = options.choice("p0", tuple(P0_SETS), "static")
+    cycle = options.positive("vertical_cycle", 1.0)
     if trajectory is None:
         if "latitude_deg" not in options:
             raise ScenarioError(
                 "ln93: needs a trajectory, or option 'latitude_deg' (with optional "
                 "'longitude_deg', 'altitude_m', 'yaw_deg') for a static position"
             )
-        lat = _finite(options, "latitude_deg", 0.0)
+        lat = _number(options, "latitude_deg", 0.0)
         if not -90.0 < lat < 90.0:
-            raise ScenarioError(f"ln93: option 'latitude_deg' must be strictly between -90 and 90, got {lat!r}")
+            raise options.error("latitude_deg", f"must be strictly between -90 and 90, got {lat!r}")
         trajectory = static_trajectory(
             np.radians(lat),
-            np.radians(_finite(options, "longitude_deg", 0.0)),
-            _finite(options, "altitude_m", 0.0),
-            np.radians(_finite(options, "yaw_deg", 0.0)),
+            np.radians(_number(options, "longitude_deg", 0.0)),
+            _number(options, "altitude_m", 0.0),
+            np.radians(_number(options, "yaw_deg", 0.0)),
         )
     elif any(k in options for k in ("latitude_deg", "longitude_deg", "altitude_m", "yaw_deg")):
         raise ScenarioError("ln93: option 'latitude_deg' etc. only apply without a trajectory")
