@@ -39,6 +39,7 @@ _PACKAGE = Path(__file__).resolve().parent
 
 #: The modules that define compiled kernels (their sources key the stamp).
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
+                  "estimation/batch_discretize.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 
 #: A background warm-up younger than this is taken to be still running [s].
@@ -145,6 +146,10 @@ def _engine_kernels() -> None:
         h.flags.writeable = False
         ud_update_inplace(U, d, h, 1.0)  # read-only h (a broadcast or a view)
     _kernels.ud_factor_semidefinite(np.eye(3))
+    from navsofe.estimation.batch_discretize import discretize_blocks
+
+    Z = np.zeros((1, 2, 2))  # the time-varying models' many-step discretisation
+    discretize_blocks(Z, np.ones((1, 2, 1)), -np.ones((1, 1)), Z + np.eye(2), np.ones((1, 1)), np.ones(1))
     Ub, db = np.tile(np.eye(3), (2, 1, 1)), np.ones((2, 3))
     ud_update_inplace(Ub, db, np.ones(3), 1.0, mask=np.array([True, False]))  # batched, masked
     ud_update_inplace(Ub, db, np.ones(3), 1.0)  # batched
@@ -189,6 +194,14 @@ def _ins_kernels() -> None:
                           np.tile(np.eye(3) + 0.1, (k, 1, 1)), np.tile(np.eye(3) * 0.01, (k, 1, 1)),
                           np.array([0.0, 0.1, 0.0]), vel_latency=0.1)
         eng.run(times, [fixes, Zupt(imu, 1.0, 0.1, 0.1, 0.01, 1e-3), Nhc((0.1, 0.1), min_speed=0.0)])
+    # the error dynamics called on their own (tests/ins/test_kernels.py)
+    from navsofe.ins import _kernels
+
+    lam_g, q_g = map(float, model.gyro.bias_dynamics())
+    lam_a, q_a = map(float, model.accel.bias_dynamics())
+    F, Q = np.zeros((15, 15)), np.zeros((15, 15))
+    _kernels.error_dynamics_into(F, Q, 0.8, 350.0, 1.0, 2.0, 3.0, np.ones(3), np.eye(3), np.ones(3), np.ones(3), False,
+                                 -1, lam_g, q_g, lam_a, q_a, np.full(3, 1e-6), np.full(3, 1e-4), 4.0, 0.1)
 
 
 def warm_up(verbose: bool = False) -> dict:
