@@ -481,6 +481,9 @@ def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, st
     strapdown did not converge at epoch k.
     """
     n = P.shape[0]
+    # kind and component codes of _update as int64 values: literal arguments would compile one
+    # _update per distinct value
+    kc = np.arange(5)
     x = np.zeros(n)
     c = np.empty((3, 3))
     wb = np.empty(3)
@@ -552,11 +555,11 @@ def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, st
                     H[a, a] = -1.0
                 H[0, 7], H[0, 8], H[1, 6], H[1, 8], H[2, 6], H[2, 7] = -arm[2], arm[1], arm[2], -arm[0], -arm[1], arm[0]
                 if gnss_flags[0]:
-                    ninn = _update(P, x, H, y, fix_cov_pos[i], gnss_gate, t_now, 0, 0, inn_t, inn_kind, inn_comp,
+                    ninn = _update(P, x, H, y, fix_cov_pos[i], gnss_gate, t_now, kc[0], kc[0], inn_t, inn_kind, inn_comp,
                                    inn_val, inn_sig, inn_ok, ninn)
                 else:
                     ninn = _update(P, x, np.ascontiguousarray(H[2:]), np.ascontiguousarray(y[2:]),
-                                   np.ascontiguousarray(fix_cov_pos[i, 2:, 2:]), gnss_gate, t_now, 0, 2, inn_t,
+                                   np.ascontiguousarray(fix_cov_pos[i, 2:, 2:]), gnss_gate, t_now, kc[0], kc[2], inn_t,
                                    inn_kind, inn_comp, inn_val, inn_sig, inn_ok, ninn)
                 aided[k, na] = 0
                 na += 1
@@ -591,7 +594,7 @@ def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, st
                     sl[0, 1], sl[0, 2], sl[1, 0], sl[1, 2], sl[2, 0], sl[2, 1] = (-lever[2], lever[1], lever[2],
                                                                                  -lever[0], -lever[1], lever[0])
                     H[:, 9:12] = c @ sl
-                    ninn = _update(P, x, H, y, fix_cov_vel[i], gnss_gate, t_now, 1, 0, inn_t, inn_kind, inn_comp,
+                    ninn = _update(P, x, H, y, fix_cov_vel[i], gnss_gate, t_now, kc[1], kc[0], inn_t, inn_kind, inn_comp,
                                    inn_val, inn_sig, inn_ok, ninn)
                     aided[k, na] = 1
                     na += 1
@@ -601,7 +604,7 @@ def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, st
                 H = np.zeros((3, n))
                 for a in range(3):
                     H[a, 3 + a] = -1.0
-                ninn = _update(P, x, H, -vn, np.eye(3) * zupt_sigma_v ** 2, zupt_gate, t_now, 2, 0, inn_t, inn_kind,
+                ninn = _update(P, x, H, -vn, np.eye(3) * zupt_sigma_v ** 2, zupt_gate, t_now, kc[2], kc[0], inn_t, inn_kind,
                                inn_comp, inn_val, inn_sig, inn_ok, ninn)
                 aided[k, na] = 2
                 na += 1
@@ -617,7 +620,7 @@ def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, st
                     H = np.zeros((3, n))
                     for a in range(3):
                         H[a, 9 + a] = 1.0
-                    ninn = _update(P, x, H, y, np.eye(3) * zupt_sigma_w ** 2, zupt_gate, t_now, 3, 0, inn_t,
+                    ninn = _update(P, x, H, y, np.eye(3) * zupt_sigma_w ** 2, zupt_gate, t_now, kc[3], kc[0], inn_t,
                                    inn_kind, inn_comp, inn_val, inn_sig, inn_ok, ninn)
                     aided[k, na] = 3
                     na += 1
@@ -636,7 +639,7 @@ def run_epochs(imu_t, gyro, accel, cum_g, cum_a, times, imu_dt, cov_dt, hint, st
                 H[:, 6:9] = -(rows @ sv)
                 s_lat = math.hypot(nhc_sigma[0], nhc_lever_x * wb[2])
                 R = np.array([[s_lat ** 2, 0.0], [0.0, nhc_sigma[1] ** 2]])
-                ninn = _update(P, x, H, np.ascontiguousarray(-vb[1:3]), R, nhc_gate, t_now, 4, 1, inn_t, inn_kind, inn_comp, inn_val,
+                ninn = _update(P, x, H, np.ascontiguousarray(-vb[1:3]), R, nhc_gate, t_now, kc[4], kc[1], inn_t, inn_kind, inn_comp, inn_val,
                                inn_sig, inn_ok, ninn)
                 aided[k, na] = 4
                 na += 1
