@@ -12,7 +12,7 @@ from navsofe.estimation.batch_discretize import (
     discretize_batch,
 )
 from navsofe.estimation.covariance import run_covariance
-from navsofe.estimation.discretize import Discretizer, Structure, discretize, van_loan
+from navsofe.estimation.discretize import Discretizer, Structure, Transition, discretize, van_loan
 from navsofe.estimation.system import MatrixEntries
 
 
@@ -100,6 +100,14 @@ def test_planned_discretizer_serves_the_plan(rng):
         tr = pd(float(k), 0.8)
         Phi, Qd = van_loan(st.permute(F[k]), st.permute(Q[k]), 0.8)
         assert np.abs(tr.phi() - Phi).max() <= 1e-12 * np.abs(Phi).max()
+    # the window's process-noise square roots, stacked, equal one step's at a time
+    for k in range(5):
+        tr = pd(float(k), 0.8)
+        L, S, rest, sd = tr.noise_sqrt()
+        alone = Transition(tr.nc, tr.phi_cc, tr.phi_cd, tr.lam, tr.qd_cc, tr.qd_cd, tr.qd_dd)
+        L2, S2, rest2, sd2 = alone.noise_sqrt()
+        assert np.array_equal(S, S2) and np.array_equal(rest, rest2) and np.array_equal(sd, sd2)
+        assert np.array_equal(L, L2)
     off = pd(0.1, 0.8)  # not in the plan: the step-by-step discretiser
     assert np.allclose(off.phi(), van_loan(st.permute(F[0]), st.permute(Q[0]), 0.8)[0], rtol=0, atol=1e-12)
 

@@ -579,3 +579,46 @@ class PlannedDiscretizer:
             return
         batch = discretize_blocks(A, B, l, Qcc, q, h)
         self._items = [batch.transition(j) for j in range(len(steps))]
+        items = self._items
+
+        def noise_roots() -> None:
+            noise_sqrt_batch(batch, items)
+
+        for tr in items:
+            tr._sqrt_source = noise_roots
+
+
+def noise_sqrt_batch(batch: TransitionBatch, transitions) -> None:
+    """Fill :meth:`Transition.noise_sqrt` of a window's transitions at once (stacked Cholesky
+    factors of Qd on S = C + the diagonal states with noise correlated to C; the same values as
+    one step at a time). Steps whose Qd_S is not positive definite on its nonzero diagonal are
+    left to :meth:`Transition.noise_sqrt`."""
+    c = batch.nc
+    nd = batch.lam.shape[1]
+    nz = np.any(batch.qd_cd != 0, axis=1)  # (K, nd)
+    for key in np.unique(nz, axis=0):
+        idx = np.flatnonzero(np.all(nz == key, axis=1))
+        cols = np.flatnonzero(key)
+        S = np.concatenate([np.arange(c), c + cols]).astype(int)
+        m = len(S)
+        Q = np.zeros((len(idx), m, m))
+        Q[:, :c, :c] = batch.qd_cc[idx]
+        x = batch.qd_cd[idx][:, :, cols]
+        Q[:, :c, c:] = x
+        Q[:, c:, :c] = np.swapaxes(x, 1, 2)
+        Q[:, np.arange(c, m), np.arange(c, m)] = batch.qd_dd[idx][:, cols]
+        rest = np.setdiff1d(np.arange(c, c + nd), S)
+        active = np.diagonal(Q, axis1=1, axis2=2) > 0
+        for act in np.unique(active, axis=0):
+            sel = idx[np.all(active == act, axis=1)]
+            a = np.flatnonzero(act)
+            L = np.zeros((len(sel), m, m))
+            if len(a):
+                Qa = Q[np.searchsorted(idx, sel)][:, a[:, None], a[None, :]]
+                try:
+                    L[:, a[:, None], a[None, :]] = np.linalg.cholesky(Qa)
+                except np.linalg.LinAlgError:
+                    continue
+            for j, k in enumerate(sel):
+                sd = np.sqrt(np.maximum(batch.qd_dd[k][rest - c], 0.0))
+                transitions[k]._sqrt = (L[j], S, rest, sd)

@@ -137,6 +137,7 @@ class Transition:
         self.has_cd = bool(np.any(phi_cd))
         self.has_qcd = bool(np.any(qd_cd)) if has_qcd is None else has_qcd
         self._sqrt = None
+        self._sqrt_source = None
         self._phi_c = None
         self._basis = None
 
@@ -232,6 +233,8 @@ class Transition:
         whole; the other diagonal states use sqrt(qd_dd). Returns L (nS, nS), the internal
         indices S, and the remaining diagonal states with their standard deviations.
         """
+        if self._sqrt is None and self._sqrt_source is not None:
+            self._sqrt_source()  # a window of steps computes all of theirs at once
         if self._sqrt is None:
             c = self.nc
             nz_cd = np.flatnonzero(np.any(self.qd_cd != 0, axis=0))
