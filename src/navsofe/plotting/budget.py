@@ -24,14 +24,15 @@ from navsofe.plotting.results import _safe, time_axis  # noqa: E402
 def sandpile_figure(ds: xr.Dataset, name: str, top: int = 8):
     """Stacked variance contributions to ``name`` over time (a matplotlib Figure).
 
-    The ``top`` sources largest at the last time are drawn on their own, the rest as one
-    "other" band; the true sigma^2 (their sum) is the top edge.
+    The ``top`` sources with the largest peak contribution are drawn on their own (largest
+    at the last time at the bottom), the rest as one "other" band; the true sigma^2 (their
+    sum) is the top edge.
     """
     var = ds[f"budget_{name}"]
     vals = np.asarray(var.values, dtype=float)  # (time, source)
     labels = [str(s) for s in ds["source"].values]
-    order = np.argsort(-vals[-1], kind="stable")
-    keep = [i for i in order[:top] if np.any(vals[:, i] > 0)]
+    peak = np.argsort(-vals.max(axis=0), kind="stable")[:top]
+    keep = [i for i in np.argsort(-vals[-1], kind="stable") if i in set(peak.tolist()) and np.any(vals[:, i] > 0)]
     rest = [i for i in range(len(labels)) if i not in keep]
     layers = [vals[:, i] for i in keep]
     names = [labels[i] for i in keep]
