@@ -22,12 +22,15 @@ Peers, in the same run:
   filter's covariance step without the strapdown, the measurement models, the smoother, the
   reading or the writing, as IMU samples per second.
 
-The line before the last reads ``installable peer: filterpy=<samples/s> ratio=<x>`` (navsofe end
-to end against FilterPy's covariance step alone: the peer's number is an upper bound of what a
-whole filter built on it would do); the last line ``navsofe=<samples/s> pyins=<samples/s>
-ratio=<x>``.
+* plain NumPy, the same filter: the same command with ``NAVSOFE_NO_NUMBA=1`` in a fresh process
+  (navsofe's NumPy implementation of every compiled kernel: the per-epoch strapdown, error
+  dynamics, discretisation and U-D updates as a NumPy program written without a compiler would
+  do them; the same evaluation numbers to 1e-9 m), timed inside the process, imports excluded.
 
-Run: ``.venv/bin/python benchmarks/real_data.py [--repeat N] [--fresh]``.
+The line before the last reads ``plain-NumPy peer: numpy=<samples/s> ratio=<x>`` (wall clock,
+side by side in this run); the last line ``navsofe=<samples/s> pyins=<samples/s> ratio=<x>``.
+
+Run: ``.venv/bin/python benchmarks/real_data.py [--repeat N] [--fresh] [--no-numpy]``.
 """
 
 from __future__ import annotations
@@ -64,6 +67,31 @@ def _navsofe(repeat: int, out: str) -> tuple[list[float], str]:
             times.append(time.perf_counter() - t)
             cpu.append(time.process_time() - c)
     return times, cpu, buf.getvalue()
+
+
+_NUMPY_PROBE = """
+import contextlib, io, json, sys, time
+from navsofe.cli.main import main
+argv = json.loads(sys.argv[1])
+t, c = time.perf_counter(), time.process_time()
+with contextlib.redirect_stdout(io.StringIO()):
+    main(argv)
+print(json.dumps([time.perf_counter() - t, time.process_time() - c]))
+"""
+
+
+def _numpy_fallback(out: str) -> tuple[float, float]:
+    """The same command with ``NAVSOFE_NO_NUMBA=1`` in a fresh process, timed inside it (imports
+    excluded): navsofe's plain-NumPy implementation of the same filter. (wall, CPU) [s]."""
+    import json
+
+    argv = ["process", "drive_0708-lc", "--out", f"{out}/np.nc", "--pos", f"{out}/np.pos", "--summary",
+            f"{out}/np.json"]
+    env = dict(os.environ, NAVSOFE_NO_NUMBA="1")
+    r = subprocess.run([sys.executable, "-c", _NUMPY_PROBE, json.dumps(argv)], env=env, check=True,
+                       capture_output=True, text=True)
+    wall, cpu = json.loads(r.stdout.strip().splitlines()[-1])
+    return wall, cpu
 
 
 def _recorded_run():
@@ -222,6 +250,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--fresh", action="store_true", help="also time the shell command in a fresh process")
+    ap.add_argument("--no-numpy", dest="numpy", action="store_false",
+                    help="skip the plain-NumPy run of the same filter (about 30 s)")
     args = ap.parse_args()
     out = tempfile.mkdtemp()
     times, cpu, text = _navsofe(args.repeat, out)
@@ -250,9 +280,15 @@ def main() -> None:
           f"= {N_IMU / cov['dense']:,.0f} IMU samples/s")
     py, note = _pyins(res, data, settings)
     nav = N_IMU / best
-    if cov["filterpy"] is not None:  # the installable peer, side by side in this run
+    if cov["filterpy"] is not None:
         fp = N_IMU / cov["filterpy"]
-        print(f"installable peer: filterpy={fp:.0f} ratio={nav / fp:.2f} (FilterPy on the covariance step alone)")
+        print(f"FilterPy on the covariance step alone: filterpy={fp:.0f} ratio={nav / fp:.2f}")
+    if args.numpy:
+        wall, cpu_np = _numpy_fallback(out)
+        print(f"plain NumPy, the same filter (NAVSOFE_NO_NUMBA=1, fresh process, imports excluded): {wall:.2f} s = "
+              f"{N_IMU / wall:,.0f} samples/s; CPU {cpu_np:.2f} s = {N_IMU / cpu_np:,.0f} samples/s "
+              f"(CPU ratio {cpu_np / min(cpu):.1f})")
+        print(f"plain-NumPy peer: numpy={N_IMU / wall:.0f} ratio={nav * wall / N_IMU:.2f}")
     if py is None:
         print(f"pyins: {note}: no peer number")
         print(f"navsofe={nav:.0f} pyins=nan ratio=nan")
