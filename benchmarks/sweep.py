@@ -5,7 +5,9 @@ R (truth and filter) and the baro R, 16 points on 2 local workers (``navsofe.swe
 point loaded and validated, then run, the Dataset assembled; no file written). ``single`` is
 one ``navsofe.run`` of the scenario by name (loading included), the best of ``--repeat``
 runs, in this process after a first warm-up run. A sweep that only ran its points one after
-the other would give per_point_ratio about 1; two workers ideally 0.5.
+the other would give per_point_ratio about 1; two workers ideally 0.5. The CPU time of the
+sweep's processes against a single run's is printed too: on a machine busy with other jobs the
+wall-clock ratio measures the scheduler's share, the CPU ratio the sweep's own overhead.
 
 Run: ``python benchmarks/sweep.py [--workers N] [--repeat N]``. The last line reads
 ``points=<n> sweep=<s> single=<s> per_point_ratio=<sweep/(n*single)>``.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import time
 
 import navsofe
@@ -30,20 +33,30 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     navsofe.run("gps-ins-static", mode="covariance", progress=False)  # warm-up (kernels, almanac)
-    singles = []
+    singles, cpus = [], []
     for _ in range(args.repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         navsofe.run("gps-ins-static", mode="covariance", progress=False)
         singles.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
     single = min(singles)
-    t = time.perf_counter()
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t, c = time.perf_counter(), time.process_time()
     ds = navsofe.sweep("gps-ins-static", GRID, mode="covariance", workers=args.workers, progress=False)
     elapsed = time.perf_counter() - t
+    parent_cpu = time.process_time() - c
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    child_cpu = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)
     n = int(ds.attrs["sweep_points"])
     pr = ds["sigma_horizontal_error"] if "sigma_horizontal_error" in ds else None
     print(f"machine: {platform.machine()} {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}")
     print(f"single runs: {', '.join(f'{s:.3f}' for s in singles)} s; sweep points' own run times: "
           f"{float(ds['point_run_time_s'].min()):.3f}..{float(ds['point_run_time_s'].max()):.3f} s")
+    # CPU seconds do not depend on how busy the machine is: the sweep's work per point against a
+    # single run's; on idle cores the wall-clock ratio approaches cpu_ratio / workers.
+    cpu_ratio = (child_cpu + parent_cpu) / (n * min(cpus))
+    print(f"cpu: single={min(cpus):.3f} s, sweep={child_cpu:.3f} s in the workers + {parent_cpu:.3f} s here; "
+          f"cpu per point / single = {cpu_ratio:.3f}")
     if pr is not None:
         print(f"end-time true horizontal sigma over the grid: {float(pr.isel(time=-1).min()):.3f}.."
               f"{float(pr.isel(time=-1).max()):.3f} m")
