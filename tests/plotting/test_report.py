@@ -12,27 +12,10 @@ import subprocess
 
 import numpy as np
 import pytest
-import xarray as xr
 
 import navsofe
 from navsofe.cli.main import main
-from navsofe.io.results import write_results
 from navsofe.plotting.report import to_toml
-
-
-def budget_file(path):
-    """A small file in the layout of ``navsofe budget`` (source dimension, budget_<name>)."""
-    t = np.arange(0.0, 50.0, 10.0)
-    src = ["initial:ins.gyro_drift", "process:gps.clock", "measurement:pseudorange"]
-    parts = np.array([[1.0, 2.0, 3.0]]) * (1 + t[:, None] / 10)
-    ds = xr.Dataset({
-        "budget_lat_error": (("time", "source"), parts, {"units": "ft^2"}),
-        "sigma_lat_error": ("time", np.sqrt(parts.sum(1)), {"units": "ft"}),
-        "sigma_filter_lat_error": ("time", np.sqrt(parts.sum(1)), {"units": "ft"}),
-    }, {"time": ("time", t, {"units": "s"}), "source": ("source", src)})
-    ds.attrs.update(mode="budget", scenario="synthetic", title="navsofe error budget of synthetic")
-    write_results(ds, path)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +23,9 @@ def report(tmp_path_factory):
     d = tmp_path_factory.mktemp("report")
     navsofe.run("demo", out=d / "run.nc", progress=False)
     navsofe.sweep("demo", {"measurements[range].R": "1,16 m^2"}, workers=1, out=d / "sweep.nc", progress=False)
+    assert main(["budget", "demo", "--out", str(d / "budget.nc"), "--no-progress"]) == 0
     out = d / "report.html"
-    assert main(["report", str(d / "run.nc"), str(d / "sweep.nc"), str(budget_file(d / "budget.nc")),
-                 "--out", str(out)]) == 0
+    assert main(["report", str(d / "run.nc"), str(d / "sweep.nc"), str(d / "budget.nc"), "--out", str(out)]) == 0
     return out
 
 
@@ -50,15 +33,17 @@ def test_the_page_holds_everything_and_needs_no_network(report):
     text = report.read_text()
     assert "http://" not in text and "https://" not in text and "<link" not in text
     for words in ("the scenario file demo.toml", "navsofe_version", "machine", "horizontal_error_east",
-                  "sweep_measurements_range_R", "initial:ins.gyro_drift", "share of the variance",
+                  "sweep_measurements_range_R", "measurement:range", "share of the variance",
                   'class="sweep"', 'class="budget"', 'class="derived"', "σ plots"):
         assert words in text, words
     imgs = re.findall(r'<img alt="[^"]*" src="data:image/png;base64,', text)
     assert len(imgs) >= 6
-    # the budget table: sorted, shares summing to 100 %
-    rows = re.findall(r'<table class="budget">.*?</table>', text, re.S)[0]
-    shares = [float(x) for x in re.findall(r"<td>([0-9.]+)</td></tr>", rows)]
+    # a budget table per derived output (navsofe budget's own table): sorted, shares summing to 100 %
+    tables = re.findall(r'<table class="budget">.*?</table>', text, re.S)
+    assert len(tables) == 2
+    shares = [float(x) for x in re.findall(r"<td>([0-9.e+-]+)</td></tr>", tables[0])]
     assert shares == sorted(shares, reverse=True) and sum(shares) == pytest.approx(100.0)
+    assert len(re.findall(r'<img alt="(sandpile|bars) horizontal_error_', text)) == 4
 
 
 def test_a_bad_file_is_one_line_exit_2(tmp_path, capsys):

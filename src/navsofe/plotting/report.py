@@ -8,7 +8,8 @@ specification written back as TOML), and by kind of file:
   and states at the end of the run, measurement counts) and the sigma plots of ``navsofe plot``;
 * a sweep (``navsofe sweep``): the end-time true and filter sigma of the derived outputs at every
   point, and the sweep plots;
-* an error budget (``navsofe budget``: a ``source`` dimension and ``budget_<name>`` variables):
+* an error budget (``navsofe budget``; its tables and figures come from :mod:`navsofe.io.budget`
+  and :mod:`navsofe.plotting.budget`):
   per derived output the table of sources (sigma contribution, share of the variance) at the
   last time, the sandpile and the bar chart.
 
@@ -228,58 +229,21 @@ def sweep_section(ds: xr.Dataset) -> str:
               "below its solid line is an over-confident tuning</p>" + imgs)
 
 
-def _budget_names(ds: xr.Dataset) -> list[str]:
-    try:
-        from navsofe.io.budget import budget_names
-
-        names = budget_names(ds)
-        if names:
-            return names
-    except ImportError:
-        pass
-    return sorted(str(k)[len("budget_"):] for k in ds.data_vars if str(k).startswith("budget_"))
-
-
-def _budget_rows(ds: xr.Dataset, name: str) -> list[tuple[str, float, float]]:
-    try:
-        from navsofe.io.budget import budget_table
-
-        return budget_table(ds, name)
-    except ImportError:
-        vals = np.asarray(ds[f"budget_{name}"].values[-1], float)
-        total = float(vals.sum())
-        labels = [str(s) for s in ds["source"].values]
-        return [(labels[i], math.sqrt(max(vals[i], 0.0)), vals[i] / total if total > 0 else float("nan"))
-                for i in np.argsort(-vals, kind="stable")]
-
-
 def _budget_figures(ds: xr.Dataset, name: str) -> str:
-    try:
-        from navsofe.plotting.budget import bar_figure, sandpile_figure
+    from navsofe.plotting.budget import bar_figure, sandpile_figure
 
-        return figure_img(sandpile_figure(ds, name), f"sandpile {name}") + figure_img(bar_figure(ds, name),
-                                                                                       f"bars {name}")
-    except ImportError:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        var = ds[f"budget_{name}"]
-        fig, ax = plt.subplots(figsize=(8, 3.5))
-        ax.stackplot(ds["time"].values, var.transpose("source", "time").values,
-                     labels=[str(s) for s in ds["source"].values])
-        ax.set_title(f"{name}: variance by source")
-        ax.legend(fontsize=6, loc="upper left")
-        return figure_img(fig, f"sandpile {name}")
+    return figure_img(sandpile_figure(ds, name), f"sandpile {name}") + figure_img(bar_figure(ds, name), f"bars {name}")
 
 
 def budget_section(ds: xr.Dataset) -> str:
+    """The tables of ``navsofe info`` for a budget file (navsofe.io.budget) and its figures."""
+    from navsofe.io.budget import budget_names, budget_table
+
     parts = []
     t_end = float(ds["time"].values[-1])
-    for name in _budget_names(ds):
+    for name in budget_names(ds) or sorted(str(k)[7:] for k in ds.data_vars if str(k).startswith("budget_")):
         unit = ds[f"sigma_{name}"].attrs.get("units", "") if f"sigma_{name}" in ds else ""
-        rows = [[s, c, 100.0 * sh] for s, c, sh in _budget_rows(ds, name)]
+        rows = [[s, c, 100.0 * sh] for s, c, sh in budget_table(ds, name)]
         total = float(ds[f"sigma_{name}"].values[-1]) if f"sigma_{name}" in ds else float("nan")
         parts.append(f"<h4>{_e(name)}: true σ {_num(total)} {_e(unit)} at t = {t_end:g} s</h4>"
                      + table(["source", f"σ contribution [{unit}]", "share of the variance [%]"], rows,
