@@ -103,13 +103,19 @@ def test_cli_budget_info_and_plots(tmp_path, short_budget, capsys):
     assert sorted(f.name for f in files) == ["budget_bars_lat_error.png", "budget_sandpile_lat_error.png"]
 
 
-@pytest.mark.parametrize("args", [["budget", "nope"], ["budget", "demo", "--groups", "missing.toml"],
-                                  ["info", "BUDGET", "--at", "1e9"]])
-def test_budget_user_errors_exit_2(args, short_budget, capsys):
-    args = [str(short_budget[2] / "b.nc") if a == "BUDGET" else a for a in args]
+@pytest.mark.parametrize("args", [["budget", "nope"], ["budget", "demo", "--groups", "missing.toml"]])
+def test_budget_user_errors_exit_2(args, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err
     assert err.startswith("navsofe: error: ") and err.count("\n") == 1
+
+
+def test_info_at_outside_the_run_is_a_user_error(short_budget):
+    from navsofe.cli.budget_info import print_budget
+    from navsofe.errors import UserError
+
+    with pytest.raises(UserError, match="--at 1e\\+09: outside the file's times 0 .. 880 s"):
+        print_budget(short_budget[0], [1e9])
 
 
 def test_budget_cli_exits_2_in_a_subprocess(tmp_path):
