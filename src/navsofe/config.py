@@ -21,6 +21,7 @@ This module imports only :mod:`navsofe.errors` and :mod:`navsofe.units`, so any 
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -78,15 +79,40 @@ def resolve_file(name_or_path: str | Path, library: Path, what: str,
     raise error(f"{name_or_path}: no such {what} file, and not a shipped {what} (shipped: {names})")
 
 
+#: The largest configuration file read [bytes] (environment ``NAVSOFE_MAX_CONFIG_BYTES``
+#: overrides it). The shipped files are under 5 kB; TOML parsing takes seconds per MB, so a
+#: file holding a multi-million-element array is refused at once instead of parsed for minutes.
+MAX_CONFIG_BYTES = 1 << 20
+
+
+def max_config_bytes() -> int:
+    """:data:`MAX_CONFIG_BYTES`, or the environment's ``NAVSOFE_MAX_CONFIG_BYTES``."""
+    value = os.environ.get("NAVSOFE_MAX_CONFIG_BYTES", "")
+    return int(value) if value.strip().isdigit() else MAX_CONFIG_BYTES
+
+
 def read_toml(path: str | Path, error: type[UserError] = ScenarioError) -> dict:
-    """The parsed TOML file; an unreadable or invalid file raises ``error`` naming it (and the line)."""
+    """The parsed TOML file; an unreadable, oversized (:func:`max_config_bytes`), non-UTF-8,
+    too deeply nested or invalid file raises ``error`` naming it (and the line)."""
+    limit = max_config_bytes()
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: invalid TOML: {exc}") from None
+            raw = fh.read(limit + 1)
     except OSError as exc:
         raise error(f"{path}: cannot read: {exc.strerror}") from None
+    if len(raw) > limit:
+        raise error(f"{path}: larger than the {limit} bytes a configuration file may have "
+                    "(set NAVSOFE_MAX_CONFIG_BYTES to allow more)")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not a UTF-8 text file (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise error(f"{path}: invalid TOML: arrays or tables nested too deeply") from None
 
 
 class ConfigSource:

@@ -16,11 +16,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    import fnmatch
-
+    from navsofe.errors import UserError
     from navsofe.io.results import read_results
 
     ds = read_results(args.file)
+    try:
+        return _summary(args, ds)
+    except (KeyError, IndexError, ValueError, TypeError) as exc:  # a netCDF file of another layout
+        raise UserError(f"{args.file}: not a navsofe results file ({type(exc).__name__}: {exc})") from None
+
+
+def _summary(args: argparse.Namespace, ds) -> int:
+    import fnmatch
+
     a = ds.attrs
     print(f"{args.file}: {a.get('title', '')}")
     for key in ("scenario", "mode", "runs", "seed", "filter_update", "filter_precision", "filter_linearization",

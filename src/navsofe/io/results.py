@@ -21,7 +21,11 @@ Layout (see docs/user-guide.md, "Output files"):
 from __future__ import annotations
 
 import functools
+import gc
 import json
+import os
+import sys
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -120,10 +124,12 @@ def _restart_vars(v: dict, coords: dict, final: dict, truth_states: StateSpace |
 
 
 def write_results(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write to netCDF atomically (a temporary file renamed into place)."""
+    """Write to netCDF atomically: a temporary file of a name unique to this call, in the same
+    folder, renamed into place (``os.replace``). Concurrent writers of one path never share a
+    temporary file, and a reader sees either the old file or a complete new one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:12]}.tmp")
     out = ds.copy()
     for k, v in list(out.attrs.items()):
         if isinstance(v, dict | list):
@@ -132,8 +138,12 @@ def write_results(ds: xr.Dataset, path: str | Path) -> Path:
             out.attrs[k] = int(v)
         elif v is None:
             out.attrs[k] = ""
-    out.to_netcdf(tmp, engine=_write_engine())
-    tmp.replace(path)
+    try:
+        out.to_netcdf(tmp, engine=_write_engine())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
@@ -154,11 +164,24 @@ def read_results(path: str | Path) -> xr.Dataset:
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such file")
+    # a failed open leaves half-built h5netcdf objects whose __del__ prints an "Exception
+    # ignored" traceback when collected: silence that (only) while this file is being read
+    hook = sys.unraisablehook
+    sys.unraisablehook = _ignore_unraisable
     try:
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            return ds.load()
-    except (OSError, ValueError) as exc:
-        raise UserError(f"{path}: not a navsofe netCDF file ({exc})") from None
+        try:
+            with xr.open_dataset(path, engine="h5netcdf") as ds:
+                return ds.load()
+        except Exception as exc:  # HDF5 raises OSError, RuntimeError, KeyError, ... on a corrupt file
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    raise UserError(f"{path}: not a navsofe netCDF file, or a corrupt one ({msg})")
+
+
+def _ignore_unraisable(_unraisable) -> None:
+    return None
 
 
 def read_restart(path: str | Path, truth_states: StateSpace, filter_states: StateSpace) -> InitialCondition:

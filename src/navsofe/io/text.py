@@ -9,6 +9,8 @@ their bytes from :func:`read_bytes` or :func:`open_binary`.
 from __future__ import annotations
 
 import gzip
+import os
+import zlib
 from pathlib import Path
 from typing import BinaryIO
 
@@ -21,10 +23,29 @@ __all__ = ["read_bytes", "open_binary", "read_lines", "is_binary", "SNIFF_BYTES"
 SNIFF_BYTES = 8000
 
 
+#: The largest data file read [bytes] (environment ``NAVSOFE_MAX_INPUT_BYTES`` overrides it):
+#: a day of 1-Hz RINEX or 100-Hz IMU data is tens of MB, and a file is held in memory whole.
+MAX_INPUT_BYTES = 1 << 30
+
+
+def max_input_bytes() -> int:
+    """:data:`MAX_INPUT_BYTES`, or the environment's ``NAVSOFE_MAX_INPUT_BYTES``."""
+    value = os.environ.get("NAVSOFE_MAX_INPUT_BYTES", "")
+    return int(value) if value.strip().isdigit() else MAX_INPUT_BYTES
+
+
+def _check_size(path: Path, size: int) -> None:
+    limit = max_input_bytes()
+    if size > limit:
+        raise DataFormatError(f"{path}: {size} bytes, larger than the {limit} bytes a data file may have "
+                              "(set NAVSOFE_MAX_INPUT_BYTES to allow more)")
+
+
 def read_bytes(path: str | Path) -> bytes:
-    """The file's bytes (an unreadable file raises DataFormatError naming it)."""
+    """The file's bytes (an unreadable or oversized file raises DataFormatError naming it)."""
     path = Path(path)
     try:
+        _check_size(path, path.stat().st_size)
         return path.read_bytes()
     except OSError as exc:
         raise DataFormatError(f"{path}: cannot read ({exc.strerror})") from None
@@ -34,6 +55,7 @@ def open_binary(path: str | Path) -> BinaryIO:
     """The file opened for reading bytes (an unreadable file raises DataFormatError naming it)."""
     path = Path(path)
     try:
+        _check_size(path, path.stat().st_size)
         return path.open("rb")
     except OSError as exc:
         raise DataFormatError(f"{path}: cannot read ({exc.strerror})") from None
@@ -56,8 +78,9 @@ def read_lines(path: str | Path, what: str = "a text file") -> list[str]:
     if path.suffix.lower() == ".gz":
         try:
             raw = gzip.decompress(raw)
-        except (OSError, EOFError) as exc:
+        except (OSError, EOFError, zlib.error) as exc:
             raise DataFormatError(f"{path}: corrupt gzip stream ({exc})") from None
+        _check_size(path, len(raw))
     if is_binary(raw):
         raise DataFormatError(f"{path}: binary data, not {what}")
     return raw.decode("ascii", errors="replace").splitlines()
