@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -86,7 +87,8 @@ def run(
         finished = {}
         if out is not None:
             manifest = {"scenario": sc.name, "source": sc.source, "seed": seed, "runs": runs, "batch": batch,
-                        "spec": json.dumps(sc.spec, sort_keys=True, default=str),
+                        "scenario_hash": hashlib.sha256(json.dumps(sc.spec, sort_keys=True, default=str)
+                                                        .encode()).hexdigest()[:16],
                         "filter": f"{problem.filter.update}/{np.dtype(problem.filter.dtype).name}/{problem.filter.linearization}"}
             ck = Checkpoint(out, manifest, resume)
             finished = ck.done() if resume else {}

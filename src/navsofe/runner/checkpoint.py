@@ -1,7 +1,7 @@
 """Checkpoints of Monte Carlo studies: one file per finished block beside the output.
 
-``OUT.nc.partial/manifest.json`` records what the study is (scenario, seed, runs, block
-size); ``block_00012.npz`` holds the sums of block 12. ``--resume`` reloads the finished
+``OUT.nc.partial/manifest.json`` records what the study is (scenario and its hash, seed, runs,
+block size, filter); the folder belongs to that study alone. ``block_00012.npz`` holds the sums of block 12. ``--resume`` reloads the finished
 blocks and runs only the missing ones; the result is identical to an uninterrupted run
 because blocks are combined in block order.
 """
@@ -9,7 +9,9 @@ because blocks are combined in block order.
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import uuid
 from dataclasses import fields
 from pathlib import Path
 
@@ -20,19 +22,60 @@ from navsofe.estimation.montecarlo import BlockResult
 
 
 class Checkpoint:
+    """The checkpoint folder ``OUT.nc.partial`` of one study.
+
+    The folder belongs to the study whose manifest it holds (scenario and its hash, seed, runs,
+    block size, filter): the first study to write its manifest claims it (an exclusive
+    ``os.link``, so two studies started at once cannot both claim it), and any other study
+    pointed at it is refused (:class:`~navsofe.errors.UserError`, exit 2) until the folder is
+    removed. The same study without ``resume`` starts over (its old blocks are removed); with
+    ``resume`` it keeps them. Every block is written to a temporary file of a name unique to the
+    process and renamed into place, so concurrent writers never share a temporary file.
+    """
+
     def __init__(self, out: str | Path, manifest: dict, resume: bool) -> None:
         self.dir = Path(str(out) + ".partial")
         self.manifest = manifest
-        mpath = self.dir / "manifest.json"
-        if self.dir.exists() and not resume:
-            shutil.rmtree(self.dir)
-        if resume and mpath.exists():
-            old = json.loads(mpath.read_text())
-            if old != manifest:
-                diff = sorted(k for k in set(old) | set(manifest) if old.get(k) != manifest.get(k))
-                raise UserError(f"{self.dir}: cannot resume, the study differs in {', '.join(diff)}")
         self.dir.mkdir(parents=True, exist_ok=True)
-        mpath.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+        old = self._claim()
+        if old is not None and old != manifest:
+            diff = sorted(k for k in set(old) | set(manifest) if old.get(k) != manifest.get(k))
+            what = "cannot resume, the study differs" if resume else "it holds the checkpoints of another study"
+            raise UserError(f"{self.dir}: {what} (in {', '.join(diff)}); remove the folder to start this "
+                            "study, or write to another --out")
+        if not resume:
+            for p in self.dir.glob("block_*.npz"):
+                p.unlink(missing_ok=True)
+
+    def _tmp(self, name: str) -> Path:
+        """A temporary name in the folder unique to this process and call (hidden, so that the
+        block glob never sees it)."""
+        return self.dir / f".{name}.{os.getpid()}-{uuid.uuid4().hex[:12]}.tmp"
+
+    def _claim(self) -> dict | None:
+        """Write the manifest unless the folder has one; return the one it had (None: claimed now)."""
+        mpath = self.dir / "manifest.json"
+        tmp = self._tmp("manifest")
+        tmp.write_text(json.dumps(self.manifest, indent=1, sort_keys=True))
+        try:
+            os.link(tmp, mpath)  # atomic, and fails when the manifest exists
+            return None
+        except FileExistsError:
+            pass
+        except OSError:  # a file system without hard links: exclusive creation instead
+            try:
+                with open(mpath, "x") as fh:
+                    fh.write(tmp.read_text())
+                return None
+            except FileExistsError:
+                pass
+        finally:
+            tmp.unlink(missing_ok=True)
+        try:
+            old = json.loads(mpath.read_text())
+        except (OSError, ValueError):
+            raise UserError(f"{mpath}: unreadable checkpoint manifest; remove {self.dir} to start over") from None
+        return old if isinstance(old, dict) else {"manifest": old}
 
     def _path(self, block: int) -> Path:
         return self.dir / f"block_{block:05d}.npz"
@@ -48,9 +91,14 @@ class Checkpoint:
 
     def save(self, res: BlockResult) -> None:
         path = self._path(res.block)
-        tmp = path.with_name(path.stem + ".tmp.npz")
-        save_block(res, tmp)
-        tmp.replace(path)
+        self.dir.mkdir(parents=True, exist_ok=True)  # a concurrent run of this study may have finished
+        tmp = self._tmp(path.stem).with_suffix(".npz")
+        try:
+            save_block(res, tmp)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     def finish(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
