@@ -374,13 +374,18 @@ def _schedule(ms: Table, t0, t_end, stages, stage_names) -> Schedule:
             raise ms.error("period", "expected a positive period")
         start = ms.quantity("start", "s", t0)
         stop = ms.quantity("stop", "s", float("inf"))
+        if stop < start:
+            raise ms.error("stop", f"{stop:g} s is before 'start' ({start:g} s)")
         sched = Schedule(period=period, start=start, stop=stop)
     outs = []
     for j, o in enumerate(ms.get("outages", [])):
         if not isinstance(o, list) or len(o) != 2:
             raise ms.error(f"outages[{j}]", "expected [start, end]")
         window = ms.source.table({"start": o[0], "end": o[1]}, f"{ms.name}.outages[{j}]")
-        outs.append((window.quantity("start", "s"), window.quantity("end", "s")))
+        a, b = window.quantity("start", "s"), window.quantity("end", "s")
+        if b <= a:
+            raise ms.error(f"outages[{j}]", f"the outage must end after it starts, got [{a:g} s, {b:g} s]")
+        outs.append((a, b))
     sched.outages = outs
     mname = str(ms["name"])
     active = ms.get("stages")

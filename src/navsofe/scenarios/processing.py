@@ -183,6 +183,9 @@ def process_settings(cfg: dict) -> ProcessSettings:
         duration=out.quantity("duration", "s", do.duration), period=out.quantity("period", "s", do.period),
         stop_before_end=out.quantity("stop_before_end", "s", do.stop_before_end),
         remove_position=out.boolean("remove_position", do.remove_position))
+    for key in ("duration", "period"):
+        if getattr(outages, key) <= 0:
+            raise out.error(key, f"the outage {key} must be positive, got {getattr(outages, key):g} s")
     return ProcessSettings(
         imu_model=imu_model(cfg), mode=proc.choice("mode", ("loose", "tight"), "loose"),
         duration=proc.quantity("duration", "s", None), mounting=mounting,
