@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="print a summary of a results file")
@@ -28,6 +26,8 @@ def main(args: argparse.Namespace) -> int:
 
 def _summary(args: argparse.Namespace, ds) -> int:
     import fnmatch
+
+    import numpy as np
 
     a = ds.attrs
     print(f"{args.file}: {a.get('title', '')}")

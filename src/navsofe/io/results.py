@@ -139,7 +139,7 @@ def write_results(ds: xr.Dataset, path: str | Path) -> Path:
         elif v is None:
             out.attrs[k] = ""
     try:
-        out.to_netcdf(tmp, engine=_write_engine())
+        out.to_netcdf(tmp, engine=netcdf_write_engine())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -148,7 +148,7 @@ def write_results(ds: xr.Dataset, path: str | Path) -> Path:
 
 
 @functools.cache
-def _write_engine() -> str:
+def netcdf_write_engine() -> str:
     """netCDF4-python writes these files about 4x faster than h5netcdf (one HDF5 call per
     variable instead of many); both produce netCDF-4 files that either reads."""
     try:
