@@ -17,3 +17,8 @@ class ScenarioError(UserError):
 
 class DataFormatError(UserError):
     """A malformed or truncated data file (RINEX, SP3, UBX, IMU log, ...)."""
+
+
+class DataWarning(UserWarning):
+    """Something in a data file was dropped or read as missing (the message says what and how
+    many); the command line prints it as one line, ``navsofe: warning: <message>``."""

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
-from navsofe.errors import UserError
+from navsofe.errors import DataWarning, UserError
 
 #: Subcommand modules, in the order ``navsofe --help`` lists them.
 COMMAND_MODULES = ["run", "scenarios", "plot", "info", "profile", "spp", "process", "compile"]
@@ -38,6 +39,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_python_showwarning = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A :class:`~navsofe.errors.DataWarning` as one line, ``navsofe: warning: <message>``;
+    any other warning as Python shows it."""
+    if issubclass(category, DataWarning):
+        print(f"navsofe: warning: {message}", file=sys.stderr if file is None else file)
+    else:
+        _python_showwarning(message, category, filename, lineno, file, line)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -48,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    warnings.showwarning = _show_warning
     try:
         return int(args.func(args) or 0)
     except UserError as exc:

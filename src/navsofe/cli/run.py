@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 from pathlib import Path
 
 
@@ -35,9 +37,13 @@ def main(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise UserError(f"--{name} must be a positive integer, got {v}")
-    ds = run(sc, mode=mode, runs=args.runs, seed=args.seed, scheduler=args.scheduler, out=out,
-             resume=args.resume, workers=args.workers, batch=args.batch,
-             progress=False if args.no_progress else None)
+    try:
+        ds = run(sc, mode=mode, runs=args.runs, seed=args.seed, scheduler=args.scheduler, out=out,
+                 resume=args.resume, workers=args.workers, batch=args.batch,
+                 progress=False if args.no_progress else None)
+    except KeyboardInterrupt:
+        print(f"navsofe: interrupted; {_continue_hint(args, sc, mode, out)}", file=sys.stderr, flush=True)
+        return 130
     print(f"wrote {out} ({ds.attrs['mode']}, {ds.sizes['time']} outputs, {ds.attrs['run_time_s']:.3f} s)")
     if args.plots:
         from navsofe.plotting.results import plot_results
@@ -45,3 +51,27 @@ def main(args: argparse.Namespace) -> int:
         files = plot_results(ds, args.plots)
         print(f"wrote {len(files)} plots to {args.plots}")
     return 0
+
+
+def resume_command(args: argparse.Namespace, sc, out: Path) -> str:
+    """The command line that continues an interrupted Monte Carlo study: the same scenario,
+    runs, seed, block size and output (so the same checkpoint folder), with ``--resume``."""
+    runs = sc.run.runs if args.runs is None else args.runs
+    seed = sc.run.seed if args.seed is None else args.seed
+    batch = sc.run.batch if args.batch is None else args.batch
+    words = ["navsofe", "run", str(args.scenario), "--mode", "montecarlo", "--runs", str(runs), "--seed", str(seed),
+             "--batch", str(batch), "--out", str(out)]
+    for name in ("workers", "scheduler"):
+        if getattr(args, name) is not None:
+            words += [f"--{name}", str(getattr(args, name))]
+    if args.plots:
+        words += ["--plots", str(args.plots)]
+    return shlex.join([*words, "--resume"])
+
+
+def _continue_hint(args: argparse.Namespace, sc, mode: str, out: Path) -> str:
+    if mode != "montecarlo":
+        return "a covariance run keeps nothing to resume; run it again"
+    partial = Path(str(out) + ".partial")
+    done = len(list(partial.glob("block_*.npz"))) if partial.is_dir() else 0
+    return f"{done} finished blocks are kept in {partial}; continue with: {resume_command(args, sc, out)}"

@@ -13,6 +13,10 @@ SEM: header ``n name`` / ``week toa``, then 8-line records (blank-line separated
 sqrtA, Omega0, omega; M0, af0, af1; health; config) with angles in semicircles and inclination
 as the offset from 0.30 semicircles (IS-GPS-200 §20.3.3.5.1.3, Table 20-VI).
 
+A value that is not a finite number (``nan``, ``inf``) is refused, naming its line. An almanac
+is no time series (each record carries its own week and toa), so no time order is checked;
+a PRN given twice is refused.
+
 The week in both is the 10-bit week (mod 1024); :func:`navsofe.gpstime.resolve_week_rollover`
 turns it into a full week (``week_reference`` to choose the epoch; by default the latest week
 that is not in the future).
@@ -126,6 +130,8 @@ def read_yuma(path: str | Path, *, week_reference=None) -> xr.Dataset:
             cur[key] = float(value.strip())
         except ValueError:
             raise DataFormatError(f"{path.name}: line {i}: {label.strip()}: {value.strip()!r} is not a number") from None
+        if not np.isfinite(cur[key]):
+            raise DataFormatError(f"{path.name}: line {i}: {label.strip()}: {value.strip()!r} is not a finite number")
     close(len(lines))
     return _build(path, recs, "YUMA", week_reference)
 
@@ -162,9 +168,12 @@ def read_sem(path: str | Path, *, week_reference=None) -> xr.Dataset:
             if len(parts) != count:
                 raise DataFormatError(f"{path.name}: line {lineno}: {len(parts)} values where {count} are expected")
             try:
-                return [float(p) for p in parts]
+                values = [float(p) for p in parts]
             except ValueError:
                 raise DataFormatError(f"{path.name}: line {lineno}: {txt.strip()!r} is not numeric") from None
+            if not np.all(np.isfinite(values)):
+                raise DataFormatError(f"{path.name}: line {lineno}: {txt.strip()!r} holds a value that is not finite")
+            return values
 
         (prn,), (svn,), (ura,) = nums(0, 1), nums(1, 1), nums(2, 1)
         e, di, odot = nums(3, 3)

@@ -4,7 +4,9 @@ CSV: no header, 7 columns per line -- accelerometer x, y, z in **g**, gyro x, y,
 and the IMU tick in **ms since power-up** (not GPS time). Logging starts and stops in the middle
 of lines, so the first line is always dropped (as the data author's converter does) and the last
 one when it is incomplete; any other malformed line raises
-:class:`~navsofe.errors.DataFormatError` with its line number. Ticks must increase.
+:class:`~navsofe.errors.DataFormatError` with its line number, and so does a ``nan`` or ``inf``
+(the sensor never writes them: they mean a corrupt log) and a tick that does not increase
+(time going backwards or repeated).
 
 Tag file (``*.tag``, RTKLIB ``strsvr`` time tags): a 60-byte ASCII header, ``uint32`` tick_f,
 ``uint32`` time (whole seconds since 1970-01-01 *counted on the GPS scale*), ``float64`` fraction,
@@ -133,6 +135,11 @@ def read_imu_log(path: str | Path, tag: str | Path | TimeTag | None = None, *, t
     if len(lines) < 3:
         raise DataFormatError(f"{path.name}: line {len(lines)}: fewer than 3 lines of IMU data")
     v = _parse_rows(lines, path.name)
+    nonfinite = np.nonzero(~np.all(np.isfinite(v), axis=1))[0]
+    if nonfinite.size:
+        i = int(nonfinite[0] + 1)  # row k of v is line k + 2 (line 1 is dropped)
+        raise DataFormatError(f"{path.name}: line {i + 1}: a value that is not a finite number in {lines[i][:60]!r} "
+                              f"({nonfinite.size} such lines)")
     tick = v[:, 6]
     dec = np.nonzero(np.diff(tick) <= 0)[0]
     if dec.size:

@@ -11,6 +11,11 @@ time_system``): ``lat``, ``lon`` [rad] and ``height`` [m] (llh files) or ``ecef_
 ``sdne``, ``sdeu``, ``sdun`` [m] (RTKLIB's signed square roots of the covariances); ``vn``,
 ``ve``, ``vu`` [m/s] (north-east-up) and their sigmas when present.
 
+Refused (:class:`~navsofe.errors.DataFormatError` naming the line): a field that is not a
+finite number (``nan``, ``inf``: RTKLIB never writes them), and a record whose time is not
+after the previous one's (a solution file is one pass in time; backwards or repeated time
+means spliced or corrupt files).
+
 Height: RTKLIB writes ellipsoidal height unless the solution was output with "height:
 geodetic"; the rtklibexplorer files are the receiver's **mean-sea-level** height (SOURCE.md).
 The reader cannot tell from the file, so ``height_reference`` ("ellipsoidal" or "msl", default
@@ -20,6 +25,7 @@ The reader cannot tell from the file, so ``height_reference`` ("ellipsoidal" or 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -89,9 +95,16 @@ def read_pos(path: str | Path, *, height_reference: str = "ellipsoidal",
                 whole, _, frac = ss.partition(".")
                 t = (np.datetime64(f"{d}T{int(hh):02d}:{int(mm):02d}:{int(whole):02d}", "ns")
                      + np.timedelta64(int((frac + "000000000")[:9]) if frac else 0, "ns"))
-            rows.append([float(p) for p in parts[ntime:]])
+            row = [float(p) for p in parts[ntime:]]
         except ValueError:
             raise DataFormatError(f"{path.name}: line {i + 1}: cannot parse {ln[:60]!r}") from None
+        bad = next((p for p, x in zip(parts[ntime:], row, strict=True) if not math.isfinite(x)), None)
+        if bad is not None:
+            raise DataFormatError(f"{path.name}: line {i + 1}: {bad!r} is not a finite number")
+        if times and t <= times[-1]:
+            raise DataFormatError(f"{path.name}: line {i + 1}: time {t} is not after the previous record's "
+                                  f"{times[-1]} (time going backwards or repeated)")
+        rows.append(row)
         times.append(t)
     if not rows:
         raise DataFormatError(f"{path.name}: line {hline + 2}: no solution records after the header")

@@ -27,7 +27,9 @@ Time: epochs are GPST for GPS files (RINEX time system ``GPS``); coordinates are
 
 from __future__ import annotations
 
+import io
 import logging
+import math
 import re
 import warnings
 from dataclasses import dataclass
@@ -36,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from navsofe.errors import DataFormatError
+from navsofe.errors import DataFormatError, DataWarning
 from navsofe.io.navrecords import NAV_FIELDS, NAV_UNITS, nav_records
 from navsofe.io.text import read_lines
 
@@ -148,13 +150,26 @@ def rinex_header(path: str | Path) -> dict:
     return out
 
 
-def _check_float_field(path: Path, lineno: int, text: str, what: str) -> None:
+def _check_float_field(path: Path, lineno: int, text: str, what: str) -> bool:
+    """Whether the field is blank or a finite number (``nan``, ``inf`` give False); any other
+    text raises DataFormatError naming the line."""
     s = text.strip()
     if s:
         try:
-            float(s.replace("D", "E").replace("d", "e"))
+            return math.isfinite(float(s.replace("D", "E").replace("d", "e")))
         except ValueError:
             raise _err(path, lineno, f"{what}: {text.strip()!r} is not a number") from None
+    return True
+
+
+@dataclass
+class _ObsScan:
+    """What the structural check of an observation file found: each observation epoch with its
+    record's line range ``[first, end)``, and the observation fields that are not finite
+    numbers ``(line index, first column, end column)``."""
+
+    records: list[tuple[np.datetime64, int, int]]
+    nonfinite: list[tuple[int, int, int]]
 
 
 def _epoch_ns(year: int, mo: int, dd: int, hh: int, mi: int, sec_txt: str) -> np.datetime64:
@@ -165,8 +180,8 @@ def _epoch_ns(year: int, mo: int, dd: int, hh: int, mi: int, sec_txt: str) -> np
     return base + np.timedelta64(int(whole or 0) * 1_000_000_000 + ns, "ns")
 
 
-def _check_obs2(path: Path, hdr: _Header) -> list[np.datetime64]:
-    epochs: list[np.datetime64] = []
+def _check_obs2(path: Path, hdr: _Header) -> _ObsScan:
+    scan = _ObsScan([], [])
     lines = hdr.lines
     ntypes = len(hdr.obs_types[""])
     lines_per_sv = (ntypes + 4) // 5
@@ -197,10 +212,11 @@ def _check_obs2(path: Path, hdr: _Header) -> list[np.datetime64]:
             if not 0.0 <= sec < 61.0:
                 raise ValueError
             yy = int(ln[1:3])
-            epochs.append(_epoch_ns(yy + (2000 if yy < 80 else 1900), int(ln[4:6]), int(ln[7:9]),
-                                    int(ln[10:12]), int(ln[13:15]), ln[15:26]))
+            ep = _epoch_ns(yy + (2000 if yy < 80 else 1900), int(ln[4:6]), int(ln[7:9]),
+                           int(ln[10:12]), int(ln[13:15]), ln[15:26])
         except ValueError:
             raise _err(path, lineno, f"bad epoch time {ln[:26]!r}") from None
+        first = i
         sv_lines = (nsat + 11) // 12
         i += sv_lines
         need = nsat * lines_per_sv
@@ -210,13 +226,15 @@ def _check_obs2(path: Path, hdr: _Header) -> list[np.datetime64]:
         for k in range(need):
             row = lines[i + k]
             for s in range(5):
-                _check_float_field(path, i + k + 1, row[16 * s: 16 * s + 14], "observation")
+                if not _check_float_field(path, i + k + 1, row[16 * s: 16 * s + 14], "observation"):
+                    scan.nonfinite.append((i + k, 16 * s, 16 * s + 14))
         i += need
-    return epochs
+        scan.records.append((ep, first, i))
+    return scan
 
 
-def _check_obs3(path: Path, hdr: _Header) -> list[np.datetime64]:
-    epochs: list[np.datetime64] = []
+def _check_obs3(path: Path, hdr: _Header) -> _ObsScan:
+    scan = _ObsScan([], [])
     lines = hdr.lines
     i = hdr.end
     n = len(lines)
@@ -239,7 +257,6 @@ def _check_obs3(path: Path, hdr: _Header) -> list[np.datetime64]:
         if flag > 1 and flag != 6:
             i += nsat
             continue
-        epochs.append(ep)
         if i + nsat > n:
             raise _err(path, n, f"file ends inside the epoch record started at line {lineno} "
                                 f"({nsat} satellite lines expected; truncated)")
@@ -249,9 +266,43 @@ def _check_obs3(path: Path, hdr: _Header) -> list[np.datetime64]:
             if sys_ not in hdr.obs_types:
                 raise _err(path, i + k + 1, f"satellite {row[:3]!r} of a system not in the header")
             for s in range(len(hdr.obs_types[sys_])):
-                _check_float_field(path, i + k + 1, row[3 + 16 * s: 3 + 16 * s + 14], "observation")
+                if not _check_float_field(path, i + k + 1, row[3 + 16 * s: 3 + 16 * s + 14], "observation"):
+                    scan.nonfinite.append((i + k, 3 + 16 * s, 3 + 16 * s + 14))
         i += nsat
-    return epochs
+        scan.records.append((ep, i - nsat - 1, i))
+    return scan
+
+
+def _monotonic_text(path: Path, hdr: _Header, scan: _ObsScan) -> tuple[io.StringIO | Path, list[np.datetime64]]:
+    """The file for georinex and its epochs, in increasing time: an epoch that is not after the
+    latest one before it (time going backwards, or repeated) is dropped, and an observation that
+    is not a finite number is blanked (read as missing), each with one warning and a count.
+    A file without either is passed on as it is."""
+    latest = None
+    drop: list[tuple[int, int]] = []
+    epochs: list[np.datetime64] = []
+    for ep, a, b in scan.records:
+        if latest is not None and ep <= latest:
+            drop.append((a, b))
+        else:
+            epochs.append(ep)
+            latest = ep
+    if not drop and not scan.nonfinite:
+        return path, epochs
+    lines = list(hdr.lines)
+    for k, a, b in scan.nonfinite:
+        lines[k] = lines[k][:a] + " " * (b - a) + lines[k][b:]
+    if drop:
+        warnings.warn(f"{path.name}: dropped {len(drop)} epochs whose time is not after the previous epoch's "
+                      f"(time going backwards or repeated; the first at line {drop[0][0] + 1})", DataWarning,
+                      stacklevel=3)
+        for a, b in drop:
+            lines[a:b] = [None] * (b - a)
+    if scan.nonfinite:
+        warnings.warn(f"{path.name}: read {len(scan.nonfinite)} observations that are not finite numbers "
+                      f"(nan, inf) as missing (the first at line {scan.nonfinite[0][0] + 1})", DataWarning,
+                      stacklevel=3)
+    return io.StringIO("\n".join(ln for ln in lines if ln is not None) + "\n"), epochs
 
 
 def _obs_units(ds: xr.Dataset) -> None:
@@ -281,13 +332,17 @@ def read_rinex_obs(path: str | Path, *, systems: str = "G", meas: list[str] | No
     hdr = _parse_header(path, lines)
     if hdr.filetype != "O":
         raise DataFormatError(f"{path.name}: RINEX type {hdr.filetype!r}, not an observation file")
-    epochs = (_check_obs2 if hdr.version < 3 else _check_obs3)(path, hdr)
+    scan = (_check_obs2 if hdr.version < 3 else _check_obs3)(path, hdr)
+    source, epochs = _monotonic_text(path, hdr, scan)
     import georinex
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ds = georinex.load(path, use=set(systems), meas=meas, useindicators=indicators)
+            if isinstance(source, io.StringIO):
+                ds = georinex.rinexobs(source, use=set(systems), meas=meas, useindicators=indicators)
+            else:
+                ds = georinex.load(source, use=set(systems), meas=meas, useindicators=indicators)
     except Exception as exc:  # georinex raises assorted errors on files that passed our checks
         raise DataFormatError(f"{path.name}: georinex could not read it: {type(exc).__name__}: {exc}") from None
     if indicators:

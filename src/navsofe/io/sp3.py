@@ -9,7 +9,11 @@ tests as a cross-check. Units are converted to SI:
 * ``velocity`` (V records, dm/s) -> m/s; ``clock_rate`` (1e-4 us/s) -> s/s.
 
 Time: the epochs are on the file's time system (``%c`` line of SP3-c/d; GPS for SP3-a), given as
-``datetime64[ns]`` on that scale. By the SP3 convention the clock does *not* include the periodic
+``datetime64[ns]`` on that scale.
+
+Refused (:class:`~navsofe.errors.DataFormatError` naming the line): an epoch that is not after
+the previous one (time going backwards or repeated: spliced or corrupt files), and a ``nan`` or
+``inf`` in a record (the format marks absent values with 0.000000 and 999999.999999, never so). By the SP3 convention the clock does *not* include the periodic
 relativistic term (the user adds -2 r.v/c^2).
 """
 
@@ -118,9 +122,18 @@ def read_sp3(path: str | Path) -> xr.Dataset:
                 sec = float(ln[3:31].split()[5])
             except (ValueError, IndexError):
                 raise err(j, f"bad epoch line {ln[:31]!r}") from None
+            if not 0.0 <= sec < 61.0:
+                raise err(j, f"bad epoch line {ln[:31]!r} (seconds {sec!r})")
             whole = int(np.floor(sec))
-            times.append(np.datetime64(f"{yr:04d}-{mo:02d}-{dy:02d}T{hh:02d}:{mi:02d}:{whole:02d}", "ns")
-                         + np.timedelta64(int(round((sec - whole) * 1e9)), "ns"))
+            try:
+                t = (np.datetime64(f"{yr:04d}-{mo:02d}-{dy:02d}T{hh:02d}:{mi:02d}:{whole:02d}", "ns")
+                     + np.timedelta64(int(round((sec - whole) * 1e9)), "ns"))
+            except ValueError:
+                raise err(j, f"bad epoch line {ln[:31]!r}") from None
+            if times and t <= times[-1]:
+                raise err(j, f"epoch {t} is not after the previous epoch {times[-1]} "
+                             "(time going backwards or repeated)")
+            times.append(t)
         elif tag in "PV" and not ln.startswith(("PV", "VP")):
             if e < 0:
                 raise err(j, "position/velocity record before the first epoch line")
@@ -131,6 +144,8 @@ def read_sp3(path: str | Path) -> xr.Dataset:
                 c = float(c_txt) if c_txt else _BAD_CLOCK
             except ValueError:
                 raise err(j, f"bad {tag} record {ln[:60]!r}") from None
+            if not all(np.isfinite((x, y, z, c))):
+                raise err(j, f"{tag} record {ln[:60]!r} holds a value that is not a finite number")
             k = index.get(sv)
             if k is None:
                 raise err(j, f"satellite {sv} is not in the header list")

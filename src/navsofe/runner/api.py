@@ -105,12 +105,15 @@ def run(
 
             bar = tqdm(total=runs, initial=sum(r.n_runs for r in finished.values()), unit="run",
                        desc=f"{sc.name} Monte Carlo", leave=False)
-        for res in it:
-            finished[res.block] = res
-            if ck is not None:
-                ck.save(res)
-            if bar is not None:
-                bar.update(res.n_runs)
+        try:
+            for res in it:
+                finished[res.block] = res
+                if ck is not None:
+                    ck.save(res)
+                if bar is not None:
+                    bar.update(res.n_runs)
+        finally:
+            it.close()  # an interrupt here stops the executor's workers now, not at exit
         if bar is not None:
             bar.close()
         mc = combine_blocks(prep, list(finished.values()))

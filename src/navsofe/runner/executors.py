@@ -8,6 +8,7 @@ on the executor.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -20,6 +21,9 @@ _WORKER: dict = {}
 
 
 def _init_worker(payload: bytes) -> None:
+    # Ctrl-C reaches the whole process group: the parent alone handles it (it stops the
+    # workers at once, below), so a worker neither prints a traceback nor finishes its block
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     problem = cloudpickle.loads(payload)
     _WORKER["problem"] = problem
     _WORKER["prepared"] = Prepared(problem)
@@ -46,9 +50,23 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
         try:
             for f in as_completed(futs):
                 yield f.result()
+        except BaseException:  # interrupted (Ctrl-C), or the caller stopped: end the workers now
+            _stop_workers(pool)
+            raise
         finally:
             for f in futs:
                 f.cancel()
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's worker processes instead of waiting for their running blocks (the
+    finished ones are already saved; the running ones run again on ``--resume``)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=1.0)
 
 
 def _dask_block(payload: bytes, seed: int, block: int, start: int, stop: int) -> BlockResult:
