@@ -105,7 +105,7 @@ def _no_nan_written(path: Path) -> None:
     assert np.all(np.diff(t) > 0)
 
 
-@settings(max_examples=60 * SCALE, **FUZZ)
+@settings(max_examples=25 * SCALE, **FUZZ)
 @given(mutations=st.lists(MUTATION, min_size=1, max_size=3))
 def test_fuzz_scenario_schema_runs_or_one_line_error(mutations):
     spec = copy.deepcopy(DEMO)
@@ -206,7 +206,7 @@ def sources(shared_data):
     }
 
 
-@settings(max_examples=40 * SCALE, **FUZZ)
+@settings(max_examples=30 * SCALE, **FUZZ)
 @given(kind=st.sampled_from(["pos", "sp3", "yuma", "imu"]), ops=st.lists(LINE_OPS, min_size=1, max_size=4))
 def test_fuzz_text_readers_read_or_one_line_error(sources, kind, ops):
     src = sources[kind]

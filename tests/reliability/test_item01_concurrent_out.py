@@ -38,6 +38,8 @@ def _write(args) -> str:
 
 def test_item01_ten_concurrent_writers_of_one_file(tmp_path):
     path = tmp_path / "s.nc"
+    write_results(_dataset(-1), tmp_path / "warm.nc")  # the writer's imports, before the fork
+    (tmp_path / "warm.nc").unlink()
     n = 10
     with CTX.Manager() as mgr:
         barrier = mgr.Barrier(n)

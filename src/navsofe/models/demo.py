@@ -178,7 +178,7 @@ def build_beacon_range(system_dynamics, trajectory, options: Mapping, schedule: 
     raw = _get(options, "beacons", required=True)
     try:
         beacons = np.array([[to_si(v, "m", "beacons") for v in b] for b in raw], dtype=float)
-    except TypeError:
+    except (TypeError, ValueError):  # not numbers, or ragged
         beacons = np.zeros((0, 0))
     if beacons.ndim != 2 or beacons.shape[1] != 2 or len(beacons) == 0:
         raise ScenarioError("key 'beacons': expected a list of [east, north] positions in m")
