@@ -18,8 +18,9 @@ that models read from their ``options`` tables do not pass through a :class:`Tab
 integers within int64), and :func:`navsofe.units.to_si` refuses a quantity whose value
 overflows (``"1e400 m"``), so no path from a file to a model bypasses the finite check.
 
-This module imports only :mod:`navsofe.errors` and :mod:`navsofe.units`, so any package
-(trajectory/, ins/, scenarios/) may use it without pointing upwards.
+This module imports only :mod:`navsofe.errors` and :mod:`navsofe.units` (NumPy only when a list
+of quantities is read), so any package (trajectory/, ins/, scenarios/) may use it without
+pointing upwards, and ``navsofe scenarios`` lists the shipped files without the numerical stack.
 """
 
 from __future__ import annotations
@@ -30,12 +31,13 @@ import tomllib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from navsofe.errors import ScenarioError, UserError
 from navsofe.units import to_si
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["REQUIRED", "Style", "BRACKETS", "NAMED", "TABLE_KEY", "resolve_file", "read_toml", "ConfigSource",
            "Table", "check_numbers"]
@@ -90,7 +92,13 @@ MAX_CONFIG_BYTES = 1 << 20
 
 
 def max_config_bytes() -> int:
-    """:data:`MAX_CONFIG_BYTES`, or the environment's ``NAVSOFE_MAX_CONFIG_BYTES``."""
+    """The largest configuration file :func:`read_toml` reads.
+
+    Returns
+    -------
+    int
+        The environment's ``NAVSOFE_MAX_CONFIG_BYTES`` when set, else :data:`MAX_CONFIG_BYTES` [bytes].
+    """
     value = os.environ.get("NAVSOFE_MAX_CONFIG_BYTES", "")
     return int(value) if value.strip().isdigit() else MAX_CONFIG_BYTES
 
@@ -304,6 +312,8 @@ class Table(Mapping):
         if value is None:
             return None
         if isinstance(value, list):
+            import numpy as np  # here, so that reading a configuration imports no numerical library
+
             return np.array([self._quantity(key, x, unit, read) for x in value])
         return self._quantity(key, value, unit, read)
 

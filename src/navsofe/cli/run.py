@@ -54,8 +54,22 @@ def main(args: argparse.Namespace) -> int:
 
 
 def resume_command(args: argparse.Namespace, sc, out: Path) -> str:
-    """The command line that continues an interrupted Monte Carlo study: the same scenario,
-    runs, seed, block size and output (so the same checkpoint folder), with ``--resume``."""
+    """The command line that continues an interrupted Monte Carlo study.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed ``navsofe run`` arguments of the interrupted study.
+    sc : Scenario
+        Its loaded scenario (the defaults of runs, seed and block size).
+    out : Path
+        Its results file (the checkpoint folder is beside it).
+
+    Returns
+    -------
+    str
+        ``navsofe run ... --resume`` with the same scenario, runs, seed, block size and output.
+    """
     runs = sc.run.runs if args.runs is None else args.runs
     seed = sc.run.seed if args.seed is None else args.seed
     batch = sc.run.batch if args.batch is None else args.batch

@@ -1,8 +1,8 @@
 """Checkpoints of Monte Carlo studies: one file per finished block beside the output.
 
 ``OUT.nc.partial/manifest.json`` records what the study is (scenario and its hash, seed, runs,
-block size, filter); the folder belongs to that study alone. ``block_00012.npz`` holds the sums of block 12. ``--resume`` reloads the finished
-blocks and runs only the missing ones; the result is identical to an uninterrupted run
+block size, filter); the folder belongs to that study alone. ``block_00012.npz`` holds the
+sums of block 12. ``--resume`` reloads the finished blocks and runs only the missing ones; the result is identical to an uninterrupted run
 because blocks are combined in block order.
 """
 
@@ -22,15 +22,29 @@ from navsofe.estimation.montecarlo import BlockResult
 
 
 class Checkpoint:
-    """The checkpoint folder ``OUT.nc.partial`` of one study.
+    """Checkpoints of a Monte Carlo study: each finished block saved in ``<out>.partial/``.
 
-    The folder belongs to the study whose manifest it holds (scenario and its hash, seed, runs,
-    block size, filter): the first study to write its manifest claims it (an exclusive
-    ``os.link``, so two studies started at once cannot both claim it), and any other study
-    pointed at it is refused (:class:`~navsofe.errors.UserError`, exit 2) until the folder is
-    removed. The same study without ``resume`` starts over (its old blocks are removed); with
-    ``resume`` it keeps them. Every block is written to a temporary file of a name unique to the
-    process and renamed into place, so concurrent writers never share a temporary file.
+    The folder belongs to the study whose manifest it holds: the first study to write its
+    manifest claims it (an exclusive ``os.link``, so two studies started at once cannot both
+    claim it), and any other study pointed at it is refused until the folder is removed. The
+    same study without ``resume`` starts over (its old blocks are removed). Every block is
+    written to a temporary file of a name unique to the process and renamed into place, so
+    concurrent writers never share a temporary file.
+
+    Parameters
+    ----------
+    out : str or Path
+        The study's results file; the checkpoints sit beside it.
+    manifest : dict
+        What identifies the study (scenario and its hash, seed, runs, blocks, filter).
+    resume : bool
+        Keep the blocks already saved (else they are removed).
+
+    Raises
+    ------
+    navsofe.errors.UserError
+        The folder holds the checkpoints of another study (the message names the differing
+        keys), also when resuming.
     """
 
     def __init__(self, out: str | Path, manifest: dict, resume: bool) -> None:
