@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import warnings
 
@@ -71,13 +72,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     warnings.showwarning = _show_warning
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
     except UserError as exc:
         print(f"navsofe: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("navsofe: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    if code == 130 and argv is None:
+        # interrupted console command (navsofe run printed its --resume hint): leave now, as
+        # tearing the interpreter down takes seconds and everything worth keeping is on disk
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+    if argv is None:  # the console command: leave now (tearing the interpreter down takes seconds)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

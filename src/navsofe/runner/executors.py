@@ -8,29 +8,46 @@ on the executor.
 from __future__ import annotations
 
 import multiprocessing as mp
+import multiprocessing.connection as mp_connection
 import signal
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import cloudpickle
 
 from navsofe.estimation.montecarlo import BlockResult, run_block
 from navsofe.estimation.problem import Prepared, Problem
 
-_WORKER: dict = {}
 
-
-def _init_worker(payload: bytes) -> None:
-    # Ctrl-C reaches the whole process group: the parent alone handles it (it stops the
-    # workers at once, below), so a worker neither prints a traceback nor finishes its block
+def _worker_main(conn, payload: bytes) -> None:
+    """A worker process: build the problem once, then run each block the parent sends,
+    ``(seed, block, start, stop)``, and send back ``("ok", result)`` or ``("error", exception)``;
+    ``None`` (or the parent gone) ends it."""
+    # Ctrl-C reaches the whole process group: the parent alone handles it (it ends the
+    # workers at once), so a worker neither prints a traceback nor finishes its block
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    problem = cloudpickle.loads(payload)
-    _WORKER["problem"] = problem
-    _WORKER["prepared"] = Prepared(problem)
-
-
-def _worker_block(seed: int, block: int, start: int, stop: int) -> BlockResult:
-    return run_block(_WORKER["problem"], seed, range(start, stop), block, _WORKER["prepared"])
+    try:
+        problem = cloudpickle.loads(payload)
+        prep, failed = Prepared(problem), None
+    except BaseException as exc:  # reported with the first block
+        failed = exc
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        seed, block, start, stop = task
+        try:
+            if failed is not None:
+                raise failed
+            msg = ("ok", run_block(problem, seed, range(start, stop), block, prep))
+        except Exception as exc:
+            msg = ("error", exc)
+        try:
+            conn.send(msg)
+        except Exception:  # an exception that does not pickle
+            conn.send(("error", RuntimeError(f"{type(msg[1]).__name__}: {msg[1]}")))
 
 
 def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]]) -> Iterator[BlockResult]:
@@ -79,29 +96,59 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
     # fork (POSIX): workers inherit the imported modules, start fast, and plain scripts
     # without an ``if __name__ == "__main__"`` guard work; spawn elsewhere.
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                             initargs=(payload,)) as pool:
-        futs = [pool.submit(_worker_block, seed, b, a, z) for b, a, z in blocks]
-        try:
-            for f in as_completed(futs):
-                yield f.result()
-        except BaseException:  # interrupted (Ctrl-C), or the caller stopped: end the workers now
-            _stop_workers(pool)
-            raise
-        finally:
-            for f in futs:
-                f.cancel()
-
-
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Terminate the pool's worker processes instead of waiting for their running blocks (the
-    finished ones are already saved; the running ones run again on ``--resume``)."""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        p.terminate()
-    for p in procs:
-        p.join(timeout=1.0)
+    # One pipe per worker and no helper threads: this generator alone sends blocks and reads
+    # results, so an interrupt (Ctrl-C) or the caller closing it ends the workers at once, and
+    # nothing is left to wait for at exit (a pool's manager thread can wait for ever on the
+    # half-sent result of a killed worker).
+    todo = list(blocks)[::-1]
+    procs: dict = {}  # connection -> process
+    busy: set = set()
+    try:
+        for _ in range(min(workers, len(todo))):
+            conn, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker_main, args=(child, payload), daemon=True)
+            proc.start()
+            child.close()
+            procs[conn] = proc
+        for conn in procs:
+            if todo:
+                conn.send((seed, *todo.pop()))
+                busy.add(conn)
+        while busy:
+            sentinels = {procs[c].sentinel: c for c in busy}
+            ready = mp_connection.wait([*busy, *sentinels])
+            for conn in [r for r in ready if r in busy]:
+                try:
+                    kind, value = conn.recv()
+                except (EOFError, OSError):
+                    raise RuntimeError(f"Monte Carlo worker process {procs[conn].pid} ended unexpectedly "
+                                       f"(exit code {procs[conn].exitcode})") from None
+                busy.discard(conn)
+                if kind == "error":
+                    raise value
+                if todo:
+                    conn.send((seed, *todo.pop()))
+                    busy.add(conn)
+                yield value
+            for s_ in ready:
+                conn = sentinels.get(s_)
+                if conn is not None and conn in busy and not conn.poll():
+                    raise RuntimeError(f"Monte Carlo worker process {procs[conn].pid} ended unexpectedly "
+                                       f"(exit code {procs[conn].exitcode})")
+        for conn in procs:
+            conn.send(None)
+        for proc in procs.values():
+            proc.join(timeout=5.0)
+    finally:
+        # interrupted, failed or closed early: end the workers now (finished blocks are saved;
+        # the running ones run again on ``--resume``)
+        for proc in procs.values():
+            if proc.is_alive():
+                proc.terminate()
+        for proc in procs.values():
+            proc.join(timeout=1.0)
+        for conn in procs:
+            conn.close()
 
 
 def _dask_block(payload: bytes, seed: int, block: int, start: int, stop: int) -> BlockResult:
