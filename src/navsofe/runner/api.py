@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -115,7 +116,8 @@ def run(
         finished = {}
         if out is not None:
             manifest = {"scenario": sc.name, "source": sc.source, "seed": seed, "runs": runs, "batch": batch,
-                        "spec": json.dumps(sc.spec, sort_keys=True, default=str),
+                        "scenario_hash": hashlib.sha256(json.dumps(sc.spec, sort_keys=True, default=str)
+                                                        .encode()).hexdigest()[:16],
                         "filter": f"{problem.filter.update}/{np.dtype(problem.filter.dtype).name}/{problem.filter.linearization}"}
             ck = Checkpoint(out, manifest, resume)
             finished = ck.done() if resume else {}
@@ -132,12 +134,15 @@ def run(
 
             bar = tqdm(total=runs, initial=sum(r.n_runs for r in finished.values()), unit="run",
                        desc=f"{sc.name} Monte Carlo", leave=False)
-        for res in it:
-            finished[res.block] = res
-            if ck is not None:
-                ck.save(res)
-            if bar is not None:
-                bar.update(res.n_runs)
+        try:
+            for res in it:
+                finished[res.block] = res
+                if ck is not None:
+                    ck.save(res)
+                if bar is not None:
+                    bar.update(res.n_runs)
+        finally:
+            it.close()  # an interrupt here stops the executor's workers now, not at exit
         if bar is not None:
             bar.close()
         mc = combine_blocks(prep, list(finished.values()))
