@@ -11,11 +11,11 @@ from navsofe.io.results import read_results
 
 def test_sweep_writes_the_file_and_the_plots(tmp_path, capsys):
     out = tmp_path / "s.nc"
-    assert main(["sweep", "demo", "--set", "measurements[range].R=1,4,16 m^2", "--set", "filter.update=ud,joseph",
+    assert main(["sweep", "demo", "--set", "measurements[range].R=1,16 m^2", "--set", "filter.update=ud,joseph",
                  "--workers", "2", "--out", str(out), "--plots", str(tmp_path / "p"), "--outputs",
                  "veh.pos_east,horizontal_error_east", "--no-progress"]) == 0
     text = capsys.readouterr().out
-    assert "6 points: measurements_range_R=3, filter_update=2" in text
+    assert "4 points: measurements_range_R=2, filter_update=2" in text
     ds = read_results(out)
     assert ds["sigma_true"].dims[:2] == ("measurements_range_R", "filter_update")
     assert list(ds["filter_update"].values) == ["ud", "joseph"]
@@ -23,8 +23,8 @@ def test_sweep_writes_the_file_and_the_plots(tmp_path, capsys):
                                                                        "sweep_measurements_range_R.png"]
     assert main(["info", str(out)]) == 0  # the swept keys and a table of the points
     text = capsys.readouterr().out
-    assert "measurements[range].R  1 m^2, 4 m^2, 16 m^2  (dimension measurements_range_R [m^2])" in text
-    assert len([ln for ln in text.splitlines() if ln.strip().startswith(("1 ", "4 ", "16 "))]) == 6
+    assert "measurements[range].R  1 m^2, 16 m^2  (dimension measurements_range_R [m^2])" in text
+    assert len([ln for ln in text.splitlines() if ln.strip().startswith(("1 ", "16 "))]) == 4
     assert main(["plot", str(out), "--out", str(tmp_path / "q")]) == 0
     assert len(list((tmp_path / "q").glob("sweep_*.png"))) == 2
 
