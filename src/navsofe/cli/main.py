@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import warnings
 
-from navsofe.errors import UserError
+from navsofe.errors import DataWarning, UserError
 
 #: Subcommand modules, in the order ``navsofe --help`` lists them.
 COMMAND_MODULES = ["run", "budget", "sweep", "scenarios", "plot", "info", "report", "profile", "spp", "process",
@@ -46,6 +48,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_python_showwarning = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A :class:`~navsofe.errors.DataWarning` as one line, ``navsofe: warning: <message>``;
+    any other warning as Python shows it."""
+    if issubclass(category, DataWarning):
+        print(f"navsofe: warning: {message}", file=sys.stderr if file is None else file)
+    else:
+        _python_showwarning(message, category, filename, lineno, file, line)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -56,14 +70,27 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    warnings.showwarning = _show_warning
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
     except UserError as exc:
         print(f"navsofe: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("navsofe: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    if code == 130 and argv is None:
+        # interrupted console command (navsofe run printed its --resume hint): leave now, as
+        # tearing the interpreter down takes seconds and everything worth keeping is on disk
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+    if argv is None:  # the console command: leave now (tearing the interpreter down takes seconds)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover
