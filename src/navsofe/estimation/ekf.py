@@ -42,6 +42,10 @@ from scipy.linalg import expm_frechet
 from navsofe.errors import UserError
 from navsofe.estimation.discretize import Structure, Transition, _noise_pattern, reachability
 
+#: Relative change of the reference F (coupled rows) and of dF/de within which a moving
+#: trajectory's step reuses the last derivative tables (:func:`transition_derivative`).
+REUSE_TOLERANCE = 1e-3
+
 
 @dataclass
 class TransitionDerivative:
@@ -96,7 +100,8 @@ def _psi_frechet(A: np.ndarray, Gcc: np.ndarray, lam: float, dt: float) -> tuple
 
 
 def transition_derivative(F: np.ndarray, Qc: np.ndarray, dt: float, structure: Structure,
-                          states: np.ndarray, G: np.ndarray, cache: dict | None = None) -> TransitionDerivative:
+                          states: np.ndarray, G: np.ndarray, cache: dict | None = None,
+                          reuse_tol: float = 0.0) -> TransitionDerivative:
     """Frechet derivatives of :func:`~navsofe.estimation.discretize.discretize` along G_k.
 
     Parameters
@@ -116,6 +121,12 @@ def transition_derivative(F: np.ndarray, Qc: np.ndarray, dt: float, structure: S
         Keeps the exponentials between calls, keyed by (dt, F and Qc on S, G): a step whose F
         changed only in the noise-free drivers' columns (the LN-93 trends, Table C.2) then
         costs the products dPsi F_cd only.
+    reuse_tol : float
+        With a cache: reuse the last derivatives while the coupled rows of F (noise-free
+        drivers' columns aside) moved by at most this much in the exponent (max |dF| dt) and
+        G by this fraction of its largest entry since they were computed (0: exact match
+        only). The derivatives move smoothly with F dt and G, so the first-order correction
+        is then right to about this fraction of itself.
 
     Returns
     -------
@@ -130,14 +141,22 @@ def transition_derivative(F: np.ndarray, Qc: np.ndarray, dt: float, structure: S
     lam_c = np.diagonal(np.asarray(F, dtype=float))[st.order[c:]]
     q_d = np.diagonal(np.asarray(Qc))[st.order[c:]]
     drives = np.any(Fc[:, c:] != 0, axis=0)
-    key = (round(dt, 12), Fc[:, :c].tobytes(), drives.tobytes(), q_d.tobytes(), lam_c.tobytes(),
-           Fc[:, c:][:, drives & (q_d != 0)].tobytes(), id(G))
+    core = np.concatenate([Fc[:, :c], Fc[:, c:][:, drives & (q_d != 0)]], axis=1)
+    key = (round(dt, 12), core.tobytes(), drives.tobytes(), q_d.tobytes(), lam_c.tobytes(), id(G))
     basis = cache.get(key)
     if basis is None or basis[0] is not G:
+        last = cache.get("last")
+        if reuse_tol > 0 and last is not None and last[0] == key[0] and last[1] == key[2:5] and \
+                last[2].shape == core.shape and np.abs(core - last[2]).max() * dt <= reuse_tol and \
+                np.abs(G - last[3]).max() <= reuse_tol * np.abs(last[3]).max():
+            return last[4].at(Fc[:, c:])
         if len(cache) > 64:
             cache.clear()
         basis = cache[key] = (G, _DerivativeBasis(F, Qc, dt, st, states, G))
+        cache["last"] = (key[0], key[2:5], core, np.array(G), basis[1])
     return basis[1].at(Fc[:, c:])
+
+
 
 
 class _DerivativeBasis:
@@ -292,7 +311,8 @@ class DynamicsRelinearization:
             return None
         idx, G = sens
         F, Qc = self.dyn.matrices(tm)
-        return transition_derivative(F, Qc, dt, self.prep.sf, idx, self._active(F, G), self._cache)
+        return transition_derivative(F, Qc, dt, self.prep.sf, idx, self._active(F, G), self._cache,
+                                     REUSE_TOLERANCE)
 
     def _active(self, F: np.ndarray, G: np.ndarray) -> np.ndarray:
         """G on the entries of F that are nonzero on the reference trajectory (cached by the
