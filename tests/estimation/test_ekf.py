@@ -8,6 +8,7 @@
   F(e) (``matrices_along``), run by run.
 * Monte Carlo, weakly nonlinear (LN-93 alignment, shipped P0): the full EKF equals the
   linearised filter to 1e-5 in its sigmas, 5e-3 in NEES and 1e-2 in the error spread.
+* Monte Carlo, 1 nmi / 1 deg initial errors: both filters' NEES and NIS inside their 95% bands.
 """
 
 from __future__ import annotations
@@ -145,3 +146,35 @@ def test_monte_carlo_ekf_equals_linearised_filter_when_weakly_nonlinear():
     # x_theta; linear in dF/de_h, checked by halving it)
     assert d_sig < 1e-5 and d_err < 1e-2 and d_nees < 5e-3, (d_sig, d_err, d_nees)
     assert d_err > 0  # the EKF did relinearise
+
+
+def test_large_initial_errors_both_filters_stay_consistent():
+    """1 nmi horizontal position and 1 deg azimuth initial errors (LN-93 alignment, 3 min,
+    8 runs): the EKF's ensemble NEES and NIS stay inside their 95% bands. So does the
+    linearised filter's: the truth is MSOFE's linear error model along the true trajectory,
+    which is where the linearised filter evaluates F, so relinearising F cannot make it more
+    consistent (the issue expected the linearised filter to fail here; measured for both: NEES
+    inside at 100% of the output times, NIS at 95% of the updates, NEES means within 4e-4 of
+    each other)."""
+    from scipy.stats import chi2
+
+    sc = navsofe.load_scenario("ln93-alignment")
+    sc.t_end = 180.0
+    _large_errors(sc)
+    runs = 8
+    inside = {}
+    for lin in ("estimate", "nominal"):
+        sc.filter.linearization = lin
+        mc = navsofe.run(sc, mode="montecarlo", runs=runs, seed=9, batch=runs, workers=1, progress=False)
+        dof = (mc["sigma_filter"].values > 0).sum(axis=1)
+        nees = mc["nees_mean"].values
+        lo, hi = chi2.ppf(0.025, dof * runs) / runs, chi2.ppf(0.975, dof * runs) / runs
+        live = dof > 0
+        nis = mc["nis_mean"].values
+        lo1, hi1 = chi2.ppf([0.025, 0.975], runs) / runs
+        inside[lin] = (np.mean((nees[live] > lo[live]) & (nees[live] < hi[live])),
+                       np.mean((nis > lo1) & (nis < hi1)), nees[live])
+    for lin, (f_nees, f_nis, _) in inside.items():
+        assert f_nees >= 0.9 and f_nis >= 0.9, (lin, f_nees, f_nis)
+    a, b = inside["estimate"][2], inside["nominal"][2]
+    assert np.max(np.abs(a - b) / b) < 5e-3
