@@ -5,7 +5,8 @@
   models with noisy and noise-free drivers.
 * Per-run products against dense Phi_r P_r Phi_r^T + Qd_r.
 * On the LN-93 with 1 nmi and 1 deg errors, Phi(e) and Qd(e) against the exact Van Loan of
-  F(e) (``matrices_along``), run by run.
+  F(e) (``matrices_along``), run by run; the tables of the compiled series kernel (central
+  differences, the default) against scipy's Frechet derivatives.
 * Monte Carlo, weakly nonlinear (LN-93 alignment, shipped P0): the full EKF equals the
   linearised filter to 1e-5 in its sigmas, 5e-3 in NEES and 1e-2 in the error spread.
 * Monte Carlo, 1 nmi / 1 deg initial errors: both filters' NEES and NIS inside their 95% bands.
@@ -117,6 +118,15 @@ def test_ln93_phi_at_large_errors_against_exact_van_loan():
             # 9e-7 first-order correction (Qd: 19%) at these errors; it drops by 4 when e halves
             assert rem <= 0.25 * corr + 1e-15 * np.abs(getattr(base, b)).max(), (r, b, rem, corr)
             assert rem <= 2e-7 * max(np.abs(getattr(base, b)).max(), 1.0)
+    # the tables by the compiled series kernel (default) against scipy's Frechet derivatives
+    idx, G = dyn.trajectory_sensitivity(t + 0.5 * dt)
+    Gm = np.where(F0 != 0, G, 0.0)
+    Fcd = prep.sf.permute(F0)[:prep.sf.nc, prep.sf.nc:]
+    ref = ekf._DerivativeBasis(F0, Qc, dt, prep.sf, idx, Gm).at(Fcd)
+    ser = ekf._DerivativeBasis.by_series(F0, Qc, dt, prep.sf, idx, Gm).at(Fcd)
+    for b, tol in (("phi_cc", 1e-7), ("phi_cd", 1e-7), ("qd_cc", 1e-4), ("qd_cd", 1e-4)):
+        x, y = getattr(ref, b), getattr(ser, b)
+        assert np.abs(x - y).max() <= tol * np.abs(x).max(), b
     half = ekf.RunTransitions(base, der, 0.5 * e[:1, prep.sf.order])
     exact_half = discretize(np.where(F0 != 0, dyn.matrices_along(t + 0.5 * dt, 0.5 * e[:1])[0][0], F0), Qc, dt, prep.sf)
     full = np.abs(rt.phi_cc[0] - discretize(np.where(F0 != 0, Fe[0], F0), Qc, dt, prep.sf).phi_cc).max()

@@ -10,7 +10,10 @@ run with error e the filter's F is F0 + sum_k e_k G_k, and its transition over a
     Phi(e) = Phi0 + sum_k e_k dPhi_k,   Qd(e) = Qd0 + sum_k e_k dQd_k,
 
 the first-order terms being Frechet derivatives of the engine's block discretisation
-(:mod:`navsofe.estimation.discretize`) in the directions G_k: with Van Loan's
+(:mod:`navsofe.estimation.discretize`) in the directions G_k. By default they are central
+differences of the compiled series discretisation of :mod:`navsofe.estimation.batch_discretize`
+(all 2m perturbed models in one call; 1e-10 to 2e-8 of the reference on Phi, 1e-5 on Qd,
+30x faster on the LN-93); the reference (``DERIVATIVES = "frechet"``) is exact: with Van Loan's
 M = [[-F, Qc], [0, F^T]] dt on S = C + noisy drivers and its derivative
 dM_k = [[-G_k, 0], [0, G_k^T]] dt, (E, dE_k) = (expm(M), L_expm(M, dM_k)) give
 dPhi_S = dE22^T and dQd_S = dPhi_S E12 + Phi_S dE12; the noise-free drivers' columns
@@ -41,6 +44,11 @@ from scipy.linalg import expm_frechet
 
 from navsofe.errors import UserError
 from navsofe.estimation.discretize import Structure, Transition, _noise_pattern, reachability
+
+#: How the derivative tables are computed: "series" (central differences of the compiled
+#: series discretisation of batch_discretize, one call for all directions) or "frechet" (scipy's
+#: expm_frechet on Van Loan's matrix and on Psi's, the reference).
+DERIVATIVES = "series"
 
 #: Relative change of the reference F (coupled rows) and of dF/de within which a moving
 #: trajectory's step reuses the last derivative tables (:func:`transition_derivative`).
@@ -152,11 +160,21 @@ def transition_derivative(F: np.ndarray, Qc: np.ndarray, dt: float, structure: S
             return last[4].at(Fc[:, c:])
         if len(cache) > 64:
             cache.clear()
-        basis = cache[key] = (G, _DerivativeBasis(F, Qc, dt, st, states, G))
+        basis = cache[key] = (G, _new_basis(F, Qc, dt, st, states, G))
         cache["last"] = (key[0], key[2:5], core, np.array(G), basis[1])
     return basis[1].at(Fc[:, c:])
 
 
+
+
+def _new_basis(F, Qc, dt, st, states, G) -> _DerivativeBasis:
+    """Derivative tables by :data:`DERIVATIVES`: the compiled series kernel's central
+    differences (``"series"``, numba) or scipy's Frechet derivatives (``"frechet"``)."""
+    from navsofe.estimation._kernels import HAVE_NUMBA
+
+    if DERIVATIVES == "series" and HAVE_NUMBA and st.nc > 0:
+        return _DerivativeBasis.by_series(F, Qc, dt, st, states, G)
+    return _DerivativeBasis(F, Qc, dt, st, states, G)
 
 
 class _DerivativeBasis:
@@ -210,6 +228,67 @@ class _DerivativeBasis:
                 dpsis[k] = np.where(r, dpsi, 0.0)
             psi = np.where(r, psi, 0.0) if psi is not None else np.zeros((c, c))
             self.groups.append((cols, psi, dpsis, Gi[:, :c, c:][:, :, cols].copy()))
+
+    @classmethod
+    def by_series(cls, F, Qc, dt: float, st: Structure, states, G) -> _DerivativeBasis:
+        """The same tables by central differences of the compiled series discretisation
+        (:func:`~navsofe.estimation.batch_discretize.discretize_blocks`, p-tv's kernel, exact
+        to 1e-14 relative): steps h_k = 1e-5 / (max|G_k| dt), so that the truncation
+        (h |G| dt)^2 ~ 1e-10 and the round-off 1e-14 / (h |G| dt) ~ 1e-9 of the derivative.
+        Psi(lambda) comes from a companion model whose noise-free drivers are unit columns, one
+        set per distinct lambda. One compiled call for all 2m perturbed models."""
+        from navsofe.estimation.batch_discretize import blocks_from_dense, discretize_blocks
+
+        c, n = st.nc, st.n
+        m = len(G)
+        out = cls.__new__(cls)
+        out.states = st.inverse[np.asarray(states, dtype=int)]
+        Gi = np.stack([st.permute(g) for g in G])
+        if np.any(Gi[:, c:, :]):
+            raise UserError("a trajectory-dependent F changes rows of diagonal (bias/Markov) states; the "
+                            "extended Kalman filter supports trajectory terms in the coupled rows only")
+        scale = np.array([max(np.abs(g).max(), 1e-300) for g in Gi]) * dt
+        hk = 1e-5 / scale
+        signs = np.concatenate([hk, -hk])
+        Fp = np.concatenate([F + hk[:, None, None] * G, F - hk[:, None, None] * G])
+        A, B, l, Qcc, q = blocks_from_dense(Fp, np.broadcast_to(Qc, Fp.shape), st)
+        tb = discretize_blocks(A, B, l, Qcc, q, np.full(2 * m, float(dt)))
+        d = lambda a: (a[:m] - a[m:]) / (2.0 * hk[:, None, None])  # noqa: E731
+        lam_c = l[0]
+        q_d = q[0]
+        drives0 = np.any(B[0] != 0, axis=0) | np.any(Gi[:, :c, c:] != 0, axis=(0, 1))
+        noisy = np.flatnonzero(drives0 & (q_d != 0))
+        out.phi_cc = d(tb.phi_cc)
+        out.qd_cc = d(tb.qd_cc)
+        out.qd_cc = 0.5 * (out.qd_cc + np.swapaxes(out.qd_cc, 1, 2))
+        out.phi_cd = np.zeros((m, c, n - c))
+        out.qd_cd = np.zeros((m, c, n - c))
+        out.phi_cd[:, :, noisy] = d(tb.phi_cd)[:, :, noisy]
+        out.qd_cd[:, :, noisy] = d(tb.qd_cd)[:, :, noisy]
+        # Psi(lambda) and dPsi: the coupled block with c unit driver columns per lambda
+        quiet = np.flatnonzero(q_d == 0)
+        keys = np.round(lam_c[quiet] * dt, 14)
+        groups = []
+        for key in np.unique(keys):
+            cols = quiet[keys == key]
+            if np.any(B[0][:, cols]) or np.any(Gi[:, :c, c:][:, :, cols]) or np.any(Gi[:, :c, :c]):
+                groups.append(cols)
+        out.groups = []
+        if groups:
+            g = len(groups)
+            A0 = st.permute(F)[:c, :c]
+            Ag = np.concatenate([A0 + hk[:, None, None] * Gi[:, :c, :c], A0 - hk[:, None, None] * Gi[:, :c, :c],
+                                 A0[None]])
+            Bu = np.broadcast_to(np.tile(np.eye(c), (1, g)), (2 * m + 1, c, c * g)).copy()
+            lu = np.broadcast_to(np.repeat([lam_c[cols[0]] for cols in groups], c), (2 * m + 1, c * g)).copy()
+            tp = discretize_blocks(Ag, Bu, lu, np.zeros((2 * m + 1, c, c)), np.zeros((2 * m + 1, c * g)),
+                                   np.full(2 * m + 1, float(dt)))
+            for j, cols in enumerate(groups):
+                psis = tp.phi_cd[:, :, j * c:(j + 1) * c]
+                dpsi = (psis[:m] - psis[m:2 * m]) / (2.0 * hk[:, None, None])
+                out.groups.append((cols, psis[2 * m], dpsi, Gi[:, :c, c:][:, :, cols].copy()))
+        del signs
+        return out
 
     def at(self, Fcd: np.ndarray) -> TransitionDerivative:
         """The derivatives with the noise-free drivers' columns of the current F_cd (c, nd)."""
