@@ -8,8 +8,8 @@ at the first run; a warm one a fraction of a second. :func:`warm_up` calls every
 with the argument types navsofe's runs pass -- the estimation engine (covariance analysis in
 float64 U-D and Joseph form and float32 U-D, Bierman's update single, batched and masked, the
 U-D factorisation, Thornton's MWGS), the strapdown mechanisation (free and reference vertical)
-and the recorded-data filter (one epoch with GNSS fixes, ZUPT/ZARU and NHC) -- so that later
-runs only load them. It is run
+and the recorded-data filter (its compiled forward loop with GNSS fixes, ZUPT/ZARU and NHC, and
+the error dynamics on their own) -- so that later runs only load them. It is run
 
 * at install by ``make`` (the virtual-environment target runs ``navsofe compile``), or by hand
   after ``pip install`` (``navsofe compile``);
