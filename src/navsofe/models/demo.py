@@ -166,7 +166,7 @@ def build_beacon_range(system_dynamics, trajectory, options: Mapping, schedule: 
     raw = opts.lookup("beacons")
     try:
         beacons = np.array([[opts.convert("beacons", v, "m") for v in b] for b in raw], dtype=float)
-    except TypeError:
+    except (TypeError, ValueError):  # not numbers, or ragged
         beacons = np.zeros((0, 0))
     if beacons.ndim != 2 or beacons.shape[1] != 2 or len(beacons) == 0:
         raise opts.error("beacons", "expected a list of [east, north] positions in m")
