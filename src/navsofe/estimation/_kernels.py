@@ -16,18 +16,10 @@ the difference.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-try:  # pragma: no cover - exercised when numba is installed
-    if os.environ.get("NAVSOFE_NO_NUMBA"):
-        raise ImportError
-    import numba
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover
-    HAVE_NUMBA = False
+# whether numba is there (NAVSOFE_NO_NUMBA) is decided in one place
+from navsofe._numba import HAVE_NUMBA, numba
 
 
 def bierman_rows(L, d, h, r, f, v, b, nz):  # pragma: no cover - compiled
