@@ -57,3 +57,22 @@ def test_item05_info_on_a_truncated_file_and_on_another_layout(tmp_path, capsys,
     other = tmp_path / "other.nc"
     xr.Dataset({"a": (("time", "state"), np.ones((1, 1)))}, coords={"time": [0.0], "state": ["x"]}).to_netcdf(other)
     _one_line_exit_2(capsys, ["info", str(other)], "not a navsofe results file")
+
+
+@pytest.mark.parametrize("old, new, needle", [
+    ('beacons = [["3000 m", "0 m"],', 'beacons = [["3000 m"],', "beacons"),  # ragged
+    ('velocity = ["20 m/s", "5 m/s"]', 'velocity = 0', "velocity"),
+])
+def test_item05_traceback_cases_the_fuzz_test_found(tmp_path, capsys, old, new, needle):
+    assert old in DEMO
+    path = tmp_path / "bad.toml"
+    path.write_text(DEMO.replace(old, new, 1))
+    _one_line_exit_2(capsys, ["run", str(path), "--out", str(tmp_path / "x.nc"), "--no-progress"], needle)
+
+
+def test_item05_options_that_are_not_a_table(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    text = DEMO.replace("[truth]\nmodel = \"demo_vehicle\"\n", "[truth]\nmodel = \"demo_vehicle\"\noptions = 0\n", 1)
+    path.write_text(text[:text.index("[truth.options]")] + text[text.index("[[measurements]]"):])
+    _one_line_exit_2(capsys, ["run", str(path), "--out", str(tmp_path / "x.nc"), "--no-progress"],
+                     "[truth.options]: expected a table")

@@ -135,6 +135,14 @@ class BeaconRange(Measurement):
         return self._R * np.eye(len(self.beacons))
 
 
+def _east_north(opts, key: str, default: list, unit: str) -> list[float]:
+    """An [east, north] pair of quantities in SI (anything else: one line naming the option)."""
+    value = opts.lookup(key, default)
+    if not isinstance(value, list) or len(value) != 2:
+        raise opts.error(key, f"expected [east, north] in {unit}, got {value!r}")
+    return [opts.convert(key, v, unit) for v in value]
+
+
 @register_model("demo_vehicle")
 def build_vehicle(trajectory, options: Mapping) -> VehicleClockDynamics:
     """Factory for the demo vehicle/clock model (options in SI: m, m/s, m^2/s^3 ...)."""
@@ -153,8 +161,8 @@ def build_vehicle(trajectory, options: Mapping) -> VehicleClockDynamics:
         q_bias=_nonneg(opts, "q_bias", 1e-2, "m^2/s"),
         q_drift=_nonneg(opts, "q_drift", 1e-4, "m^2/s^3"),
         sigma0=sig,
-        origin=[opts.convert("origin", v, "m") for v in opts.lookup("origin", [0.0, 0.0])],
-        velocity=[opts.convert("velocity", v, "m/s") for v in opts.lookup("velocity", [20.0, 5.0])],
+        origin=_east_north(opts, "origin", [0.0, 0.0], "m"),
+        velocity=_east_north(opts, "velocity", [20.0, 5.0], "m/s"),
         prefix=opts.string("prefix", "veh"),
     )
 

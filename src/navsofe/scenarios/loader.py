@@ -419,7 +419,7 @@ def _one_model(ctx: ConfigSource, m: dict, where: str, trajectory) -> Dynamics:
         factory = model_factory(str(m["model"]))
     except KeyError:
         raise m.error("model", f"unknown model {m['model']!r}; known: {model_names()}") from None
-    opts = dict(m.get("options", {}))
+    opts = dict(m.sub("options"))  # not a table: one line naming it
     if str(m["model"]) == "gps":  # the loader reads the files models need; models read none
         opts["almanac"] = _read_almanac(ctx, opts.get("almanac"), f"{where}.options")
     try:
