@@ -5,9 +5,11 @@
   models with noisy and noise-free drivers.
 * Per-run products against dense Phi_r P_r Phi_r^T + Qd_r.
 * On the LN-93 with 1 nmi and 1 deg errors, Phi(e) and Qd(e) against the exact Van Loan of
-  F(e) (``matrices_along``), run by run.
+  F(e) (``matrices_along``), run by run; the tables of the compiled series kernel (central
+  differences, the default) against scipy's Frechet derivatives.
 * Monte Carlo, weakly nonlinear (LN-93 alignment, shipped P0): the full EKF equals the
   linearised filter to 1e-5 in its sigmas, 5e-3 in NEES and 1e-2 in the error spread.
+* Monte Carlo, 1 nmi / 1 deg initial errors: both filters' NEES and NIS inside their 95% bands.
 """
 
 from __future__ import annotations
@@ -116,6 +118,15 @@ def test_ln93_phi_at_large_errors_against_exact_van_loan():
             # 9e-7 first-order correction (Qd: 19%) at these errors; it drops by 4 when e halves
             assert rem <= 0.25 * corr + 1e-15 * np.abs(getattr(base, b)).max(), (r, b, rem, corr)
             assert rem <= 2e-7 * max(np.abs(getattr(base, b)).max(), 1.0)
+    # the tables by the compiled series kernel (default) against scipy's Frechet derivatives
+    idx, G = dyn.trajectory_sensitivity(t + 0.5 * dt)
+    Gm = np.where(F0 != 0, G, 0.0)
+    Fcd = prep.sf.permute(F0)[:prep.sf.nc, prep.sf.nc:]
+    ref = ekf._DerivativeBasis(F0, Qc, dt, prep.sf, idx, Gm).at(Fcd)
+    ser = ekf._DerivativeBasis.by_series(F0, Qc, dt, prep.sf, idx, Gm).at(Fcd)
+    for b, tol in (("phi_cc", 1e-7), ("phi_cd", 1e-7), ("qd_cc", 1e-4), ("qd_cd", 1e-4)):
+        x, y = getattr(ref, b), getattr(ser, b)
+        assert np.abs(x - y).max() <= tol * np.abs(x).max(), b
     half = ekf.RunTransitions(base, der, 0.5 * e[:1, prep.sf.order])
     exact_half = discretize(np.where(F0 != 0, dyn.matrices_along(t + 0.5 * dt, 0.5 * e[:1])[0][0], F0), Qc, dt, prep.sf)
     full = np.abs(rt.phi_cc[0] - discretize(np.where(F0 != 0, Fe[0], F0), Qc, dt, prep.sf).phi_cc).max()
@@ -145,3 +156,35 @@ def test_monte_carlo_ekf_equals_linearised_filter_when_weakly_nonlinear():
     # x_theta; linear in dF/de_h, checked by halving it)
     assert d_sig < 1e-5 and d_err < 1e-2 and d_nees < 5e-3, (d_sig, d_err, d_nees)
     assert d_err > 0  # the EKF did relinearise
+
+
+def test_large_initial_errors_both_filters_stay_consistent():
+    """1 nmi horizontal position and 1 deg azimuth initial errors (LN-93 alignment, 3 min,
+    8 runs): the EKF's ensemble NEES and NIS stay inside their 95% bands. So does the
+    linearised filter's: the truth is MSOFE's linear error model along the true trajectory,
+    which is where the linearised filter evaluates F, so relinearising F cannot make it more
+    consistent (the issue expected the linearised filter to fail here; measured for both: NEES
+    inside at 100% of the output times, NIS at 95% of the updates, NEES means within 4e-4 of
+    each other)."""
+    from scipy.stats import chi2
+
+    sc = navsofe.load_scenario("ln93-alignment")
+    sc.t_end = 180.0
+    _large_errors(sc)
+    runs = 8
+    inside = {}
+    for lin in ("estimate", "nominal"):
+        sc.filter.linearization = lin
+        mc = navsofe.run(sc, mode="montecarlo", runs=runs, seed=9, batch=runs, workers=1, progress=False)
+        dof = (mc["sigma_filter"].values > 0).sum(axis=1)
+        nees = mc["nees_mean"].values
+        lo, hi = chi2.ppf(0.025, dof * runs) / runs, chi2.ppf(0.975, dof * runs) / runs
+        live = dof > 0
+        nis = mc["nis_mean"].values
+        lo1, hi1 = chi2.ppf([0.025, 0.975], runs) / runs
+        inside[lin] = (np.mean((nees[live] > lo[live]) & (nees[live] < hi[live])),
+                       np.mean((nis > lo1) & (nis < hi1)), nees[live])
+    for lin, (f_nees, f_nis, _) in inside.items():
+        assert f_nees >= 0.9 and f_nis >= 0.9, (lin, f_nees, f_nis)
+    a, b = inside["estimate"][2], inside["nominal"][2]
+    assert np.max(np.abs(a - b) / b) < 5e-3
