@@ -210,34 +210,71 @@ def _ins_kernels() -> None:
                                  -1, lam_g, q_g, lam_a, q_a, np.full(3, 1e-6), np.full(3, 1e-4), 4.0, 0.1)
 
 
-def warm_up(verbose: bool = False) -> dict:
-    """Call every kernel once (module docstring), then write the stamp. Returns
+_PARTS = {"engine": "_engine_kernels", "ins": "_ins_kernels"}
+
+
+def _compile_parts(parts: list[str], verbose: bool) -> list[str]:
+    """Call the kernels of ``parts`` (keys of ``_PARTS``) in this process; return the navsofe
+    kernels numba compiled (the rest it loaded from its cache)."""
+    from numba.core import event
+
+    compiled: list[str] = []
+
+    class _Listener(event.Listener):
+        def on_start(self, ev):
+            pass
+
+        def on_end(self, ev):
+            func = getattr(ev.data.get("dispatcher"), "py_func", None)
+            if func is not None and func.__module__.startswith("navsofe"):
+                compiled.append(f"{func.__module__}.{func.__qualname__}")
+                if verbose:
+                    print(f"  compiled {compiled[-1]}", flush=True)
+
+    listener = _Listener()
+    event.register("numba:compile", listener)
+    try:
+        for part in parts:
+            globals()[_PARTS[part]]()
+    finally:
+        event.unregister("numba:compile", listener)
+    return compiled
+
+
+def _compile_in_two_processes(verbose: bool) -> list[str]:
+    """The INS kernels in a child process while this one compiles the engine's: numba compiles
+    on one core, and each kernel's cache file is written under its own name, so two processes
+    halve the wall time on a two-core machine. If the child fails, its part is compiled here."""
+    child = subprocess.Popen([sys.executable, "-m", "navsofe.kernels", "--part", "ins"],
+                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        compiled = _compile_parts(["engine"], verbose)
+    finally:
+        out, _ = child.communicate()
+    names = [line.split(None, 1)[1] for line in out.splitlines() if line.startswith("compiled ")]
+    if child.returncode != 0:
+        return compiled + _compile_parts(["ins"], verbose)
+    if verbose:
+        for name in names:
+            print(f"  compiled {name}", flush=True)
+    return compiled + names
+
+
+def warm_up(verbose: bool = False, jobs: int | None = None) -> dict:
+    """Call every kernel once (module docstring), then write the stamp. ``jobs`` processes
+    (default: two where the machine has two cores or more) share the compilation. Returns
     ``{"seconds": s, "compiled": [kernel names compiled here], "stamp": path}``."""
     from navsofe._numba import HAVE_NUMBA
 
     t0 = time.perf_counter()
     compiled: list[str] = []
+    if jobs is None:
+        jobs = 2 if (os.cpu_count() or 1) >= 2 else 1
     if HAVE_NUMBA:
-        from numba.core import event
-
-        class _Listener(event.Listener):
-            def on_start(self, ev):
-                pass
-
-            def on_end(self, ev):
-                func = getattr(ev.data.get("dispatcher"), "py_func", None)
-                if func is not None and func.__module__.startswith("navsofe"):
-                    compiled.append(f"{func.__module__}.{func.__qualname__}")
-                    if verbose:
-                        print(f"  compiled {compiled[-1]}", flush=True)
-
-        listener = _Listener()
-        event.register("numba:compile", listener)
-        try:
-            _engine_kernels()
-            _ins_kernels()
-        finally:
-            event.unregister("numba:compile", listener)
+        if jobs >= 2:
+            compiled = _compile_in_two_processes(verbose)
+        else:
+            compiled = _compile_parts(list(_PARTS), verbose)
     stamp = stamp_path()
     if HAVE_NUMBA:
         try:
@@ -251,6 +288,11 @@ def warm_up(verbose: bool = False) -> dict:
 
 def main(argv: list[str] | None = None) -> int:  # pragma: no cover - run as a process
     args = sys.argv[1:] if argv is None else argv
+    if "--part" in args:  # one part, for warm_up's second process: prints what it compiled
+        part = args[args.index("--part") + 1]
+        for name in _compile_parts([part], verbose=False):
+            print(f"compiled {name}", flush=True)
+        return 0
     quiet = "--background" in args
     if quiet and hasattr(os, "nice"):
         os.nice(10)  # behind the user's own work
