@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from navsofe.estimation.system import Dynamics, Measurement, Schedule, StateSpace
+from navsofe.estimation.system import Dynamics, MatrixEntries, Measurement, Schedule, StateSpace
 
 
 class LinearTimeInvariant(Dynamics):
@@ -76,6 +76,22 @@ class CompositeDynamics(Dynamics):
         Qc.setflags(write=False)
         self._qc_cache = (q_ids, Qc, [q for _f, q in parts])
         return F, Qc
+
+    def entries_at(self, times: np.ndarray) -> MatrixEntries:
+        """F and Qc at many times from the parts' own :meth:`entries_at` (block-diagonal;
+        with couplings, the default: :meth:`matrices` at each time)."""
+        if self.couplings:
+            return super().entries_at(times)
+        times = np.asarray(times, dtype=float)
+        parts = [p.entries_at(times) for p in self.parts]
+        off = self.offsets
+
+        def cat(name: str, k: int | None = None) -> np.ndarray:
+            return np.concatenate([getattr(e, name) + (off[i] if k is None else 0)
+                                   for i, e in enumerate(parts)], axis=0 if k is None else 1)
+
+        return MatrixEntries(times, cat("f_rows"), cat("f_cols"), cat("f_values", 1),
+                             cat("q_rows"), cat("q_cols"), cat("q_values", 1))
 
     def initial_covariance(self) -> np.ndarray:
         n = len(self.states)
