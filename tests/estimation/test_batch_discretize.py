@@ -42,6 +42,8 @@ def reference(F, Q, dt):
 @pytest.mark.parametrize(("dt", "fast", "tol"), [(0.01, True, 1e-12), (1.0, True, 1e-12), (10.0, False, 1e-9)])
 def test_series_matches_dense_van_loan(rng, dt, fast, tol):
     st, F, Q = varying_stack(rng)
+    if not HAVE_NUMBA:  # the NumPy fallback: one exponential per step, itself good to ~1e-7 at 10 s
+        tol = max(tol, 1e-6)
     if fast:  # a fast coupled mode too (the LN-93 vertical channel has 1 /s)
         c = st.order[: st.nc]
         F[:, c[0], c[0]] = -1.0

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import navsofe
+from navsofe._numba import HAVE_NUMBA
 from navsofe.estimation.covariance import run_covariance
 from navsofe.estimation.scaled_ud import power_of_two_scale
 
@@ -34,6 +35,7 @@ def test_item11_scale_factors_are_powers_of_two_near_sigma():
 
 
 @pytest.mark.filterwarnings("ignore")
+@pytest.mark.skipif(not HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: the compiled paths it names do not exist")
 def test_item11_float32_ud_runs_the_whole_ln93_static_nav_as_ud():
     sc = navsofe.load_scenario("ln93-static-nav")
     ref = _run(sc, np.float64, "joseph", "covariance-form")
@@ -45,6 +47,7 @@ def test_item11_float32_ud_runs_the_whole_ln93_static_nav_as_ud():
 
 
 @pytest.mark.filterwarnings("ignore")
+@pytest.mark.skipif(not HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: the compiled paths it names do not exist")
 def test_item11_gps_ins_static_float32_ud_keeps_definiteness_covariance_form_loses_it():
     sc = navsofe.load_scenario("gps-ins-static")
     t_end = 480.0 + 600.0  # alignment and the first 10 min of GPS updates

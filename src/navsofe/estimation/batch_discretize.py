@@ -179,7 +179,9 @@ def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=Non
     nd = l.shape[1]
     if method not in ("series", "expm"):
         raise ValueError(f"method must be 'series' or 'expm', got {method!r}")
-    if method == "expm" or not HAVE_NUMBA or c == 0:
+    # without numba: one exponential per step when the dense model is at hand, else the series
+    # kernel as plain Python (its NumPy fallback; slow, but the same numbers)
+    if method == "expm" or (not HAVE_NUMBA and F is not None) or c == 0:
         if F is None:
             raise ValueError("the reference method needs the model-ordered F, Qc and structure")
         trs = [discretize(F[i], Qc[i], float(h[i]), structure) for i in range(K)]
