@@ -534,8 +534,8 @@ class PlannedDiscretizer:
         ``fallback(F, Qc, h) -> Transition`` (the step-by-step
         :class:`~navsofe.estimation.discretize.Discretizer`), used for steps not in the plan
         and for windows in which the coupled block, the diagonal lambdas and Qc stay constant
-        (a static trajectory: there the Discretizer reuses Phi_cc and Qd and recomputes only the
-        driver columns, exactly).
+        (a static trajectory, whatever the step lengths: there the Discretizer reuses Phi_cc and
+        Qd and recomputes only the driver columns, exactly, as before this module).
     plan : sequence of (float, float)
         (start, length) [s] of every step, in order.
     window : int
@@ -575,8 +575,7 @@ class PlannedDiscretizer:
         A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tm), self.structure)
         h = np.ascontiguousarray(steps[:, 1])
         self._lo = i
-        if (np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1])
-                and np.all(h == h[:1])):
+        if np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1]):
             self._items = [None] * len(steps)
             return
         batch = discretize_blocks(A, B, l, Qcc, q, h)
