@@ -71,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     warnings.showwarning = _show_warning
+    if argv is None:  # the console command: an interrupted run may end itself (cli/run.py)
+        from navsofe.cli import run as run_command
+
+        run_command._INTERRUPT["console"] = True
     try:
         code = int(args.func(args) or 0)
     except UserError as exc:
@@ -82,11 +86,6 @@ def main(argv: list[str] | None = None) -> int:
     if code == 130 and argv is None:
         # interrupted console command (navsofe run printed its --resume hint): leave now, as
         # tearing the interpreter down takes seconds and everything worth keeping is on disk
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    return code
-    if argv is None:  # the console command: leave now (tearing the interpreter down takes seconds)
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
+import signal
 import sys
+import threading
 from pathlib import Path
 
 
@@ -37,13 +40,18 @@ def main(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise UserError(f"--{name} must be a positive integer, got {v}")
+    previous = _exit_soon_after_an_interrupt(lambda: _continue_hint(args, sc, mode, out))
     try:
         ds = run(sc, mode=mode, runs=args.runs, seed=args.seed, scheduler=args.scheduler, out=out,
                  resume=args.resume, workers=args.workers, batch=args.batch,
                  progress=False if args.no_progress else None)
     except KeyboardInterrupt:
+        _INTERRUPT["handled"] = True
         print(f"navsofe: interrupted; {_continue_hint(args, sc, mode, out)}", file=sys.stderr, flush=True)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     print(f"wrote {out} ({ds.attrs['mode']}, {ds.sizes['time']} outputs, {ds.attrs['run_time_s']:.3f} s)")
     if args.plots:
         from navsofe.plotting.results import plot_results
@@ -51,6 +59,41 @@ def main(args: argparse.Namespace) -> int:
         files = plot_results(ds, args.plots)
         print(f"wrote {len(files)} plots to {args.plots}")
     return 0
+
+
+#: Set when the normal interrupt path has printed its line (the watchdog then stays quiet).
+_INTERRUPT = {"handled": False}
+
+#: The watchdog's grace after Ctrl-C before it ends the process itself [s].
+_INTERRUPT_GRACE_S = 1.5
+
+
+def _exit_soon_after_an_interrupt(hint):
+    """Ctrl-C raises KeyboardInterrupt as usual and also arms a watchdog thread: if the normal
+    path (workers ended, ``--resume`` line printed, exit 130) has not finished within
+    ``_INTERRUPT_GRACE_S``, the watchdog ends the worker processes, prints the line itself and
+    leaves with status 130 (finished blocks are already on disk, written atomically). Installed
+    only in the main thread of a console command; returns the previous handler, or None."""
+    if threading.current_thread() is not threading.main_thread() or not _INTERRUPT.get("console"):
+        return None
+
+    def watchdog():
+        import multiprocessing
+
+        for child in multiprocessing.active_children():
+            child.kill()
+        if not _INTERRUPT["handled"]:
+            print(f"navsofe: interrupted; {hint()}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(130)
+
+    def on_sigint(signum, frame):
+        timer = threading.Timer(_INTERRUPT_GRACE_S, watchdog)
+        timer.daemon = True
+        timer.start()
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGINT, on_sigint)
 
 
 def resume_command(args: argparse.Namespace, sc, out: Path) -> str:
