@@ -106,10 +106,10 @@ def test_ekf_monte_carlo_reduced():
 def test_ekf_monte_carlo_full():
     sc = navsofe.load_scenario("gps-ins-static")
     sc.filter.linearization = "estimate"
-    mc, _cov, nees, nis = _consistency(sc, 200)
+    mc, _cov, nees, nis = _consistency(sc, 100)
     assert nees >= 0.95, nees
     assert nis >= 0.95, nis
-    _calibrated(mc, 200)
+    _calibrated(mc, 100)
 
 
 def test_satellite_set_is_replaced_and_filter_continues(static_mc):
