@@ -102,7 +102,7 @@ def test_closure_at_trajectory_rate_below_imu_rate():
 # -- error injection: closed-form Schuler results --------------------------------------------
 # Titterton & Weston, Strapdown Inertial Navigation Technology, 2nd ed., §12.3-12.4;
 # Groves, Principles of GNSS, Inertial and Multisensor Integrated Navigation, 2nd ed., §14.2;
-# /work/shared/data/REFERENCE_NUMBERS.md §1-2.
+# ../shared/data/REFERENCE_NUMBERS.md §1-2.
 
 
 @pytest.fixture(scope="module")
