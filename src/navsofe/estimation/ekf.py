@@ -291,13 +291,19 @@ class _DerivativeBasis:
         return out
 
     def at(self, Fcd: np.ndarray) -> TransitionDerivative:
-        """The derivatives with the noise-free drivers' columns of the current F_cd (c, nd)."""
+        """The derivatives with the noise-free drivers' columns of the current F_cd (c, nd)
+        (the last result is kept: a static trajectory gets the same object at every step)."""
+        last = self.__dict__.get("_last")
+        if last is not None and np.array_equal(last[0], Fcd):
+            return last[1]
         phi_cd = self.phi_cd
         if self.groups:
             phi_cd = phi_cd.copy()
             for cols, psi, dpsis, gcd in self.groups:
                 phi_cd[:, :, cols] = dpsis @ Fcd[:, cols] + psi @ gcd
-        return TransitionDerivative(self.states, self.phi_cc, phi_cd, self.qd_cc, self.qd_cd)
+        out = TransitionDerivative(self.states, self.phi_cc, phi_cd, self.qd_cc, self.qd_cd)
+        self._last = (np.array(Fcd), out)
+        return out
 
 
 class RunTransitions:
@@ -319,14 +325,21 @@ class RunTransitions:
         self.nc = base.nc
         self.lam = base.lam
         self.qd_dd = base.qd_dd
+        self.base, self.deriv = base, deriv
         if _arrays is not None:
             self.phi_cc, self.phi_cd, self.qd_cc, self.qd_cd = _arrays
             return
-        ek = np.asarray(E, dtype=float)[:, deriv.states]  # (B, m)
-        self.phi_cc = base.phi_cc + np.einsum("bk,kij->bij", ek, deriv.phi_cc)
-        self.phi_cd = base.phi_cd + np.einsum("bk,kij->bij", ek, deriv.phi_cd)
-        self.qd_cc = base.qd_cc + np.einsum("bk,kij->bij", ek, deriv.qd_cc)
-        self.qd_cd = base.qd_cd + np.einsum("bk,kij->bij", ek, deriv.qd_cd)
+        #: the runs' errors in the trajectory states (B, m); the per-run arrays are formed
+        #: when first used (a filter on carried U-D factors forms them run by run instead)
+        self.ek = np.ascontiguousarray(np.asarray(E, dtype=float)[:, deriv.states])
+
+    def __getattr__(self, name: str):
+        if name not in ("phi_cc", "phi_cd", "qd_cc", "qd_cd") or "ek" not in self.__dict__:
+            raise AttributeError(name)
+        ek, base, deriv = self.ek, self.base, self.deriv
+        for b in ("phi_cc", "phi_cd", "qd_cc", "qd_cd"):
+            setattr(self, b, getattr(base, b) + np.einsum("bk,kij->bij", ek, getattr(deriv, b)))
+        return self.__dict__[name]
 
     @property
     def n(self) -> int:
@@ -336,6 +349,7 @@ class RunTransitions:
     def astype(self, dtype) -> RunTransitions:
         """A copy in ``dtype`` (single-precision filters)."""
         out = RunTransitions.__new__(RunTransitions)
+        out.base, out.deriv = self.base, self.deriv
         out.nc = self.nc
         out.lam = np.asarray(self.lam, dtype=dtype)
         out.qd_dd = np.asarray(self.qd_dd, dtype=dtype)

@@ -23,6 +23,7 @@ import numpy as np
 
 from navsofe.errors import UserError
 from navsofe.estimation.ekf import relinearization
+from navsofe.estimation.ekf_ud import CarriedRunFilters, carried_applies
 from navsofe.estimation.faults import ZeroStream
 from navsofe.estimation.filter_covariance import (
     FilterCovariance,
@@ -140,7 +141,9 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
                for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
     X, Xh, Pf0 = _initial_draws(prep, streams)
     design = problem.filter
-    if design.linearization == "estimate":
+    if design.linearization == "estimate" and carried_applies(design.update, design.dtype):
+        filt = CarriedRunFilters(prep, Pf0, len(streams), lambda P: _RunFilters(P, len(streams), "ud", np.float64))
+    elif design.linearization == "estimate":
         filt = _RunFilters(Pf0, len(streams), design.update, design.dtype)
     else:
         filt = _SharedFilter(Pf0, design.update, design.dtype)
@@ -219,9 +222,7 @@ def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _Noi
         for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
             if f.kind == "state_jump" and ts < f.time <= ts + h:
                 X[:, prep.st.inverse[f.state]] += f.size
-        trf = filt.cast(tr_f)
-        Xh = trf.propagate_states(Xh)
-        filt.propagate(trf)
+        Xh = filt.propagate(filt.cast(tr_f), Xh)
     return X, Xh
 
 
@@ -294,15 +295,16 @@ class _RunFilters:
     factors (formed at each epoch, seed eqs 2.34-2.42) or the Joseph form."""
 
     def __init__(self, Pf0: np.ndarray, B: int, update: str, dtype) -> None:
-        nf = Pf0.shape[0]
+        nf = Pf0.shape[-1]
         self.P = np.broadcast_to(np.asarray(Pf0, dtype=dtype), (B, nf, nf)).copy()
         self.ud = update == "ud"
         self.dtype = dtype
         self.cast = TransitionCast(dtype)
         self._U = self._d = None
 
-    def propagate(self, trf) -> None:
+    def propagate(self, trf, Xh):
         self.P = trf.propagate_cov(self.P)
+        return trf.propagate_states(Xh)
 
     def reset(self, rf) -> None:
         self.P = reset_filter_covariance(self.P, rf)
@@ -349,8 +351,9 @@ class _SharedFilter:
         self.cov = FilterCovariance(Pf0, update, dtype)
         self.cast = TransitionCast(dtype)
 
-    def propagate(self, trf) -> None:
+    def propagate(self, trf, Xh):
         self.cov.P = trf.propagate_cov(self.cov.P)
+        return trf.propagate_states(Xh)
 
     def reset(self, rf) -> None:
         self.cov.P = reset_filter_covariance(self.cov.P, rf).astype(self.cov.dtype)
@@ -414,17 +417,20 @@ class _BlockSums:
         em, e2 = piece_moments(E, lay)
         self.err_mean[:, k] = em[:, sf_inv]
         self.err_m2[:, k] = e2[:, sf_inv]
-        P = P.astype(float)
+        P = np.asarray(P, dtype=float)
         sd = np.sqrt(np.clip(np.diagonal(P, axis1=-2, axis2=-1), 0, None))
         self.sigf_mean[:, k] = (piece_means(sd, lay) if per_run else np.broadcast_to(sd, (len(lay), sd.size)))[:, sf_inv]
         self.nees_mean[:, k] = piece_means(_nees(E, P), lay)
-        for name, _u, row in prep.derived_rows(t):
+        rows = prep.derived_rows(t)
+        if per_run and rows:  # row^T P_r row of every derived row and run, one batched product
+            Rm = np.array([row for _n, _u, row in rows], dtype=float)
+            S2 = np.sum((P @ Rm.T) * Rm.T, axis=1)
+        for j, (name, _u, row) in enumerate(rows):
             dm, d2m = piece_moments(E @ row, lay)
             self.derived[name][0][:, k] = dm
             self.derived[name][1][:, k] = d2m
             if per_run:
-                s2 = np.einsum("i,bij,j->b", row, P, row)
-                self.derived[name][2][:, k] = piece_means(np.sqrt(np.clip(s2, 0, None)), lay)
+                self.derived[name][2][:, k] = piece_means(np.sqrt(np.clip(S2[:, j], 0, None)), lay)
             else:
                 self.derived[name][2][:, k] = np.sqrt(max(float(row @ P @ row), 0.0))
 

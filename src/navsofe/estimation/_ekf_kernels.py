@@ -1,0 +1,158 @@
+"""Compiled kernels of the Monte Carlo EKF on per-run U-D factors (:mod:`.ekf_ud`).
+
+Each run r of a block carries its own filter covariance as U-D factors P_r = U_r D_r U_r^T
+(stored as L_r = U_r^T, the kernel order of :func:`~navsofe.estimation.compiled_covariance.kernel_order`)
+through the whole run, so nothing is O(n^3) per step:
+
+* :func:`propagate_runs`: per run, Phi_r = Phi0 + sum_k e_rk dPhi_k and Qd_r = Qd0 + sum_k e_rk dQd_k
+  on the coupled rows only (:mod:`navsofe.estimation.ekf`; the runs share the pattern of Phi,
+  only the trajectory-dependent entries differ), x_hat_c <- Phi_cc x_hat_c + Phi_cd x_hat_d,
+  then the block U-D time update with Agee-Turner rank-one terms for Qd on its support
+  (:func:`navsofe.estimation._matched_kernels._ud_time_update`, seed §2.7.2);
+* :func:`update_runs`: the residual gate h P h^T + r from the factors, then Bierman's scalar
+  update (:func:`navsofe.estimation._kernels.bierman_rows`, seed eqs 2.37-2.42) of the
+  accepted runs, gains K = P^- h^T / (h P^- h^T + r);
+* :func:`covariance_runs`: P_r = U_r D_r U_r^T (seed eq 2.34), scattered to the engine's
+  internal order, for the output records and resets.
+"""
+
+from __future__ import annotations
+
+__all__ = ["HAVE_NUMBA"]
+
+import numpy as np
+
+from navsofe.estimation._kernels import HAVE_NUMBA
+
+if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Monte Carlo EKF
+    import numba
+
+    from navsofe.estimation._kernels import _ud_factor_compiled, bierman_rows
+    from navsofe.estimation._matched_kernels import _ud_quadform, _ud_time_update
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def propagate_runs(L, d, X, nc, ek, phi_cc0, dphi_cc, phi_drv0, dphi_drv, drv, drv_x, lam, ilam,
+                       S, Q0, dQ, out):  # pragma: no cover
+        """One step of every run r: the coupled rows of x_hat (X (B, n) internal order, the
+        diagonal states' part is left to the caller) into ``out`` and (L_r, d_r) in place.
+        ``ek`` (B, m) are the runs' errors in the trajectory states; Phi_cc0 + sum ek dPhi_cc,
+        the drive columns ``drv`` (kernel order of D; ``drv_x`` their internal indices)
+        Phi_drv0 + sum ek dPhi_drv, and on the noise support S (kernel order) Q0 + sum ek dQ.
+        Returns max |L| over the runs (inf when a factor is not finite)."""
+        B = X.shape[0]
+        m = ek.shape[1]
+        md = drv.shape[0]
+        ns = S.shape[0]
+        n = d.shape[1]
+        pcc = np.empty((nc, nc))
+        pdrv = np.empty((nc, md))
+        Q = np.empty((ns, ns))
+        G = np.empty((ns, ns))
+        g = np.empty(ns)
+        a = np.empty(n)
+        big = 0.0
+        for r in range(B):
+            for i in range(nc):
+                for j in range(nc):
+                    acc = phi_cc0[i, j]
+                    for k in range(m):
+                        acc += ek[r, k] * dphi_cc[k, i, j]
+                    pcc[i, j] = acc
+                for j in range(md):
+                    acc = phi_drv0[i, j]
+                    for k in range(m):
+                        acc += ek[r, k] * dphi_drv[k, i, j]
+                    pdrv[i, j] = acc
+            for i in range(nc):
+                acc = 0.0
+                for j in range(nc):
+                    acc += pcc[i, j] * X[r, j]
+                for j in range(md):
+                    acc += pdrv[i, j] * X[r, drv_x[j]]
+                out[r, i] = acc
+            for i in range(ns):
+                for j in range(i, ns):
+                    acc = Q0[i, j]
+                    for k in range(m):
+                        acc += ek[r, k] * dQ[k, i, j]
+                    Q[i, j] = acc
+                    Q[j, i] = acc
+                    G[i, j] = 0.0
+                    G[j, i] = 0.0
+                G[i, i] = 1.0
+                g[i] = 0.0
+            if ns > 0:
+                _ud_factor_compiled(Q, G, g)
+            for i in range(ns):
+                if g[i] < 0.0:
+                    g[i] = 0.0
+            Lr = L[r]
+            dr = d[r]
+            _ud_time_update(Lr, dr, nc, pcc, pdrv, drv, lam, ilam, S, G, g, ns, a)
+            for j in range(n):
+                x = abs(dr[j])
+                if not x < np.inf:  # inf or NaN
+                    big = np.inf
+                for i in range(j):
+                    y = abs(Lr[j, i])
+                    if not y <= big:
+                        big = y if y < np.inf else np.inf
+        return big
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def update_runs(L, d, H, r, res, threshold, gate, gains, sig, ok):  # pragma: no cover
+        """One scalar update of every run: row H[r] (H (B, n), or (1, n) shared; kernel
+        order), variance r, residual res[r]. With ``gate``: sigma = sqrt(h P h^T + r) from the
+        factors and the run updated only when |res| <= threshold sigma; else every run, sigma
+        from Bierman's a_n. Gains (B, n) K = P^- h^T / a_n, zero for a rejected run."""
+        B, n = d.shape
+        f = np.empty(n)
+        v = np.empty(n)
+        b = np.empty(n)
+        nz = np.empty(n, dtype=np.int64)
+        shared = H.shape[0] == 1
+        for q in range(B):
+            h = H[0] if shared else H[q]
+            accept = True
+            if gate:
+                s = np.sqrt(_ud_quadform(L[q], d[q], h) + r)
+                sig[q] = s
+                accept = abs(res[q]) <= threshold * s
+            ok[q] = accept
+            if accept:
+                an = bierman_rows(L[q], d[q], h, r, f, v, b, nz)
+                if not gate:
+                    sig[q] = np.sqrt(an)
+                for i in range(n):
+                    gains[q, i] = b[i] / an
+            else:
+                for i in range(n):
+                    gains[q, i] = 0.0
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def covariance_runs(L, d, order, P):  # pragma: no cover
+        """P_r = L_r^T D_r L_r = sum_j d_j l_j l_j^T (l_j the row j of L_r, zero beyond j; only
+        the nonzero entries are walked) for every run, P[r][order[i], order[k]] = entry (i, k)
+        in kernel order."""
+        B, n = d.shape
+        Pk = np.empty((n, n))
+        for q in range(B):
+            Pk[:, :] = 0.0
+            for j in range(n):
+                dj = d[q, j]
+                if not dj > 0.0:
+                    continue
+                lj = L[q, j]
+                for i in range(j + 1):
+                    t = lj[i]
+                    if t != 0.0:
+                        t *= dj
+                        row = Pk[i]
+                        for k in range(i + 1):
+                            row[k] += t * lj[k]
+            for i in range(n):
+                oi = order[i]
+                for k in range(i + 1):
+                    x = Pk[i, k]
+                    P[q, oi, order[k]] = x
+                    P[q, order[k], oi] = x

@@ -1,0 +1,226 @@
+"""The Monte Carlo EKF's covariances as per-run U-D factors carried through the run (compiled).
+
+The per-run extended Kalman filter (``linearization = "estimate"``) of
+:mod:`navsofe.estimation.montecarlo` keeps one covariance per run. Propagated as a matrix and
+factored, updated (Bierman) and re-formed at every update epoch, each run costs O(n^3) per
+epoch. Here each run's covariance is kept as U-D factors for the whole run instead, as the
+compiled covariance analysis does (:mod:`navsofe.estimation.compiled_covariance`, path
+"ud-carried", seed §2.7.2): a block U-D time update on the run's own Phi_r and Qd_r
+(:mod:`navsofe.estimation.ekf`: Phi0 + sum_k e_k dPhi_k; the runs share the pattern of Phi,
+only the trajectory-dependent entries of the coupled rows differ), Agee-Turner rank-one terms
+for Qd on its support, Bierman's scalar updates, and P re-formed only where an output record
+or a reset needs it. The kernels are in :mod:`navsofe.estimation._ekf_kernels`.
+
+The same equations as the covariance form, so the results agree with it to rounding
+(``tests/estimation/test_ekf_ud.py``). Used for U-D filters in double precision when numba is
+there (:func:`carried_applies`); the covariance form remains for the Joseph update, single
+precision and the NumPy fallback. Should the factors leave a safe range (a regression
+coefficient beyond 1e46: a noise-free Markov state decaying while correlated) or a diagonal
+state's exp(lambda dt) fall below 1e-150, the block hands over to the covariance form from
+the current factors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navsofe.estimation._ekf_kernels import HAVE_NUMBA
+from navsofe.estimation.compiled_covariance import _MIN_LAM, kernel_order
+from navsofe.estimation.ekf import RunTransitions
+from navsofe.estimation.filter_covariance import TransitionCast, reset_filter_covariance
+from navsofe.estimation.ud import ud_factor
+
+__all__ = ["CarriedRunFilters", "carried_applies", "CARRIED", "HANDOVER_LIMIT"]
+
+#: Run the Monte Carlo EKF on carried U-D factors where it applies (False: the covariance form
+#: everywhere, the reference the tests compare with).
+CARRIED = True
+
+#: Largest regression coefficient |U_ij| the carried factors may reach before the block hands
+#: over to the covariance form (far from overflow: U^2 d stays finite).
+HANDOVER_LIMIT = float(np.finfo(np.float64).max) ** 0.15
+
+
+def carried_applies(update: str, dtype) -> bool:
+    """Whether the Monte Carlo EKF runs on carried U-D factors.
+
+    Parameters
+    ----------
+    update : str
+        The filter's update form ("ud" or "joseph").
+    dtype : type
+        The filter's precision.
+
+    Returns
+    -------
+    bool
+        True for U-D filters in double precision with numba available (and :data:`CARRIED`).
+    """
+    return CARRIED and HAVE_NUMBA and update == "ud" and np.dtype(dtype) == np.float64
+
+
+class CarriedRunFilters:
+    """Extended Kalman filters, one U-D factor pair per run, carried (the interface of
+    :mod:`navsofe.estimation.montecarlo`'s per-run filters).
+
+    Parameters
+    ----------
+    prep : Prepared
+        The prepared problem (its filter structure and kernel order).
+    Pf0 : ndarray, shape (n, n)
+        The filter's initial covariance, internal order.
+    B : int
+        Number of runs in the block.
+    fallback : callable
+        ``fallback(P)`` with P (B, n, n) internal order returns the covariance-form filters
+        the block hands over to.
+    """
+
+    def __init__(self, prep, Pf0: np.ndarray, B: int, fallback) -> None:
+        self.c = prep.sf.nc
+        self.q = kernel_order(prep)  # kernel index -> internal index
+        self.qinv = np.empty_like(self.q)
+        self.qinv[self.q] = np.arange(len(self.q))
+        self.p = self.q[self.c:] - self.c  # kernel D index -> internal D index
+        self.B = B
+        self.cast = TransitionCast(np.float64)
+        self._fallback_factory = fallback
+        self.fallback = None
+        #: time-ordered note of a hand-over to the covariance form (None while carried)
+        self.handover = None
+        self._tables: dict = {}
+        U, d = ud_factor(np.asarray(Pf0, dtype=float)[np.ix_(self.q, self.q)])
+        self.L = np.ascontiguousarray(np.broadcast_to(U.T, (B,) + U.shape))
+        self.d = np.ascontiguousarray(np.broadcast_to(d, (B,) + d.shape))
+
+    # -- the filter interface ------------------------------------------------------------
+    def propagate(self, trf, Xh: np.ndarray) -> np.ndarray:
+        """x_hat+ = Phi_r x_hat and the factors of Phi_r P_r Phi_r^T + Qd_r for every run."""
+        if self.fallback is not None:
+            return self.fallback.propagate(trf, Xh)
+        from navsofe.estimation import _ekf_kernels as kernels
+
+        if isinstance(trf, RunTransitions) and "ek" in trf.__dict__:
+            base, deriv, ek = trf.base, trf.deriv, trf.ek
+        else:
+            base, deriv, ek = trf, None, np.zeros((Xh.shape[0], 0))
+        tables = self._tables_for(base, deriv)
+        if tables is None:
+            self._hand_over("a diagonal state's exp(lambda dt) below 1e-150")
+            return self.fallback.propagate(trf, Xh)
+        Xh = np.ascontiguousarray(Xh, dtype=float)
+        out = np.empty_like(Xh)
+        big = kernels.propagate_runs(self.L, self.d, Xh, self.c, ek, *tables, out)
+        out[:, self.c:] = Xh[:, self.c:] * base.lam
+        if not big <= HANDOVER_LIMIT:
+            self._hand_over("factors out of range")
+        return out
+
+    def reset(self, rf) -> None:
+        if self.fallback is not None:
+            return self.fallback.reset(rf)
+        self._set(reset_filter_covariance(self.covariance(), rf))
+
+    def rows(self, mf, Xhm, t: float, H_nominal, order):
+        return mf.jacobian(Xhm, t)[..., order] if not mf.linear else H_nominal
+
+    def begin_epoch(self) -> None:
+        if self.fallback is not None:
+            self.fallback.begin_epoch()
+
+    def end_epoch(self) -> None:
+        if self.fallback is not None:
+            self.fallback.end_epoch()
+
+    def update(self, Xh, hj, rvar: float, r, threshold):
+        """One scalar update of every run; returns (x_hat, predicted residual sigma, accepted)."""
+        if self.fallback is not None:
+            return self.fallback.update(Xh, hj, rvar, r, threshold)
+        from navsofe.estimation import _ekf_kernels as kernels
+
+        B = Xh.shape[0]
+        H = np.ascontiguousarray(np.atleast_2d(hj)[:, self.q], dtype=float)
+        gains = np.empty((B, len(self.q)))
+        sig = np.empty(B)
+        ok = np.empty(B, dtype=np.bool_)
+        res = np.ascontiguousarray(r, dtype=float)
+        kernels.update_runs(self.L, self.d, H, float(rvar), res, 0.0 if threshold is None else float(threshold),
+                            threshold is not None, gains, sig, ok)
+        return Xh + gains[:, self.qinv] * res[:, None], sig, ok
+
+    def covariance(self) -> np.ndarray:
+        """P (B, n, n) of every run, internal order."""
+        if self.fallback is not None:
+            return self.fallback.covariance()
+        from navsofe.estimation import _ekf_kernels as kernels
+
+        P = np.empty((self.B,) + self.L.shape[1:])
+        kernels.covariance_runs(self.L, self.d, self.q, P)
+        return P
+
+    # -- internals -------------------------------------------------------------------------
+    def _set(self, P: np.ndarray) -> None:
+        """New factors from P (B, n, n), internal order."""
+        U, d = ud_factor(np.asarray(P, dtype=float)[:, self.q[:, None], self.q[None, :]])
+        self.L = np.ascontiguousarray(np.swapaxes(U, 1, 2))
+        self.d = np.ascontiguousarray(d)
+
+    def _hand_over(self, why: str) -> None:
+        self.handover = why
+        self.fallback = self._fallback_factory(self.covariance())
+
+    def _tables_for(self, base, deriv):
+        """The kernel's tables for a reference transition and its derivatives (cached by
+        identity); None when a diagonal state's transition is too small to divide by."""
+        key = (id(base), id(deriv))
+        hit = self._tables.get(key)
+        if hit is not None and hit[0] is base and hit[1] is deriv:
+            return hit[2]
+        tables = _kernel_tables(base, deriv, self.c, self.p)
+        if len(self._tables) > 64:
+            self._tables.clear()
+        self._tables[key] = (base, deriv, tables)  # the references keep the ids unique
+        return tables
+
+
+def _kernel_tables(base, deriv, c: int, p: np.ndarray):
+    """(phi_cc0, dphi_cc, phi_drv0, dphi_drv, drv, drv_x, lam, ilam, S, Q0, dQ) in kernel order
+    for :func:`navsofe.estimation._ekf_kernels.propagate_runs`.
+
+    The drive columns are those of Phi_cd nonzero on the reference or in a derivative. The
+    noise support S is C's states with a variance on the reference (or in a derivative) and
+    the noisy diagonal states; Qd's correlations with a diagonal state without noise of its
+    own (round-off of Van Loan's cross terms) are left out, as in the compiled covariance
+    analysis."""
+    m = 0 if deriv is None else len(deriv.states)
+    nd = len(p)
+    phi_cd = np.asarray(base.phi_cd, dtype=float)[:, p]
+    dcd = np.zeros((m, c, nd)) if deriv is None else np.asarray(deriv.phi_cd, dtype=float)[:, :, p]
+    drv = np.flatnonzero(np.any(phi_cd != 0, axis=0) | np.any(dcd != 0, axis=(0, 1))).astype(np.int64)
+    lam = np.ascontiguousarray(np.asarray(base.lam, dtype=float)[p])
+    if nd and np.any(lam < _MIN_LAM):
+        return None
+    dcc = np.zeros((m, c, c)) if deriv is None else np.asarray(deriv.phi_cc, dtype=float)
+    qcc = np.asarray(base.qd_cc, dtype=float)
+    qcd = np.asarray(base.qd_cd, dtype=float)[:, p]
+    qdd = np.asarray(base.qd_dd, dtype=float)[p]
+    dqcc = np.zeros((m, c, c)) if deriv is None else np.asarray(deriv.qd_cc, dtype=float)
+    dqcd = np.zeros((m, c, nd)) if deriv is None else np.asarray(deriv.qd_cd, dtype=float)[:, :, p]
+    sc = np.flatnonzero((np.diagonal(qcc) > 0) | np.any(np.diagonal(dqcc, axis1=1, axis2=2) != 0, axis=0))
+    sd = np.flatnonzero(qdd > 0)
+    a, ns = len(sc), len(sc) + len(sd)
+    Q0 = np.zeros((ns, ns))
+    dQ = np.zeros((m, ns, ns))
+    Q0[:a, :a] = qcc[np.ix_(sc, sc)]
+    Q0[:a, a:] = qcd[np.ix_(sc, sd)]
+    Q0[a:, :a] = Q0[:a, a:].T
+    Q0[np.arange(a, ns), np.arange(a, ns)] = qdd[sd]
+    dQ[:, :a, :a] = dqcc[:, sc[:, None], sc[None, :]]
+    dQ[:, :a, a:] = dqcd[:, sc[:, None], sd[None, :]]
+    dQ[:, a:, :a] = np.swapaxes(dQ[:, :a, a:], 1, 2)
+    Q0 = 0.5 * (Q0 + Q0.T)
+    dQ = 0.5 * (dQ + np.swapaxes(dQ, 1, 2))
+    S = np.concatenate([sc, c + sd]).astype(np.int64)
+    f = np.ascontiguousarray
+    return (f(base.phi_cc, dtype=float), f(dcc), f(phi_cd[:, drv]), f(dcd[:, :, drv]), drv,
+            (c + p[drv]).astype(np.int64), lam, 1.0 / lam, S, Q0, f(dQ))
