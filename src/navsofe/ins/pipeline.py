@@ -10,6 +10,10 @@
 4. :func:`initial_state`: levelling and bias calibration on that segment
    (:func:`navsofe.ins.alignment.static_alignment`), the strapdown to the first epoch faster
    than ``align_speed``, the heading from the GNSS velocity there (or gyrocompassing), P0;
+   a record that does not start static (``[alignment] method = "auto"`` with fewer than 50
+   static samples, or ``"motion"``) is aligned in motion instead, :func:`motion_state`
+   (velocity matching over the first ``motion_window`` s faster than ``align_speed``,
+   :mod:`navsofe.ins.motion_alignment`);
 5. :func:`outage_windows` and :func:`aiding_sources`: the simulated GNSS outages, and the GNSS
    fixes or raw pseudorange/Doppler updates, ZUPT and NHC;
 6. the closed-loop filter over the GNSS epochs (:class:`navsofe.ins.integration.IntegrationEngine`),
@@ -46,6 +50,7 @@ from navsofe.ins.fixes import select_quality, velocity_from_positions
 from navsofe.ins.imu_data import ImuData
 from navsofe.ins.imu_model import ImuErrorModel, allan_static, model_from_allan
 from navsofe.ins.integration import EngineSettings, IntegrationEngine
+from navsofe.ins.motion_alignment import MotionAlignment, velocity_matching
 from navsofe.ins.navstate import NavState, propagate
 from navsofe.ins.settings import ProcessSettings
 from navsofe.ins.solution import solution_dataset
@@ -53,7 +58,7 @@ from navsofe.ins.tight import TightInput
 from navsofe.trajectory.strapdown import quat_from_dcm
 
 __all__ = ["ProcessInput", "ProcessResult", "AlignmentTrack", "process", "alignment_track", "static_segment",
-           "static_allan", "initial_state", "outage_windows", "aiding_sources", "pos_covariances", "check_aided"]
+           "static_allan", "initial_state", "motion_state", "outage_windows", "aiding_sources", "pos_covariances", "check_aided"]
 
 
 @dataclass
@@ -165,16 +170,34 @@ def alignment_track(data: ProcessInput, settings: ProcessSettings, t_ref: float,
 
 def static_segment(imu: ImuData, track: AlignmentTrack, settings: ProcessSettings) -> tuple[np.ndarray, float]:
     """(mask of the static IMU samples, time of the first motion [s]); see the module docstring."""
+    stat, t_move = _static_mask(imu, track, settings)
+    if stat.sum() < 50:
+        raise UserError(f"{_where(settings)}: fewer than 50 static IMU samples before the first motion at "
+                        f"{t_move:.1f} s; cannot level (an [alignment] method = 'motion' aligns while moving)")
+    return stat, t_move
+
+
+def _static_mask(imu: ImuData, track: AlignmentTrack, settings: ProcessSettings) -> tuple[np.ndarray, float]:
     al = settings.alignment
     moving = np.flatnonzero(track.speed > al.static_speed)
     if not len(moving):
         raise UserError(f"{_where(settings)}: the GNSS speed never exceeds static_speed; cannot align")
     t_move = track.t[moving[0]]
-    stat = (imu.t >= max(imu.t[0], track.t[0])) & (imu.t < t_move - al.static_margin)
+    return (imu.t >= max(imu.t[0], track.t[0])) & (imu.t < t_move - al.static_margin), float(t_move)
+
+
+def _alignment_method(imu: ImuData, track: AlignmentTrack, settings: ProcessSettings):
+    """("static", mask, t_move) or ("motion", None, t of the first GNSS speed above static_speed)."""
+    method = settings.alignment.method
+    if method == "motion":
+        moving = np.flatnonzero(track.speed > settings.alignment.static_speed)
+        return "motion", None, float(track.t[moving[0]]) if len(moving) else float(track.t[0])
+    if method == "static":
+        return ("static", *static_segment(imu, track, settings))
+    stat, t_move = _static_mask(imu, track, settings)
     if stat.sum() < 50:
-        raise UserError(f"{_where(settings)}: fewer than 50 static IMU samples before the first motion at "
-                        f"{t_move:.1f} s; cannot level")
-    return stat, t_move
+        return "motion", None, t_move
+    return "static", stat, t_move
 
 
 def _allan_dict(imu: ImuData, stat: np.ndarray) -> tuple[dict, tuple]:
@@ -194,7 +217,7 @@ def _prepare(data: ProcessInput, settings: ProcessSettings):
     t_ref = float(t_gnss_abs[0])
     imu = ImuData.from_dataset(data.imu, settings.mounting, t_ref)
     track = alignment_track(data, settings, t_ref, tight)
-    stat, t_move = static_segment(imu, track, settings)
+    _, stat, t_move = _alignment_method(imu, track, settings)
     return tight, t_gnss_abs, t_ref, imu, track, stat, t_move
 
 
@@ -202,6 +225,9 @@ def static_allan(data: ProcessInput, settings: ProcessSettings) -> dict:
     """The Allan white noise of the static segment: ``gyro_white`` [rad/s/sqrt(Hz)],
     ``accel_white`` [m/s^2/sqrt(Hz)] and their per-axis values ``*_white_axes``."""
     _, _, _, imu, _, stat, _ = _prepare(data, settings)
+    if stat is None:
+        raise UserError(f"{_where(settings)}: the record does not start static (in-motion alignment): no static "
+                        "segment for an Allan fit")
     return _allan_dict(imu, stat)[0]
 
 
@@ -226,9 +252,11 @@ class InitialState:
     nav: NavState
     P0: np.ndarray
     t_align: float
-    static: StaticAlignment
+    static: StaticAlignment | None
     layout: StateLayout
     imu_dt: float
+    #: the in-motion alignment (None when aligned on a static segment)
+    motion: MotionAlignment | None = None
 
 
 def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move: float, model: ImuErrorModel,
@@ -274,6 +302,46 @@ def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move:
     if tight is not None:
         nav.clk = tight.clock0(t_al)
     return InitialState(nav, P0, t_al, sa, layout, imu_dt)
+
+
+def motion_state(imu: ImuData, track: AlignmentTrack, t_move: float, model: ImuErrorModel,
+                 settings: ProcessSettings, tight: TightInput | None) -> InitialState:
+    """In-motion alignment (:func:`navsofe.ins.motion_alignment.velocity_matching`) over the GNSS
+    epochs of the first ``motion_window`` s from the first epoch faster than ``align_speed``;
+    the filter starts at that first epoch with zero sensor-error estimates and P0 from the
+    matching's sigmas and the IMU model (the biases are not calibrated at rest)."""
+    al, lever = settings.alignment, np.asarray(settings.gnss.lever_arm, dtype=float)
+    speed = track.speed
+    ok = (speed >= al.align_speed) & (track.t >= max(t_move, imu.t[0]) - 1e-9) & np.all(np.isfinite(track.vel), axis=1)
+    cand = np.flatnonzero(ok)
+    if not len(cand):
+        raise UserError(f"{_where(settings)}: the GNSS speed never reaches align_speed = {al.align_speed} m/s "
+                        "inside the IMU span; cannot align in motion")
+    i0 = int(cand[0])
+    t0 = float(track.t[i0])
+    win = np.flatnonzero((track.t >= t0 - 1e-9) & (track.t <= min(t0 + al.motion_window, imu.t[-1]) + 1e-9)
+                         & np.all(np.isfinite(track.vel), axis=1))
+    if len(win) < 3:
+        raise UserError(f"{_where(settings)}: fewer than 3 GNSS velocities in the {al.motion_window:g}-s in-motion "
+                        f"alignment window from {t0:.1f} s; raise [alignment] motion_window")
+    imu_dt = settings.filter.imu_dt if settings.filter.imu_dt is not None else 1.0 / imu.rate
+    sig_v = np.sqrt(np.maximum(np.diagonal(track.cov_vel[win], axis1=1, axis2=2), 0.0)).max(axis=1)
+    ma = velocity_matching(imu, track.t[win], track.vel[win], sig_v, float(track.lat[i0]), float(track.alt[i0]),
+                           lever, dt=imu_dt, heading=al.motion_heading, tilt_sigma=al.tilt_sigma,
+                           heading_sigma_extra=al.heading_sigma_extra)
+    c = ma.c_bn
+    lat, lon, alt = llh_offset(float(track.lat[i0]), float(track.lon[i0]), float(track.alt[i0]), -(c @ lever))
+    nav = NavState(t0, lat, lon, alt, 0.0, np.asarray(track.vel[i0], dtype=float).copy(), quat_from_dcm(c))
+    scale = settings.filter.scale_factors
+    layout = StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None)
+    P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i0])),
+                            np.sqrt(np.diagonal(track.cov_vel[i0])),
+                            np.array([ma.sigma_tilt, ma.sigma_tilt, ma.sigma_heading]),
+                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2))
+    P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
+    if tight is not None:
+        nav.clk = tight.clock0(t0)
+    return InitialState(nav, P0, t0, None, layout, imu_dt, ma)
 
 
 def outage_windows(t_gnss: np.ndarray, settings: ProcessSettings) -> list[tuple[float, float]]:
@@ -354,9 +422,16 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
         Data that cannot be processed (no GNSS epoch, no static segment, ...; one line).
     """
     tight, t_gnss_abs, t_ref, imu, track, stat, t_move = _prepare(data, settings)
-    allan, fits = _allan_dict(imu, stat)
-    model = noise_model(settings, allan, fits)
-    init = initial_state(imu, track, stat, t_move, model, settings, tight)
+    if stat is None:  # in-motion alignment: no static segment for the Allan fit
+        if settings.noise_from_allan or settings.noise_scale is not None:
+            raise UserError(f"{_where(settings)}: noise_from_allan / noise_scale need a static segment, and the "
+                            "record starts moving (in-motion alignment); give the noise in [imu] instead")
+        allan, model = {}, settings.imu_model
+        init = motion_state(imu, track, t_move, model, settings, tight)
+    else:
+        allan, fits = _allan_dict(imu, stat)
+        model = noise_model(settings, allan, fits)
+        init = initial_state(imu, track, stat, t_move, model, settings, tight)
     f = settings.filter
     engine = EngineSettings(init.layout, model, init.imu_dt, f.cov_dt,
                             tight.clock_psd if tight is not None else (0.0, 0.0), f.smoother)
@@ -373,9 +448,16 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
     lever = np.asarray(settings.gnss.lever_arm, dtype=float)
     sol = solution_dataset(eng, t_ref, outs, lever, name=settings.name, config=settings.source, mode=settings.mode)
     sol.attrs.update({f"allan_{k}": v for k, v in allan.items()})
-    sa = init.static
-    sol.attrs.update(align_time_s=init.t_align, static_duration_s=sa.duration,
-                     static_roll_deg=float(np.rad2deg(sa.roll)), static_pitch_deg=float(np.rad2deg(sa.pitch)))
+    sa, ma = init.static, init.motion
+    if sa is not None:
+        sol.attrs.update(align_time_s=init.t_align, alignment_method="static", static_duration_s=sa.duration,
+                         static_roll_deg=float(np.rad2deg(sa.roll)), static_pitch_deg=float(np.rad2deg(sa.pitch)))
+    else:
+        sol.attrs.update(align_time_s=init.t_align, alignment_method="motion", static_duration_s=0.0,
+                         motion_window_s=ma.window, motion_heading=ma.heading_source,
+                         motion_roll_deg=float(np.rad2deg(ma.roll)), motion_pitch_deg=float(np.rad2deg(ma.pitch)),
+                         motion_heading_deg=float(np.rad2deg(ma.heading)),
+                         motion_heading_matched_deg=float(np.rad2deg(ma.heading_matched)))
     ref = {}
     pos = data.fixes
     if pos is not None:

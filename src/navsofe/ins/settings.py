@@ -71,6 +71,14 @@ class AlignmentSettings:
     tilt_sigma: float = float(np.deg2rad(0.2))
     #: gyrocompass instead (tactical IMUs)
     gyrocompass: bool = False
+    #: "static" (levelling on the static segment), "motion" (velocity matching while moving,
+    #: navsofe.ins.motion_alignment) or "auto" (static when the record starts with at least 50
+    #: static IMU samples, else motion)
+    method: str = "auto"
+    #: in-motion alignment: the window of GNSS epochs matched [s]
+    motion_window: float = 5.0
+    #: in-motion alignment: heading from the GNSS "track" (course) or the "matching" itself
+    motion_heading: str = "track"
 
 
 @dataclass

@@ -51,7 +51,7 @@ KEYS = {
              "max_quality", "constellations", "elevation_mask", "code_sigma", "doppler_sigma", "clock_psd",
              "cn0_mask", "vel_latency", "code", "gating", "huber_k", "p_fa"},
     "alignment": {"static_speed", "align_speed", "heading_sigma_extra", "tilt_sigma", "gyrocompass",
-                  "static_margin"},
+                  "static_margin", "method", "motion_window", "motion_heading"},
     "constraints": {"nhc", "nhc_sigma", "nhc_lever_x", "nhc_min_speed", "nhc_gate", "zupt", "zupt_window",
                     "zupt_gyro_std", "zupt_accel_std", "zupt_sigma", "zaru_sigma", "zupt_gate"},
     "filter": {"imu_dt", "cov_dt", "smoother", "scale_factors"},
@@ -220,7 +220,12 @@ def process_settings(cfg: dict) -> ProcessSettings:
         align_speed=al.quantity("align_speed", "m/s", da.align_speed),
         heading_sigma_extra=al.quantity("heading_sigma_extra", "rad", da.heading_sigma_extra),
         tilt_sigma=al.quantity("tilt_sigma", "rad", da.tilt_sigma),
-        gyrocompass=al.boolean("gyrocompass", da.gyrocompass))
+        gyrocompass=al.boolean("gyrocompass", da.gyrocompass),
+        method=al.choice("method", ("auto", "static", "motion"), da.method),
+        motion_window=al.quantity("motion_window", "s", da.motion_window),
+        motion_heading=al.choice("motion_heading", ("track", "matching"), da.motion_heading))
+    if alignment.motion_window <= 0:
+        raise al.error("motion_window", f"must be positive, got {alignment.motion_window:g} s")
     constraints = ConstraintSettings(
         nhc=con.boolean("nhc", dc.nhc), nhc_sigma=_pair(con, "nhc_sigma", "m/s", list(dc.nhc_sigma)),
         nhc_lever_x=con.quantity("nhc_lever_x", "m", dc.nhc_lever_x),
