@@ -81,3 +81,42 @@ def resolve_week_rollover(week_mod: int, bits: int = 10, reference: ArrayLike | 
     now_week = int(datetime64_to_gps_seconds(now) // SECONDS_PER_WEEK)
     k = (now_week - week_mod) // span
     return int(week_mod + max(k, 0) * span)
+
+
+#: GPS - UTC [s] from each leap second on (UTC date of the first second it applies; IERS
+#: Bulletin C): 18 s since 2017-01-01, none announced since
+LEAP_SECONDS = (
+    ("1981-07-01", 1), ("1982-07-01", 2), ("1983-07-01", 3), ("1985-07-01", 4), ("1988-01-01", 5),
+    ("1990-01-01", 6), ("1991-01-01", 7), ("1992-07-01", 8), ("1993-07-01", 9), ("1994-07-01", 10),
+    ("1996-01-01", 11), ("1997-07-01", 12), ("1999-01-01", 13), ("2006-01-01", 14), ("2009-01-01", 15),
+    ("2012-07-01", 16), ("2015-07-01", 17), ("2017-01-01", 18),
+)
+#: The table is known to hold up to this UTC date (IERS Bulletin C: no leap second at the end of
+#: December 2025); later times need the GPS - UTC offset stated by the caller
+LEAP_SECONDS_KNOWN_UNTIL = np.datetime64("2026-01-01T00:00:00", "ns")
+
+
+def gps_minus_utc(t_utc: ArrayLike) -> np.ndarray:
+    """GPS - UTC [s] (the leap seconds since 1980) at UTC date-times, from :data:`LEAP_SECONDS`.
+
+    Parameters
+    ----------
+    t_utc : array_like of datetime64
+        UTC date-times, not later than :data:`LEAP_SECONDS_KNOWN_UNTIL`.
+
+    Returns
+    -------
+    numpy.ndarray of int
+        The leap seconds in force at each time (0 before 1981-07-01).
+
+    Raises
+    ------
+    ValueError
+        A time before the GPS epoch or after :data:`LEAP_SECONDS_KNOWN_UNTIL`.
+    """
+    t = np.asarray(t_utc, dtype="datetime64[ns]")
+    if t.size and (np.min(t) < GPS_EPOCH or np.max(t) >= LEAP_SECONDS_KNOWN_UNTIL):
+        raise ValueError(f"the leap-second table covers {GPS_EPOCH} .. {LEAP_SECONDS_KNOWN_UNTIL} UTC; "
+                         f"got {np.min(t)} .. {np.max(t)}")
+    steps = np.array([np.datetime64(d, "ns") for d, _ in LEAP_SECONDS])
+    return np.searchsorted(steps, t, side="right").astype(np.int64)

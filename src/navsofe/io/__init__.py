@@ -1,6 +1,6 @@
 """Files in, plain data out (xarray Datasets, NumPy arrays), and results and solutions out:
 results netCDF files and restarts, trajectories, RINEX 2/3 observations and navigation, SP3,
-YUMA/SEM almanacs, UBX logs, RTKLIB .pos, IMU CSV logs; .pos and KML export. Text is read in
+YUMA/SEM almanacs, UBX logs, RTKLIB .pos, IMU CSV logs, generic CSV/Parquet/DataFrame tables (:mod:`navsofe.io.tables`); .pos and KML export. Text is read in
 one place (:func:`read_lines`: gzip and binary detection). io imports no model and no gnss.
 Public names (imported on first use) are listed in ``__all__``.
 """
@@ -21,4 +21,6 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "imu_log": ("read_imu_log",),
     "solution": ("write_pos", "write_kml"),
     "text": ("read_lines",),
+    "tables": ("read_table", "TimeSpec"),
+    "schemas": ("read_imu_table", "read_fixes_table", "read_reference_table", "ImuTableSpec", "FixTableSpec"),
 })
