@@ -96,3 +96,21 @@ def test_motion_alignment_on_a_record_that_starts_static():
     assert sol.attrs["alignment_method"] == "motion" and sol.attrs["align_time_s"] > 5.0
     assert horizontal_error(truth, sol).max() < 0.05
     assert process(data, settings()).solution.attrs["alignment_method"] == "static"  # auto
+
+
+def test_velocity_matching_while_accelerating_straight():
+    """Constant specific force: the matched pairs are all parallel (heading and tilt about that
+    direction unobservable); the GNSS-track pairs fix it, and "matching" falls back to them."""
+    truth, data = ground_run([{"type": "accelerate", "to_speed": 12.0, "rate": 1.0},
+                              {"type": "straight", "duration": 2.0}], speed0=6.0)
+    imu = ImuData.from_dataset(data.imu, np.eye(3), T0)
+    t = truth["time"].values
+    vel = np.stack([truth[k].values for k in ("vel_east", "vel_north", "vel_up")], axis=1)
+    w = (t >= 1.0) & (t <= 6.0)
+    for heading in ("track", "matching"):
+        ma = velocity_matching(imu, t[w], vel[w], np.full(w.sum(), 0.02), np.deg2rad(45.0), 100.0, np.zeros(3),
+                               heading=heading)
+        i = np.flatnonzero(w)[0]
+        err = _wrap_deg([ma.roll - truth["roll"].values[i], ma.pitch - truth["pitch"].values[i],
+                         ma.heading - truth["yaw"].values[i]])
+        assert ma.heading_source == "track" and np.all(np.abs(err) < [0.1, 0.1, 0.5]), (heading, err)

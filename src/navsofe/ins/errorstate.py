@@ -10,6 +10,8 @@ States (all errors are *computed minus true*, Groves 2013 §14.2 convention, in 
 ``ba``       residual accelerometer bias (body axes)                               m/s^2
 ``sg, sa``   residual scale-factor errors (optional)                                1
 ``clk``      receiver clock bias and drift, c dt_hat - c dt (optional, tightly coupled) m, m/s
+``odo``      residual odometer scale factor k - k_hat (optional, odometry aiding,    1
+             :mod:`navsofe.ins.odometry`; a random constant: F and Qc rows zero)
 ===========  =====================================================================  ========
 
 Compensated sensor outputs are omega_hat = omega + bg + diag(omega) sg + w_g and
@@ -54,6 +56,7 @@ class StateLayout:
 
     scale_factors: bool = False
     clock: bool = False
+    odometer: bool = False
 
     @property
     def names(self) -> list[str]:
@@ -63,6 +66,8 @@ class StateLayout:
             n += ["sg_x", "sg_y", "sg_z", "sa_x", "sa_y", "sa_z"]
         if self.clock:
             n += ["clk_bias", "clk_drift"]
+        if self.odometer:
+            n += ["odo_scale"]
         return n
 
     @property
@@ -72,11 +77,13 @@ class StateLayout:
             u += ["1"] * 6
         if self.clock:
             u += ["m", "m/s"]
+        if self.odometer:
+            u += ["1"]
         return u
 
     @property
     def n(self) -> int:
-        return 15 + (6 if self.scale_factors else 0) + (2 if self.clock else 0)
+        return 15 + (6 if self.scale_factors else 0) + (2 if self.clock else 0) + (1 if self.odometer else 0)
 
     pos = slice(0, 3)
     vel = slice(3, 6)
@@ -98,6 +105,11 @@ class StateLayout:
             return None
         s = 21 if self.scale_factors else 15
         return slice(s, s + 2)
+
+    @property
+    def odo(self) -> int | None:
+        """Index of the odometer scale-factor state (the last one), or None."""
+        return self.n - 1 if self.odometer else None
 
 
 def _gravity_derivatives(lat: float, h: float) -> tuple[float, float]:
@@ -195,12 +207,16 @@ def error_dynamics(layout: StateLayout, model: ImuErrorModel, lat: float, h: flo
 
 
 def initial_covariance(layout: StateLayout, model: ImuErrorModel, sigma_pos: np.ndarray, sigma_vel: np.ndarray,
-                       sigma_att: np.ndarray, sigma_clock: tuple[float, float] = (1e3, 1e2)) -> np.ndarray:
-    """Diagonal P0 from the alignment sigmas and the sensor model."""
+                       sigma_att: np.ndarray, sigma_clock: tuple[float, float] = (1e3, 1e2),
+                       sigma_odometer: float = 0.0) -> np.ndarray:
+    """Diagonal P0 from the alignment sigmas and the sensor model (``sigma_odometer`` [1]: the
+    odometer scale factor's, when the layout has it)."""
     d = np.concatenate([np.broadcast_to(sigma_pos, 3), np.broadcast_to(sigma_vel, 3), np.broadcast_to(sigma_att, 3),
                         np.full(3, model.gyro.bias_sigma), np.full(3, model.accel.bias_sigma)])
     if layout.scale_factors:
         d = np.concatenate([d, np.full(3, model.gyro.scale_sigma), np.full(3, model.accel.scale_sigma)])
     if layout.clock:
         d = np.concatenate([d, np.asarray(sigma_clock, dtype=float)])
+    if layout.odometer:
+        d = np.concatenate([d, [float(sigma_odometer)]])
     return np.diag(d**2)

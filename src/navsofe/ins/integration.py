@@ -248,6 +248,9 @@ class IntegrationEngine:
         self.kf.mark(t)
         if np.any(x != 0):
             self.nav = apply_correction(self.nav, x, self.layout)
+            for a in aiding:  # states a source keeps itself (the odometer scale factor)
+                if hasattr(a, "feedback"):
+                    a.feedback(x, self)
         self.kf.reset_states(np.arange(self.layout.n))
         self.epochs.append(Epoch(t, nav_minus, self.nav.copy(), self.kf.P.copy(), self.omega_b.copy(),
                                  self.f_b.copy(), list(self._aided)))

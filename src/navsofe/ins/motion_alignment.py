@@ -37,7 +37,7 @@ import numpy as np
 
 from navsofe import earth
 from navsofe.frames import dcm_from_rotation_vector
-from navsofe.ins.alignment import body_heading, heading_from_velocity, rotate_heading
+from navsofe.ins.alignment import body_heading
 from navsofe.ins.imu_data import ImuData
 from navsofe.ins.point import earth_rate_plus_transport, euler_from_dcm_bn
 
@@ -129,28 +129,39 @@ def velocity_matching(imu: ImuData, t: np.ndarray, vel: np.ndarray, sigma_vel: n
     k = np.clip(np.searchsorted(tt, t - 1e-9), 0, len(tt) - 1)
     a_k, C_k = alpha[k], C[k]
     lever = np.asarray(lever, dtype=float)
+    gamma = float(earth.normal_gravity(lat, alt))
+    sv = float(np.max(sigma_vel))
+    T = float(t[-1] - t[0])
     v_imu = vel.copy()
     c0 = np.eye(3)
+    source = heading
     for it in range(2 if lever.any() else 1):
         if it:  # remove the lever-arm velocity C_b^n (omega x l) with the first attitude
             dth, _ = imu.increments(np.stack([t - 0.5 * dt, t + 0.5 * dt], axis=1).ravel())
             w_b = dth[0::2] / dt
             v_imu = vel - np.einsum("ij,kjl,kl->ki", c0, C_k, np.cross(w_b, lever))
         beta = _beta(t, v_imu, lat, alt)
-        c0, _ = wahba(a_k[1:], beta[1:])
-    matched = body_heading(c0)
-    T = float(t[-1] - t[0])
-    gamma = float(earth.normal_gravity(lat, alt))
-    sv = float(np.max(sigma_vel))
+        w_ab = 1.0 / (np.sqrt(2.0) * sv)  # sqrt of the Wahba weights: 1 / sigma of each pair's error
+        a, b = [a_k[1:] * w_ab], [beta[1:] * w_ab]
+        _, s = wahba(a[0], b[0])
+        if heading == "matching" and s[1] < 1e-3 * s[0]:
+            source = "track"  # one direction only (constant specific force): not observable
+        if source == "track":
+            speed = np.linalg.norm(v_imu, axis=1)
+            ok = speed > 1e-3
+            w_t = 1.0 / np.hypot(sv / speed[ok], heading_sigma_extra + 1e-6)
+            a.append(C_k[ok][:, :, 0] * w_t[:, None])  # body x at t_k in the t_0 body frame
+            b.append(v_imu[ok] / speed[ok][:, None] * w_t[:, None])  # along the velocity
+        c0, _ = wahba(np.concatenate(a), np.concatenate(b))
+    matched = body_heading(c0) if source == "matching" else body_heading(wahba(a[0], b[0])[0])
     sig_tilt = float(np.hypot(tilt_sigma, np.sqrt(2.0) * sv / (gamma * T)))
-    if heading == "track":
-        speed = float(np.hypot(vel[0, 0], vel[0, 1]))
-        c0 = rotate_heading(c0, heading_from_velocity(v_imu[0]) - matched)
-        sig_h = float(np.hypot(sv / max(speed, 1e-3), heading_sigma_extra))
+    if source == "track":
+        speed0 = float(np.hypot(v_imu[0, 0], v_imu[0, 1]))
+        sig_h = float(np.hypot(sv / max(speed0, 1e-3), heading_sigma_extra))
     else:  # the heading comes from the horizontal change of beta
         dh = np.max(np.hypot(beta[:, 0], beta[:, 1]))
         sig_h = float(np.hypot(np.sqrt(2.0) * sv / max(dh, 1e-3), heading_sigma_extra))
     roll, pitch, yaw = euler_from_dcm_bn(c0)
     return MotionAlignment(float(t[0]), c0, roll, pitch, float(np.mod(yaw, 2 * np.pi)), matched, sig_tilt, sig_h, T,
-                           heading)
+                           source)
 

@@ -52,13 +52,15 @@ from navsofe.ins.imu_model import ImuErrorModel, allan_static, model_from_allan
 from navsofe.ins.integration import EngineSettings, IntegrationEngine
 from navsofe.ins.motion_alignment import MotionAlignment, velocity_matching
 from navsofe.ins.navstate import NavState, propagate
+from navsofe.ins.odometry import Odometer
 from navsofe.ins.settings import ProcessSettings
 from navsofe.ins.solution import solution_dataset
 from navsofe.ins.tight import TightInput
 from navsofe.trajectory.strapdown import quat_from_dcm
 
 __all__ = ["ProcessInput", "ProcessResult", "AlignmentTrack", "process", "alignment_track", "static_segment",
-           "static_allan", "initial_state", "motion_state", "outage_windows", "aiding_sources", "pos_covariances", "check_aided"]
+           "static_allan", "initial_state", "motion_state", "outage_windows", "aiding_sources", "pos_covariances", "check_aided",
+           "check_odometry", "odometer_variables"]
 
 
 @dataclass
@@ -76,10 +78,13 @@ class ProcessInput:
     :func:`navsofe.io.rinex.read_rinex_nav`): the tightly coupled measurements.
     """
 
-    imu: xr.Dataset
+    imu: xr.Dataset | None
     fixes: xr.Dataset | None = None
     observations: xr.Dataset | None = None
     ephemeris: xr.Dataset | None = None
+    #: odometry samples (:func:`navsofe.io.odometry.read_odometry_table`): ``t_gps`` [GPS s],
+    #: ``speed`` [m/s], ``yaw_rate`` [rad/s about body down]
+    odometry: xr.Dataset | None = None
 
 
 @dataclass
@@ -259,6 +264,12 @@ class InitialState:
     motion: MotionAlignment | None = None
 
 
+def _layout(model: ImuErrorModel, settings: ProcessSettings, tight: TightInput | None) -> StateLayout:
+    scale, odo = settings.filter.scale_factors, settings.odometry
+    return StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None,
+                       odometer=odo.enabled and odo.scale_factor)
+
+
 def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move: float, model: ImuErrorModel,
                   settings: ProcessSettings, tight: TightInput | None) -> InitialState:
     """Levelling and calibration on the static segment, strapdown to the first GNSS epoch faster
@@ -292,12 +303,12 @@ def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move:
     nav.lat, nav.lon, nav.alt = llh_offset(float(track.lat[i_al]), float(track.lon[i_al]), float(track.alt[i_al]),
                                            -(c @ lever))
     nav.vel_t = nav.c_tn.T @ track.vel[i_al]
-    scale = settings.filter.scale_factors
-    layout = StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None)
+    layout = _layout(model, settings, tight)
     tilt = al.tilt_sigma
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i_al])),
                             np.sqrt(np.diagonal(track.cov_vel[i_al])), np.array([tilt, tilt, sig_h]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2))
+                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2),
+                            sigma_odometer=settings.odometry.scale_sigma)
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
         nav.clk = tight.clock0(t_al)
@@ -332,12 +343,12 @@ def motion_state(imu: ImuData, track: AlignmentTrack, t_move: float, model: ImuE
     c = ma.c_bn
     lat, lon, alt = llh_offset(float(track.lat[i0]), float(track.lon[i0]), float(track.alt[i0]), -(c @ lever))
     nav = NavState(t0, lat, lon, alt, 0.0, np.asarray(track.vel[i0], dtype=float).copy(), quat_from_dcm(c))
-    scale = settings.filter.scale_factors
-    layout = StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None)
+    layout = _layout(model, settings, tight)
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i0])),
                             np.sqrt(np.diagonal(track.cov_vel[i0])),
                             np.array([ma.sigma_tilt, ma.sigma_tilt, ma.sigma_heading]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2))
+                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2),
+                            sigma_odometer=settings.odometry.scale_sigma)
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
         nav.clk = tight.clock0(t0)
@@ -378,6 +389,12 @@ def aiding_sources(imu: ImuData, data: ProcessInput, track: AlignmentTrack, outa
     if c.nhc:
         aiding.append(Nhc((float(c.nhc_sigma[0]), float(c.nhc_sigma[1])), c.nhc_lever_x, c.nhc_min_speed,
                           c.nhc_gate, zupt))
+    o = settings.odometry
+    if o.enabled:
+        if data.odometry is None:
+            raise UserError(f"{_where(settings)}: [odometry] is configured but no odometry data were given")
+        aiding.append(Odometer(data.odometry["t_gps"].values - t_ref, data.odometry["speed"].values, o.sigma,
+                               np.asarray(o.lever_arm, dtype=float), 0.0, o.max_gap, o.gate))
     return aiding
 
 
@@ -394,6 +411,35 @@ def check_aided(eng: IntegrationEngine, settings: ProcessSettings) -> None:
     raise UserError(f"{_where(settings)}: no {what} update was applied over the run (all withheld, gated or "
                     "outside the IMU span): the solution would be INS only; set [process] allow_unaided = true "
                     "to accept that")
+
+
+def check_odometry(eng: IntegrationEngine, settings: ProcessSettings) -> None:
+    """A UserError when [odometry] is configured and no odometer update was applied over the run
+    (no sample near any filter epoch, or all gated), unless ``[odometry] allow_missing``."""
+    o = settings.odometry
+    if not o.enabled or o.allow_missing or any(i.kind == "odometer" and i.accepted for i in eng.innovations):
+        return
+    raise UserError(f"{_where(settings)}: [odometry] is configured but no odometer update was applied over the run "
+                    "(no odometry sample within max_gap of a filter epoch, or all gated); set [odometry] "
+                    "allow_missing = true to accept that")
+
+
+def odometer_variables(sol: xr.Dataset, eng: IntegrationEngine, odo: Odometer) -> None:
+    """The odometer scale factor k_hat (forward, smoothed) and its sigma into the solution."""
+    lay = eng.layout
+    if not lay.odometer:
+        return
+    t = sol["t"].values
+    P = np.array([e.P[lay.odo, lay.odo] for e in eng.epochs])
+    sol["odometer_scale"] = ("time", odo.scale_at(t), {"units": "1", "long_name": "odometer scale factor k "
+                                                       "(z = (1 + k) v) (forward filter)"})
+    sol["sigma_odometer_scale"] = ("time", np.sqrt(np.maximum(P, 0.0)), {"units": "1"})
+    if eng.s.smoother:
+        xs, Ps = eng.smoothed_corrections()
+        sol["odometer_scale_smoothed"] = ("time", odo.scale_at(t, before=True) + xs[:, lay.odo],
+                                          {"units": "1", "long_name": "odometer scale factor k (smoothed)"})
+        sol["sigma_odometer_scale_smoothed"] = ("time", np.sqrt(np.maximum(Ps[:, lay.odo, lay.odo], 0.0)),
+                                                {"units": "1"})
 
 
 def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> ProcessResult:
@@ -445,9 +491,13 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
         times = times[times <= t_all[0] + settings.duration + 1e-9]
     eng.run(times, aiding, progress)
     check_aided(eng, settings)
+    check_odometry(eng, settings)
     lever = np.asarray(settings.gnss.lever_arm, dtype=float)
     sol = solution_dataset(eng, t_ref, outs, lever, name=settings.name, config=settings.source, mode=settings.mode)
     sol.attrs.update({f"allan_{k}": v for k, v in allan.items()})
+    for a in aiding:
+        if isinstance(a, Odometer):
+            odometer_variables(sol, eng, a)
     sa, ma = init.static, init.motion
     if sa is not None:
         sol.attrs.update(align_time_s=init.t_align, alignment_method="static", static_duration_s=sa.duration,

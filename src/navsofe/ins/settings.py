@@ -15,7 +15,7 @@ import numpy as np
 from navsofe.ins.imu_model import ImuErrorModel
 
 __all__ = ["GnssSettings", "AlignmentSettings", "ConstraintSettings", "FilterSettings", "OutageSettings",
-           "ProcessSettings"]
+           "OdometrySettings", "ProcessSettings"]
 
 
 @dataclass
@@ -130,6 +130,37 @@ class OutageSettings:
 
 
 @dataclass
+class OdometrySettings:
+    """[odometry]: wheel-speed aiding (navsofe.ins.odometry) and the odometry-only dead
+    reckoning (navsofe.ins.dead_reckoning)."""
+
+    #: use the odometry input (the configuration has an [odometry] table)
+    enabled: bool = False
+    #: forward-speed measurement sigma [m/s]
+    sigma: float = 0.05
+    #: estimate the odometer scale factor (a state), with this initial sigma [1]
+    scale_factor: bool = True
+    scale_sigma: float = 0.05
+    #: the odometer's wheel point relative to the IMU, body forward-right-down [m]
+    lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: no update at an epoch farther than this from an odometer sample [s]
+    max_gap: float = 0.5
+    #: innovation gate [sigma] (None: none)
+    gate: float | None = None
+    #: accept a run in which no odometer update was applied (else a UserError)
+    allow_missing: bool = False
+    # odometry-only dead reckoning (mode "odometry")
+    #: white-noise densities of the speed [m/s/sqrt(Hz)] and of the yaw rate [rad/s/sqrt(Hz)]
+    speed_noise: float = 0.05
+    yaw_rate_noise: float = float(np.deg2rad(0.05))
+    #: yaw-rate bias: initial sigma [rad/s] and random-walk density [rad/s/sqrt(s)]
+    yaw_rate_bias_sigma: float = float(np.deg2rad(0.5))
+    yaw_rate_bias_rw: float = float(np.deg2rad(0.005))
+    #: height random walk [m/sqrt(s)] (the odometer does not see the vertical)
+    height_rw: float = 0.5
+
+
+@dataclass
 class ProcessSettings:
     """Everything :func:`navsofe.ins.pipeline.process` needs besides the data."""
 
@@ -150,6 +181,7 @@ class ProcessSettings:
     constraints: ConstraintSettings = field(default_factory=ConstraintSettings)
     filter: FilterSettings = field(default_factory=FilterSettings)
     outages: OutageSettings = field(default_factory=OutageSettings)
+    odometry: OdometrySettings = field(default_factory=OdometrySettings)
     #: accept a run in which the configured GNSS source applied no update (else a UserError)
     allow_unaided: bool = False
     #: labels for the solution's attributes: a name, and the configuration it came from

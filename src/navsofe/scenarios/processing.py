@@ -33,6 +33,7 @@ from navsofe.ins.settings import (
     ConstraintSettings,
     FilterSettings,
     GnssSettings,
+    OdometrySettings,
     OutageSettings,
     ProcessSettings,
 )
@@ -40,7 +41,12 @@ from navsofe.ins.settings import (
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
            "read_inputs", "run_process"]
 
-TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output"}
+TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "odometry"}
+#: [odometry]: the table (navsofe.io.odometry) and the aiding / dead-reckoning settings
+ODOMETRY_CONFIG_KEYS = {"table", "columns", "time_scale", "time_units", "leap_seconds", "boot_offset", "time_offset",
+                        "speed_units", "yaw_rate_units", "yaw_rate_axis", "sigma", "scale_factor", "scale_sigma",
+                        "lever_arm", "max_gap", "gate", "allow_missing", "speed_noise", "yaw_rate_noise",
+                        "yaw_rate_bias_sigma", "yaw_rate_bias_rw", "height_rw"}
 KEYS = {
     "process": {"name", "description", "mode", "duration", "allow_unaided"},
     "imu": {"file", "tag", "time_offset", "mounting", "gyro_noise", "accel_noise", "gyro_bias_sigma",
@@ -57,6 +63,7 @@ KEYS = {
     "filter": {"imu_dt", "cov_dt", "smoother", "scale_factors"},
     "outages": {"enabled", "start", "duration", "period", "stop_before_end", "remove_position"},
     "output": {"pos", "kml"},
+    "odometry": ODOMETRY_CONFIG_KEYS,
 }
 #: Keys that configurations no longer take, with the reason their message gives.
 REMOVED = {
@@ -248,6 +255,32 @@ def process_settings(cfg: dict) -> ProcessSettings:
     for key in ("duration", "period"):
         if getattr(outages, key) <= 0:
             raise out.error(key, f"the outage {key} must be positive, got {getattr(outages, key):g} s")
+    return replace(_process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages),
+                   odometry=odometry_settings(cfg))
+
+
+def odometry_settings(cfg: dict) -> OdometrySettings:
+    """The [odometry] table's aiding and dead-reckoning settings (disabled when it is absent)."""
+    o, d = config_table(cfg, "odometry"), OdometrySettings()
+    if "odometry" not in cfg:
+        return d
+    try:
+        lever = np.asarray(o.quantities("lever_arm", "m", [0.0, 0.0, 0.0]), dtype=float).reshape(3)
+    except ValueError:
+        raise o.error("lever_arm", "expected [forward, right, down] in m") from None
+    return OdometrySettings(
+        enabled=True, sigma=o.quantity("sigma", "m/s", d.sigma), scale_factor=o.boolean("scale_factor", d.scale_factor),
+        scale_sigma=o.quantity("scale_sigma", "1", d.scale_sigma), lever_arm=lever,
+        max_gap=o.quantity("max_gap", "s", d.max_gap), gate=o.quantity("gate", "1", d.gate),
+        allow_missing=o.boolean("allow_missing", d.allow_missing),
+        speed_noise=o.quantity("speed_noise", "m/s/sqrt(Hz)", d.speed_noise),
+        yaw_rate_noise=o.quantity("yaw_rate_noise", "rad/s/sqrt(Hz)", d.yaw_rate_noise),
+        yaw_rate_bias_sigma=o.quantity("yaw_rate_bias_sigma", "rad/s", d.yaw_rate_bias_sigma),
+        yaw_rate_bias_rw=o.quantity("yaw_rate_bias_rw", "rad/s/sqrt(s)", d.yaw_rate_bias_rw),
+        height_rw=o.quantity("height_rw", "m/sqrt(s)", d.height_rw))
+
+
+def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages) -> ProcessSettings:
     return ProcessSettings(
         imu_model=imu_model(cfg), mode=proc.choice("mode", ("loose", "tight"), "loose"),
         duration=proc.quantity("duration", "s", None), mounting=mounting,
@@ -304,7 +337,14 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
         observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
         raise gnss.error(None, "need 'pos' (loosely coupled) or 'ubx' with mode = 'tight'")
-    return ProcessInput(imu_ds, fixes, observations, ephemeris)
+    odometry = None
+    if settings.odometry.enabled:
+        from navsofe.io.odometry import odometry_table_spec, read_odometry_table
+        from navsofe.io.tables import table_source
+
+        odo = config_table(cfg, "odometry")
+        odometry = read_odometry_table(table_source(odo), odometry_table_spec(odo))
+    return ProcessInput(imu_ds, fixes, observations, ephemeris, odometry=odometry)
 
 
 def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress=None) -> ProcessResult:
