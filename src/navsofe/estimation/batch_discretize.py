@@ -155,7 +155,7 @@ def discretize_batch(F: np.ndarray, Qc: np.ndarray, dt, structure: Structure,
 
 
 def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=None,
-                      structure: Structure | None = None) -> TransitionBatch:
+                      structure: Structure | None = None, Qcd=None) -> TransitionBatch:
     """Phi and Qd of K steps from the blocks of F and Qc in internal order.
 
     Parameters
@@ -174,6 +174,9 @@ def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=Non
         Step lengths [s].
     method : {"series", "expm"}
         As in :func:`discretize_batch` (``"expm"`` needs ``F``, ``Qc``, ``structure``).
+    Qcd : ndarray, shape (K, nc, nd), optional
+        Qc between the coupled states and the noisy drivers (the effective noise of a Magnus
+        step, :func:`magnus_blocks`, has it; a model's own Qc does not). Zero when omitted.
     """
     K, c = A.shape[0], A.shape[1]
     nd = l.shape[1]
@@ -194,13 +197,22 @@ def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=Non
     drives = np.any(B != 0, axis=(0, 1))
     noisy = np.flatnonzero(drives & np.any(q != 0, axis=0)).astype(np.int64)
     quiet = np.flatnonzero(drives & ~np.any(q != 0, axis=0)).astype(np.int64)
+    if Qcd is None:
+        Qcd = np.zeros((K, c, 0))
+        qcd_cols = np.zeros(len(noisy), dtype=np.int64) - 1
+    else:
+        Qcd = np.asarray(Qcd, dtype=float)
+        if np.any(Qcd[:, :, ~np.isin(np.arange(nd), noisy)] != 0):
+            raise ValueError("Qcd correlates the coupled states with a diagonal state that drives none "
+                             "of them or has no noise of its own")
+        qcd_cols = noisy.copy()
     out = TransitionBatch(c, np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)),
                           np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)))
     _series_kernel(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float),
                    np.ascontiguousarray(l, dtype=float), np.ascontiguousarray(Qcc, dtype=float),
                    np.ascontiguousarray(q, dtype=float), np.array(h, dtype=float),
                    noisy, quiet, out.phi_cc, out.phi_cd, out.lam, out.qd_cc, out.qd_cd, out.qd_dd,
-                   _TOL, _THETA)
+                   _TOL, _THETA, np.ascontiguousarray(Qcd), qcd_cols)
     return out
 
 
@@ -220,7 +232,7 @@ _psi_coefficient = jit(_psi_coefficient_py)
 
 
 def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd,
-                      tol, theta_max):  # pragma: no cover - compiled
+                      tol, theta_max, Qcd, qcd_cols):  # pragma: no cover - compiled
     """Steps 1-4 of the module docstring for each of the K steps (outputs filled in place)."""
     K, c = A.shape[0], A.shape[1]
     nd = l.shape[1]
@@ -302,6 +314,10 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 QS[i, j] = Qcc[k, i, j] / (sc[i] * sc[j])
             for a in range(nn):
                 FS[i, c + a] = B[k, i, noisy[a]] * sn[a] / sc[i]
+                if qcd_cols[a] >= 0:
+                    v = Qcd[k, i, qcd_cols[a]] / (sc[i] * sn[a])
+                    QS[i, c + a] = v
+                    QS[c + a, i] = v
         for a in range(nn):
             FS[c + a, c + a] = l[k, noisy[a]]
             QS[c + a, c + a] = q[k, noisy[a]] / (sn[a] * sn[a])
@@ -520,6 +536,84 @@ def blocks_from_entries(entries, structure: Structure):
     return A, B, l, Qcc, q
 
 
+#: Gauss-Legendre nodes of the two-point rule on [0, 1] (Magnus step, :func:`magnus_blocks`)
+GAUSS_NODES = (0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0)
+#: Rules in time for a step of a time-varying model (:attr:`Problem.time_rule`).
+TIME_RULES = ("magnus4", "midpoint", "magnus6")
+GAUSS3 = (0.5 - np.sqrt(15.0) / 10.0, 0.5, 0.5 + np.sqrt(15.0) / 10.0)
+
+
+def magnus_blocks(first, second, h):
+    """Effective constant model of a fourth-order Magnus step from the two Gauss points.
+
+    For dY/dt = N(t) Y with N = [[F, Qc], [0, -F^T]] (Y(h) = [[Phi, Qd Phi^-T], [0, Phi^-T]],
+    so that Qd = Y_12 Phi^T: Phi' = F Phi, Qd' = F Qd + Qd F^T + Qc), the two-point Gauss
+    Magnus step Omega = h/2 (N_1 + N_2) + sqrt(3)/12 h^2 [N_2, N_1] is again of that form:
+    Omega = h [[F_e, Q_e], [0, -F_e^T]] with
+
+        F_e = (F_1 + F_2)/2 + s [F_2, F_1],
+        Q_e = (Qc_1 + Qc_2)/2 + s (F_2 Qc_1 + Qc_1 F_2^T - F_1 Qc_2 - Qc_2 F_1^T),
+
+    s = sqrt(3) h / 12, so Phi and Qd of the step are the Van Loan discretisation of the
+    constant (F_e, Q_e) over h, both with a local error O(h^5) (global h^4) where the midpoint
+    rule has O(h^3). In block form F_e keeps the structure ([F_2, F_1] has no D rows);
+    Q_e gains the C-D block s (B_2 diag(q_1) - B_1 diag(q_2)) on the noisy drivers.
+
+    Parameters
+    ----------
+    first, second : tuple
+        (A, B, l, Qcc, q) at t + h (1/2 -+ sqrt(3)/6) (:func:`blocks_from_entries`).
+    h : ndarray, shape (K,)
+        Step lengths [s].
+
+    Returns
+    -------
+    tuple
+        (A, B, l, Qcc, Qcd, q) of the effective model (:func:`discretize_blocks`).
+
+    References
+    ----------
+    Blanes, Casas, Oteo & Ros (2009), "The Magnus expansion and some of its applications",
+    Phys. Rep. 470, eq. 253 (the fourth-order method with two Gauss points); Van Loan (1978).
+    """
+    A1, B1, l1, Q1, q1 = first
+    A2, B2, l2, Q2, q2 = second
+    s = (np.sqrt(3.0) / 12.0) * np.asarray(h, dtype=float)[:, None, None]
+    A = 0.5 * (A1 + A2) + s * (A2 @ A1 - A1 @ A2)
+    B = 0.5 * (B1 + B2) + s * (A2 @ B1 + B2 * l1[:, None, :] - A1 @ B2 - B1 * l2[:, None, :])
+    a = A2 @ Q1 - A1 @ Q2
+    Qcc = 0.5 * (Q1 + Q2) + s * (a + np.swapaxes(a, 1, 2))
+    Qcd = s * (B2 * q1[:, None, :] - B1 * q2[:, None, :])
+    q = 0.5 * (q1 + q2) + 2.0 * s[:, 0] * (l2 * q1 - l1 * q2)
+    return A, B, 0.5 * (l1 + l2), Qcc, Qcd, q
+
+
+def magnus_dense(F1, Q1, F2, Q2, h: float):
+    """:func:`magnus_blocks` for one step of dense model-ordered matrices: (F_e, Q_e)."""
+    s = np.sqrt(3.0) / 12.0 * h
+    a = F2 @ Q1 - F1 @ Q2
+    return 0.5 * (F1 + F2) + s * (F2 @ F1 - F1 @ F2), 0.5 * (Q1 + Q2) + s * (a + a.T)
+
+
+def dense_from_blocks(A, B, l, Qcc, Qcd, q, structure: Structure):
+    """Model-ordered F, Qc (K, n, n) from internal-order blocks (the inverse of
+    :func:`blocks_from_dense`, with the C-D noise block ``Qcd``)."""
+    K, c = A.shape[0], A.shape[1]
+    n = structure.n
+    Fi = np.zeros((K, n, n))
+    Qi = np.zeros((K, n, n))
+    Fi[:, :c, :c] = A
+    Fi[:, :c, c:] = B
+    Qi[:, :c, :c] = Qcc
+    Qi[:, :c, c:] = Qcd
+    Qi[:, c:, :c] = np.swapaxes(Qcd, 1, 2)
+    d = np.arange(c, n)
+    Fi[:, d, d] = l
+    Qi[:, d, d] = q
+    inv = structure.inverse
+    return Fi[:, inv[:, None], inv[None, :]], Qi[:, inv[:, None], inv[None, :]]
+
+
 class PlannedDiscretizer:
     """Transitions of a time-varying model along a known list of steps, a window at a time.
 
@@ -527,27 +621,39 @@ class PlannedDiscretizer:
     ----------
     dynamics : Dynamics
         The model (its :meth:`~navsofe.estimation.system.Dynamics.entries_at` is called once
-        per window with the steps' midpoints).
+        per window with the steps' midpoints, or their two Gauss points).
     structure : Structure
         Its coupled/diagonal partition.
     fallback : callable
         ``fallback(F, Qc, h) -> Transition`` (the step-by-step
-        :class:`~navsofe.estimation.discretize.Discretizer`), used for steps not in the plan
-        and for windows in which the coupled block, the diagonal lambdas and Qc stay constant
-        (a static trajectory, whatever the step lengths: there the Discretizer reuses Phi_cc and
-        Qd and recomputes only the driver columns, exactly, as before this module).
+        :class:`~navsofe.estimation.discretize.Discretizer`), used for windows in which the
+        coupled block, the diagonal lambdas and Qc stay constant (a static trajectory, whatever
+        the step lengths: there the Discretizer reuses Phi_cc and Qd and recomputes only the
+        driver columns, exactly, as before this module), with the model at the step's midpoint,
+        and for steps not in the plan under the midpoint rule.
     plan : sequence of (float, float)
         (start, length) [s] of every step, in order.
     window : int
         Steps discretised per compiled call.
+    rule : {"midpoint", "magnus4"}
+        The model at each step's midpoint, or the fourth-order Magnus step from its two Gauss
+        points (:func:`magnus_blocks`).
+    method : {"series", "expm"}
+        The compiled kernel, or the Van Loan reference per step
+        (:func:`~navsofe.estimation.discretize.discretize`).
 
-    Call it as ``pd(t, h) -> Transition`` for the step [t, t + h] (model at the midpoint).
+    Call it as ``pd(t, h) -> Transition`` for the step [t, t + h].
     """
 
-    def __init__(self, dynamics, structure: Structure, fallback, plan, window: int = 128) -> None:
+    def __init__(self, dynamics, structure: Structure, fallback, plan, window: int = 128,
+                 rule: str = "midpoint", method: str = "series") -> None:
+        if rule not in TIME_RULES:
+            raise ValueError(f"time rule must be one of {TIME_RULES}, got {rule!r}")
         self.dynamics = dynamics
         self.structure = structure
         self.fallback = fallback
+        self.rule = rule
+        self.method = method
         self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
         self.index: dict[tuple[float, float], int] = {}
         for i, (t, h) in enumerate(self.plan.tolist()):
@@ -560,33 +666,53 @@ class PlannedDiscretizer:
         F, Q = self.dynamics.matrices(t + 0.5 * h)
         return self.fallback(F, Q, h)
 
+    def _single_magnus(self, t: float, h: float):
+        return self._effective(np.array([[t, h]]), "expm")[0]
+
     def __call__(self, t: float, h: float):
         i = self.index.get((round(t, 9), round(h, 12)))
         if i is None:
-            return self._single(t, h)
+            return self._single_magnus(t, h) if self.rule == "magnus4" else self._single(t, h)
         if not (self._lo <= i < self._lo + len(self._items)):
             self._compute(i)
         tr = self._items[i - self._lo]
         return self._single(t, h) if tr is None else tr
 
     def _compute(self, i: int) -> None:
-        steps = self.plan[i:i + self.window]
-        tm = steps[:, 0] + 0.5 * steps[:, 1]
-        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tm), self.structure)
-        h = np.ascontiguousarray(steps[:, 1])
         self._lo = i
+        self._items = self._effective(self.plan[i:i + self.window], self.method)
+
+    def _effective(self, steps: np.ndarray, method: str) -> list:
+        """Transitions of the steps (K, 2) under the time rule (None: a constant window, left
+        to the step-by-step fallback)."""
+        h = np.ascontiguousarray(steps[:, 1])
+        K = len(steps)
+        nodes = {"midpoint": (0.5,), "magnus4": GAUSS_NODES, "magnus6": GAUSS3}[self.rule]
+        tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
+        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
         if np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1]):
-            self._items = [None] * len(steps)
-            return
-        batch = discretize_blocks(A, B, l, Qcc, q, h)
-        self._items = [batch.transition(j) for j in range(len(steps))]
-        items = self._items
+            return [None] * K
+        at = [(A[j * K:(j + 1) * K], B[j * K:(j + 1) * K], l[j * K:(j + 1) * K], Qcc[j * K:(j + 1) * K],
+               q[j * K:(j + 1) * K]) for j in range(len(nodes))]
+        Qcd = None
+        if self.rule == "magnus4":
+            A, B, l, Qcc, Qcd, q = magnus_blocks(at[0], at[1], h)
+        elif self.rule == "magnus6":
+            Z = np.zeros((K,) + B.shape[1:])
+            A, B, l, Qcc, Qcd, q = magnus6_blocks([(a, b, lj, qc, Z, qj) for a, b, lj, qc, qj in at], h)
+        if method == "expm" or not HAVE_NUMBA:
+            F, Qc = dense_from_blocks(A, B, l, Qcc, np.zeros(B.shape) if Qcd is None else Qcd, q,
+                                      self.structure)
+            return [discretize(F[j], Qc[j], float(h[j]), self.structure) for j in range(K)]
+        batch = discretize_blocks(A, B, l, Qcc, q, h, Qcd=Qcd)
+        items = [batch.transition(j) for j in range(K)]
 
         def noise_roots() -> None:
             noise_sqrt_batch(batch, items)
 
         for tr in items:
             tr._sqrt_source = noise_roots
+        return items
 
 
 def noise_sqrt_batch(batch: TransitionBatch, transitions) -> None:
@@ -623,3 +749,50 @@ def noise_sqrt_batch(batch: TransitionBatch, transitions) -> None:
             for j, k in enumerate(sel):
                 sd = np.sqrt(np.maximum(batch.qd_dd[k][rest - c], 0.0))
                 transitions[k]._sqrt = (L[j], S, rest, sd)
+
+
+def _bracket(x, y):
+    """[N_x, N_y] of two elements (A, B, l, Qcc, Qcd, q) of the algebra N = [[F, Q], [0, -F^T]]."""
+    A1, B1, l1, Q1, C1, q1 = x
+    A2, B2, l2, Q2, C2, q2 = y
+    A = A1 @ A2 - A2 @ A1
+    B = A1 @ B2 + B1 * l2[:, None, :] - A2 @ B1 - B2 * l1[:, None, :]
+    # F_x Q_y + Q_y F_x^T - F_y Q_x - Q_x F_y^T, blocks (Q_dc = Q_cd^T, Q_dd = diag(q))
+    a = A1 @ Q2 + B1 @ np.swapaxes(C2, 1, 2) - A2 @ Q1 - B2 @ np.swapaxes(C1, 1, 2)
+    Qcc = a + np.swapaxes(a, 1, 2)
+    Qcd = (A1 @ C2 + B1 * q2[:, None, :] + C2 * l1[:, None, :]
+           - A2 @ C1 - B2 * q1[:, None, :] - C1 * l2[:, None, :])
+    q = 2.0 * (l1 * q2 - l2 * q1)
+    return A, B, np.zeros_like(l1), Qcc, Qcd, q
+
+
+def _comb(*terms):
+    """sum of w * x over (w, x) pairs (w scalar or (K,) array)."""
+    out = None
+    for w, x in terms:
+        w = np.asarray(w, dtype=float)
+        parts = []
+        for arr in x:
+            ww = w.reshape(w.shape + (1,) * (arr.ndim - w.ndim)) if w.ndim else w
+            parts.append(ww * arr)
+        out = parts if out is None else [o + p for o, p in zip(out, parts, strict=True)]
+    return tuple(out)
+
+
+def magnus6_blocks(nodes, h):
+    """Sixth-order Magnus step from three Gauss points (Blanes, Casas & Ros 2000):
+    a_i = h N(t + c_i h), c = 1/2 - sqrt(15)/10, 1/2, 1/2 + sqrt(15)/10;
+    alpha1 = a2, alpha2 = sqrt(15)/3 (a3 - a1), alpha3 = 10/3 (a3 - 2 a2 + a1),
+    C1 = [alpha1, alpha2], C2 = -1/60 [alpha1, 2 alpha3 + C1],
+    Omega = alpha1 + alpha3/12 + 1/240 [-20 alpha1 - alpha3 + C1, alpha2 + C2].
+    ``nodes``: three (A, B, l, Qcc, Qcd, q); returns the effective model Omega / h."""
+    h = np.asarray(h, dtype=float)
+    a1, a2, a3 = (_comb((h, x)) for x in nodes)
+    al1 = a2
+    al2 = _comb((np.sqrt(15.0) / 3.0, a3), (-np.sqrt(15.0) / 3.0, a1))
+    al3 = _comb((10.0 / 3.0, a3), (-20.0 / 3.0, a2), (10.0 / 3.0, a1))
+    C1 = _bracket(al1, al2)
+    C2 = _comb((-1.0 / 60.0, _bracket(al1, _comb((2.0, al3), (1.0, C1)))))
+    X = _comb((-20.0, al1), (-1.0, al3), (1.0, C1))
+    Om = _comb((1.0, al1), (1.0 / 12.0, al3), (1.0 / 240.0, _bracket(X, _comb((1.0, al2), (1.0, C2)))))
+    return _comb((1.0 / h, Om))

@@ -18,6 +18,8 @@ from navsofe.estimation.system import Measurement, System
 FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
 #: How time-varying models are discretised (:attr:`Problem.discretization`).
 DISCRETIZATIONS = ("series", "expm")
+#: The rule in time of a time-varying model's step (:attr:`Problem.time_rule`).
+TIME_RULES = ("magnus4", "midpoint", "magnus6")
 
 
 @dataclass
@@ -141,6 +143,11 @@ class Problem:
     #: models"): ``"series"``, a window of steps per compiled call (balanced Taylor series with
     #: doubling); ``"expm"``, the Van Loan exponential step by step (the reference).
     discretization: str = "series"
+    #: How a time-varying model is sampled over a step (docs/engine.md, "Time-varying
+    #: models"): ``"midpoint"``, F and Qc at the step's midpoint (global error h^2);
+    #: ``"magnus4"`` / ``"magnus6"``, the fourth- / sixth-order Magnus step from two / three
+    #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`).
+    time_rule: str = "midpoint"
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
     faults: list = field(default_factory=list)
@@ -232,23 +239,28 @@ class Prepared:
             self.step_limit = float("inf")
         if problem.discretization not in DISCRETIZATIONS:
             raise ValueError(f"discretization must be one of {DISCRETIZATIONS}, got {problem.discretization!r}")
+        if problem.time_rule not in TIME_RULES:
+            raise ValueError(f"time_rule must be one of {TIME_RULES}, got {problem.time_rule!r}")
         self._planned_t = self._planned_f = None
-        if problem.discretization == "series" and not (tdyn.time_invariant and fdyn.time_invariant):
+        planned = problem.discretization == "series" or problem.time_rule == "magnus4"
+        if planned and not (tdyn.time_invariant and fdyn.time_invariant):
             self._plan_time_varying(tdyn, fdyn)
 
     def _plan_time_varying(self, tdyn, fdyn) -> None:
         """Discretise the time-varying models a window of planned steps at a time (compiled;
-        without numba they stay on the step-by-step Van Loan reference)."""
+        without numba, the midpoint rule stays on the step-by-step Van Loan reference and the
+        Magnus rule runs the reference per step)."""
         from navsofe._numba import HAVE_NUMBA
         from navsofe.estimation.batch_discretize import PlannedDiscretizer
 
-        if not HAVE_NUMBA:
+        rule, method = self.problem.time_rule, self.problem.discretization
+        if not HAVE_NUMBA and rule == "midpoint":
             return
         plan = self.step_plan()
         if not tdyn.time_invariant:
-            self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan)
+            self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan, rule=rule, method=method)
         if not fdyn.time_invariant and not self.matched:
-            self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan)
+            self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan, rule=rule, method=method)
 
     def step_plan(self) -> list[tuple[float, float]]:
         """(start, length) [s] of every propagation step of the time line, in order."""
