@@ -150,7 +150,9 @@ def _engine_kernels() -> None:
 
     problem = Problem(system, FilterDesign(system, np.eye(n), matched=True), 0.0, 20.0, 1.0, 4.0)
     labels = list(states.names)
-    run_budget(problem, make_sources(problem, labels, labels))  # _budget_kernels: gains, stack
+    run_budget(problem, make_sources(problem, labels, labels))  # _budget_kernels: the compiled pass
+    joseph = Problem(system, FilterDesign(system, np.eye(n), matched=True, update="joseph"), 0.0, 20.0, 1.0, 4.0)
+    run_budget(joseph, make_sources(joseph, labels, labels))  # _budget_kernels: the event loop's stack
     _kernels.ud_factor_semidefinite(np.eye(3))
     from navsofe.estimation.batch_discretize import discretize_blocks
 

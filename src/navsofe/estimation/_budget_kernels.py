@@ -169,3 +169,270 @@ if HAVE_NUMBA:  # pragma: no cover
             for i in range(n):
                 for j in range(i + 1, n):
                     C[j, b, i] = C[i, b, j]
+
+
+if HAVE_NUMBA:  # pragma: no cover
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _propagate_factor(X, nc, phi_cc, phi_drv, drv, lam, markov, nmk, T):
+        """X <- Phi X for a factor X (n, q): the coupled rows through [phi_cc, phi_drv]
+        (``T`` (nc, q) work), the Markov rows scaled by lam (the other diagonal rows keep)."""
+        q = X.shape[1]
+        m = drv.shape[0]
+        for i in range(nc):
+            for c in range(q):
+                T[i, c] = 0.0
+            for k in range(nc):
+                f = phi_cc[i, k]
+                if f != 0.0:
+                    for c in range(q):
+                        T[i, c] += f * X[k, c]
+            for a in range(m):
+                f = phi_drv[i, a]
+                if f != 0.0:
+                    r = nc + drv[a]
+                    for c in range(q):
+                        T[i, c] += f * X[r, c]
+        for i in range(nc):
+            for c in range(q):
+                X[i, c] = T[i, c]
+        for x in range(nmk):
+            j = markov[x]
+            f = lam[j]
+            for c in range(q):
+                X[nc + j, c] *= f
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _propagate_member(P, nc, phi_cc, phi_drv, drv, lam, markov, nmk, R):
+        """P <- Phi P Phi^T for one member P (n, n): R = Phi_c P (``R`` (nc, n) work) over the
+        nonzero entries of Phi_c, P'_cd = R_d diag(lam), P'_cc = R Phi_c^T (symmetrised),
+        P'_dd = lam_i P_dd lam_j on the Markov rows and columns only."""
+        n = P.shape[0]
+        nd = n - nc
+        m = drv.shape[0]
+        for i in range(nc):
+            for j in range(n):
+                R[i, j] = 0.0
+            for k in range(nc):
+                f = phi_cc[i, k]
+                if f != 0.0:
+                    for j in range(n):
+                        R[i, j] += f * P[k, j]
+            for a in range(m):
+                f = phi_drv[i, a]
+                if f != 0.0:
+                    r = nc + drv[a]
+                    for j in range(n):
+                        R[i, j] += f * P[r, j]
+        for x in range(nmk):
+            i = nc + markov[x]
+            f = lam[markov[x]]
+            for j in range(nc, n):
+                P[i, j] *= f
+            for j in range(nc, n):
+                P[j, i] *= f
+        for i in range(nc):
+            for j in range(nd):
+                v = R[i, nc + j] * lam[j]
+                P[i, nc + j] = v
+                P[nc + j, i] = v
+        for i in range(nc):
+            for j in range(i, nc):
+                acc = 0.0
+                accT = 0.0
+                for k in range(nc):
+                    acc += R[i, k] * phi_cc[j, k]
+                    accT += R[j, k] * phi_cc[i, k]
+                for a in range(m):
+                    acc += R[i, nc + drv[a]] * phi_drv[j, a]
+                    accT += R[j, nc + drv[a]] * phi_drv[i, a]
+                v = 0.5 * (acc + accT)
+                P[i, j] = v
+                P[j, i] = v
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _update_member(P, Wt, H, hnz, hn, m, U, own, Yt, Zt):
+        """One epoch's fixed gains on one member P (n, n), in place: P <- A P A^T (A = I - W H)
+        = P - W Z^T - Z W^T with Z = P H^T - W (H P H^T) / 2, plus u u^T for every scalar
+        whose noise the member carries (``own[a]``; U[a] = sqrt(r_a) W_a). ``Wt`` (m, n) is
+        W transposed; H's rows are read on their nonzero entries ``hnz[a, :hn[a]]``; each
+        entry is formed from symmetric terms, so P stays exactly symmetric."""
+        n = P.shape[0]
+        for a in range(m):
+            for i in range(n):
+                Yt[a, i] = 0.0
+            for x in range(hn[a]):
+                j = hnz[a, x]
+                f = H[a, j]
+                for i in range(n):
+                    Yt[a, i] += f * P[j, i]  # (P h_a^T)_i, P symmetric
+        for c in range(m):
+            for i in range(n):
+                Zt[c, i] = Yt[c, i]
+            for a in range(m):
+                mac = 0.0  # (H P H^T)[a, c]
+                for x in range(hn[a]):
+                    j = hnz[a, x]
+                    mac += H[a, j] * Yt[c, j]
+                for i in range(n):
+                    Zt[c, i] -= 0.5 * Wt[a, i] * mac
+        for i in range(n):
+            for a in range(m):
+                wi = Wt[a, i]
+                zi = Zt[a, i]
+                if own[a]:
+                    ui = U[a, i]
+                    for j in range(n):
+                        P[i, j] += U[a, j] * ui - (wi * Zt[a, j] + zi * Wt[a, j])
+                else:
+                    for j in range(n):
+                        P[i, j] -= wi * Zt[a, j] + zi * Wt[a, j]
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def budget_events(L, d, nc, tr_ptr, tr_ids, phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS,
+                      sc_ptr, H, R, out_idx, drows, sig, dsig, markov, nmk, qsup, qn, qblk,
+                      X, col, C, cov_src, npr, owner, budget, derived):
+        """The error budget's whole pass over a chunk of events, kernel order: the nominal
+        U-D carried run (``run_events_ud``: the same time update and Bierman kernel, so the
+        same gains k = P^- h^T / (h P^- h^T + r)) and, through the same transitions and
+        gains, the initial sources' factor X (n, q) (column c in source ``col[c]``) and the
+        stack C (B, n, n) of the other sources' covariances (member b = source
+        ``cov_src[b]``; the first ``npr`` members add their own Qd, table t's block
+        ``qblk[t, b]`` on the support ``qsup[t, b, :qn[t, b]]``; scalar s's noise goes to
+        member ``owner[s]``). At an epoch of m scalars the map (I - k_m h_m)...(I - k_1 h_1)
+        = I - W H is applied at once. At output k: sig, dsig (nominal sigmas) and the
+        contributions ``budget[k]`` (n, S) to each state's variance, ``derived[k]`` (q, S)
+        to each derived row's. Returns the count of non-positive innovation variances (their
+        gain is zero)."""
+        n = d.shape[0]
+        B = C.shape[0]
+        q = X.shape[1]
+        mmax = 1
+        for e in range(tr_ptr.shape[0] - 1):
+            mmax = max(mmax, sc_ptr[e + 1] - sc_ptr[e])
+        a = np.empty(n, dtype=L.dtype)
+        f = np.empty(n, dtype=L.dtype)
+        v = np.empty(n, dtype=L.dtype)
+        b = np.empty(n, dtype=L.dtype)
+        nz = np.empty(n, dtype=np.int64)
+        acc = np.empty(n)
+        T = np.empty((nc, max(q, n)))
+        Kt = np.empty((mmax, n))
+        Wt = np.empty((mmax, n))
+        U = np.empty((mmax, n))
+        Yt = np.empty((mmax, n))
+        Zt = np.empty((mmax, n))
+        HX = np.empty((mmax, q))
+        hnz = np.empty((mmax, n), dtype=np.int64)
+        hn = np.empty(mmax, dtype=np.int64)
+        own = np.empty(mmax, dtype=np.bool_)
+        rx = np.empty(q)
+        bad = 0
+        for e in range(tr_ptr.shape[0] - 1):
+            for p in range(tr_ptr[e], tr_ptr[e + 1]):
+                t = tr_ids[p]
+                _ud_time_update(L, d, nc, phi_cc[t], phi_drv[t], drv[t], lam[t], ilam[t], S[t], G[t], g[t], nS[t], a)
+                _propagate_factor(X, nc, phi_cc[t], phi_drv[t], drv[t], lam[t], markov[t], nmk[t], T)
+                for mb in range(B):
+                    P = C[mb]
+                    _propagate_member(P, nc, phi_cc[t], phi_drv[t], drv[t], lam[t], markov[t], nmk[t], T)
+                    if mb < npr:
+                        for x in range(qn[t, mb]):
+                            i = qsup[t, mb, x]
+                            for y in range(qn[t, mb]):
+                                P[i, qsup[t, mb, y]] += qblk[t, mb, x, y]
+            s0, s1 = sc_ptr[e], sc_ptr[e + 1]
+            m = s1 - s0
+            if m > 0:
+                for j in range(m):
+                    s = s0 + j
+                    val = bierman_rows(L, d, H[s], R[s], f, v, b, nz)
+                    if val <= 0.0:
+                        bad += 1
+                        for i in range(n):
+                            Kt[j, i] = 0.0
+                    else:
+                        for i in range(n):
+                            Kt[j, i] = b[i] / val
+                    c = 0
+                    for i in range(n):
+                        if H[s, i] != 0.0:
+                            hnz[j, c] = i
+                            c += 1
+                    hn[j] = c
+                # W_j = A_m ... A_{j+1} k_j (A_i = I - k_i h_i)
+                for j in range(m):
+                    for i in range(n):
+                        Wt[j, i] = Kt[j, i]
+                    for i2 in range(j + 1, m):
+                        hw = 0.0
+                        for x in range(hn[i2]):
+                            hw += H[s0 + i2, hnz[i2, x]] * Wt[j, hnz[i2, x]]
+                        for i in range(n):
+                            Wt[j, i] -= Kt[i2, i] * hw
+                    sr = np.sqrt(R[s0 + j])
+                    for i in range(n):
+                        U[j, i] = sr * Wt[j, i]
+                # X <- X - W (H X)
+                for j in range(m):
+                    for c in range(q):
+                        HX[j, c] = 0.0
+                    for x in range(hn[j]):
+                        i = hnz[j, x]
+                        hv = H[s0 + j, i]
+                        for c in range(q):
+                            HX[j, c] += hv * X[i, c]
+                for i in range(n):
+                    for j in range(m):
+                        w = Wt[j, i]
+                        if w != 0.0:
+                            for c in range(q):
+                                X[i, c] -= w * HX[j, c]
+                for mb in range(B):
+                    for j in range(m):
+                        own[j] = owner[s0 + j] == mb
+                    _update_member(C[mb], Wt, H[s0:s1], hnz, hn, m, U, own, Yt, Zt)
+            k = out_idx[e]
+            if k >= 0:
+                acc[:] = 0.0
+                for j in range(n):
+                    dj = d[j]
+                    for i in range(j):
+                        x = L[j, i]
+                        acc[i] += x * x * dj
+                    acc[j] += dj
+                for i in range(n):
+                    sig[k, i] = np.sqrt(max(acc[i], 0.0))
+                for j in range(drows.shape[1]):
+                    dsig[k, j] = np.sqrt(max(_ud_quadform(L, d, drows[k, j]), 0.0))
+                for i in range(n):
+                    for c in range(q):
+                        budget[k, i, col[c]] += X[i, c] * X[i, c]
+                    for mb in range(B):
+                        budget[k, i, cov_src[mb]] = C[mb, i, i]
+                for j in range(drows.shape[1]):
+                    r = drows[k, j]
+                    c2 = 0
+                    for i in range(n):
+                        if r[i] != 0.0:
+                            nz[c2] = i
+                            c2 += 1
+                    for c in range(q):
+                        rx[c] = 0.0
+                    for x in range(c2):
+                        ri = r[nz[x]]
+                        for c in range(q):
+                            rx[c] += ri * X[nz[x], c]
+                    for c in range(q):
+                        derived[k, j, col[c]] += rx[c] * rx[c]
+                    for mb in range(B):
+                        P = C[mb]
+                        tot = 0.0
+                        for x in range(c2):
+                            i = nz[x]
+                            t2 = 0.0
+                            for y in range(c2):
+                                t2 += P[i, nz[y]] * r[nz[y]]
+                            tot += r[i] * t2
+                        derived[k, j, cov_src[mb]] = tot
+        return bad

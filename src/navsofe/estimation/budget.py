@@ -272,7 +272,8 @@ def run_budget(problem: Problem, sources: list[Source], progress=None) -> Budget
         if problem.initial is not None:
             raise ValueError("an error budget starts from the models' P0 (a restart has no split of its covariance)")
         if prep.matched:
-            return _matched(problem, prep, sources, progress)
+            res = _fused(problem, prep, sources, progress)
+            return res if res is not None else _matched(problem, prep, sources, progress)
         return _joint(problem, prep, sources, progress)
 
 
@@ -464,6 +465,178 @@ def _compiled_gains(problem: Problem, prep: Prepared) -> _Gains | None:
     si = np.empty_like(sig)
     si[:, q] = sig
     return _Gains(Ki, si, dsig, counter["bad"], steps)
+
+
+class _ChunkSources:
+    """Per transition table of a compiled chunk: the Markov states (lam != 1, kernel order of
+    the diagonal states) and each process member's Qd on its support (kernel order)."""
+
+    def __init__(self, noise: _SourceNoise | None, q: np.ndarray, dperm: np.ndarray) -> None:
+        self.noise, self.q, self.dperm = noise, q, dperm
+        self._key = None
+        self._val = None
+
+    def _member_noise(self, tr: Transition, ts: float, h: float):
+        qd = self.noise(tr, ts, h)
+        if qd is not self._key:
+            qk = qd[:, self.q][:, :, self.q]
+            sup = [np.flatnonzero(np.any(x != 0, axis=1)) for x in qk]
+            self._key, self._val = qd, (qk, sup)
+        return self._val
+
+    def arrays(self, tables: list, first: list) -> tuple:
+        K = max(len(tables), 1)
+        marks = [np.flatnonzero(tr.lam[self.dperm] != 1.0) for tr in tables]
+        markov = np.zeros((K, max([len(x) for x in marks] + [1])), dtype=np.int64)
+        nmk = np.zeros(K, dtype=np.int64)
+        for k, x in enumerate(marks):
+            markov[k, :len(x)] = x
+            nmk[k] = len(x)
+        if self.noise is None:
+            return markov, nmk, np.zeros((K, 0, 1), dtype=np.int64), np.zeros((K, 0), dtype=np.int64), \
+                np.zeros((K, 0, 1, 1))
+        per = [self._member_noise(tr, ts, h) for tr, (ts, h) in zip(tables, first, strict=True)]
+        npr = len(per[0][1])
+        ms = max([len(x) for _qk, sup in per for x in sup] + [1])
+        qsup = np.zeros((K, npr, ms), dtype=np.int64)
+        qn = np.zeros((K, npr), dtype=np.int64)
+        qblk = np.zeros((K, npr, ms, ms))
+        for k, (qk, sup) in enumerate(per):
+            for b, idx in enumerate(sup):
+                qsup[k, b, :len(idx)] = idx
+                qn[k, b] = len(idx)
+                qblk[k, b, :len(idx), :len(idx)] = qk[b][np.ix_(idx, idx)]
+        return markov, nmk, qsup, qn, qblk
+
+
+def _fused(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult | None:
+    """Matched filter on path "ud-carried": the whole pass compiled (:func:`._budget_kernels.budget_events`),
+    chunk by chunk: the nominal U-D run computes each scalar's gain and, in the same call, the
+    initial sources' factor X and the stack of the other contributions go through the same
+    transition and the epoch's composite gain (the equations of :func:`_matched`, in the
+    kernels' state order). None where that path does not run the problem (as
+    :func:`_compiled_gains`): the caller then runs :func:`_matched`."""
+    from navsofe.estimation import _kernels
+
+    design = problem.filter
+    if not (_kernels.HAVE_NUMBA and design.update == "ud" and design.dtype == np.float64 and prep.matched):
+        return None
+    from navsofe.estimation import _budget_kernels as kernels
+    from navsofe.estimation.compiled_covariance import CHUNK_EVENTS, _Chunk, _State, kernel_order
+
+    S = len(sources)
+    n, nf, c = prep.nt, prep.nf, prep.sf.nc
+    q = kernel_order(prep)
+    qinv = np.empty_like(q)
+    qinv[q] = np.arange(len(q))
+    state = _State(prep.filter_initial()[np.ix_(q, q)], c, True, np.float64)
+    X, col = _initial_factor(prep, sources)
+    X = np.ascontiguousarray(X[q])
+    col = col.astype(np.int64)
+    order = [j for j, s in enumerate(sources) if s.kind == "process"]
+    npr = len(order)
+    order += [j for j, s in enumerate(sources) if s.kind == "measurement"]
+    cov_src = np.array(order, dtype=np.int64)
+    member = {int(j): i for i, j in enumerate(cov_src)}
+    meas_member = {s.measurement: member[j] for j, s in enumerate(sources) if s.kind == "measurement"}
+    C = np.zeros((len(cov_src), n, n))
+    owner = _owners(prep, sources)
+    n_out = len(prep.output_times)
+    rows0 = prep.derived_rows(problem.t0)
+    nder = len(rows0)
+    sig = np.zeros((n_out, nf))
+    dsig = np.zeros((n_out, nder))
+    drows = np.zeros((n_out, nder, nf))
+    budget = np.zeros((n_out, n, S))
+    derived = np.zeros((n_out, nder, S))
+    chunk = _Chunk(np.float64, c, q[c:] - c)
+    extra = _ChunkSources(_SourceNoise(prep, [sources[j] for j in cov_src[:npr]]) if npr else None, q, q[c:] - c)
+    first: dict[int, tuple[float, float]] = {}
+    owners: list[int] = []
+    counter = {"isc": 0, "bad": 0}
+    rows_cache: dict[int, tuple] = {}
+    X_box = [X]
+
+    def flush(t_now: float) -> bool:
+        if chunk.n_events:
+            ev = chunk.event_arrays(nf)
+            tables = chunk.tables_arrays(ud=True)
+            if tables is None:
+                return False
+            more = extra.arrays(chunk.tables, [first[id(tr)] for tr in chunk.tables])
+            counter["bad"] += kernels.budget_events(
+                state.L, state.d, c, ev[0], ev[1], *tables, *ev[2:], drows, sig, dsig, *more,
+                X_box[0], col_box[0], C, cov_src, npr, np.array(owners, dtype=np.int64), budget, derived)
+            if not state.sound():
+                return False
+            chunk.reset()
+            first.clear()
+            owners.clear()
+            if progress is not None:
+                progress(t_now)
+        chunk.sc_offset = counter["isc"]
+        return True
+
+    col_box = [col]
+    t = problem.t0
+    for ev in prep.events:
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            tr = prep.transitions(ts, h)[1]
+            chunk.add_transition(tr)
+            first.setdefault(id(tr), (ts, h))
+        if ev.reset:
+            chunk.end_event(-1)
+            if not flush(ev.time):
+                return None
+            rt, rf = prep.resets(ev.time)
+            state.set(reset_filter_covariance(state.covariance(), [(qinv[np.asarray(i)], cv) for i, cv in rf]))
+            X = X_box[0]
+            for idx, cov in rt:
+                idx = np.asarray(idx)
+                cov = np.asarray(cov)
+                k = qinv[idx]
+                C[:, k, :] = 0.0
+                C[:, :, k] = 0.0
+                X[k, :] = 0.0
+                for j in np.unique(owner[idx]):
+                    sel = owner[idx] == j
+                    if j < 0:
+                        if np.any(cov[np.ix_(sel, sel)] != 0):
+                            raise RuntimeError("a reset re-initialises states of no initial source")
+                        continue
+                    L = _psd_sqrt(cov[np.ix_(sel, sel)])
+                    new = np.zeros((n, L.shape[1]))
+                    new[k[sel]] = L
+                    X = np.hstack([X, new])
+                    col_box[0] = np.concatenate([col_box[0], np.full(L.shape[1], j, dtype=np.int64)])
+            X_box[0] = np.ascontiguousarray(X)
+        t = ev.time
+        for i, comps in ev.updates:
+            if i not in rows_cache or prep._rows_cache.get(i) is not rows_cache[i][0]:
+                out = prep.measurement_rows(i, t)
+                _, _, Hs, rs = decorrelate_pair(*out, prep.pairs[i][0].name)
+                rows_cache[i] = (out, np.asarray(Hs, dtype=float)[:, q], np.asarray(rs, dtype=float))
+            _, Hs, rs = rows_cache[i]
+            mb = meas_member[prep.pairs[i][0].name]
+            for j in range(len(comps)):
+                chunk.add_scalar(Hs[j], rs[j])
+                owners.append(mb)
+                counter["isc"] += 1
+        if ev.output is not None:
+            for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
+                drows[ev.output, j] = np.asarray(row)[q]
+        chunk.end_event(-1 if ev.output is None else ev.output)
+        if (chunk.n_events >= CHUNK_EVENTS or chunk.n_tables >= CHUNK_EVENTS) and not flush(t):
+            return None
+    if not flush(t):
+        return None
+    inv = prep.sf.inverse
+    to_model = qinv[inv]  # model index -> kernel position
+    sig_m = sig[:, to_model]
+    dsig_out = {name: (unit, dsig[:, k], dsig[:, k]) for k, (name, unit, _r) in enumerate(rows0)}
+    der = {name: (unit, derived[:, k, :]) for k, (name, unit, _r) in enumerate(rows0)}
+    out = (budget[:, to_model, :], der, sig_m, sig_m.copy(), dsig_out)
+    return _result(prep, sources, out, counter["bad"])
 
 
 def _matched(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult:
