@@ -8,7 +8,9 @@ CONFIG is a file or the name of a shipped configuration (``drive_0708-lc``, ``wa
 format is in ``docs/real-data.md``. The solution (position, velocity, attitude with sigma,
 sensor-error estimates, innovations; forward filter and RTS smoothed) goes to a NetCDF file
 with ``navsofe_kind = "solution"``; when the GNSS file is an RTK solution it is also the
-reference, and the errors against it (with the simulated outages) are printed.
+reference, and the errors against it (with the simulated outages) are printed; a ``[reference]``
+table names a separate reference trajectory (``.pos`` or a table, with its lever arm and time
+offset) to evaluate against instead (:mod:`navsofe.scenarios.user_data`).
 
 ``--calibrate-noise`` runs the all-GNSS forward filter repeatedly and prints the IMU white-noise
 densities, the scale of the receiver's GNSS sigma (``[gnss] sigma_scale``; fixed with
@@ -55,11 +57,11 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from navsofe.analysis.evaluation import evaluate
     from navsofe.ins.solution import antenna_track
     from navsofe.io.results import netcdf_write_engine
     from navsofe.io.solution import best_suffix, write_kml, write_pos
     from navsofe.scenarios.processing import load_config, run_process
+    from navsofe.scenarios.user_data import evaluate_run, evaluation_line
 
     if args.calibrate_noise:
         return _calibrate(args)
@@ -70,28 +72,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"process: --out {out}: expected a .nc file name")
     cfg = load_config(args.config)
     res = run_process(cfg, outages=args.outages)
-    ds = res.solution
-    summary = {}
-    if res.reference:
-        ref = res.reference
-        ds = ds.assign(ref_t=("ref", ref["t"], {"units": "s", "long_name": "reference epoch (as t)"}),
-                       ref_lat=("ref", ref["lat"], {"units": "rad"}), ref_lon=("ref", ref["lon"], {"units": "rad"}),
-                       ref_alt=("ref", ref["alt"], {"units": "m"}), ref_q=("ref", ref["q"], {"units": "1"}))
-        lever = np.asarray(ds.attrs["lever_arm_b"], dtype=float)
-        for suf in ["", "_smoothed"] if "lat_smoothed" in ds else [""]:
-            ev = evaluate(ds, ref["t"], ref["lat"], ref["lon"], ref["alt"], lever, res.outages, suf, ref["q"] == 1)
-            name = "smoothed" if suf else "forward"
-            summary[name] = ev.summary
-            s = ev.summary
-            line = (f"{name:9s}: horizontal RMS {s['horizontal_rms_m']:.3f} m, vertical RMS {s['vertical_rms_m']:.3f} m "
-                    f"over {s['n_epochs']} RTK-fixed epochs")
-            if res.outages:
-                line += (f"; {s['n_outages']} outages: horizontal RMS {s['outage_horizontal_rms_m']:.3f} m, "
-                         f"at their ends RMS {s['outage_end_horizontal_rms_m']:.3f} m, max {s['outage_end_horizontal_max_m']:.3f} m")
-            print(line)
-            for k, v in s.items():
-                if np.isscalar(v):
-                    ds.attrs[f"eval_{name}_{k}"] = v
+    run_ = evaluate_run(cfg, res)  # against [reference], else the fixes' RTK-fixed epochs
+    ds, summary = run_.solution, run_.summary
+    for name, ev in run_.evaluation.items():
+        print(evaluation_line(name, ev.summary, run_.reference))
     kinds = ds["innov_kind"].values
     for k in np.unique(kinds):
         m = kinds == k

@@ -90,9 +90,10 @@ def plot_solution(ds: xr.Dataset, out_dir: str | Path) -> list[Path]:
     if "ref_lat" in ds:
         from navsofe.analysis.evaluation import evaluate
 
-        lever = np.asarray(ds.attrs.get("lever_arm_b", [0, 0, 0]), dtype=float)
+        # a separate reference ([reference]) has its own lever arm and quality limit
+        lever = np.asarray(ds.attrs.get("ref_lever_arm_b", ds.attrs.get("lever_arm_b", [0, 0, 0])), dtype=float)
         fig, axs = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
-        q = ds["ref_q"].values == 1 if "ref_q" in ds else None
+        q = ds["ref_q"].values <= ds.attrs.get("ref_max_quality", 1) if "ref_q" in ds else None
         for suf, col in (("", "C3"), ("_smoothed", "C0")):
             if "lat" + suf not in ds:
                 continue

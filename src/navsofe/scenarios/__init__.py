@@ -13,4 +13,5 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "loader": ("load_scenario", "build_scenario", "resolve_scenario_path", "Scenario", "RunSettings"),
     "catalog": ("list_scenarios", "library_dir"),
     "processing": ("load_config", "process_settings", "read_inputs", "run_process", "resolve_config"),
+    "user_data": ("process", "ProcessRun", "evaluate_run", "read_reference", "config_from_mapping"),
 })

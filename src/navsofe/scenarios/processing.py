@@ -36,11 +36,13 @@ from navsofe.ins.settings import (
     OutageSettings,
     ProcessSettings,
 )
+from navsofe.io.schemas import FIX_KEYS, IMU_KEYS
+from navsofe.io.tables import TABLE_KEYS
 
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
            "read_inputs", "run_process"]
 
-TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output"}
+TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference"}
 KEYS = {
     "process": {"name", "description", "mode", "duration", "allow_unaided"},
     "imu": {"file", "tag", "time_offset", "mounting", "gyro_noise", "accel_noise", "gyro_bias_sigma",
@@ -57,7 +59,12 @@ KEYS = {
     "filter": {"imu_dt", "cov_dt", "smoother", "scale_factors"},
     "outages": {"enabled", "start", "duration", "period", "stop_before_end", "remove_position"},
     "output": {"pos", "kml"},
+    # a separate reference trajectory for the evaluation (navsofe.scenarios.user_data)
+    "reference": {"pos", "lever_arm", "max_quality"} | TABLE_KEYS | FIX_KEYS,
 }
+# generic tables (navsofe.io.tables, navsofe.io.schemas): [imu] table = ..., [gnss] table = ...
+KEYS["imu"] |= TABLE_KEYS | IMU_KEYS
+KEYS["gnss"] |= TABLE_KEYS | FIX_KEYS
 #: Keys that configurations no longer take, with the reason their message gives.
 REMOVED = {
     ("gnss", "use_position"): "no longer taken: the tightly coupled filter uses the pseudoranges and "
@@ -252,7 +259,7 @@ def process_settings(cfg: dict) -> ProcessSettings:
         source=cfg.get("_path", ""))
 
 
-def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessInput:
+def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None, gnss=None) -> ProcessInput:
     """Read the files a configuration names.
 
     Parameters
@@ -261,6 +268,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
         A configuration from :func:`load_config`.
     settings : ProcessSettings, optional
         Its settings (default :func:`process_settings` of ``cfg``).
+    imu, gnss : DataFrame, Dataset, str or Path, optional
+        Generic tables in place of the files (``navsofe.process``; their declarations are the
+        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
 
     Returns
     -------
@@ -278,15 +288,27 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
 
     if settings is None:
         settings = process_settings(cfg)
+    from navsofe.io.schemas import fix_table_spec, imu_table_spec, read_fixes_table, read_imu_table
+    from navsofe.io.tables import table_source
+
+    imu_data, gnss_data = imu, gnss
     imu, gnss = config_table(cfg, "imu"), config_table(cfg, "gnss")
-    imu_ds = read_imu_log(imu.file("file", search_parents=True), imu.file("tag", required=False, search_parents=True),
-                          time_offset=imu.quantity("time_offset", "s", 0.0))
+    if imu_data is not None or imu.one_of("file", "table") == "table":
+        imu_ds = read_imu_table(table_source(imu, imu_data), imu_table_spec(imu))
+    else:
+        imu_ds = read_imu_log(imu.file("file", search_parents=True),
+                              imu.file("tag", required=False, search_parents=True),
+                              time_offset=imu.quantity("time_offset", "s", 0.0))
     height_ref = gnss.choice("height", ("ellipsoidal", "msl"), "ellipsoidal")
     n_geoid = gnss.quantity("geoid_undulation", "m", None)
     if height_ref == "msl" and n_geoid is None:
         raise gnss.error("geoid_undulation", "needed with height = 'msl' (N = h - H, in m)")
     fixes = None
-    if "pos" in gnss:
+    if gnss_data is not None or "table" in gnss:
+        if "pos" in gnss and gnss_data is None:
+            gnss.one_of("pos", "table")
+        fixes = read_fixes_table(table_source(gnss, gnss_data), fix_table_spec(gnss))
+    elif "pos" in gnss:
         fixes = read_pos(gnss.file("pos", search_parents=True), height_reference=height_ref, geoid_undulation=n_geoid)
     observations = ephemeris = None
     if settings.mode == "tight":
@@ -298,7 +320,7 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
             raise UserError(f"{ubx}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
         observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
-        raise gnss.error(None, "need 'pos' (loosely coupled) or 'ubx' with mode = 'tight'")
+        raise gnss.error(None, "need 'pos' or 'table' (loosely coupled) or 'ubx' with mode = 'tight'")
     return ProcessInput(imu_ds, fixes, observations, ephemeris)
 
 
