@@ -37,11 +37,14 @@ from navsofe.ins.settings import (
     OutageSettings,
     ProcessSettings,
 )
+from navsofe.io.schemas import FIX_KEYS, IMU_KEYS
+from navsofe.io.tables import TABLE_KEYS
 
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
            "read_inputs", "run_process"]
 
-TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "odometry"}
+TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference",
+            "odometry"}
 #: [odometry]: the table (navsofe.io.odometry) and the aiding / dead-reckoning settings
 ODOMETRY_CONFIG_KEYS = {"table", "columns", "time_scale", "time_units", "leap_seconds", "boot_offset", "time_offset",
                         "speed_units", "yaw_rate_units", "yaw_rate_axis", "sigma", "scale_factor", "scale_sigma",
@@ -63,8 +66,13 @@ KEYS = {
     "filter": {"imu_dt", "cov_dt", "smoother", "scale_factors"},
     "outages": {"enabled", "start", "duration", "period", "stop_before_end", "remove_position"},
     "output": {"pos", "kml"},
+    # a separate reference trajectory for the evaluation (navsofe.scenarios.user_data)
+    "reference": {"pos", "lever_arm", "max_quality"} | TABLE_KEYS | FIX_KEYS,
     "odometry": ODOMETRY_CONFIG_KEYS,
 }
+# generic tables (navsofe.io.tables, navsofe.io.schemas): [imu] table = ..., [gnss] table = ...
+KEYS["imu"] |= TABLE_KEYS | IMU_KEYS
+KEYS["gnss"] |= TABLE_KEYS | FIX_KEYS
 #: Keys that configurations no longer take, with the reason their message gives.
 REMOVED = {
     ("gnss", "use_position"): "no longer taken: the tightly coupled filter uses the pseudoranges and "
@@ -290,7 +298,8 @@ def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, fi
         source=cfg.get("_path", ""))
 
 
-def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessInput:
+def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None, gnss=None,
+                odometry=None) -> ProcessInput:
     """Read the files a configuration names.
 
     Parameters
@@ -299,6 +308,11 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
         A configuration from :func:`load_config`.
     settings : ProcessSettings, optional
         Its settings (default :func:`process_settings` of ``cfg``).
+    imu, gnss : DataFrame, Dataset, str or Path, optional
+        Generic tables in place of the files (``navsofe.process``; their declarations are the
+        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
+    odometry : DataFrame, Dataset, str or Path, optional
+        The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
 
     Returns
     -------
@@ -316,15 +330,27 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
 
     if settings is None:
         settings = process_settings(cfg)
+    from navsofe.io.schemas import fix_table_spec, imu_table_spec, read_fixes_table, read_imu_table
+    from navsofe.io.tables import table_source
+
+    imu_data, gnss_data = imu, gnss
     imu, gnss = config_table(cfg, "imu"), config_table(cfg, "gnss")
-    imu_ds = read_imu_log(imu.file("file", search_parents=True), imu.file("tag", required=False, search_parents=True),
-                          time_offset=imu.quantity("time_offset", "s", 0.0))
+    if imu_data is not None or imu.one_of("file", "table") == "table":
+        imu_ds = read_imu_table(table_source(imu, imu_data), imu_table_spec(imu))
+    else:
+        imu_ds = read_imu_log(imu.file("file", search_parents=True),
+                              imu.file("tag", required=False, search_parents=True),
+                              time_offset=imu.quantity("time_offset", "s", 0.0))
     height_ref = gnss.choice("height", ("ellipsoidal", "msl"), "ellipsoidal")
     n_geoid = gnss.quantity("geoid_undulation", "m", None)
     if height_ref == "msl" and n_geoid is None:
         raise gnss.error("geoid_undulation", "needed with height = 'msl' (N = h - H, in m)")
     fixes = None
-    if "pos" in gnss:
+    if gnss_data is not None or "table" in gnss:
+        if "pos" in gnss and gnss_data is None:
+            gnss.one_of("pos", "table")
+        fixes = read_fixes_table(table_source(gnss, gnss_data), fix_table_spec(gnss))
+    elif "pos" in gnss:
         fixes = read_pos(gnss.file("pos", search_parents=True), height_reference=height_ref, geoid_undulation=n_geoid)
     observations = ephemeris = None
     if settings.mode == "tight":
@@ -336,15 +362,14 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
             raise UserError(f"{ubx}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
         observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
-        raise gnss.error(None, "need 'pos' (loosely coupled) or 'ubx' with mode = 'tight'")
-    odometry = None
+        raise gnss.error(None, "need 'pos' or 'table' (loosely coupled) or 'ubx' with mode = 'tight'")
+    odo_ds = None
     if settings.odometry.enabled:
         from navsofe.io.odometry import odometry_table_spec, read_odometry_table
-        from navsofe.io.tables import table_source
 
         odo = config_table(cfg, "odometry")
-        odometry = read_odometry_table(table_source(odo), odometry_table_spec(odo))
-    return ProcessInput(imu_ds, fixes, observations, ephemeris, odometry=odometry)
+        odo_ds = read_odometry_table(table_source(odo, odometry), odometry_table_spec(odo))
+    return ProcessInput(imu_ds, fixes, observations, ephemeris, odometry=odo_ds)
 
 
 def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress=None) -> ProcessResult:
