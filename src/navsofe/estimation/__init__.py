@@ -5,7 +5,7 @@ and knows nothing of INS or GPS. Public names (imported on first use, so that im
 protocol class does not load the compiled kernels):
 
 * the protocol: :class:`State`, :class:`StateSpace`, :class:`Dynamics`, :class:`Measurement`,
-  :class:`Schedule`, :class:`System`;
+  :class:`Schedule`, :class:`System`, :class:`StateMap` (a time-varying filter-to-truth map);
 * the problem: :class:`Problem`, :class:`FilterDesign` (its ``path``: :data:`FILTER_PATHS`),
   :class:`InitialCondition`, :class:`Prepared`;
 * covariance analysis: :func:`run_covariance`, :class:`CovarianceResult`,
@@ -25,7 +25,7 @@ from __future__ import annotations
 from navsofe._exports import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    "system": ("State", "StateSpace", "Dynamics", "Measurement", "Schedule", "System"),
+    "system": ("State", "StateSpace", "Dynamics", "Measurement", "Schedule", "System", "StateMap"),
     "problem": ("Problem", "FilterDesign", "InitialCondition", "Prepared", "FILTER_PATHS"),
     "covariance": ("run_covariance", "CovarianceResult", "NonPositiveInnovationWarning", "choose_path"),
     "montecarlo": ("run_block", "combine_blocks", "run_streams", "BlockResult", "MonteCarloResult"),

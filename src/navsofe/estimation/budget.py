@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from navsofe.errors import UserError
 from navsofe.estimation.discretize import Transition, _psd_sqrt, discretize
 from navsofe.estimation.filter_covariance import (
     FilterCovariance,
@@ -707,6 +708,9 @@ def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) ->
     design = problem.filter
     S = len(sources)
     B = S + 1
+    if prep.state_map is not None:
+        raise UserError(f"{problem.name}: the error budget takes a constant filter-to-truth map; this filter's "
+                        "states are time-varying combinations of truth states (run the covariance analysis)")
     T = prep.T
     nt = prep.nt
     Ptt = np.zeros((B, nt, nt))

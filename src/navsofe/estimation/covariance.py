@@ -230,7 +230,9 @@ def _event_loop(problem: Problem, prep: Prepared, progress, force_joint: bool) -
             filt.P = ftrans(tr_f).propagate_cov(filt.P)
             if matched and problem.keep_truth:
                 Ptt = tr_t.propagate_cov(Ptt)
-            if not matched:
+            if not matched and prep.state_map is not None:
+                Ptt, Pte, Pee = _propagate_joint_varying(prep, tr_t, tr_f, Ptt, Pte, Pee, ts, h, cache_qt)
+            elif not matched:
                 key = id(tr_t)
                 if key not in cache_qt:
                     cache_qt.clear()
@@ -256,7 +258,16 @@ def _event_loop(problem: Problem, prep: Prepared, progress, force_joint: bool) -
         # ---- resets (a channel changes satellite, ...) ----
         if ev.reset:
             rt, rf = prep.resets(t)
-            Ptt, Pte, Pee, filt.P = _apply_resets(Ptt, Pte, Pee, filt.P, T, rt, rf, matched)
+            if prep.state_map is None:
+                Ptt, Pte, Pee, filt.P = _apply_resets(Ptt, Pte, Pee, filt.P, T, rt, rf, matched)
+            else:
+                Ptt, Pte, Pee, filt.P = _apply_resets(Ptt, Pte, Pee, filt.P, prep.mapping_at(t), rt, rf, matched,
+                                                      T_before=prep.mapping_at(t, before=True))
+        elif prep.state_map is not None and not matched:  # M(t) jumps without a reset
+            Tb, Ta = prep.mapping_at(t, before=True), prep.mapping_at(t)
+            if not np.array_equal(Tb, Ta):
+                Ptt, Pte, Pee, filt.P = _apply_resets(Ptt, Pte, Pee, filt.P, Ta, [], [], matched, T_before=Tb)
+        Tcur = T if prep.state_map is None else prep.mapping_at(t)
         # ---- measurement updates ----
         if ev.updates:
             filt.begin_epoch()
@@ -271,7 +282,7 @@ def _event_loop(problem: Problem, prep: Prepared, progress, force_joint: bool) -
                         res_sig_true[isc] = np.sqrt(s)
                     else:
                         k64 = np.asarray(k, dtype=float)
-                        g = Ht[j] - hf @ T
+                        g = Ht[j] - hf @ Tcur
                         u = Pee @ hf
                         w = Pte.T @ g
                         alpha = float(hf @ u + g @ Ptt @ g + 2.0 * hf @ w + rt_vec[j])
@@ -319,12 +330,16 @@ def _event_loop(problem: Problem, prep: Prepared, progress, force_joint: bool) -
     )
 
 
-def _apply_resets(Ptt, Pte, Pee, Pf, T, rt, rf, matched):
+def _apply_resets(Ptt, Pte, Pee, Pf, T, rt, rf, matched, T_before=None):
     """Re-initialise reset states: x_I <- fresh N(0, C); the filter's x_hat_J <- 0, P_f,J <- C_f.
 
     Joint [x; e] transform: x' = A x + B xi, x_hat' = A_f x_hat, so
-    e' = (T A - A_f T) x + A_f e + T B xi (dense; resets are rare).
+    e' = (T A - A_f T) x + A_f e + T B xi (dense; resets are rare). With a time-varying map
+    that jumps at the reset (``T_before`` = M(t-), ``T`` = M(t+)):
+    e' = (M+ A - A_f M-) x + A_f e + M+ B xi.
     """
+    if T_before is None:
+        T_before = T
     nt = Ptt.shape[0]
     nf = Pf.shape[0]
     A = np.eye(nt)
@@ -340,10 +355,45 @@ def _apply_resets(Ptt, Pte, Pee, Pf, T, rt, rf, matched):
         return Ptt, Pte, Pf.copy(), Pf
     J = np.zeros((nt + nf, nt + nf))
     J[:nt, :nt] = A
-    J[nt:, :nt] = T @ A - Af @ T
+    J[nt:, :nt] = T @ A - Af @ T_before
     J[nt:, nt:] = Af
     Bn = np.vstack([np.eye(nt), T])
     P = np.block([[Ptt, Pte], [Pte.T, Pee]])
     P = J @ P @ J.T + Bn @ Qn @ Bn.T
     P = 0.5 * (P + P.T)
     return P[:nt, :nt], P[:nt, nt:], P[nt:, nt:], Pf
+
+
+def _propagate_joint_varying(prep: Prepared, tr_t, tr_f, Ptt, Pte, Pee, ts: float, h: float, cache: dict):
+    """One step of the joint [x; e] covariance with a time-varying map (docs/engine.md):
+    e+ = M1 x+ - x_hat+ = (M1 Phi_t - Phi_f M0) x + Phi_f e + M1 w with M0 = M(ts) and
+    M1 = M((ts + h)-), so the constant-T equations hold with D = M1 Phi_t - Phi_f M0 for
+    T Phi_t - Phi_f T and M1 for T in the noise terms. D is used on its nonzero columns only,
+    and M1 Qt M1^T from the cached T Qt T^T of M(t0) when M has moved only where Qt is zero."""
+    T0 = prep.mapping_at(ts)
+    T1 = prep.mapping_at(ts + h, before=True)
+    key = id(tr_t)
+    hit = cache.get(key)
+    if hit is None:
+        cache.clear()
+        Qt = tr_t.qd()
+        Tref = prep.T
+        hit = cache[key] = (Qt, tr_t.phi(), tr_f.phi(), Qt @ Tref.T, Tref @ Qt @ Tref.T, np.any(Qt != 0, axis=0))
+    Qt, Phit, Phif, QtT, TQtT, noisy = hit
+    moved = np.flatnonzero(np.any(T1 != prep.T, axis=0))
+    if moved.size and np.any(noisy[moved]):
+        QtT = Qt @ T1.T
+        TQtT = T1 @ QtT
+    D = T1 @ Phit - Phif @ T0
+    cols = np.flatnonzero(np.any(D != 0, axis=0))
+    Z = tr_f.right_t(Pte)  # Pte Phi_f^T
+    if cols.size:
+        Dc = D[:, cols]
+        Y = Ptt[:, cols] @ Dc.T  # Ptt D^T
+        DZ = Dc @ Z[cols]
+        Pee_new = Dc @ Y[cols] + DZ + DZ.T + tr_f.sandwich(Pee) + TQtT
+        Pte = tr_t.left(Y + Z) + QtT
+    else:
+        Pee_new = tr_f.sandwich(Pee) + TQtT
+        Pte = tr_t.left(Z) + QtT
+    return tr_t.propagate_cov(Ptt), Pte, 0.5 * (Pee_new + Pee_new.T)

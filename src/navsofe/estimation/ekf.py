@@ -410,7 +410,7 @@ class DynamicsRelinearization:
         deriv = self.derivative(t, dt)
         if deriv is None:
             return tr_f
-        E = X @ self.prep.T.T - Xh.astype(float)
+        E = X @ self.prep.mapping_at(t).T - Xh.astype(float)
         return RunTransitions(tr_f, deriv, E)
 
 

@@ -410,7 +410,7 @@ class _BlockSums:
         """Record output time k; P is the filter covariance, per run (B, n, n) or shared (n, n)."""
         sf_inv, lay = prep.sf.inverse, self.layout
         per_run = P.ndim == 3
-        E = X @ prep.T.T - Xh.astype(float)
+        E = X @ prep.mapping_at(t).T - Xh.astype(float)  # e = M(t) x - x_hat (M = T if constant)
         em, e2 = piece_moments(E, lay)
         self.err_mean[:, k] = em[:, sf_inv]
         self.err_m2[:, k] = e2[:, sf_inv]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.estimation.discretize import Discretizer, Structure, Transition
-from navsofe.estimation.system import Measurement, System
+from navsofe.estimation.system import Measurement, StateMap, System
 
 #: How a covariance analysis carries the filter covariance (:attr:`FilterDesign.path`).
 FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
@@ -29,8 +29,10 @@ class FilterDesign:
     system : System
         The filter's own dynamics and measurement models (the same measurement names as the
         truth's).
-    mapping : ndarray, shape (n_f, n_t)
-        T: the filter estimates T x_truth.
+    mapping : ndarray, shape (n_f, n_t), or StateMap
+        T: the filter estimates T x_truth; or a :class:`~navsofe.estimation.system.StateMap`,
+        a time-varying M(t) (filter states that are combinations of truth states: the filter
+        estimates M(t) x_truth; docs/engine.md).
     matched : bool
         The filter *is* the truth model (full order, same F, Q, R, H), so its computed
         covariance is the true one.
@@ -57,7 +59,7 @@ class FilterDesign:
     """
 
     system: System
-    mapping: np.ndarray
+    mapping: np.ndarray | StateMap
     matched: bool = False
     update: str = "ud"
     dtype: type = np.float64
@@ -218,10 +220,14 @@ class Prepared:
         self.sf = Structure.detect(Ff, Qf, _force(fdyn))
         self.disc_t = Discretizer(self.st, tdyn.time_invariant)
         self.disc_f = Discretizer(self.sf, fdyn.time_invariant)
-        T = np.asarray(problem.filter.mapping, dtype=float)
+        mapping = problem.filter.mapping
+        #: the time-varying map M(t) (None: the constant T)
+        self.state_map = mapping if isinstance(mapping, StateMap) else None
+        self._map_cache: dict[tuple[float, bool], np.ndarray] = {}
+        T = np.asarray(mapping.matrix(t0) if self.state_map is not None else mapping, dtype=float)
         if T.shape != (self.nf, self.nt):
             raise ValueError(f"filter mapping must be {self.nf}x{self.nt}, got {T.shape}")
-        self.T = T[np.ix_(self.sf.order, self.st.order)]  # internal orders
+        self.T = T[np.ix_(self.sf.order, self.st.order)]  # internal orders (at t0 for a StateMap)
         self.matched = problem.filter.matched
         self.pairs = problem.active_measurements()
         self.output_times = problem.output_times()
@@ -305,6 +311,22 @@ class Prepared:
             return tr_t, self._planned_f(t, h)
         Ff, Qf = self.problem.filter.system.dynamics.matrices(tm)
         return tr_t, self.disc_f(Ff, Qf, h)
+
+    def mapping_at(self, t: float, before: bool = False) -> np.ndarray:
+        """The filter-to-truth map at t [s] in internal orders: the constant T, or M(t) of a
+        :class:`~navsofe.estimation.system.StateMap` (``before``: its limit from the left, the
+        map before a jump at t)."""
+        if self.state_map is None:
+            return self.T
+        key = (round(float(t), 9), bool(before))
+        hit = self._map_cache.get(key)
+        if hit is None:
+            m = self.state_map.matrix_before(t) if before else self.state_map.matrix(t)
+            hit = np.asarray(m, dtype=float)[np.ix_(self.sf.order, self.st.order)]
+            if len(self._map_cache) > 64:
+                self._map_cache.clear()
+            self._map_cache[key] = hit
+        return hit
 
     def truth_initial(self) -> tuple[np.ndarray, np.ndarray]:
         """Truth initial mean (n_t,) and covariance P0 (n_t, n_t), internal order."""

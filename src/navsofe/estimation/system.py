@@ -387,3 +387,22 @@ class System:
             if m.name == name:
                 return m
         raise KeyError(f"no measurement named {name!r}")
+
+
+class StateMap(ABC):
+    """A time-varying map from truth to filter states: the filter estimates M(t) x_truth.
+
+    The filter's estimation error is e(t) = M(t) x(t) − x̂(t) (docs/engine.md, "Filter states
+    that are combinations of truth states"). M(t) is right-continuous: at a time where it jumps
+    (a GPS channel changes satellite) :meth:`matrix` gives the value after the jump and
+    :meth:`matrix_before` the limit from the left. A constant map is an ndarray
+    (:attr:`FilterDesign.mapping <navsofe.estimation.problem.FilterDesign>`), not a StateMap.
+    """
+
+    @abstractmethod
+    def matrix(self, t: float) -> np.ndarray:
+        """M(t) (n_f, n_t), model orders, after any jump at t (filter states per truth unit)."""
+
+    def matrix_before(self, t: float) -> np.ndarray:
+        """lim M(s) for s ↑ t (n_f, n_t): the map before a jump at t (default :meth:`matrix`)."""
+        return self.matrix(t)

@@ -34,7 +34,7 @@ TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements",
             "faults", "budget"}  # [budget]: read by navsofe.analysis.budget
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
-               "path", "model", "models", "options"}
+               "path", "model", "models", "options", "satellite_position", "los_q", "los_tau"}
 RUN_KEYS = {"mode", "runs", "seed", "batch", "save_restart", "workers"}
 #: The longest time line a scenario may ask for, in steps (10 h at 1 ms).
 MAX_STEPS = 1e8
@@ -258,7 +258,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     if isinstance(fspec, dict) and ("model" in fspec or "models" in fspec):
         mspec = {k: fspec[k] for k in ("model", "models", "options") if k in fspec}
         fdyn = _build_truth_dynamics(ctx, mspec, trajectory, where="filter")
-    design = _build_filter(ctx, fspec, truth, fdyn)
+    design = _build_filter(ctx, fspec, truth, fdyn, t0=t0)
 
     # ---- run settings ----
     rs = ctx.subtable(spec, "run", RUN_KEYS)
@@ -527,11 +527,13 @@ def _match(states, pattern: str, where: str, ctx: ConfigSource) -> list[int]:
     return hits
 
 
-def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None) -> FilterDesign:
+def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None, t0: float = 0.0) -> FilterDesign:
     """The filter design: the truth model itself, a subset of it, or its own dynamics (``own``,
     built from ``[filter] model``; its states must carry truth state names, and it sees the
     truth's measurement models through that mapping, h_f(x_f) = h(T^T x_f)), retuned by the
-    override tables."""
+    override tables; with ``satellite_position = "los"`` or ``"los+atm"`` each GPS channel's
+    satellite (and atmosphere) states become one combination state along the line of sight
+    (:mod:`navsofe.models.gps.los`)."""
     fspec = ctx.table(fspec, "filter", FILTER_KEYS)
     if own is not None:
         if "states" in fspec:
@@ -557,6 +559,7 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None) -> Fi
                 if i not in keep:
                     keep.append(i)
         keep.sort()
+    combos = _los_states(ctx, fspec, truth, own, keep) if "satellite_position" in fspec else None
     pos = {k: j for j, k in enumerate(keep)}
     q_scale = np.ones(len(keep))
     q_add = np.zeros(len(keep))
@@ -614,6 +617,14 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None) -> Fi
     nt = len(truth.states)
     T = np.zeros((len(keep), nt))
     T[np.arange(len(keep)), [truth.states.index(ts.names[k]) for k in keep]] = 1.0
+    if combos:
+        from navsofe.models.combination import CombinationFilter, CombinationMeasurement
+
+        fd = CombinationFilter(base.dynamics, keep, combos, q_scale, q_add, p0, t0=t0)
+        fm = [CombinationMeasurement(m, fd, R_over.get(m.name)) for m in base.measurements]
+        _check_p0(ctx, fd.initial_covariance(), "filter: P0")
+        return FilterDesign(system=System(fd, fm), mapping=fd.map, matched=False, update=update,
+                            dtype=np.float32 if prec == "float32" else np.float64, linearization=lin, path=path)
     if not tuned:
         system = base
     else:
@@ -624,3 +635,37 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None) -> Fi
     matched = not tuned and own is None
     return FilterDesign(system=system, mapping=T, matched=matched, update=update,
                         dtype=np.float32 if prec == "float32" else np.float64, linearization=lin, path=path)
+
+
+def _los_states(ctx: ConfigSource, fspec, truth: System, own, keep: list[int]) -> list:
+    """``[filter] satellite_position``: "xyz" (the truth's three states per channel) or one
+    combination state per GPS channel ("los", "los+atm"); removes the states they replace
+    from ``keep`` (in place) and returns the combination states (empty for "xyz")."""
+    kind = fspec.choice("satellite_position", ("xyz", "los", "los+atm"), "xyz")
+    if kind == "xyz":
+        return []
+    from navsofe.models.gps.los import los_combinations
+    from navsofe.models.gps.model import GPSErrorDynamics
+
+    if own is not None:
+        raise fspec.error("satellite_position", "takes a filter built from the truth's states, not a filter 'model'")
+    dyn = truth.dynamics
+    parts = getattr(dyn, "parts", [dyn])
+    gps = [p for p in parts if isinstance(p, GPSErrorDynamics)]
+    if len(gps) != 1:
+        raise fspec.error("satellite_position", "needs a truth with one 'gps' model")
+    gps = gps[0]
+    q = fspec.quantity("los_q", "m^2/s", 0.0)
+    if q < 0:
+        raise fspec.error("los_q", "expected a non-negative spectral density")
+    tau = fspec.quantity("los_tau", "s", 0.0) if "los_tau" in fspec else None
+    if tau is not None and tau <= 0:
+        raise fspec.error("los_tau", "expected a positive time constant")
+    if tau is None and kind == "los+atm":  # the atmosphere's own time constant
+        i = gps.channel_state_index(0, "atm") if "atm" in gps.per_channel_states else None
+        f = gps.matrices(0.0)[0][i, i] if i is not None else 0.0
+        tau = -1.0 / f if f < 0 else None
+    combos = los_combinations(truth.states, gps, kind, gps.states.prefix, q=q, tau=tau)
+    replaced = {int(i) for c in combos for i in c.support}
+    keep[:] = [k for k in keep if k not in replaced]
+    return combos
