@@ -661,10 +661,6 @@ def _los_states(ctx: ConfigSource, fspec, truth: System, own, keep: list[int]) -
     tau = fspec.quantity("los_tau", "s", 0.0) if "los_tau" in fspec else None
     if tau is not None and tau <= 0:
         raise fspec.error("los_tau", "expected a positive time constant")
-    if tau is None and kind == "los+atm":  # the atmosphere's own time constant
-        i = gps.channel_state_index(0, "atm") if "atm" in gps.per_channel_states else None
-        f = gps.matrices(0.0)[0][i, i] if i is not None else 0.0
-        tau = -1.0 / f if f < 0 else None
     combos = los_combinations(truth.states, gps, kind, gps.states.prefix, q=q, tau=tau)
     replaced = {int(i) for c in combos for i in c.support}
     keep[:] = [k for k in keep if k not in replaced]
