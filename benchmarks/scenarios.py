@@ -27,6 +27,13 @@ CASES = [
     ("gps-ins-static", "montecarlo", 100, "static"),
     ("gps-ins-fighter", "covariance", 1, "flight"),
     ("gps-ins-fighter", "montecarlo", 100, "flight"),
+    # reduced-order filters against the 115-state truth (issue 11 §1): under 2x gps-ins-static / -fighter
+    ("gps-ins-static-reduced-nocode", "covariance", 1, "static"),
+    ("gps-ins-static-reduced-los", "covariance", 1, "static"),
+    ("gps-ins-static-compact", "covariance", 1, "static"),
+    ("gps-ins-fighter-reduced-nocode", "covariance", 1, "flight"),
+    ("gps-ins-fighter-reduced-los", "covariance", 1, "flight"),
+    ("gps-ins-fighter-compact", "covariance", 1, "flight"),
 ]
 
 
