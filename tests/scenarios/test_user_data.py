@@ -126,23 +126,36 @@ def _solution(n: int = 61) -> xr.Dataset:
     return sol
 
 
-def test_separate_reference_with_lever_arm_and_time_offset_has_zero_error(tmp_path):
+def _write_reference(path, utc, lat, lon, alt) -> None:
+    if path.suffix == ".pos":  # an RTKLIB solution on UTC, Q = 1
+        head = "%  UTC                   latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)   sdu(m)\n"
+        rows = [f"{str(u)[:10].replace('-', '/')} {str(u)[11:23]} {np.rad2deg(a):.11f} {np.rad2deg(b):.11f} "
+                f"{h:.5f} 1 9 0.01 0.01 0.02" for u, a, b, h in zip(utc, lat, lon, alt, strict=True)]
+        path.write_text("% program : test\n" + head + "\n".join(rows) + "\n")
+    else:
+        pd.DataFrame({"time": [str(x) + "Z" for x in utc], "lat": np.rad2deg(lat), "lon": np.rad2deg(lon),
+                      "height": alt}).to_parquet(path)
+
+
+@pytest.mark.parametrize(("name", "key", "tol"), [("ref.parquet", "table", 1e-6), ("ref.pos", "pos", 1e-4)])
+def test_separate_reference_with_lever_arm_and_time_offset_has_zero_error(tmp_path, name, key, tol):
     sol, t_ref = _solution(), T0 + 100.0
     lever, offset = np.array([1.2, -0.4, -0.9]), -0.35  # IMU -> reference point [m]; its clock lags
     lat, lon, alt, _ = solution_point(sol, sol["t"].values[::2], lever)
-    t_file = t_ref + sol["t"].values[::2] - offset  # the reference's own (late) time stamps, GPST
-    utc = GPS_EPOCH + np.round((t_file - 18.0) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-    pd.DataFrame({"time": [str(x) + "Z" for x in utc], "lat": np.rad2deg(lat), "lon": np.rad2deg(lon),
-                  "height": alt}).to_parquet(tmp_path / "ref.parquet")
+    # the reference's own (late) time stamps, exact in ns: GPST - 18 s = UTC
+    ns = np.round((t_ref + sol["t"].values[::2] - 18.0) * 1e9).astype(np.int64) - round(offset * 1e9)
+    utc = GPS_EPOCH + ns.astype("timedelta64[ns]")
+    _write_reference(tmp_path / name, utc, lat, lon, alt)
     res = ProcessResult(sol, None, [], t_ref, {}, None)
-    cfg = config_from_mapping({"imu": {}, "reference": {
-        "table": str(tmp_path / "ref.parquet"), "time_scale": "utc", "time_offset": f"{offset} s",
-        "lever_arm": [f"{x} m" for x in lever]}})
+    table = {key: str(tmp_path / name), "time_offset": f"{offset} s", "lever_arm": [f"{x} m" for x in lever]}
+    if key == "table":
+        table["time_scale"] = "utc"  # a .pos says its time scale in its header
+    cfg = config_from_mapping({"imu": {}, "reference": table})
     run = evaluate_run(cfg, res)
     s = run.summary["forward"]
     assert s["n_epochs"] == 31 and s["n_reference"] == 31 and s["n_outside_solution"] == 0
-    assert s["horizontal_rms_m"] < 1e-6 and s["vertical_rms_m"] < 1e-6
-    assert run.solution.attrs["eval_forward_n_epochs"] == 31 and run.reference == "ref.parquet"
+    assert s["horizontal_rms_m"] < tol and s["vertical_rms_m"] < tol
+    assert run.solution.attrs["eval_forward_n_epochs"] == 31 and run.reference == name
     # undeclared, the offset and the lever arm show: errors of metres
     del cfg["reference"]["time_offset"], cfg["reference"]["lever_arm"]
     assert evaluate_run(cfg, res).summary["forward"]["horizontal_rms_m"] > 1.0

@@ -28,7 +28,7 @@ import xarray as xr
 from navsofe.analysis.evaluation import EvaluationResult, evaluate
 from navsofe.config import TABLE_KEY, ConfigSource, Table
 from navsofe.errors import UserError
-from navsofe.gpstime import datetime64_to_gps_seconds, gps_minus_utc
+from navsofe.gpstime import GPS_EPOCH, gps_minus_utc
 from navsofe.ins.pipeline import ProcessResult
 from navsofe.io.schemas import REFERENCE_COLUMNS, fix_table_spec, read_reference_table
 from navsofe.scenarios.processing import (
@@ -190,7 +190,13 @@ def evaluate_run(cfg: dict, res: ProcessResult, reference: Any = None) -> Proces
         rds, name = got
         lever = _lever(t)
         max_q = t.integer("max_quality", 1, minimum=1)
-        rt = datetime64_to_gps_seconds(rds["time"].values) - res.t_ref
+        # in integer ns from the time origin: no rounding of 1e9-s GPS times
+        rt = ((rds["time"].values - GPS_EPOCH).astype(np.int64) - int(round(res.t_ref * 1e9))) * 1e-9
+        # an epoch within 1 us of the solution's ends is at the end (float GPS seconds of a file
+        # carry ~0.1 us of rounding; clamping moves the point by < 1e-6 s x the speed)
+        ts = ds["t"].values
+        for end, beyond in ((ts[0], rt < ts[0]), (ts[-1], rt > ts[-1])):
+            rt = np.where(beyond & (np.abs(rt - end) < 1e-6), end, rt)
         lat, lon, alt, q = rds["lat"].values, rds["lon"].values, rds["height"].values, rds["q"].values
         used = q <= max_q
     ds = ds.assign(ref_t=("ref", rt, {"units": "s", "long_name": "reference epoch (as t)"}),
@@ -232,7 +238,7 @@ def evaluation_line(name: str, s: dict, reference: str | None) -> str:
     if reference == "fixes":
         what = "RTK-fixed epochs"
     else:
-        what = (f"epochs of the reference {reference} (of its {s['n_reference']}: {s['n_outside_solution']} outside "
+        what = (f"epochs of {reference} (of its {s['n_reference']}: {s['n_outside_solution']} outside "
                 f"the solution, {s['n_quality_excluded']} above max_quality)")
     line = (f"{name:9s}: horizontal RMS {s['horizontal_rms_m']:.3f} m, vertical RMS {s['vertical_rms_m']:.3f} m "
             f"over {s['n_epochs']} {what}")
