@@ -1,0 +1,683 @@
+"""A chain of two filters: the second filter's measurements are linear in the truth and in the
+first filter's estimate (a cascade, seed §1.2-1.3, Figs 1.1-1.3; docs/architectures.md).
+
+Truth x (n_t). The first filter estimates T1 x (its error e1 = T1 x - x1_hat) from the truth's
+measurements, exactly as a :class:`~navsofe.estimation.problem.Problem`. The second filter
+estimates y = Tx x + Tr x1_hat (a state may be a truth state, a combination of truth states or
+the first filter's output error) from measurements
+
+    z = Cx x + Cr x1_hat + v,      modelled by the second filter as  z = h x2_hat + v_f,
+
+with its own R (which may depend on the first filter's covariance). With S = Tx + Tr T1,
+y = S x - Tr e1 and the second filter's error e2 = y - x2_hat. The joint state
+zeta = [x; e1; e2] is linear with deterministic gains; between updates
+
+    x+  = Phi_t x + w
+    e1+ = M1 x + Phi_1 e1 + T1 w + d1,                    M1 = T1 Phi_t - Phi_1 T1
+    e2+ = (S Phi_t - Tr M1 - Phi_2 S) x + (Phi_2 Tr - Tr Phi_1) e1 + Phi_2 e2 + Tx w - Tr d1,
+
+d1 = s(t+h) - Phi_1 s(t) where the first filter's states are deviations from a nominal s(t)
+that its own model does not follow (a receiver's constant-velocity model against the
+vehicle's true motion: :meth:`nominal_state` of its dynamics; zero when absent). At a scalar
+update with residual r = a zeta + v (true noise variance r_t) and gain column K of zeta,
+zeta+ = zeta - K r:
+
+    first filter,  a = [H_t - h1 T1, h1, 0],                    K = [0; k1; -Tr k1]
+    second filter, a = [Cx + Cr T1 - h2 S, h2 Tr - Cr, h2],      K = [0; 0; k2]
+
+    P+ = P - K u^T - u K^T + alpha K K^T,   u = P a^T,  alpha = a u + r_t,
+    m+ = m - K a m   (the mean; between updates m+ = A m + [0; d1; -Tr d1]).
+
+k1 and k2 come from each filter's own covariance (Joseph form). The covariance of zeta is the
+true error covariance of both filters (the second filter's includes the time correlation of
+the first filter's output errors); m is the deterministic (mean) error the unmodelled nominal
+motion leaves. :func:`run_chain_montecarlo` runs both filters in every run of a batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from navsofe.estimation.discretize import Discretizer, Structure
+from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
+from navsofe.estimation.system import Dynamics, Schedule
+
+__all__ = [
+    "ChainResult",
+    "ChainMonteCarloResult",
+    "FilterChain",
+    "LinkedMeasurement",
+    "SecondFilter",
+    "run_chain_covariance",
+    "run_chain_montecarlo",
+]
+
+
+@dataclass
+class LinkedMeasurement:
+    """A measurement of the second filter: z = Cx x + Cr x1_hat + v, modelled as h x2_hat + v_f.
+
+    Parameters
+    ----------
+    name : str
+        Label.
+    schedule : Schedule
+        When it occurs.
+    components : callable
+        ``components(t) -> list[str]``: the scalar components at t.
+    truth_rows : callable
+        ``truth_rows(t) -> (Cx (m, n_t), Cr (m, n_1), R_t (m, m))`` in model order (the true
+        noise; a diagonal R_t after whitening by the filter's R).
+    filter_rows : callable
+        ``filter_rows(t, p_first) -> (h (m, n_2), R (m, m))``: the second filter's rows and its
+        R, given the first filter's own covariance ``p_first`` (n_1, n_1) at t (model order).
+    unit : str
+        The measurement's unit.
+    """
+
+    name: str
+    schedule: Schedule
+    components: Callable[[float], list[str]]
+    truth_rows: Callable
+    filter_rows: Callable
+    unit: str = ""
+
+
+@dataclass
+class SecondFilter:
+    """The second filter of a chain.
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        Its model (F, Qc, P0, derived outputs); no resets.
+    truth_map : ndarray, shape (n_2, n_t)
+        Tx.
+    first_map : ndarray, shape (n_2, n_1)
+        Tr: it estimates Tx x + Tr x1_hat.
+    measurements : list of LinkedMeasurement
+        Its measurements, processed in this order at a common time.
+    """
+
+    dynamics: Dynamics
+    truth_map: np.ndarray
+    first_map: np.ndarray
+    measurements: list[LinkedMeasurement] = field(default_factory=list)
+
+
+@dataclass
+class FilterChain:
+    """Truth, first filter (a :class:`Problem`: its measurements, outputs and time line) and
+    the second filter fed by the first.
+
+    Parameters
+    ----------
+    first : Problem
+        Truth and first filter; its ``filter.mapping`` is T1.
+    second : SecondFilter
+        The second filter.
+    """
+
+    first: Problem
+    second: SecondFilter
+
+
+@dataclass
+class ChainResult:
+    """Covariance analysis of a chain (model order; see :func:`run_chain_covariance`).
+
+    ``sigma_true`` / ``sigma_filter`` / ``mean`` (time, n_2): the second filter's true error
+    sigma (about the mean), its own sigma and the deterministic mean error; ``derived``: name ->
+    (unit, true sigma, filter sigma) of its derived outputs, ``derived_mean`` name -> mean;
+    ``first_derived``: the same for the first filter (name -> (unit, true, filter, mean));
+    residual sigmas of the second filter's scalar updates.
+    """
+
+    times: np.ndarray
+    state_names: list[str]
+    state_units: list[str]
+    state_groups: list[str]
+    sigma_filter: np.ndarray
+    sigma_true: np.ndarray
+    mean: np.ndarray
+    derived: dict
+    derived_mean: dict
+    first_derived: dict
+    scalar_times: np.ndarray
+    scalar_types: list[str]
+    scalar_components: list[str]
+    residual_sigma: np.ndarray
+    residual_sigma_true: np.ndarray
+    final: dict = field(default_factory=dict)
+    form: str = "filter chain: joint [x; e1; e2] covariance, Joseph-form filter updates"
+    path: str = "filter-chain"
+    handover_time: float | None = None
+    nonpositive_innovations: int = 0
+
+
+@dataclass
+class ChainMonteCarloResult:
+    """Monte Carlo of a chain: ensemble mean and std (time, n) of the second filter's error,
+    its mean own sigma, and the derived outputs of both filters: name -> (unit, mean, std,
+    filter sigma); ``first_derived`` likewise."""
+
+    times: np.ndarray
+    state_names: list[str]
+    state_units: list[str]
+    state_groups: list[str]
+    n_runs: int
+    error_mean: np.ndarray
+    error_std: np.ndarray
+    sigma_filter: np.ndarray
+    derived: dict
+    first_derived: dict
+
+
+class _Chain:
+    """Internal orders, maps, the joint time line and the transitions of a chain."""
+
+    def __init__(self, chain: FilterChain) -> None:
+        p1 = chain.first
+        if p1.truth.dynamics.reset_times() and False:  # truth resets are supported
+            pass
+        if p1.filter.system.dynamics.reset_times():
+            raise ValueError("filter chain: the first filter may not reset states")
+        sec = chain.second
+        if sec.dynamics.reset_times():
+            raise ValueError("filter chain: the second filter may not reset states")
+        self.prep = Prepared(p1)
+        pr = self.prep
+        self.nt, self.n1 = pr.nt, pr.nf
+        d2 = sec.dynamics
+        self.n2 = len(d2.states)
+        Tx = np.asarray(sec.truth_map, float)
+        Tr = np.asarray(sec.first_map, float)
+        if Tx.shape != (self.n2, self.nt) or Tr.shape != (self.n2, self.n1):
+            raise ValueError(f"second filter maps must be {self.n2}x{self.nt} and {self.n2}x{self.n1}, "
+                             f"got {Tx.shape} and {Tr.shape}")
+        F2, Q2 = d2.matrices(p1.t0)
+        force = None
+        f = getattr(d2, "coupled_states", None)
+        if f is not None:
+            force = np.zeros(self.n2, dtype=bool)
+            force[list(f() if callable(f) else f)] = True
+        self.s2 = Structure.detect(F2, Q2, force)
+        self.disc2 = Discretizer(self.s2, d2.time_invariant)
+        o_t, o_1, o_2 = pr.st.order, pr.sf.order, self.s2.order
+        self.o_t, self.o_1, self.o_2 = o_t, o_1, o_2
+        self.inv_1 = pr.sf.inverse
+        self.T1 = pr.T
+        self.Tx = Tx[np.ix_(o_2, o_t)]
+        self.Tr = Tr[np.ix_(o_2, o_1)]
+        self.S = self.Tx + self.Tr @ self.T1
+        self.sec = sec
+        self.d2 = d2
+        self.nominal = getattr(p1.filter.system.dynamics, "nominal_state", None)
+        self.n = self.nt + self.n1 + self.n2
+        self.events = self._timeline()
+        tdyn = p1.truth.dynamics
+        self.step_limit = p1.dt
+        if p1.merge_steps and tdyn.time_invariant and p1.filter.system.dynamics.time_invariant and d2.time_invariant:
+            self.step_limit = float("inf")
+        self.planned2 = None
+        if p1.discretization == "series" and not d2.time_invariant:
+            from navsofe._numba import HAVE_NUMBA
+            from navsofe.estimation.batch_discretize import PlannedDiscretizer
+
+            if HAVE_NUMBA:
+                plan = []
+                t = p1.t0
+                for tev, *_ in self.events:
+                    plan.extend(substeps(t, tev, self.step_limit))
+                    t = tev
+                self.planned2 = PlannedDiscretizer(d2, self.s2, self.disc2, plan)
+        self.derived2 = None
+
+    def _timeline(self):
+        """[(time, Event of the first problem or None, [(j, comps)] of the second filter)]."""
+        p1 = self.prep.problem
+        table: dict[float, list] = {}
+        for ev in self.prep.events:
+            table[ev.time] = [ev, []]
+        for j, m in enumerate(self.sec.measurements):
+            for t in m.schedule.times_in(p1.t0, p1.t_end).tolist():
+                if t <= p1.t0 + 1e-9 and t < p1.t_end:
+                    continue
+                comps = m.components(t)
+                if comps:
+                    table.setdefault(round(t, 9), [None, []])[1].append((j, comps))
+        return [(t, *table[t]) for t in sorted(table)]
+
+    def transitions(self, t: float, h: float):
+        """(Transition truth, first, second) over [t, t + h], internal orders."""
+        tr_t, tr_1 = self.prep.transitions(t, h)
+        if self.planned2 is not None:
+            tr_2 = self.planned2(t, h)
+        else:
+            F2, Q2 = self.d2.matrices(t + 0.5 * h)
+            tr_2 = self.disc2(F2, Q2, h)
+        return tr_t, tr_1, tr_2
+
+    def forcing(self, t: float, h: float, phi1: np.ndarray) -> np.ndarray | None:
+        """d1 = s(t+h) - Phi_1 s(t) (internal order), or None."""
+        if self.nominal is None:
+            return None
+        s0 = np.asarray(self.nominal(t), float)[self.o_1]
+        s1 = np.asarray(self.nominal(t + h), float)[self.o_1]
+        d = s1 - phi1 @ s0
+        return d if np.any(d) else None
+
+    def joint_matrices(self, tr_t, tr_1, tr_2):
+        """A and the noise map of one step: zeta+ = A zeta + G w."""
+        nt, n1 = self.nt, self.n1
+        Pt, P1, P2 = tr_t.phi(), tr_1.phi(), tr_2.phi()
+        M1 = self.T1 @ Pt - P1 @ self.T1
+        A = np.zeros((self.n, self.n))
+        A[:nt, :nt] = Pt
+        A[nt:nt + n1, :nt] = M1
+        A[nt:nt + n1, nt:nt + n1] = P1
+        A[nt + n1:, :nt] = self.S @ Pt - self.Tr @ M1 - P2 @ self.S
+        A[nt + n1:, nt:nt + n1] = P2 @ self.Tr - self.Tr @ P1
+        A[nt + n1:, nt + n1:] = P2
+        return A, P1, P2
+
+    def noise_map(self) -> np.ndarray:
+        """G = [I; T1; Tx] (n, n_t)."""
+        return np.vstack([np.eye(self.nt), self.T1, self.Tx])
+
+    def first_rows(self, i: int, t: float):
+        """Whitened rows of the first filter's measurement pair i at t: (a rows (m, n) without
+        the K part, h1 rows (m, n1), true noise variances (m,), filter noise variances (m,))."""
+        Ht, Rt, Hf, Rf = self.prep.measurement_rows(i, t)
+        Ht = np.atleast_2d(Ht)
+        Hf = np.atleast_2d(Hf)
+        Ht, Hf, rt, rf = _whiten(Ht, Hf, Rt, Rf)
+        m = Ht.shape[0]
+        a = np.zeros((m, self.n))
+        a[:, :self.nt] = Ht - Hf @ self.T1
+        a[:, self.nt:self.nt + self.n1] = Hf
+        return a, Hf, rt, rf
+
+    def second_rows(self, j: int, t: float, p1_internal: np.ndarray):
+        """As :meth:`first_rows` for the second filter's measurement j; also (Cx, Cr) whitened."""
+        m = self.sec.measurements[j]
+        Cx, Cr, Rt = m.truth_rows(t)
+        inv = self.inv_1
+        h2, R2 = m.filter_rows(t, p1_internal[np.ix_(inv, inv)])
+        Cx = np.atleast_2d(np.asarray(Cx, float))[:, self.o_t]
+        Cr = np.atleast_2d(np.asarray(Cr, float))[:, self.o_1]
+        h2 = np.atleast_2d(np.asarray(h2, float))[:, self.o_2]
+        C = np.hstack([Cx, Cr])
+        C, h2, rt, rf = _whiten(C, h2, np.atleast_2d(Rt), np.atleast_2d(R2))
+        Cx, Cr = C[:, :self.nt], C[:, self.nt:]
+        a = np.zeros((h2.shape[0], self.n))
+        a[:, :self.nt] = Cx + Cr @ self.T1 - h2 @ self.S
+        a[:, self.nt:self.nt + self.n1] = h2 @ self.Tr - Cr
+        a[:, self.nt + self.n1:] = h2
+        return a, h2, rt, rf, Cx, Cr
+
+    def derived(self, t: float):
+        """(name, unit, row over e2 internal) of the second filter and (name, unit, row over
+        e1 internal) of the first."""
+        d2 = [(n, u, np.asarray(r)[self.o_2]) for n, u, r in self.d2.derived_outputs(t)]
+        d1 = self.prep.derived_rows(t, "filter")
+        return d2, d1
+
+
+def _whiten(Ht, Hf, Rt, Rf):
+    """Decorrelate a vector measurement by the filter's R = L L^T (truth and filter together);
+    returns the rows and the true and filter noise variances of the scalars."""
+    Rf = np.atleast_2d(np.asarray(Rf, float))
+    Rt = np.atleast_2d(np.asarray(Rt, float))
+    if Rt.shape == (1, 1) and Ht.shape[0] > 1:
+        Rt = Rt[0, 0] * np.eye(Ht.shape[0])
+    if Rf.shape == (1, 1) and Hf.shape[0] > 1:
+        Rf = Rf[0, 0] * np.eye(Hf.shape[0])
+    if np.count_nonzero(Rf - np.diag(np.diagonal(Rf))) == 0:
+        rf = np.diagonal(Rf).copy()
+        if np.count_nonzero(Rt - np.diag(np.diagonal(Rt))):
+            raise ValueError("filter chain: a correlated true measurement noise needs the filter's R to whiten it")
+        return Ht, Hf, np.diagonal(Rt).copy(), rf
+    L = np.linalg.cholesky(Rf)
+    Li = np.linalg.inv(L)
+    Rt_w = Li @ Rt @ Li.T
+    off = Rt_w - np.diag(np.diagonal(Rt_w))
+    if np.max(np.abs(off), initial=0.0) > 1e-9 * max(np.max(np.abs(np.diagonal(Rt_w))), 1e-300):
+        raise ValueError("filter chain: the true measurement noise is not white after the filter's whitening")
+    return Li @ Ht, Li @ Hf, np.diagonal(Rt_w).copy(), np.ones(Hf.shape[0])
+
+
+def _joseph(P: np.ndarray, h: np.ndarray, r: float):
+    """Scalar Joseph update of a filter's own covariance; returns (P+, k, h P h^T + r)."""
+    u = P @ h
+    s = float(h @ u) + r
+    if not s > 0:
+        return P, None, s
+    k = u / s
+    P = P - np.outer(k, u) - np.outer(u, k) + s * np.outer(k, k)
+    return 0.5 * (P + P.T), k, s
+
+
+def _sig(x):
+    return np.sqrt(np.clip(x, 0.0, None))
+
+
+def run_chain_covariance(chain: FilterChain, progress=None) -> ChainResult:
+    """Covariance analysis of a filter chain: the joint [x; e1; e2] covariance and mean.
+
+    Parameters
+    ----------
+    chain : FilterChain
+        Truth, first filter (its problem) and second filter.
+    progress : callable, optional
+        Called with the current time [s].
+
+    Returns
+    -------
+    ChainResult
+        True and claimed sigmas and mean errors of the second filter (states and derived
+        outputs) and of the first filter's derived outputs, the second filter's residual sigmas.
+
+    References
+    ----------
+    Maybeck (1979) §6.8 (true error covariance of a mismatched filter), applied to the
+    augmented state of both filters' errors (module docstring); seed §1.2-1.3.
+    """
+    with blas_single_thread():
+        return _covariance(_Chain(chain), progress)
+
+
+def _initial(c: _Chain):
+    mt, Pt0 = c.prep.truth_initial()
+    G = c.noise_map()
+    P = G @ Pt0 @ G.T
+    m = G @ mt
+    P1 = c.prep.filter_initial()
+    P2 = c.s2.permute(c.d2.initial_covariance())
+    return P, m, P1, P2, G
+
+
+def _covariance(c: _Chain, progress) -> ChainResult:
+    pr = c.prep
+    p1 = pr.problem
+    nt, n1 = c.nt, c.n1
+    P, m, P1f, P2f, G = _initial(c)
+    outs = pr.output_times
+    K = len(outs)
+    sl2 = slice(nt + n1, c.n)
+    sl1 = slice(nt, nt + n1)
+    st_true = np.zeros((K, c.n2))
+    st_filt = np.zeros((K, c.n2))
+    st_mean = np.zeros((K, c.n2))
+    der, der1 = {}, {}
+    scal_t, scal_ty, scal_c, rs, rs_t = [], [], [], [], []
+    nonpos = 0
+    t = p1.t0
+    for tev, ev, upd2 in c.events:
+        for ts, h in substeps(t, tev, c.step_limit):
+            tr_t, tr_1, tr_2 = c.transitions(ts, h)
+            A, Phi1, Phi2 = c.joint_matrices(tr_t, tr_1, tr_2)
+            Qt = tr_t.qd()
+            GQ = G @ Qt
+            P = A @ P @ A.T + GQ @ G.T
+            P = 0.5 * (P + P.T)
+            m = A @ m
+            d1 = c.forcing(ts, h, Phi1)
+            if d1 is not None:
+                m[sl1] += d1
+                m[sl2] -= c.Tr @ d1
+            P1f = tr_1.propagate_cov(P1f)
+            P2f = tr_2.propagate_cov(P2f)
+        t = tev
+        if ev is not None and ev.reset:
+            rt, _rf = pr.resets(tev)
+            for idx, cov in rt:
+                idx = np.asarray(idx)
+                P[idx, :] = 0.0
+                P[:, idx] = 0.0
+                P[np.ix_(idx, idx)] = cov
+                m[idx] = 0.0
+        if ev is not None:
+            for i, comps in ev.updates:
+                a_rows, h1_rows, rt, rf = c.first_rows(i, tev)
+                for j in range(a_rows.shape[0]):
+                    P1f, k1, s = _joseph(P1f, h1_rows[j], rf[j])
+                    if k1 is None:
+                        nonpos += 1
+                        continue
+                    Kc = np.zeros(c.n)
+                    Kc[sl1] = k1
+                    Kc[sl2] = -c.Tr @ k1
+                    P, m = _joint_update(P, m, a_rows[j], Kc, rt[j])
+        for j, comps in upd2:
+            a_rows, h2_rows, rt, rf, _cx, _cr = c.second_rows(j, tev, P1f)
+            meas = c.sec.measurements[j]
+            for q in range(a_rows.shape[0]):
+                P2f, k2, s = _joseph(P2f, h2_rows[q], rf[q])
+                u = P @ a_rows[q]
+                alpha = float(a_rows[q] @ u) + rt[q]
+                scal_t.append(tev)
+                scal_ty.append(meas.name)
+                scal_c.append(comps[q] if q < len(comps) else str(q))
+                rs_t.append(np.sqrt(max(alpha, 0.0)))
+                if k2 is None:
+                    nonpos += 1
+                    rs.append(np.nan)
+                    continue
+                rs.append(np.sqrt(s))
+                Kc = np.zeros(c.n)
+                Kc[sl2] = k2
+                P, m = _joint_update(P, m, a_rows[q], Kc, rt[q], u=u, alpha=alpha)
+        if ev is not None and ev.output is not None:
+            k = ev.output
+            Pe2 = P[sl2, sl2]
+            Pe1 = P[sl1, sl1]
+            st_true[k] = _sig(np.diagonal(Pe2))[c.s2.inverse]
+            st_filt[k] = _sig(np.diagonal(P2f))[c.s2.inverse]
+            st_mean[k] = m[sl2][c.s2.inverse]
+            d2, d1 = c.derived(tev)
+            for name, unit, row in d2:
+                e = der.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
+                e[1][k] = _sig(row @ Pe2 @ row)
+                e[2][k] = _sig(row @ P2f @ row)
+                e[3][k] = row @ m[sl2]
+            for name, unit, row in d1:
+                e = der1.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
+                e[1][k] = _sig(row @ Pe1 @ row)
+                e[2][k] = _sig(row @ P1f @ row)
+                e[3][k] = row @ m[sl1]
+        if progress is not None:
+            progress(tev)
+    names = c.d2.states
+    if nonpos:
+        import warnings
+
+        from navsofe.estimation.covariance import NonPositiveInnovationWarning
+
+        warnings.warn(f"filter chain: {nonpos} scalar updates with h P h^T + r <= 0", NonPositiveInnovationWarning,
+                      stacklevel=3)
+    return ChainResult(
+        times=outs, state_names=list(names.names), state_units=list(names.units), state_groups=list(names.groups),
+        sigma_filter=st_filt, sigma_true=st_true, mean=st_mean,
+        derived={n: (u, s, f) for n, (u, s, f, _m) in der.items()},
+        derived_mean={n: mm for n, (_u, _s, _f, mm) in der.items()},
+        first_derived=der1,
+        scalar_times=np.asarray(scal_t, float), scalar_types=scal_ty, scalar_components=scal_c,
+        residual_sigma=np.asarray(rs, float), residual_sigma_true=np.asarray(rs_t, float),
+        nonpositive_innovations=nonpos,
+    )
+
+
+def _joint_update(P, m, a, K, r_t, u=None, alpha=None):
+    """zeta+ = zeta - K (a zeta + v): P+ = P - K u^T - u K^T + alpha K K^T, m+ = m - K a m."""
+    if u is None:
+        u = P @ a
+        alpha = float(a @ u) + r_t
+    Ku = np.outer(K, u)
+    P = P - Ku - Ku.T + alpha * np.outer(K, K)
+    m = m - K * float(a @ m)
+    return P, m
+
+
+def run_chain_montecarlo(chain: FilterChain, runs: int, seed: int = 0, batch: int = 50) -> ChainMonteCarloResult:
+    """Monte Carlo of a filter chain: both filters run in every run, ``batch`` runs at a time.
+
+    Parameters
+    ----------
+    chain : FilterChain
+        Truth, first and second filter.
+    runs : int
+        Number of runs.
+    seed : int
+        Seed; block b draws from ``numpy.random.default_rng([seed, b])``.
+    batch : int
+        Runs propagated together (one block).
+
+    Returns
+    -------
+    ChainMonteCarloResult
+        Ensemble mean and std of the second filter's error (states and derived outputs) and of
+        the first filter's derived outputs.
+
+    References
+    ----------
+    Seed §2.6 (Monte Carlo mode of MSOFE) applied to the cascade of §1.2-1.3. Both filters use
+    the nominal gains (one gain sequence, as the covariance analysis).
+    """
+    if runs < 1 or batch < 1:
+        raise ValueError("runs and batch must be positive")
+    c = _Chain(chain)
+    acc = None
+    with blas_single_thread():
+        for b, a0 in enumerate(range(0, runs, batch)):
+            nb = min(batch, runs - a0)
+            rng = np.random.default_rng([int(seed), b])
+            blk = _mc_block(c, nb, rng)
+            acc = blk if acc is None else [x + y for x, y in zip(acc, blk, strict=True)]
+    return _mc_result(c, acc, runs)
+
+
+def _mc_block(c: _Chain, B: int, rng):
+    pr = c.prep
+    p1 = pr.problem
+    nt, n1, n2 = c.nt, c.n1, c.n2
+    mt, Pt0 = pr.truth_initial()
+    L0 = np.linalg.cholesky(Pt0 + 0.0 * np.eye(nt)) if _is_pd(Pt0) else _psd_root(Pt0)
+    x = mt + rng.standard_normal((B, nt)) @ L0.T
+    x1 = np.zeros((B, n1))
+    x2 = np.zeros((B, n2))
+    P1f = pr.filter_initial()
+    P2f = c.s2.permute(c.d2.initial_covariance())
+    K = len(pr.output_times)
+    d2_rows, d1_rows = c.derived(p1.t0)
+    s_e = np.zeros((K, n2))
+    s_e2 = np.zeros((K, n2))
+    s_f = np.zeros((K, n2))
+    nd2, nd1 = len(d2_rows), len(d1_rows)
+    s_d = np.zeros((K, nd2))
+    s_d2 = np.zeros((K, nd2))
+    s_df = np.zeros((K, nd2))
+    s_d1 = np.zeros((K, nd1))
+    s_d12 = np.zeros((K, nd1))
+    s_d1f = np.zeros((K, nd1))
+    t = p1.t0
+    for tev, ev, upd2 in c.events:
+        for ts, h in substeps(t, tev, c.step_limit):
+            tr_t, tr_1, tr_2 = c.transitions(ts, h)
+            w = tr_t.draw_noise(rng.standard_normal((B, nt)))
+            x = tr_t.propagate_states(x) + w
+            x1 = tr_1.propagate_states(x1)
+            d1 = c.forcing(ts, h, tr_1.phi())
+            if d1 is not None:
+                x1 -= d1
+            x2 = tr_2.propagate_states(x2)
+            P1f = tr_1.propagate_cov(P1f)
+            P2f = tr_2.propagate_cov(P2f)
+        t = tev
+        if ev is not None and ev.reset:
+            rt, _rf = pr.resets(tev)
+            for idx, cov in rt:
+                idx = np.asarray(idx)
+                x[:, idx] = rng.standard_normal((B, len(idx))) @ _psd_root(np.atleast_2d(cov)).T
+        if ev is not None:
+            for i, _comps in ev.updates:
+                Ht, Rt, Hf, Rf = pr.measurement_rows(i, tev)
+                Ht, Hf, rt, rf = _whiten(np.atleast_2d(Ht), np.atleast_2d(Hf), Rt, Rf)
+                z = x @ Ht.T + rng.standard_normal((B, Ht.shape[0])) * np.sqrt(rt)
+                for j in range(Ht.shape[0]):
+                    P1f, k1, _s = _joseph(P1f, Hf[j], rf[j])
+                    if k1 is None:
+                        continue
+                    x1 += np.outer(z[:, j] - x1 @ Hf[j], k1)
+        for j, _comps in upd2:
+            _a, h2, rt, rf, Cx, Cr = c.second_rows(j, tev, P1f)
+            z = x @ Cx.T + x1 @ Cr.T + rng.standard_normal((B, h2.shape[0])) * np.sqrt(rt)
+            for q in range(h2.shape[0]):
+                P2f, k2, _s = _joseph(P2f, h2[q], rf[q])
+                if k2 is None:
+                    continue
+                x2 += np.outer(z[:, q] - x2 @ h2[q], k2)
+        if ev is not None and ev.output is not None:
+            k = ev.output
+            e1 = x @ c.T1.T - x1
+            e2 = x @ c.Tx.T + x1 @ c.Tr.T - x2
+            s_e[k] = e2.sum(0)
+            s_e2[k] = (e2 * e2).sum(0)
+            s_f[k] = B * np.diagonal(P2f)
+            d2_rows, d1_rows = c.derived(tev)
+            if nd2:
+                R2 = np.array([r for _n, _u, r in d2_rows])
+                v = e2 @ R2.T
+                s_d[k], s_d2[k] = v.sum(0), (v * v).sum(0)
+                s_df[k] = B * np.einsum("ij,jk,ik->i", R2, P2f, R2)
+            if nd1:
+                R1 = np.array([r for _n, _u, r in d1_rows])
+                v = e1 @ R1.T
+                s_d1[k], s_d12[k] = v.sum(0), (v * v).sum(0)
+                s_d1f[k] = B * np.einsum("ij,jk,ik->i", R1, P1f, R1)
+    return [s_e, s_e2, s_f, s_d, s_d2, s_df, s_d1, s_d12, s_d1f]
+
+
+def _is_pd(P) -> bool:
+    try:
+        np.linalg.cholesky(P)
+        return True
+    except np.linalg.LinAlgError:
+        return False
+
+
+def _psd_root(P: np.ndarray) -> np.ndarray:
+    """L with L L^T = P for symmetric positive semi-definite P."""
+    P = np.atleast_2d(P)
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def _mc_result(c: _Chain, acc, runs: int) -> ChainMonteCarloResult:
+    s_e, s_e2, s_f, s_d, s_d2, s_df, s_d1, s_d12, s_d1f = acc
+    N = float(runs)
+
+    def stats(s, s2):
+        mean = s / N
+        var = (s2 - N * mean * mean) / max(N - 1.0, 1.0)
+        return mean, _sig(var)
+
+    inv = c.s2.inverse
+    em, es = stats(s_e, s_e2)
+    d2_rows, d1_rows = c.derived(c.prep.problem.t0)
+    der, der1 = {}, {}
+    for i, (n, u, _r) in enumerate(d2_rows):
+        mm, ss = stats(s_d[:, i], s_d2[:, i])
+        der[n] = (u, mm, ss, _sig(s_df[:, i] / N))
+    for i, (n, u, _r) in enumerate(d1_rows):
+        mm, ss = stats(s_d1[:, i], s_d12[:, i])
+        der1[n] = (u, mm, ss, _sig(s_d1f[:, i] / N))
+    names = c.d2.states
+    return ChainMonteCarloResult(
+        times=c.prep.output_times, state_names=list(names.names), state_units=list(names.units),
+        state_groups=list(names.groups), n_runs=runs, error_mean=em[:, inv], error_std=es[:, inv],
+        sigma_filter=_sig(s_f / N)[:, inv], derived=der, first_derived=der1,
+    )
