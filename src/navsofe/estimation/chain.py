@@ -271,18 +271,28 @@ class _Chain:
         return d if np.any(d) else None
 
     def joint_matrices(self, tr_t, tr_1, tr_2):
-        """A and the noise map of one step: zeta+ = A zeta + G w."""
-        nt, n1 = self.nt, self.n1
-        Pt, P1, P2 = tr_t.phi(), tr_1.phi(), tr_2.phi()
-        M1 = self.T1 @ Pt - P1 @ self.T1
-        A = np.zeros((self.n, self.n))
-        A[:nt, :nt] = Pt
-        A[nt:nt + n1, :nt] = M1
-        A[nt:nt + n1, nt:nt + n1] = P1
-        A[nt + n1:, :nt] = self.S @ Pt - self.Tr @ M1 - P2 @ self.S
-        A[nt + n1:, nt:nt + n1] = P2 @ self.Tr - self.Tr @ P1
-        A[nt + n1:, nt + n1:] = P2
-        return A, P1, P2
+        """The rows of A for E = [e1; e2] (zeta+ = A zeta + G w): (AEx (n_E, n_t), AEE (n_E, n_E))."""
+        n1 = self.n1
+        sp = self._sparse()
+        P1, P2 = tr_1.phi(), tr_2.phi()
+        T1Pt = _left_sparse(sp["T1"], tr_t)
+        M1 = T1Pt - sp["T1"].T.dot(P1.T).T
+        AEx = np.empty((n1 + self.n2, self.nt))
+        AEx[:n1] = M1
+        AEx[n1:] = _left_sparse(sp["S"], tr_t) - sp["Tr"].dot(M1) - sp["S"].T.dot(P2.T).T
+        AEE = np.zeros((n1 + self.n2, n1 + self.n2))
+        AEE[:n1, :n1] = P1
+        AEE[n1:, :n1] = P2 @ self.Tr - sp["Tr"].dot(P1)
+        AEE[n1:, n1:] = P2
+        return AEx, AEE
+
+    def _sparse(self):
+        sp = self.__dict__.get("_sp")
+        if sp is None:
+            from scipy import sparse
+
+            sp = self._sp = {k: sparse.csr_matrix(v) for k, v in (("T1", self.T1), ("S", self.S), ("Tr", self.Tr))}
+        return sp
 
     def noise_map(self) -> np.ndarray:
         """G = [I; T1; Tx] (n, n_t)."""
@@ -325,6 +335,24 @@ class _Chain:
         d2 = [(n, u, np.asarray(r)[self.o_2]) for n, u, r in self.d2.derived_outputs(t)]
         d1 = self.prep.derived_rows(t, "filter")
         return d2, d1
+
+
+def _left_sparse(T, tr) -> np.ndarray:
+    """T Phi for a sparse T (k, n) and a transition's Phi (internal order), from Phi's rows."""
+    T = T.tocoo()
+    out = np.zeros((T.shape[0], tr.n))
+    if T.nnz == 0:
+        return out
+    rows = np.zeros((T.nnz, tr.n))
+    c = tr.nc
+    coupled = T.col < c
+    ci = T.col[coupled]
+    rows[np.flatnonzero(coupled), :c] = tr.phi_cc[ci]
+    rows[np.flatnonzero(coupled), c:] = tr.phi_cd[ci]
+    di = np.flatnonzero(~coupled)
+    rows[di, T.col[di]] = tr.lam[T.col[di] - c]
+    np.add.at(out, T.row, rows * T.data[:, None])
+    return out
 
 
 def _whiten(Ht, Hf, Rt, Rf):
@@ -400,15 +428,108 @@ def _initial(c: _Chain):
     return P, m, P1, P2, G
 
 
+class _JointCovariance:
+    """The joint covariance of zeta = [x; E], E = [e1; e2], kept as the blocks Pxx, PEx, PEE
+    (an update changes only E), and the mean."""
+
+    def __init__(self, c: _Chain) -> None:
+        P, m, self.P1, self.P2, G = _initial(c)
+        nt = c.nt
+        self.c = c
+        self.Pxx = P[:nt, :nt].copy()
+        self.PEx = P[nt:, :nt].copy()
+        self.PEE = P[nt:, nt:].copy()
+        self.m = m
+        self.GE = G[nt:]
+        from scipy import sparse
+
+        self.GE_sp = sparse.csr_matrix(self.GE)
+        self._cache: dict = {}
+
+    def _step_matrices(self, tr_t, tr_1, tr_2):
+        key = (id(tr_t), id(tr_1), id(tr_2))
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is tr_t and hit[1] is tr_1 and hit[2] is tr_2:
+            return hit[3:]
+        c = self.c
+        AEx, AEE = c.joint_matrices(tr_t, tr_1, tr_2)
+        GQ = self.GE_sp.dot(tr_t.qd())
+        GQG = self.GE_sp.dot(GQ.T).T
+        if len(self._cache) > 8:
+            self._cache.clear()
+        self._cache[key] = (tr_t, tr_1, tr_2, AEx, AEE, GQ, GQG)
+        return AEx, AEE, GQ, GQG
+
+    def propagate(self, tr_t, tr_1, tr_2, d1) -> None:
+        """zeta+ = A zeta + G w (+ the deterministic d1), by blocks:
+        Pxx+ = Phi Pxx Phi^T + Q, PEx+ = X Phi^T + GE Q, PEE+ = X AEx^T + Y AEE^T + GE Q GE^T with
+        X = AEx Pxx + AEE PEx, Y = AEx PEx^T + AEE PEE."""
+        AEx, AEE, GQ, GQG = self._step_matrices(tr_t, tr_1, tr_2)
+        X = AEx @ self.Pxx + AEE @ self.PEx
+        Y = AEx @ self.PEx.T + AEE @ self.PEE
+        self.Pxx = tr_t.propagate_cov(self.Pxx)
+        self.PEx = tr_t.right_t(X) + GQ
+        PEE = X @ AEx.T + Y @ AEE.T + GQG
+        self.PEE = 0.5 * (PEE + PEE.T)
+        c = self.c
+        mx = self.m[:c.nt]
+        mE = AEx @ mx + AEE @ self.m[c.nt:]
+        self.m[:c.nt] = tr_t.left(mx[:, None])[:, 0] if np.any(mx) else mx
+        self.m[c.nt:] = mE
+        if d1 is not None:
+            self.m[c.nt:c.nt + c.n1] += d1
+            self.m[c.nt + c.n1:] -= c.Tr @ d1
+        self.P1 = tr_1.propagate_cov(self.P1)
+        self.P2 = tr_2.propagate_cov(self.P2)
+
+    def update(self, a: np.ndarray, KE: np.ndarray, Rt: np.ndarray) -> np.ndarray:
+        """zeta+ = zeta - K (a zeta + v), K = [0; KE] (KE (n_E, m)), E[v v^T] = Rt (m, m); returns
+        the true residual covariance a P a^T + Rt."""
+        nt = self.c.nt
+        ax, aE = a[:, :nt], a[:, nt:]
+        Ux = self.Pxx @ ax.T + self.PEx.T @ aE.T
+        UE = self.PEx @ ax.T + self.PEE @ aE.T
+        S = ax @ Ux + aE @ UE + Rt
+        self.PEx = self.PEx - KE @ Ux.T
+        KU = KE @ UE.T
+        PEE = self.PEE - KU - KU.T + KE @ S @ KE.T
+        self.PEE = 0.5 * (PEE + PEE.T)
+        self.m[nt:] -= KE @ (a @ self.m)
+        return S
+
+    def reset(self, idx, cov) -> None:
+        """Truth states idx drawn anew: their rows and columns zero, their covariance ``cov``."""
+        idx = np.asarray(idx)
+        self.Pxx[idx, :] = 0.0
+        self.Pxx[:, idx] = 0.0
+        self.Pxx[np.ix_(idx, idx)] = cov
+        self.PEx[:, idx] = 0.0
+        self.m[idx] = 0.0
+
+
+def _batch_gain(P: np.ndarray, H: np.ndarray, r: np.ndarray):
+    """Gain of a vector update with diagonal R = diag(r) (equal to sequential scalar updates)
+    and the Joseph-form P+; None when H P H^T + R is not positive definite."""
+    S = H @ P @ H.T + np.diag(r)
+    try:
+        L = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return P, None
+    K = np.linalg.solve(L.T, np.linalg.solve(L, H @ P)).T
+    IKH = np.eye(len(P)) - K @ H
+    Pn = IKH @ P @ IKH.T + (K * r) @ K.T
+    return 0.5 * (Pn + Pn.T), K
+
+
 def _covariance(c: _Chain, progress) -> ChainResult:
     pr = c.prep
     p1 = pr.problem
     nt, n1 = c.nt, c.n1
-    P, m, P1f, P2f, G = _initial(c)
+    J = _JointCovariance(c)
     outs = pr.output_times
     K = len(outs)
-    sl2 = slice(nt + n1, c.n)
-    sl1 = slice(nt, nt + n1)
+    sl2 = slice(n1, n1 + c.n2)  # within E
+    sl1 = slice(0, n1)
     st_true = np.zeros((K, c.n2))
     st_filt = np.zeros((K, c.n2))
     st_mean = np.zeros((K, c.n2))
@@ -419,76 +540,58 @@ def _covariance(c: _Chain, progress) -> ChainResult:
     for tev, ev, upd2 in c.events:
         for ts, h in substeps(t, tev, c.step_limit):
             tr_t, tr_1, tr_2 = c.transitions(ts, h)
-            A, Phi1, Phi2 = c.joint_matrices(tr_t, tr_1, tr_2)
-            Qt = tr_t.qd()
-            GQ = G @ Qt
-            P = A @ P @ A.T + GQ @ G.T
-            P = 0.5 * (P + P.T)
-            m = A @ m
-            d1 = c.forcing(ts, h, Phi1)
-            if d1 is not None:
-                m[sl1] += d1
-                m[sl2] -= c.Tr @ d1
-            P1f = tr_1.propagate_cov(P1f)
-            P2f = tr_2.propagate_cov(P2f)
+            J.propagate(tr_t, tr_1, tr_2, c.forcing(ts, h, tr_1.phi()) if c.nominal is not None else None)
         t = tev
         if ev is not None and ev.reset:
             rt, _rf = pr.resets(tev)
             for idx, cov in rt:
-                idx = np.asarray(idx)
-                P[idx, :] = 0.0
-                P[:, idx] = 0.0
-                P[np.ix_(idx, idx)] = cov
-                m[idx] = 0.0
+                J.reset(idx, cov)
         if ev is not None:
-            for i, comps in ev.updates:
+            for i, _comps in ev.updates:
                 a_rows, h1_rows, rt, rf = c.first_rows(i, tev)
-                for j in range(a_rows.shape[0]):
-                    P1f, k1, s = _joseph(P1f, h1_rows[j], rf[j])
-                    if k1 is None:
-                        nonpos += 1
-                        continue
-                    Kc = np.zeros(c.n)
-                    Kc[sl1] = k1
-                    Kc[sl2] = -c.Tr @ k1
-                    P, m = _joint_update(P, m, a_rows[j], Kc, rt[j])
+                J.P1, k1 = _batch_gain(J.P1, h1_rows, rf)
+                if k1 is None:
+                    nonpos += 1
+                    continue
+                KE = np.vstack([k1, -c.Tr @ k1])
+                J.update(a_rows, KE, np.diag(rt))
         for j, comps in upd2:
-            a_rows, h2_rows, rt, rf, _cx, _cr = c.second_rows(j, tev, P1f)
+            a_rows, h2_rows, rt, rf, _cx, _cr = c.second_rows(j, tev, J.P1)
             meas = c.sec.measurements[j]
             for q in range(a_rows.shape[0]):
-                P2f, k2, s = _joseph(P2f, h2_rows[q], rf[q])
-                u = P @ a_rows[q]
-                alpha = float(a_rows[q] @ u) + rt[q]
+                J.P2, k2, s = _joseph(J.P2, h2_rows[q], rf[q])
                 scal_t.append(tev)
                 scal_ty.append(meas.name)
                 scal_c.append(comps[q] if q < len(comps) else str(q))
-                rs_t.append(np.sqrt(max(alpha, 0.0)))
                 if k2 is None:
                     nonpos += 1
                     rs.append(np.nan)
+                    rs_t.append(np.nan)
                     continue
                 rs.append(np.sqrt(s))
-                Kc = np.zeros(c.n)
-                Kc[sl2] = k2
-                P, m = _joint_update(P, m, a_rows[q], Kc, rt[q], u=u, alpha=alpha)
+                KE = np.zeros((c.n1 + c.n2, 1))
+                KE[n1:, 0] = k2
+                S = J.update(a_rows[q:q + 1], KE, np.array([[rt[q]]]))
+                rs_t.append(np.sqrt(max(float(S[0, 0]) - 0.0, 0.0)))
         if ev is not None and ev.output is not None:
             k = ev.output
-            Pe2 = P[sl2, sl2]
-            Pe1 = P[sl1, sl1]
+            Pe2 = J.PEE[sl2, sl2]
+            Pe1 = J.PEE[sl1, sl1]
+            mE = J.m[nt:]
             st_true[k] = _sig(np.diagonal(Pe2))[c.s2.inverse]
-            st_filt[k] = _sig(np.diagonal(P2f))[c.s2.inverse]
-            st_mean[k] = m[sl2][c.s2.inverse]
+            st_filt[k] = _sig(np.diagonal(J.P2))[c.s2.inverse]
+            st_mean[k] = mE[sl2][c.s2.inverse]
             d2, d1 = c.derived(tev)
             for name, unit, row in d2:
                 e = der.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
                 e[1][k] = _sig(row @ Pe2 @ row)
-                e[2][k] = _sig(row @ P2f @ row)
-                e[3][k] = row @ m[sl2]
+                e[2][k] = _sig(row @ J.P2 @ row)
+                e[3][k] = row @ mE[sl2]
             for name, unit, row in d1:
                 e = der1.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
                 e[1][k] = _sig(row @ Pe1 @ row)
-                e[2][k] = _sig(row @ P1f @ row)
-                e[3][k] = row @ m[sl1]
+                e[2][k] = _sig(row @ J.P1 @ row)
+                e[3][k] = row @ mE[sl1]
         if progress is not None:
             progress(tev)
     names = c.d2.states
@@ -497,7 +600,7 @@ def _covariance(c: _Chain, progress) -> ChainResult:
 
         from navsofe.estimation.covariance import NonPositiveInnovationWarning
 
-        warnings.warn(f"filter chain: {nonpos} scalar updates with h P h^T + r <= 0", NonPositiveInnovationWarning,
+        warnings.warn(f"filter chain: {nonpos} updates with h P h^T + r <= 0", NonPositiveInnovationWarning,
                       stacklevel=3)
     return ChainResult(
         times=outs, state_names=list(names.names), state_units=list(names.units), state_groups=list(names.groups),
@@ -509,17 +612,6 @@ def _covariance(c: _Chain, progress) -> ChainResult:
         residual_sigma=np.asarray(rs, float), residual_sigma_true=np.asarray(rs_t, float),
         nonpositive_innovations=nonpos,
     )
-
-
-def _joint_update(P, m, a, K, r_t, u=None, alpha=None):
-    """zeta+ = zeta - K (a zeta + v): P+ = P - K u^T - u K^T + alpha K K^T, m+ = m - K a m."""
-    if u is None:
-        u = P @ a
-        alpha = float(a @ u) + r_t
-    Ku = np.outer(K, u)
-    P = P - Ku - Ku.T + alpha * np.outer(K, K)
-    m = m - K * float(a @ m)
-    return P, m
 
 
 def run_chain_montecarlo(chain: FilterChain, runs: int, seed: int = 0, batch: int = 50) -> ChainMonteCarloResult:
@@ -607,11 +699,9 @@ def _mc_block(c: _Chain, B: int, rng):
                 Ht, Rt, Hf, Rf = pr.measurement_rows(i, tev)
                 Ht, Hf, rt, rf = _whiten(np.atleast_2d(Ht), np.atleast_2d(Hf), Rt, Rf)
                 z = x @ Ht.T + rng.standard_normal((B, Ht.shape[0])) * np.sqrt(rt)
-                for j in range(Ht.shape[0]):
-                    P1f, k1, _s = _joseph(P1f, Hf[j], rf[j])
-                    if k1 is None:
-                        continue
-                    x1 += np.outer(z[:, j] - x1 @ Hf[j], k1)
+                P1f, k1 = _batch_gain(P1f, Hf, rf)
+                if k1 is not None:
+                    x1 += (z - x1 @ Hf.T) @ k1.T
         for j, _comps in upd2:
             _a, h2, rt, rf, Cx, Cr = c.second_rows(j, tev, P1f)
             z = x @ Cx.T + x1 @ Cr.T + rng.standard_normal((B, h2.shape[0])) * np.sqrt(rt)

@@ -92,7 +92,14 @@ def run(
     t_start = time.perf_counter()
     show = _progress_enabled(progress)
 
-    if mode == "covariance":
+    from navsofe.scenarios.cascade import is_cascade
+
+    if is_cascade(sc):  # receiver filter -> INS filter (navsofe.runner.cascade)
+        from navsofe.runner.cascade import run_cascade
+
+        ds = run_cascade(sc, mode, runs, seed, batch)
+        ck_finish = None
+    elif mode == "covariance":
         bar = None
         if show:
             from tqdm import tqdm

@@ -31,7 +31,7 @@ from navsofe.scenarios.catalog import library_dir, list_scenarios  # noqa: F401 
 from navsofe.units import power_per_second
 
 TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial",
-            "faults", "budget"}  # [budget]: read by navsofe.analysis.budget
+            "faults", "budget", "cascade"}  # [budget]: navsofe.analysis.budget; [cascade]: scenarios/cascade.py
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
                "path", "model", "models", "options"}

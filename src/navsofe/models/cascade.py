@@ -1,0 +1,412 @@
+"""The GPS receiver's navigation filter and the INS filter it feeds: the cascade of seed
+§1.2-1.3 (Figs 1.1-1.3), as the two filters of :mod:`navsofe.estimation.chain`
+(docs/architectures.md).
+
+Receiver filter (Fig 1.3, no INS aiding), 8 states ``rcv.*`` in GPS ECEF: position p [m],
+velocity v [m/s], clock bias b [m] and drift d [m/s]; dp/dt = v, dv/dt = w_a (white
+acceleration, spectral density q_a per axis), db/dt = d + w_b, dd/dt = w_d. Its states are
+deviations from the true (nominal) trajectory s(t) = (r(t), v(t), 0, 0), which its
+constant-velocity model does not follow: over a step the vehicle's true motion leaves the
+deterministic error d1 = s(t+h) - Phi s(t) (:meth:`ReceiverNavDynamics.nominal_state`; zero
+for a vehicle at rest). It processes the pseudorange and delta-range of the 22-state GPS truth
+(models/gps): the true measurement is the GPS-error part of the integrated row (the INS columns
+are zero: the receiver's position error is its own), its own row is
+[a_p, a_v, H_b, H_d] with (a_p, a_v) the row's dependence on the ECEF position and velocity
+(H_ins = [a_p a_v] [J_r; J_v], J the Jacobian of the INS-indicated position and velocity).
+
+INS filter (Fig 1.1): LN-93 states chosen from the truth (a :class:`ReducedFilter`, retuned by
+added Q), optionally six first-order Markov states ``mk.*`` for the receiver's output errors
+(position and velocity, ECEF axes). Its measurements: the INS-indicated position (velocity)
+minus the receiver's estimate, in east-north-up axes at the nominal position:
+
+    z = C_en (r_ins - r_rcv) = C_en J_r x_ins - C_en p_hat          (Cx = C_en J_r, Cr = -C_en)
+
+modelled as C_en J_r x_ins (- C_en mk_p with Markov states) plus white noise of R: fixed
+sigmas, or the receiver's own claimed covariance C_en P_pp C_en^T times a factor (the naive and
+the inflated designs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from navsofe import frames
+from navsofe.estimation.chain import LinkedMeasurement
+from navsofe.estimation.system import Dynamics, Measurement, Schedule, State, StateSpace
+from navsofe.models.generic import ReducedFilter
+from navsofe.models.gps import INS_LOCAL, NominalTrajectory
+from navsofe.models.gps.geometry import ins_indicated_nominal
+
+__all__ = [
+    "AugmentedMarkov",
+    "ReceiverMeasurement",
+    "ReceiverNavDynamics",
+    "ReceiverTruthMeasurement",
+    "ReceiverOutput",
+    "ins_filter",
+    "ins_local_indices",
+    "receiver_output_measurement",
+    "truth_measurement_link",
+]
+
+RECEIVER_STATES = ("pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z", "clock_bias", "clock_drift")
+
+
+class ReceiverNavDynamics(Dynamics):
+    """The receiver's 8-state position/velocity/clock filter model (ECEF, SI).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The true trajectory (the states are deviations from it).
+    accel_psd : float
+        q_a, white-acceleration spectral density per axis [m^2/s^3].
+    clock_q : tuple of float
+        (q_b [m^2/s], q_d [m^2/s^3]).
+    p0 : sequence of float
+        Initial variances (8,) in the states' units squared.
+    prefix : str
+        State prefix.
+    """
+
+    time_invariant = True
+
+    def __init__(self, nominal: NominalTrajectory, accel_psd: float, clock_q: tuple[float, float],
+                 p0: Sequence[float], prefix: str = "rcv") -> None:
+        units = ("m", "m", "m", "m/s", "m/s", "m/s", "m", "m/s")
+        self.states = StateSpace([State(n, u, "receiver") for n, u in zip(RECEIVER_STATES, units, strict=True)],
+                                 prefix)
+        self.nominal = nominal
+        F = np.zeros((8, 8))
+        F[0:3, 3:6] = np.eye(3)
+        F[6, 7] = 1.0
+        Q = np.zeros((8, 8))
+        Q[3:6, 3:6] = accel_psd * np.eye(3)
+        Q[6, 6], Q[7, 7] = clock_q
+        self._F, self._Q = F, Q
+        self._P0 = np.diag(np.asarray(p0, float))
+
+    def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return self._F, self._Q
+
+    def initial_covariance(self) -> np.ndarray:
+        return self._P0
+
+    def coupled_states(self):
+        return [0, 1, 2, 6]
+
+    def nominal_state(self, t: float) -> np.ndarray:
+        """s(t) = (r, v, 0, 0): the true ECEF position and velocity the deviations refer to [m, m/s]."""
+        r, v = self.nominal.ecef(float(t))
+        return np.concatenate([r, v, [0.0, 0.0]])
+
+    def derived_outputs(self, t: float):
+        """East/north/up position [m] and velocity [m/s] errors and the clock bias error [m]."""
+        row = self.nominal.at(float(t))
+        C = frames.dcm_nav_from_gps(row[0], row[1])
+        out = []
+        for k, ax in enumerate(("east", "north", "up")):
+            r = np.zeros(8)
+            r[0:3] = C[k]
+            out.append((f"{ax}_error", "m", r))
+        for k, ax in enumerate(("east", "north", "up")):
+            r = np.zeros(8)
+            r[3:6] = C[k]
+            out.append((f"vel_{ax}_error", "m/s", r))
+        r = np.zeros(8)
+        r[6] = 1.0
+        out.append(("clock_bias_error", "m", r))
+        return out
+
+
+def _rows_pv(H: np.ndarray, ins_idx: np.ndarray, nominal_row: np.ndarray) -> np.ndarray:
+    """(m, 6): the dependence of truth rows H on the ECEF position and velocity, from their
+    INS columns: H_ins = [a_p a_v] [J_r; J_v] solved by least squares (exact: the integrated
+    measurements see the INS states only through the indicated position and velocity)."""
+    _r, _v, J_r, J_v = ins_indicated_nominal(nominal_row)
+    J = np.vstack([J_r, J_v])  # (6, 7)
+    sol, *_ = np.linalg.lstsq(J.T, np.atleast_2d(H)[:, ins_idx].T, rcond=None)
+    return sol.T
+
+
+class ReceiverTruthMeasurement(Measurement):
+    """The true pseudorange/delta-range residual of a receiver without INS: the integrated
+    measurement's truth row with its INS columns zeroed (the receiver's own position error is
+    the first filter's, not a truth state)."""
+
+    def __init__(self, parent: Measurement, ins_idx: np.ndarray) -> None:
+        self.parent = parent
+        self.name = parent.name
+        self.schedule = parent.schedule
+        self.unit = parent.unit
+        self.threshold = None
+        self.ins_idx = np.asarray(ins_idx, int)
+
+    def components(self, t: float) -> list[str]:
+        return self.parent.components(t)
+
+    def jacobian(self, x, t):
+        H = np.array(self.parent.jacobian(None, t), dtype=float)
+        H[..., self.ins_idx] = 0.0
+        return H
+
+    def h(self, x, t):
+        return np.asarray(x) @ self.jacobian(None, t).T
+
+    def noise(self, t: float) -> np.ndarray:
+        return self.parent.noise(t)
+
+
+class ReceiverMeasurement(Measurement):
+    """The receiver filter's model of a pseudorange/delta-range: rows [a_p, a_v, H_b, H_d]."""
+
+    def __init__(self, parent: Measurement, nominal: NominalTrajectory, ins_idx, i_bias: int, i_drift: int,
+                 R: float | None = None) -> None:
+        self.parent = parent
+        self.name = parent.name
+        self.schedule = parent.schedule
+        self.unit = parent.unit
+        self.threshold = None
+        self.nominal = nominal
+        self.ins_idx = np.asarray(ins_idx, int)
+        self.i_bias, self.i_drift = int(i_bias), int(i_drift)
+        self._R = R
+
+    def components(self, t: float) -> list[str]:
+        return self.parent.components(t)
+
+    def jacobian(self, x, t):
+        H = np.atleast_2d(self.parent.jacobian(None, t))
+        out = np.zeros((H.shape[0], 8))
+        out[:, 0:6] = _rows_pv(H, self.ins_idx, self.nominal.at(float(t)))
+        out[:, 6] = H[:, self.i_bias]
+        out[:, 7] = H[:, self.i_drift]
+        return out
+
+    def h(self, x, t):
+        return np.asarray(x) @ self.jacobian(None, t).T
+
+    def noise(self, t: float) -> np.ndarray:
+        R = np.atleast_2d(self.parent.noise(t))
+        if self._R is None:
+            return R
+        return self._R * np.eye(R.shape[0])
+
+
+class AugmentedMarkov(Dynamics):
+    """``base`` with first-order Markov states appended: dm/dt = -m/tau + w,
+    E[w w] = 2 sigma^2/tau, P0 = sigma^2 (seed eq 2.22 for a Markov state).
+
+    Parameters
+    ----------
+    base : Dynamics
+        The model extended.
+    extra : sequence of (name, unit, tau [s], sigma)
+        The appended states.
+    prefix : str
+        Prefix of their names.
+    """
+
+    def __init__(self, base: Dynamics, extra: Sequence[tuple[str, str, float, float]], prefix: str = "mk") -> None:
+        self.base = base
+        self.nb = len(base.states)
+        st = [State(n, u, "receiver_error") for n, u, _t, _s in extra]
+        self.states = StateSpace.concat([base.states, StateSpace(st, prefix)])
+        self.lam = np.array([-1.0 / tau for _n, _u, tau, _s in extra])
+        self.var = np.array([s * s for _n, _u, _t, s in extra])
+        self.time_invariant = base.time_invariant
+
+    def _pad(self, F, Q):
+        n = self.nb + len(self.lam)
+        Fo = np.zeros((n, n))
+        Qo = np.zeros((n, n))
+        Fo[: self.nb, : self.nb] = F
+        Qo[: self.nb, : self.nb] = Q
+        i = np.arange(self.nb, n)
+        Fo[i, i] = self.lam
+        Qo[i, i] = -2.0 * self.lam * self.var
+        return Fo, Qo
+
+    def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return self._pad(*self.base.matrices(t))
+
+    def initial_covariance(self) -> np.ndarray:
+        n = self.nb + len(self.lam)
+        P = np.zeros((n, n))
+        P[: self.nb, : self.nb] = self.base.initial_covariance()
+        P[self.nb:, self.nb:] = np.diag(self.var)
+        return P
+
+    def coupled_states(self):
+        f = getattr(self.base, "coupled_states", None)
+        return [] if f is None else list(f() if callable(f) else f)
+
+    def derived_outputs(self, t: float):
+        k = len(self.lam)
+        return [(n, u, np.concatenate([np.asarray(r), np.zeros(k)])) for n, u, r in self.base.derived_outputs(t)]
+
+
+def ins_filter(truth: Dynamics, keep: Sequence[int], q_add: np.ndarray | None = None,
+               markov: tuple[float, float, float] | None = None) -> tuple[Dynamics, int]:
+    """The cascade's INS filter: the truth's states ``keep`` (LN-93 ``ins.*``), Q added, and with
+    ``markov = (tau [s], sigma_p [m], sigma_v [m/s])`` six Markov states of the receiver's output
+    errors (``mk.pos_x`` ... ``mk.vel_z``, ECEF axes).
+
+    Parameters
+    ----------
+    truth : Dynamics
+        The truth dynamics (LN-93 + GPS).
+    keep : sequence of int
+        Truth indices of the INS filter's states.
+    q_add : ndarray, optional
+        Spectral density added to each kept state.
+    markov : tuple, optional
+        The Markov states' (tau, sigma_p, sigma_v).
+
+    Returns
+    -------
+    (Dynamics, int)
+        The model and its number of Markov states.
+    """
+    base = ReducedFilter(truth, keep, q_add=q_add)
+    if markov is None:
+        return base, 0
+    tau, sp, sv = markov
+    extra = [(f"pos_{a}", "m", tau, sp) for a in "xyz"] + [(f"vel_{a}", "m/s", tau, sv) for a in "xyz"]
+    return AugmentedMarkov(base, extra), 6
+
+
+@dataclass
+class ReceiverOutput:
+    """How the INS filter sees the receiver's position or velocity output.
+
+    Parameters
+    ----------
+    quantity : {"position", "velocity"}
+        Which output.
+    nominal : NominalTrajectory
+        The true trajectory.
+    ins_idx : ndarray
+        Truth indices of the 7 LN-93 states of :data:`INS_LOCAL`.
+    keep : ndarray
+        Truth indices of the INS filter's LN-93 states.
+    n_markov : int
+        0 or 6 (the Markov states follow the kept ones).
+    r_mode : {"receiver", "fixed"}
+        R from the receiver's claimed covariance (times ``r_scale``) or fixed ``sigma``.
+    r_scale : float
+        Factor on the receiver's covariance.
+    sigma : float
+        Fixed sigma per axis [m or m/s].
+    n_truth, n_first : int
+        State counts of the truth and the receiver filter.
+    """
+
+    quantity: str
+    nominal: NominalTrajectory
+    ins_idx: np.ndarray
+    keep: np.ndarray
+    n_markov: int
+    r_mode: str
+    r_scale: float
+    sigma: float
+    n_truth: int
+    n_first: int = 8
+
+    def _geometry(self, t: float):
+        row = self.nominal.at(float(t))
+        C = frames.dcm_nav_from_gps(row[0], row[1])
+        _r, _v, J_r, J_v = ins_indicated_nominal(row)
+        return C, (J_r if self.quantity == "position" else J_v)
+
+    def truth_rows(self, t: float):
+        """Cx = C_en J (on the truth's INS states), Cr = -C_en (on the receiver's p or v), R_t = 0."""
+        C, J = self._geometry(t)
+        Cx = np.zeros((3, self.n_truth))
+        Cx[:, self.ins_idx] = C @ J
+        Cr = np.zeros((3, self.n_first))
+        off = 0 if self.quantity == "position" else 3
+        Cr[:, off:off + 3] = -C
+        return Cx, Cr, np.zeros((3, 3))
+
+    def filter_rows(self, t: float, p_first: np.ndarray):
+        """The INS filter's rows (C_en J on its LN-93 states, -C_en on its Markov states) and R."""
+        C, J = self._geometry(t)
+        pos = {int(k): j for j, k in enumerate(self.keep)}
+        nk = len(self.keep)
+        h = np.zeros((3, nk + self.n_markov))
+        for col, k in enumerate(self.ins_idx):
+            if int(k) in pos:
+                h[:, pos[int(k)]] = (C @ J)[:, col]
+        off = 0 if self.quantity == "position" else 3
+        if self.n_markov:
+            h[:, nk + off:nk + off + 3] = -C
+        if self.r_mode == "receiver":
+            blk = p_first[off:off + 3, off:off + 3]
+            R = self.r_scale * (C @ blk @ C.T)
+            R = 0.5 * (R + R.T) + 1e-12 * np.eye(3)
+        else:
+            R = self.sigma ** 2 * np.eye(3)
+        return h, R
+
+
+def receiver_output_measurement(name: str, out: ReceiverOutput, schedule: Schedule) -> LinkedMeasurement:
+    """The INS filter's measurement of the receiver's position or velocity output (east, north, up).
+
+    Parameters
+    ----------
+    name : str
+        Its name.
+    out : ReceiverOutput
+        The rows.
+    schedule : Schedule
+        Update times (the INS filter's interval).
+
+    Returns
+    -------
+    LinkedMeasurement
+        For :class:`~navsofe.estimation.chain.SecondFilter`.
+    """
+    unit = "m" if out.quantity == "position" else "m/s"
+    return LinkedMeasurement(name, schedule, lambda t: ["east", "north", "up"], out.truth_rows, out.filter_rows, unit)
+
+
+def truth_measurement_link(m: Measurement, keep: Sequence[int], n_filter: int) -> LinkedMeasurement:
+    """A truth measurement (baro, alignment velocity) processed by the INS filter directly: Cx = H,
+    Cr = 0, the filter's rows H[:, keep] (zero on its Markov states), the same R.
+
+    Parameters
+    ----------
+    m : Measurement
+        The truth measurement.
+    keep : sequence of int
+        Truth indices of the filter's leading states.
+    n_filter : int
+        The filter's state count.
+
+    Returns
+    -------
+    LinkedMeasurement
+        For :class:`~navsofe.estimation.chain.SecondFilter`.
+    """
+    keep = np.asarray(keep, int)
+
+    def truth_rows(t):
+        H = np.atleast_2d(m.jacobian(None, t))
+        return H, np.zeros((H.shape[0], 8)), np.atleast_2d(m.noise(t))
+
+    def filter_rows(t, p_first):
+        H = np.atleast_2d(m.jacobian(None, t))
+        h = np.zeros((H.shape[0], n_filter))
+        h[:, : len(keep)] = H[:, keep]
+        return h, np.atleast_2d(m.noise(t))
+
+    return LinkedMeasurement(m.name, m.schedule, m.components, truth_rows, filter_rows, getattr(m, "unit", ""))
+
+
+def ins_local_indices(states: StateSpace, prefix: str = "ins") -> np.ndarray:
+    """Truth indices of the 7 LN-93 states the integrated measurements use (:data:`INS_LOCAL`)."""
+    return np.array([states.index(f"{prefix}.{s}") for s in INS_LOCAL])
