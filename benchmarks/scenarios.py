@@ -27,6 +27,10 @@ CASES = [
     ("gps-ins-static", "montecarlo", 100, "static"),
     ("gps-ins-fighter", "covariance", 1, "flight"),
     ("gps-ins-fighter", "montecarlo", 100, "flight"),
+    ("gps-ins-cascaded-static", "covariance", 1, "static"),
+    ("gps-ins-cascaded-static-markov", "covariance", 1, "static"),
+    ("gps-ins-cascaded-fighter", "covariance", 1, "flight"),
+    ("gps-ins-cascaded-fighter-markov", "covariance", 1, "flight"),
 ]
 
 

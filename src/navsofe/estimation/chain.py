@@ -181,13 +181,10 @@ class _Chain:
 
     def __init__(self, chain: FilterChain) -> None:
         p1 = chain.first
-        if p1.truth.dynamics.reset_times() and False:  # truth resets are supported
-            pass
-        if p1.filter.system.dynamics.reset_times():
-            raise ValueError("filter chain: the first filter may not reset states")
         sec = chain.second
-        if sec.dynamics.reset_times():
-            raise ValueError("filter chain: the second filter may not reset states")
+        for which, dyn in (("first", p1.filter.system.dynamics), ("second", sec.dynamics)):
+            if any(dyn.reset(t) for t in dyn.reset_times() if p1.t0 < t <= p1.t_end):
+                raise ValueError(f"filter chain: the {which} filter may not reset states (the truth may)")
         self.prep = Prepared(p1)
         pr = self.prep
         self.nt, self.n1 = pr.nt, pr.nf
@@ -339,19 +336,22 @@ class _Chain:
 
 def _left_sparse(T, tr) -> np.ndarray:
     """T Phi for a sparse T (k, n) and a transition's Phi (internal order), from Phi's rows."""
-    T = T.tocoo()
-    out = np.zeros((T.shape[0], tr.n))
-    if T.nnz == 0:
+    coo = T.__dict__.get("_coo_parts")
+    if coo is None:
+        c = T.tocoo()
+        coo = T._coo_parts = (c.row, c.col, c.data, c.shape[0])
+    rows, cols, vals, k = coo
+    out = np.zeros((k, tr.n))
+    if len(rows) == 0:
         return out
-    rows = np.zeros((T.nnz, tr.n))
-    c = tr.nc
-    coupled = T.col < c
-    ci = T.col[coupled]
-    rows[np.flatnonzero(coupled), :c] = tr.phi_cc[ci]
-    rows[np.flatnonzero(coupled), c:] = tr.phi_cd[ci]
-    di = np.flatnonzero(~coupled)
-    rows[di, T.col[di]] = tr.lam[T.col[di] - c]
-    np.add.at(out, T.row, rows * T.data[:, None])
+    tr._prepare()
+    nc = tr.nc
+    coupled = cols < nc
+    if np.any(coupled):
+        np.add.at(out, rows[coupled], tr._phi_c[cols[coupled]] * vals[coupled, None])
+    d = ~coupled
+    if np.any(d):
+        np.add.at(out, (rows[d], cols[d]), tr.lam[cols[d] - nc] * vals[d])
     return out
 
 

@@ -126,10 +126,18 @@ def _rows_pv(H: np.ndarray, ins_idx: np.ndarray, nominal_row: np.ndarray) -> np.
     """(m, 6): the dependence of truth rows H on the ECEF position and velocity, from their
     INS columns: H_ins = [a_p a_v] [J_r; J_v] solved by least squares (exact: the integrated
     measurements see the INS states only through the indicated position and velocity)."""
-    _r, _v, J_r, J_v = ins_indicated_nominal(nominal_row)
-    J = np.vstack([J_r, J_v])  # (6, 7)
-    sol, *_ = np.linalg.lstsq(J.T, np.atleast_2d(H)[:, ins_idx].T, rcond=None)
-    return sol.T
+    key = np.asarray(nominal_row, float).tobytes()
+    pinv = _PINV.get(key)
+    if pinv is None:
+        _r, _v, J_r, J_v = ins_indicated_nominal(nominal_row)
+        pinv = np.linalg.pinv(np.vstack([J_r, J_v]))  # (7, 6): J (6, 7) has full row rank
+        if len(_PINV) > 4096:
+            _PINV.clear()
+        _PINV[key] = pinv
+    return np.atleast_2d(H)[:, ins_idx] @ pinv
+
+
+_PINV: dict[bytes, np.ndarray] = {}
 
 
 class ReceiverTruthMeasurement(Measurement):
