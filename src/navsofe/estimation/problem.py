@@ -12,12 +12,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.estimation.discretize import Discretizer, Structure, Transition
-from navsofe.estimation.system import Measurement, System
+from navsofe.estimation.system import Measurement, StateMap, System
 
 #: How a covariance analysis carries the filter covariance (:attr:`FilterDesign.path`).
 FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
 #: How time-varying models are discretised (:attr:`Problem.discretization`).
 DISCRETIZATIONS = ("series", "expm")
+#: The rule in time of a time-varying model's step (:attr:`Problem.time_rule`).
+TIME_RULES = ("magnus4", "midpoint", "magnus6")
 
 
 @dataclass
@@ -29,8 +31,10 @@ class FilterDesign:
     system : System
         The filter's own dynamics and measurement models (the same measurement names as the
         truth's).
-    mapping : ndarray, shape (n_f, n_t)
-        T: the filter estimates T x_truth.
+    mapping : ndarray, shape (n_f, n_t), or StateMap
+        T: the filter estimates T x_truth; or a :class:`~navsofe.estimation.system.StateMap`,
+        a time-varying M(t) (filter states that are combinations of truth states: the filter
+        estimates M(t) x_truth; docs/engine.md).
     matched : bool
         The filter *is* the truth model (full order, same F, Q, R, H), so its computed
         covariance is the true one.
@@ -57,7 +61,7 @@ class FilterDesign:
     """
 
     system: System
-    mapping: np.ndarray
+    mapping: np.ndarray | StateMap
     matched: bool = False
     update: str = "ud"
     dtype: type = np.float64
@@ -141,6 +145,11 @@ class Problem:
     #: models"): ``"series"``, a window of steps per compiled call (balanced Taylor series with
     #: doubling); ``"expm"``, the Van Loan exponential step by step (the reference).
     discretization: str = "series"
+    #: How a time-varying model is sampled over a step (docs/engine.md, "Time-varying
+    #: models"): ``"midpoint"``, F and Qc at the step's midpoint (global error h^2);
+    #: ``"magnus4"`` / ``"magnus6"``, the fourth- / sixth-order Magnus step from two / three
+    #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`).
+    time_rule: str = "midpoint"
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
     faults: list = field(default_factory=list)
@@ -218,10 +227,14 @@ class Prepared:
         self.sf = Structure.detect(Ff, Qf, _force(fdyn))
         self.disc_t = Discretizer(self.st, tdyn.time_invariant)
         self.disc_f = Discretizer(self.sf, fdyn.time_invariant)
-        T = np.asarray(problem.filter.mapping, dtype=float)
+        mapping = problem.filter.mapping
+        #: the time-varying map M(t) (None: the constant T)
+        self.state_map = mapping if isinstance(mapping, StateMap) else None
+        self._map_cache: dict[tuple[float, bool], np.ndarray] = {}
+        T = np.asarray(mapping.matrix(t0) if self.state_map is not None else mapping, dtype=float)
         if T.shape != (self.nf, self.nt):
             raise ValueError(f"filter mapping must be {self.nf}x{self.nt}, got {T.shape}")
-        self.T = T[np.ix_(self.sf.order, self.st.order)]  # internal orders
+        self.T = T[np.ix_(self.sf.order, self.st.order)]  # internal orders (at t0 for a StateMap)
         self.matched = problem.filter.matched
         self.pairs = problem.active_measurements()
         self.output_times = problem.output_times()
@@ -232,23 +245,28 @@ class Prepared:
             self.step_limit = float("inf")
         if problem.discretization not in DISCRETIZATIONS:
             raise ValueError(f"discretization must be one of {DISCRETIZATIONS}, got {problem.discretization!r}")
+        if problem.time_rule not in TIME_RULES:
+            raise ValueError(f"time_rule must be one of {TIME_RULES}, got {problem.time_rule!r}")
         self._planned_t = self._planned_f = None
-        if problem.discretization == "series" and not (tdyn.time_invariant and fdyn.time_invariant):
+        planned = problem.discretization == "series" or problem.time_rule == "magnus4"
+        if planned and not (tdyn.time_invariant and fdyn.time_invariant):
             self._plan_time_varying(tdyn, fdyn)
 
     def _plan_time_varying(self, tdyn, fdyn) -> None:
         """Discretise the time-varying models a window of planned steps at a time (compiled;
-        without numba they stay on the step-by-step Van Loan reference)."""
+        without numba, the midpoint rule stays on the step-by-step Van Loan reference and the
+        Magnus rule runs the reference per step)."""
         from navsofe._numba import HAVE_NUMBA
         from navsofe.estimation.batch_discretize import PlannedDiscretizer
 
-        if not HAVE_NUMBA:
+        rule, method = self.problem.time_rule, self.problem.discretization
+        if not HAVE_NUMBA and rule == "midpoint":
             return
         plan = self.step_plan()
         if not tdyn.time_invariant:
-            self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan)
+            self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan, rule=rule, method=method)
         if not fdyn.time_invariant and not self.matched:
-            self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan)
+            self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan, rule=rule, method=method)
 
     def step_plan(self) -> list[tuple[float, float]]:
         """(start, length) [s] of every propagation step of the time line, in order."""
@@ -305,6 +323,22 @@ class Prepared:
             return tr_t, self._planned_f(t, h)
         Ff, Qf = self.problem.filter.system.dynamics.matrices(tm)
         return tr_t, self.disc_f(Ff, Qf, h)
+
+    def mapping_at(self, t: float, before: bool = False) -> np.ndarray:
+        """The filter-to-truth map at t [s] in internal orders: the constant T, or M(t) of a
+        :class:`~navsofe.estimation.system.StateMap` (``before``: its limit from the left, the
+        map before a jump at t)."""
+        if self.state_map is None:
+            return self.T
+        key = (round(float(t), 9), bool(before))
+        hit = self._map_cache.get(key)
+        if hit is None:
+            m = self.state_map.matrix_before(t) if before else self.state_map.matrix(t)
+            hit = np.asarray(m, dtype=float)[np.ix_(self.sf.order, self.st.order)]
+            if len(self._map_cache) > 64:
+                self._map_cache.clear()
+            self._map_cache[key] = hit
+        return hit
 
     def truth_initial(self) -> tuple[np.ndarray, np.ndarray]:
         """Truth initial mean (n_t,) and covariance P0 (n_t, n_t), internal order."""
