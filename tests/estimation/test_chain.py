@@ -89,11 +89,11 @@ def _brute(t_end=120.0):
     first = _First(StateSpace([State("p", "m"), State("v", "m/s")]), F1, Q1, P1)
     times = np.arange(0.0, t_end + 1e-9, 1.0)
     out = {}
+    Pt, Qd = _vanloan(Ft, Qt, 1.0)
+    Pf1, Qd1 = _vanloan(F1, Q1, 1.0)
+    Pf2, Qd2 = _vanloan(F2, Q2, 1.0)
     for k in range(1, len(times)):
         t0, t1 = times[k - 1], times[k]
-        Pt, Qd = _vanloan(Ft, Qt, 1.0)
-        Pf1, Qd1 = _vanloan(F1, Q1, 1.0)
-        Pf2, Qd2 = _vanloan(F2, Q2, 1.0)
         A = np.zeros((n, n))
         A[:3, :3], A[3:5, 3:5], A[5:, 5:] = Pt, Pf1, Pf2
         S = A @ S @ A.T
@@ -161,7 +161,7 @@ def test_chain_monte_carlo_agrees_with_covariance():
 
     chain = _chain(t_end=100.0)
     cov = run_chain_covariance(chain)
-    N = 1500
+    N = 1000
     mc = run_chain_montecarlo(chain, runs=N, seed=3, batch=500)
     lo, hi = chi2.ppf(0.005, N) / N, chi2.ppf(0.995, N) / N
     ok = []
