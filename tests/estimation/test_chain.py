@@ -161,7 +161,7 @@ def test_chain_monte_carlo_agrees_with_covariance():
 
     chain = _chain(t_end=100.0)
     cov = run_chain_covariance(chain)
-    N = 1000
+    N = 1500
     mc = run_chain_montecarlo(chain, runs=N, seed=3, batch=500)
     lo, hi = chi2.ppf(0.005, N) / N, chi2.ppf(0.995, N) / N
     ok = []
