@@ -138,9 +138,13 @@ def test_fixes_schema_round_trips_and_ecef_equals_llh(tmp_path):
     r = read_fixes_table(de, FixTableSpec(position="ecef", position_sigma=1.0, velocity_sigma=0.1))
     np.testing.assert_allclose(r["lat"].values, llh[:, 0], rtol=0, atol=1e-13)
     np.testing.assert_allclose(r["height"].values, llh[:, 2], rtol=0, atol=1e-6)
-    ref = read_reference_table(df.drop(columns=["ve", "vn", "vu"]).assign(heading=30.0))
+    rdf = df.drop(columns=["ve", "vn", "vu"]).assign(heading=30.0)
+    ref = read_reference_table(rdf)
     np.testing.assert_allclose(ref["heading"].values, np.deg2rad(30.0))
     assert "sde" not in ref
+    for kind in ("csv", "parquet"):
+        other = read_reference_table(_write(rdf, tmp_path / f"ref.{kind}", kind))
+        assert all(np.array_equal(other[k].values, ref[k].values) for k in ("lat", "lon", "height", "heading", "time"))
 
 
 @pytest.mark.parametrize(("change", "message"), [

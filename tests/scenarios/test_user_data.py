@@ -132,12 +132,16 @@ def _write_reference(path, utc, lat, lon, alt) -> None:
         rows = [f"{str(u)[:10].replace('-', '/')} {str(u)[11:23]} {np.rad2deg(a):.11f} {np.rad2deg(b):.11f} "
                 f"{h:.5f} 1 9 0.01 0.01 0.02" for u, a, b, h in zip(utc, lat, lon, alt, strict=True)]
         path.write_text("% program : test\n" + head + "\n".join(rows) + "\n")
+    elif path.suffix == ".nc":  # a navsofe solution of another run: rad, "alt", datetime64 time
+        xr.Dataset({"lat": ("time", lat), "lon": ("time", lon), "alt": ("time", alt)},
+                   coords={"time": utc}).to_netcdf(path, engine="h5netcdf")
     else:
         pd.DataFrame({"time": [str(x) + "Z" for x in utc], "lat": np.rad2deg(lat), "lon": np.rad2deg(lon),
                       "height": alt}).to_parquet(path)
 
 
-@pytest.mark.parametrize(("name", "key", "tol"), [("ref.parquet", "table", 1e-6), ("ref.pos", "pos", 1e-4)])
+@pytest.mark.parametrize(("name", "key", "tol"), [("ref.parquet", "table", 1e-6), ("ref.pos", "pos", 1e-4),
+                                                  ("ref.nc", "table", 1e-6)])
 def test_separate_reference_with_lever_arm_and_time_offset_has_zero_error(tmp_path, name, key, tol):
     sol, t_ref = _solution(), T0 + 100.0
     lever, offset = np.array([1.2, -0.4, -0.9]), -0.35  # IMU -> reference point [m]; its clock lags
@@ -150,6 +154,8 @@ def test_separate_reference_with_lever_arm_and_time_offset_has_zero_error(tmp_pa
     table = {key: str(tmp_path / name), "time_offset": f"{offset} s", "lever_arm": [f"{x} m" for x in lever]}
     if key == "table":
         table["time_scale"] = "utc"  # a .pos says its time scale in its header
+    if name.endswith(".nc"):
+        table.update(angle_units="rad", columns={"height": "alt"})
     cfg = config_from_mapping({"imu": {}, "reference": table})
     run = evaluate_run(cfg, res)
     s = run.summary["forward"]

@@ -1,7 +1,8 @@
 """Tables of recorded data as users bring them: the column, unit and time-scale declarations.
 
 A table is a CSV file (``.csv``, ``.txt``; a header line names the columns), a Parquet file
-(``.parquet``, ``.pq``; read with pyarrow), a pandas DataFrame or an xarray Dataset (its
+(``.parquet``, ``.pq``; read with pyarrow), a netCDF file (``.nc``: its Dataset, e.g. a navsofe
+solution or trajectory), a pandas DataFrame or an xarray Dataset (its
 one-dimensional variables and coordinates are columns; a two-dimensional ``name`` (time, 3) is
 the three columns ``name_x``, ``name_y``, ``name_z``). Every schema (:mod:`navsofe.io.schemas`
 and the readers built on this module) names its columns; the configuration may rename them
@@ -268,8 +269,8 @@ def read_table(source: Any, what: str, rename: Mapping[str, str] | None = None) 
     Parameters
     ----------
     source : str, Path, pandas.DataFrame or xarray.Dataset
-        A ``.csv``/``.txt`` (header line, comma-separated; ``#`` comment lines) or
-        ``.parquet``/``.pq`` file, or the data themselves.
+        A ``.csv``/``.txt`` (header line, comma-separated; ``#`` comment lines),
+        ``.parquet``/``.pq`` or ``.nc`` file, or the data themselves.
     what : str
         What the table holds ("IMU", "GNSS fixes", ...), for the messages about data in memory.
     rename : mapping, optional
@@ -308,8 +309,12 @@ def read_table(source: Any, what: str, rename: Mapping[str, str] | None = None) 
                 df = pd.read_csv(path, comment="#", skipinitialspace=True)
             elif suffix in (".parquet", ".pq"):
                 df = pd.read_parquet(path, engine="pyarrow")
+            elif suffix == ".nc":  # a netCDF Dataset (a navsofe solution or trajectory, ...)
+                with xr.open_dataset(path, engine="h5netcdf") as ds:
+                    return _checked(_from_dataset(ds.load()), name, rename)
             else:
-                raise DataFormatError(f"{name}: unknown table suffix {suffix!r} (expected .csv, .txt, .parquet, .pq)")
+                raise DataFormatError(f"{name}: unknown table suffix {suffix!r} (expected .csv, .txt, .parquet, .pq, "
+                                      ".nc)")
         except DataFormatError:
             raise
         except ImportError as exc:
@@ -322,6 +327,10 @@ def read_table(source: Any, what: str, rename: Mapping[str, str] | None = None) 
     else:
         raise TypeError(f"a {what} table must be a file name, a pandas DataFrame or an xarray Dataset, "
                         f"got {type(source).__name__}")
+    return _checked(cols, name, rename)
+
+
+def _checked(cols: dict[str, np.ndarray], name: str, rename: dict[str, str]) -> TableData:
     if not cols or not len(next(iter(cols.values()))):
         raise DataFormatError(f"{name}: an empty table (no rows)")
     return TableData(cols, name, rename)
