@@ -27,49 +27,129 @@ from navsofe.estimation._kernels import HAVE_NUMBA
 if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Monte Carlo EKF
     import numba
 
-    from navsofe.estimation._kernels import _ud_factor_compiled, bierman_rows
-    from navsofe.estimation._matched_kernels import _ud_quadform, _ud_time_update
+    from navsofe.estimation._kernels import _ud_factor_compiled, bierman_rows, mwgs
+    from navsofe.estimation._matched_kernels import _agee_turner, _ud_quadform
+
+    @numba.njit(cache=True, nogil=True, fastmath=True)
+    def _max_abs(L):  # pragma: no cover
+        """max |L_ij| (vectorised; the factors' finiteness is checked on d)."""
+        big = 0.0
+        for j in range(L.shape[0]):
+            for i in range(L.shape[1]):
+                big = max(big, abs(L[j, i]))
+        return big
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
-    def propagate_runs(L, d, X, nc, ek, phi_cc0, dphi_cc, phi_drv0, dphi_drv, drv, drv_x, lam, ilam,
-                       S, Q0, dQ, out):  # pragma: no cover
+    def _time_update(L, d, nc, pccT, pdrvT, drv, lam, ilam, S, G, g, a, bt):  # pragma: no cover
+        """The block U-D time update of :func:`navsofe.estimation._matched_kernels._ud_time_update`
+        (L = U^T, kernel order) with Phi_cc^T (nc, nc) and the drive columns' Phi_cd^T
+        (md, nc) given transposed and B^T = L_dc Phi_cc^T + L_dd[:, drv] Phi_drv^T formed row
+        by row over the nonzero entries of L only (L_dd is lower triangular and sparse: the
+        diagonal states are correlated with few others)."""
+        n = d.shape[0]
+        nd = n - nc
+        md = drv.shape[0]
+        if nc > 0:
+            A = np.empty((nc, nc))
+            for i in range(nc):
+                for k in range(nc):
+                    acc = pccT[k, i]  # U_cc[k, k] = 1; U_cc[j, k] = L[k, j] for j < k, zero below
+                    for j in range(k):
+                        acc += pccT[j, i] * L[k, j]
+                    A[i, k] = acc
+            for r in range(nd):
+                row = L[nc + r]
+                for i in range(nc):
+                    bt[i] = 0.0
+                for j in range(nc):
+                    x = row[j]
+                    if x != 0.0:
+                        for i in range(nc):
+                            bt[i] += x * pccT[j, i]
+                for q in range(md):
+                    col = drv[q]
+                    if col > r:
+                        break
+                    x = row[nc + col]
+                    if x != 0.0:
+                        for i in range(nc):
+                            bt[i] += x * pdrvT[q, i]
+                f = ilam[r]
+                for i in range(nc):
+                    row[i] = bt[i] * f
+            dcc = d[:nc].copy()
+            Unew = np.zeros((nc, nc))
+            dnew = np.zeros(nc)
+            mwgs(A, dcc, Unew, dnew)
+            for j in range(nc):
+                d[j] = dnew[j]
+                for i in range(j):
+                    L[j, i] = Unew[i, j]
+        for j in range(nd):
+            f = ilam[j]
+            row = L[nc + j]
+            for i in range(j):
+                row[nc + i] *= lam[i] * f
+            d[nc + j] *= lam[j] * lam[j]
+        for k in range(S.shape[0]):  # process noise: rank-one terms g_k G[:, k] on the support S
+            if g[k] > 0.0:
+                for i in range(S[k] + 1):
+                    a[i] = 0.0
+                for i in range(k + 1):
+                    a[S[i]] = G[i, k]
+                _agee_turner(L, d, a, g[k], S[k])
+        for j in range(n):  # a state whose variance vanished carries no correlations
+            if d[j] == 0.0:
+                for i in range(j):
+                    L[j, i] = 0.0
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def propagate_runs(L, d, X, nc, ek, pccT0, dpccT, pdrvT0, dpdrvT, drv, drv_x, lam, ilam,
+                       S, Q0, dQ, check, out):  # pragma: no cover
         """One step of every run r: the coupled rows of x_hat (X (B, n) internal order, the
         diagonal states' part is left to the caller) into ``out`` and (L_r, d_r) in place.
-        ``ek`` (B, m) are the runs' errors in the trajectory states; Phi_cc0 + sum ek dPhi_cc,
-        the drive columns ``drv`` (kernel order of D; ``drv_x`` their internal indices)
-        Phi_drv0 + sum ek dPhi_drv, and on the noise support S (kernel order) Q0 + sum ek dQ.
-        Returns max |L| over the runs (inf when a factor is not finite)."""
+        ``ek`` (B, m) are the runs' errors in the trajectory states; Phi_cc^T = pccT0 + sum ek
+        dpccT, for the drive columns ``drv`` (kernel order of D, ascending; ``drv_x`` their
+        internal indices) Phi_drv^T = pdrvT0 + sum ek dpdrvT, and on the noise support S (kernel
+        order) Qd = Q0 + sum ek dQ. With ``check``, returns max |L| over the runs (inf when a d
+        is not finite), else 0."""
         B = X.shape[0]
         m = ek.shape[1]
         md = drv.shape[0]
         ns = S.shape[0]
         n = d.shape[1]
-        pcc = np.empty((nc, nc))
-        pdrv = np.empty((nc, md))
+        pccT = np.empty((nc, nc))
+        pdrvT = np.empty((md, nc))
         Q = np.empty((ns, ns))
         G = np.empty((ns, ns))
         g = np.empty(ns)
         a = np.empty(n)
+        bt = np.empty(max(nc, 1))
+        xc = np.empty(max(nc, 1))
         big = 0.0
         for r in range(B):
-            for i in range(nc):
+            pccT[:, :] = pccT0
+            pdrvT[:, :] = pdrvT0
+            for k in range(m):
+                e = ek[r, k]
                 for j in range(nc):
-                    acc = phi_cc0[i, j]
-                    for k in range(m):
-                        acc += ek[r, k] * dphi_cc[k, i, j]
-                    pcc[i, j] = acc
+                    for i in range(nc):
+                        pccT[j, i] += e * dpccT[k, j, i]
                 for j in range(md):
-                    acc = phi_drv0[i, j]
-                    for k in range(m):
-                        acc += ek[r, k] * dphi_drv[k, i, j]
-                    pdrv[i, j] = acc
+                    for i in range(nc):
+                        pdrvT[j, i] += e * dpdrvT[k, j, i]
             for i in range(nc):
-                acc = 0.0
-                for j in range(nc):
-                    acc += pcc[i, j] * X[r, j]
-                for j in range(md):
-                    acc += pdrv[i, j] * X[r, drv_x[j]]
-                out[r, i] = acc
+                xc[i] = 0.0
+            for j in range(nc):
+                x = X[r, j]
+                for i in range(nc):
+                    xc[i] += pccT[j, i] * x
+            for j in range(md):
+                x = X[r, drv_x[j]]
+                for i in range(nc):
+                    xc[i] += pdrvT[j, i] * x
+            for i in range(nc):
+                out[r, i] = xc[i]
             for i in range(ns):
                 for j in range(i, ns):
                     acc = Q0[i, j]
@@ -88,15 +168,12 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Mont
                     g[i] = 0.0
             Lr = L[r]
             dr = d[r]
-            _ud_time_update(Lr, dr, nc, pcc, pdrv, drv, lam, ilam, S, G, g, ns, a)
-            for j in range(n):
-                x = abs(dr[j])
-                if not x < np.inf:  # inf or NaN
-                    big = np.inf
-                for i in range(j):
-                    y = abs(Lr[j, i])
-                    if not y <= big:
-                        big = y if y < np.inf else np.inf
+            _time_update(Lr, dr, nc, pccT, pdrvT, drv, lam, ilam, S, G, g, a, bt)
+            if check:
+                for j in range(n):
+                    if not abs(dr[j]) < np.inf:  # inf or NaN
+                        big = np.inf
+                big = max(big, _max_abs(Lr))
         return big
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")

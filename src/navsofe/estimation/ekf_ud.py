@@ -30,7 +30,7 @@ from navsofe.estimation.ekf import RunTransitions
 from navsofe.estimation.filter_covariance import TransitionCast, reset_filter_covariance
 from navsofe.estimation.ud import ud_factor
 
-__all__ = ["CarriedRunFilters", "carried_applies", "CARRIED", "HANDOVER_LIMIT"]
+__all__ = ["CarriedRunFilters", "carried_applies", "CARRIED", "HANDOVER_LIMIT", "CHECK_EVERY"]
 
 #: Run the Monte Carlo EKF on carried U-D factors where it applies (False: the covariance form
 #: everywhere, the reference the tests compare with).
@@ -39,6 +39,8 @@ CARRIED = True
 #: Largest regression coefficient |U_ij| the carried factors may reach before the block hands
 #: over to the covariance form (far from overflow: U^2 d stays finite).
 HANDOVER_LIMIT = float(np.finfo(np.float64).max) ** 0.15
+#: Steps between two checks of the factors' range while no diagonal state decays fast.
+CHECK_EVERY = 16
 
 
 def carried_applies(update: str, dtype) -> bool:
@@ -89,6 +91,8 @@ class CarriedRunFilters:
         #: time-ordered note of a hand-over to the covariance form (None while carried)
         self.handover = None
         self._tables: dict = {}
+        self._deriv_tables: tuple | None = None
+        self._steps = -1
         U, d = ud_factor(np.asarray(Pf0, dtype=float)[np.ix_(self.q, self.q)])
         self.L = np.ascontiguousarray(np.broadcast_to(U.T, (B,) + U.shape))
         self.d = np.ascontiguousarray(np.broadcast_to(d, (B,) + d.shape))
@@ -110,7 +114,11 @@ class CarriedRunFilters:
             return self.fallback.propagate(trf, Xh)
         Xh = np.ascontiguousarray(Xh, dtype=float)
         out = np.empty_like(Xh)
-        big = kernels.propagate_runs(self.L, self.d, Xh, self.c, ek, *tables, out)
+        # the factors grow at most by 1/min(lam) per step: checked at every step where that
+        # exceeds 1e3, else every CHECK_EVERY steps (from below 1e46 they stay below 1e94)
+        self._steps += 1
+        check = self._steps % CHECK_EVERY == 0 or tables[7].max(initial=1.0) > 1e3
+        big = kernels.propagate_runs(self.L, self.d, Xh, self.c, ek, *tables, check, out)
         out[:, self.c:] = Xh[:, self.c:] * base.lam
         if not big <= HANDOVER_LIMIT:
             self._hand_over("factors out of range")
@@ -176,39 +184,55 @@ class CarriedRunFilters:
         hit = self._tables.get(key)
         if hit is not None and hit[0] is base and hit[1] is deriv:
             return hit[2]
-        tables = _kernel_tables(base, deriv, self.c, self.p)
+        dt = self._deriv_tables
+        if dt is None or dt[0] is not deriv:
+            dt = self._deriv_tables = (deriv, _derivative_tables(deriv, self.c, self.p))
+        tables = _kernel_tables(base, dt[1], self.c, self.p)
         if len(self._tables) > 64:
             self._tables.clear()
         self._tables[key] = (base, deriv, tables)  # the references keep the ids unique
         return tables
 
 
-def _kernel_tables(base, deriv, c: int, p: np.ndarray):
-    """(phi_cc0, dphi_cc, phi_drv0, dphi_drv, drv, drv_x, lam, ilam, S, Q0, dQ) in kernel order
-    for :func:`navsofe.estimation._ekf_kernels.propagate_runs`.
+def _derivative_tables(deriv, c: int, p: np.ndarray) -> tuple:
+    """The derivative tables in kernel order (Phi_cc, Phi_cd, Qd_cc, Qd_cd; zero-size for
+    none), with the columns of Phi_cd and the coupled states of Qd they touch."""
+    nd = len(p)
+    if deriv is None:
+        z = np.zeros((0, c, nd))
+        return np.zeros((0, c, c)), z, np.zeros((0, c, c)), z, np.zeros(nd, bool), np.zeros(c, bool)
+    dcc = np.asarray(deriv.phi_cc, dtype=float)
+    dcd = np.asarray(deriv.phi_cd, dtype=float)[:, :, p]
+    dqcc = np.asarray(deriv.qd_cc, dtype=float)
+    dqcd = np.asarray(deriv.qd_cd, dtype=float)[:, :, p]
+    return (dcc, dcd, dqcc, dqcd, np.any(dcd != 0, axis=(0, 1)),
+            np.any(np.diagonal(dqcc, axis1=1, axis2=2) != 0, axis=0))
+
+
+def _kernel_tables(base, dtab: tuple, c: int, p: np.ndarray):
+    """(Phi_cc0^T, dPhi_cc^T, Phi_drv0^T, dPhi_drv^T, drv, drv_x, lam, ilam, S, Q0, dQ) in kernel
+    order for :func:`navsofe.estimation._ekf_kernels.propagate_runs` (Phi's blocks transposed),
+    from the reference transition and :func:`_derivative_tables`.
 
     The drive columns are those of Phi_cd nonzero on the reference or in a derivative. The
     noise support S is C's states with a variance on the reference (or in a derivative) and
     the noisy diagonal states; Qd's correlations with a diagonal state without noise of its
     own (round-off of Van Loan's cross terms) are left out, as in the compiled covariance
     analysis."""
-    m = 0 if deriv is None else len(deriv.states)
+    dcc, dcd, dqcc, dqcd, dcols, dvar = dtab
     nd = len(p)
     phi_cd = np.asarray(base.phi_cd, dtype=float)[:, p]
-    dcd = np.zeros((m, c, nd)) if deriv is None else np.asarray(deriv.phi_cd, dtype=float)[:, :, p]
-    drv = np.flatnonzero(np.any(phi_cd != 0, axis=0) | np.any(dcd != 0, axis=(0, 1))).astype(np.int64)
+    drv = np.flatnonzero(np.any(phi_cd != 0, axis=0) | dcols).astype(np.int64)
     lam = np.ascontiguousarray(np.asarray(base.lam, dtype=float)[p])
     if nd and np.any(lam < _MIN_LAM):
         return None
-    dcc = np.zeros((m, c, c)) if deriv is None else np.asarray(deriv.phi_cc, dtype=float)
     qcc = np.asarray(base.qd_cc, dtype=float)
     qcd = np.asarray(base.qd_cd, dtype=float)[:, p]
     qdd = np.asarray(base.qd_dd, dtype=float)[p]
-    dqcc = np.zeros((m, c, c)) if deriv is None else np.asarray(deriv.qd_cc, dtype=float)
-    dqcd = np.zeros((m, c, nd)) if deriv is None else np.asarray(deriv.qd_cd, dtype=float)[:, :, p]
-    sc = np.flatnonzero((np.diagonal(qcc) > 0) | np.any(np.diagonal(dqcc, axis1=1, axis2=2) != 0, axis=0))
+    sc = np.flatnonzero((np.diagonal(qcc) > 0) | dvar)
     sd = np.flatnonzero(qdd > 0)
     a, ns = len(sc), len(sc) + len(sd)
+    m = len(dcc)
     Q0 = np.zeros((ns, ns))
     dQ = np.zeros((m, ns, ns))
     Q0[:a, :a] = qcc[np.ix_(sc, sc)]
@@ -222,5 +246,5 @@ def _kernel_tables(base, deriv, c: int, p: np.ndarray):
     dQ = 0.5 * (dQ + np.swapaxes(dQ, 1, 2))
     S = np.concatenate([sc, c + sd]).astype(np.int64)
     f = np.ascontiguousarray
-    return (f(base.phi_cc, dtype=float), f(dcc), f(phi_cd[:, drv]), f(dcd[:, :, drv]), drv,
-            (c + p[drv]).astype(np.int64), lam, 1.0 / lam, S, Q0, f(dQ))
+    return (f(np.asarray(base.phi_cc, dtype=float).T), f(np.swapaxes(dcc, 1, 2)), f(phi_cd[:, drv].T),
+            f(np.swapaxes(dcd[:, :, drv], 1, 2)), drv, (c + p[drv]).astype(np.int64), lam, 1.0 / lam, S, Q0, f(dQ))
