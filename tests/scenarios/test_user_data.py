@@ -76,6 +76,8 @@ def _files(tmp_path, record, imu_change=None) -> str:
     gnss.to_csv(tmp_path / "gnss.csv", index=False, float_format="%.17g")
     cfg = {k: dict(v) for k, v in CONFIG.items()}
     cfg["imu"]["table"], cfg["gnss"]["table"] = "imu.csv", "gnss.csv"
+    gnss[["time", "ecef_x", "ecef_y", "ecef_z"]].to_csv(tmp_path / "ref.csv", index=False, float_format="%.17g")
+    cfg["reference"] = {"table": "ref.csv", "position": "ecef"}  # the error-free fixes as a separate file
     path = tmp_path / "byod.toml"
     path.write_text(_toml(cfg) + "\n")
     return str(path)
@@ -84,12 +86,19 @@ def _files(tmp_path, record, imu_change=None) -> str:
 def test_process_from_dataframes_equals_the_file_based_run(tmp_path, record, capsys):
     cfg = _files(tmp_path, record)
     assert main(["process", cfg, "--out", str(tmp_path / "f.nc"), "--no-outages"]) == 0
-    assert "RTK-fixed epochs" in capsys.readouterr().out
-    run = navsofe.process(CONFIG, imu=record[0], gnss=record[1], outages=False)
+    out = capsys.readouterr().out
+    assert "over 17 epochs of ref.csv (of its 32: 15 outside the solution, 0 above max_quality)" in out, out
+    run = navsofe.process({**CONFIG, "reference": {"position": "ecef"}}, imu=record[0], gnss=record[1], outages=False,
+                          reference=pd.read_csv(tmp_path / "ref.csv"))
     with xr.open_dataset(tmp_path / "f.nc", engine="h5netcdf") as f:
         for k in ("lat_smoothed", "lon_smoothed", "alt_smoothed", "heading", "vel_east_smoothed", "accel_bias_smoothed", "t"):
             assert np.array_equal(f[k].values, run.solution[k].values), k
-    assert run.summary["smoothed"]["n_epochs"] > 10 and run.summary["smoothed"]["horizontal_rms_m"] < 0.05
+        assert f.attrs["eval_smoothed_horizontal_rms_m"] == run.summary["smoothed"]["horizontal_rms_m"]
+    assert run.summary["smoothed"]["n_epochs"] == 17 and run.summary["smoothed"]["horizontal_rms_m"] < 0.05
+    # the built-in evaluation against the fixes' RTK-fixed epochs: the same epochs, the same errors
+    fixes = navsofe.process(CONFIG, imu=record[0], gnss=record[1], outages=False).summary["smoothed"]
+    assert fixes["n_epochs"] == 17
+    assert fixes["horizontal_rms_m"] == pytest.approx(run.summary["smoothed"]["horizontal_rms_m"], abs=1e-6)
 
 
 @pytest.mark.parametrize(("change", "column"), [

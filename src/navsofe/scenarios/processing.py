@@ -310,7 +310,8 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         Its settings (default :func:`process_settings` of ``cfg``).
     imu, gnss : DataFrame, Dataset, str or Path, optional
         Generic tables in place of the files (``navsofe.process``; their declarations are the
-        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
+        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`); a ``gnss`` file ending ``.pos``
+        is read as RTKLIB ``.pos``.
     odometry : DataFrame, Dataset, str or Path, optional
         The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
 
@@ -346,7 +347,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
     if height_ref == "msl" and n_geoid is None:
         raise gnss.error("geoid_undulation", "needed with height = 'msl' (N = h - H, in m)")
     fixes = None
-    if gnss_data is not None or "table" in gnss:
+    if isinstance(gnss_data, str | Path) and Path(gnss_data).suffix.lower() == ".pos":  # navsofe.process(gnss=".pos")
+        fixes = read_pos(table_source(gnss, gnss_data), height_reference=height_ref, geoid_undulation=n_geoid)
+    elif gnss_data is not None or "table" in gnss:
         if "pos" in gnss and gnss_data is None:
             gnss.one_of("pos", "table")
         fixes = read_fixes_table(table_source(gnss, gnss_data), fix_table_spec(gnss))
