@@ -44,7 +44,7 @@ def _write(tmp_path, text):
     ("[alignment]\ntilt_sigma = '0.2 m'\n", ["[alignment] tilt_sigma", "wrong unit"]),
     ("[alignment]\ntilt_sigma = nan\n", ["[alignment] tilt_sigma", "finite"]),
     ("[filter]\nsmoother = 'yes'\n", ["[filter] smoother", "expected true or false"]),
-    ("[process]\nmode = 'tightly'\n", ["[process] mode", "expected 'loose' or 'tight'"]),
+    ("[process]\nmode = 'tightly'\n", ["[process] mode", "expected 'loose', 'tight' or 'odometry'"]),
     ("[constraints]\nnhc_sigma = '0.1 m/s'\n", ["[constraints] nhc_sigma", "two values"]),
     ("[outages]\nstart = '1e400 s'\n", ["[outages] start", "finite"]),
     ("use_position = true\n", ["[gnss] use_position", "no longer taken", "count them twice"]),

@@ -45,6 +45,7 @@ from navsofe.ins.alignment import (
     rotate_heading,
     static_alignment,
 )
+from navsofe.ins.dead_reckoning import DeadReckoning, DrState, dr_solution_dataset
 from navsofe.ins.errorstate import StateLayout, initial_covariance
 from navsofe.ins.fixes import select_quality, velocity_from_positions
 from navsofe.ins.imu_data import ImuData
@@ -60,7 +61,7 @@ from navsofe.trajectory.strapdown import quat_from_dcm
 
 __all__ = ["ProcessInput", "ProcessResult", "AlignmentTrack", "process", "alignment_track", "static_segment",
            "static_allan", "initial_state", "motion_state", "outage_windows", "aiding_sources", "pos_covariances", "check_aided",
-           "check_odometry", "odometer_variables"]
+           "check_odometry", "odometer_variables", "process_odometry"]
 
 
 @dataclass
@@ -467,6 +468,8 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
     navsofe.errors.UserError
         Data that cannot be processed (no GNSS epoch, no static segment, ...; one line).
     """
+    if settings.mode == "odometry":
+        return process_odometry(data, settings)
     tight, t_gnss_abs, t_ref, imu, track, stat, t_move = _prepare(data, settings)
     if stat is None:  # in-motion alignment: no static segment for the Allan fit
         if settings.noise_from_allan or settings.noise_scale is not None:
@@ -514,3 +517,66 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
         ref = {"t": t_all, "lat": pos["lat"].values, "lon": pos["lon"].values, "alt": pos["height"].values,
                "q": pos["q"].values}
     return ProcessResult(sol, eng, outs, t_ref, ref, settings)
+
+
+def process_odometry(data: ProcessInput, settings: ProcessSettings) -> ProcessResult:
+    """``mode = "odometry"``: speed and yaw-rate dead reckoning aided by the GNSS fixes, no IMU
+    (:mod:`navsofe.ins.dead_reckoning`). The filter starts at the first fix faster than
+    ``align_speed`` inside the odometry span, heading = the GNSS course there (sigma as the
+    INS's, ``heading_sigma_extra`` included); ``lever_arm`` of [gnss] is the antenna relative to
+    the odometer's reference point. Outages, quality selection and the no-update rule as for
+    the INS."""
+    where, o, g = _where(settings), settings.odometry, settings.gnss
+    if data.odometry is None:
+        raise UserError(f"{where}: mode 'odometry' needs an [odometry] table")
+    if data.fixes is None:
+        raise UserError(f"{where}: mode 'odometry' needs GNSS fixes ([gnss] pos or table)")
+    t_ref = float(datetime64_to_gps_seconds(data.fixes["time"].values)[0])
+    track = alignment_track(data, replace(settings, mode="loose"), t_ref, None)
+    t_odo = data.odometry["t_gps"].values - t_ref
+    dr = DeadReckoning(t_odo, data.odometry["speed"].values, data.odometry["yaw_rate"].values, o.speed_noise,
+                       o.yaw_rate_noise, o.height_rw, o.yaw_rate_bias_rw, np.asarray(g.lever_arm, dtype=float),
+                       g.gate)
+    inside = (track.t >= t_odo[0] - 1e-9) & (track.t <= t_odo[-1] + 1e-9)
+    cand = np.flatnonzero(inside & (track.speed >= settings.alignment.align_speed) & np.isfinite(track.speed))
+    if not len(cand):
+        raise UserError(f"{where}: no GNSS epoch faster than align_speed = {settings.alignment.align_speed} m/s "
+                        "inside the odometry span; cannot start the dead reckoning")
+    i0 = int(cand[0])
+    v0 = track.vel[i0]
+    sig_h = float(np.hypot(np.sqrt(track.cov_vel[i0, 0, 0] + track.cov_vel[i0, 1, 1]) / track.speed[i0],
+                           settings.alignment.heading_sigma_extra))
+    psi0 = float(np.mod(np.arctan2(v0[0], v0[1]), 2 * np.pi))
+    arm, _ = dr._arm(psi0)
+    lat, lon, alt = (float(v) for v in llh_offset(float(track.lat[i0]), float(track.lon[i0]), float(track.alt[i0]),
+                                                  -arm))
+    s0 = DrState(float(track.t[i0]), lat, lon, alt, psi0)
+    P0 = np.zeros((6, 6))
+    P0[0:3, 0:3] = track.cov_pos[i0]
+    P0[3, 3], P0[4, 4], P0[5, 5] = sig_h**2, o.scale_sigma**2, o.yaw_rate_bias_sigma**2
+    outs = outage_windows(track.t, settings)
+    use = np.ones(len(track.t), dtype=bool) if not outs else ~outage_mask(track.t, outs)
+    use &= select_quality(data.fixes["q"].values, g.max_quality, where)
+    keep = (track.t > s0.t + 1e-9) & inside
+    if settings.duration is not None:
+        keep &= track.t <= track.t[0] + settings.duration + 1e-9
+    dr.run(s0, P0, track.t[keep], _Subset(track, keep, g.use_velocity), use[keep])
+    if not settings.allow_unaided and not any(i.kind == "gnss_pos" and i.accepted for i in dr.innovations):
+        raise UserError(f"{where}: no GNSS position fix update was applied over the run (all withheld, gated or "
+                        "outside the odometry span): the solution would be dead reckoning only; set [process] "
+                        "allow_unaided = true to accept that")
+    sol = dr_solution_dataset(dr, t_ref, outs, name=settings.name, config=settings.source)
+    sol.attrs.update(align_time_s=s0.t, alignment_method="gnss_track")
+    pos = data.fixes
+    ref = {"t": track.t, "lat": pos["lat"].values, "lon": pos["lon"].values, "alt": pos["height"].values,
+           "q": pos["q"].values}
+    return ProcessResult(sol, dr, outs, t_ref, ref, settings)
+
+
+class _Subset:
+    """The fixes of an AlignmentTrack at a mask of its epochs (what DeadReckoning.run reads)."""
+
+    def __init__(self, track: AlignmentTrack, keep: np.ndarray, use_velocity: bool) -> None:
+        for k in ("lat", "lon", "alt", "vel", "cov_pos", "cov_vel"):
+            setattr(self, k, getattr(track, k)[keep])
+        self.vel_measured = bool(track.vel_measured and use_velocity)  # the fixes' own velocities only

@@ -143,7 +143,8 @@ def load_config(path: str | Path) -> dict:
             raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
-    for k in ("imu", "gnss"):
+    odometry_only = isinstance(cfg.get("process"), dict) and cfg["process"].get("mode") == "odometry"
+    for k in ("gnss",) if odometry_only else ("imu", "gnss"):
         if k not in cfg:
             raise src.error(f"missing table [{k}]")
     cfg["_path"] = str(path)
@@ -289,8 +290,10 @@ def odometry_settings(cfg: dict) -> OdometrySettings:
 
 
 def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages) -> ProcessSettings:
+    mode = proc.choice("mode", ("loose", "tight", "odometry"), "loose")
+    no_imu = mode == "odometry" and "imu" not in cfg  # odometry + GNSS only: no IMU model needed
     return ProcessSettings(
-        imu_model=imu_model(cfg), mode=proc.choice("mode", ("loose", "tight"), "loose"),
+        imu_model=ImuErrorModel(TriadModel(0.0, 0.0), TriadModel(0.0, 0.0), "none") if no_imu else imu_model(cfg), mode=mode,
         duration=proc.quantity("duration", "s", None), mounting=mounting,
         noise_from_allan=imu.boolean("noise_from_allan", False), gnss=_gnss_settings(gnss), alignment=alignment,
         constraints=constraints, filter=filter_, outages=outages, name=proc.string("name", ""),
@@ -335,7 +338,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
 
     imu_data, gnss_data = imu, gnss
     imu, gnss = config_table(cfg, "imu"), config_table(cfg, "gnss")
-    if imu_data is not None or imu.one_of("file", "table") == "table":
+    if settings.mode == "odometry" and imu_data is None and "imu" not in cfg:
+        imu_ds = None  # odometry + GNSS dead reckoning (navsofe.ins.dead_reckoning)
+    elif imu_data is not None or imu.one_of("file", "table") == "table":
         imu_ds = read_imu_table(table_source(imu, imu_data), imu_table_spec(imu))
     else:
         imu_ds = read_imu_log(imu.file("file", search_parents=True),

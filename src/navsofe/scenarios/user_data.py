@@ -86,7 +86,7 @@ def config_from_mapping(mapping: dict, name: str = "<configuration>") -> dict:
             raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
-    if "imu" not in cfg:
+    if "imu" not in cfg and cfg.get("process", {}).get("mode") != "odometry":  # odometry + GNSS: no IMU
         raise src.error("missing table [imu]")
     cfg.setdefault("gnss", {})
     cfg["_path"] = mapping.get("_path", name)
