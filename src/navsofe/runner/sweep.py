@@ -14,6 +14,7 @@ reruns only the missing points.
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import multiprocessing as mp
@@ -32,6 +33,7 @@ import xarray as xr
 from navsofe.config import read_toml
 from navsofe.errors import UserError
 from navsofe.io.results import read_results, write_results
+from navsofe.scenarios.input_cache import shared_inputs
 from navsofe.scenarios.loader import Scenario, build_scenario, resolve_scenario_path
 from navsofe.scenarios.overrides import (
     OverrideError,
@@ -87,7 +89,8 @@ def run_point(sc: Scenario, mode: str, runs, seed, batch) -> xr.Dataset:
 def _local_worker(conn, go, spec, source, points, mode, runs, seed, batch) -> None:
     """Build this worker's points, report, wait for the go, then run them one by one."""
     try:
-        built = [(p, build_point(spec, source, p)) for p in points]
+        with shared_inputs():
+            built = [(p, build_point(spec, source, p)) for p in points]
         conn.send(("built", None))
     except UserError as exc:
         conn.send(("error", str(exc)))
@@ -110,12 +113,16 @@ def run_local(spec: dict, source: str, points: Sequence[Point], mode: str, runs,
     """Build every point (in parallel), then run them on ``workers`` processes (points dealt
     round-robin); yields (point index, Dataset) as points finish."""
     if workers <= 1 or len(points) <= 1:
-        built = [(p, build_point(spec, source, p)) for p in points]
+        with shared_inputs():
+            built = [(p, build_point(spec, source, p)) for p in points]
         for p, sc in built:
             yield p.index, run_point(sc, mode, runs, seed, batch)
         return
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(method)
     go = ctx.Event()
+    if method == "fork":  # the parent's objects go to the permanent generation: the workers'
+        gc.freeze()       # collections then do not write to (and copy) every inherited page
     procs, conns = [], []
     for k in range(workers):
         mine = list(points[k::workers])
@@ -158,6 +165,8 @@ def run_local(spec: dict, source: str, points: Sequence[Point], mode: str, runs,
             if pr.is_alive():
                 pr.terminate()
             pr.join()
+        if method == "fork":
+            gc.unfreeze()
 
 
 def _recv(conn):

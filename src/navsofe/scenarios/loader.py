@@ -28,6 +28,7 @@ from navsofe.models.registry import (
     model_names,
 )
 from navsofe.scenarios.catalog import library_dir, list_scenarios  # noqa: F401 (re-exported)
+from navsofe.scenarios.input_cache import cached
 from navsofe.units import power_per_second
 
 TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial",
@@ -205,7 +206,8 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     # ---- trajectory ----
     trajectory = None
     if "trajectory" in spec:
-        trajectory = _load_trajectory(ctx, spec["trajectory"], t0, t_end)
+        trajectory = cached("trajectory", [ctx.source, spec["trajectory"], t0, t_end],
+                            lambda: _load_trajectory(ctx, spec["trajectory"], t0, t_end))
 
     # ---- truth ----
     truth_spec = spec.get("truth")
@@ -421,7 +423,8 @@ def _one_model(ctx: ConfigSource, m: dict, where: str, trajectory) -> Dynamics:
         raise m.error("model", f"unknown model {m['model']!r}; known: {model_names()}") from None
     opts = dict(m.sub("options"))  # not a table: one line naming it
     if str(m["model"]) == "gps":  # the loader reads the files models need; models read none
-        opts["almanac"] = _read_almanac(ctx, opts.get("almanac"), f"{where}.options")
+        alm = opts.get("almanac")
+        opts["almanac"] = cached("almanac", [ctx.source, alm], lambda: _read_almanac(ctx, alm, f"{where}.options"))
     try:
         dyn = factory(trajectory, ConfigSource(ctx.source, style=OPTIONS).table(opts, f"{where}.options"))
     except ScenarioError as exc:
