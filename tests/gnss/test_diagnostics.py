@@ -82,3 +82,66 @@ def test_plot(arl, tmp_path):
 
     sol = solve_spp(obs.isel(time=slice(0, 20)), eph, OPTS)
     plot_spp_errors(sol, ARL_XYZ).savefig(tmp_path / "spp.png", dpi=60)
+
+
+def _multi_constellation():
+    """GPS, Galileo and BeiDou MEO records (no harmonic terms) spread over the sky."""
+    from navsofe.gnss.systems import MultiEphemeris
+    from navsofe.gpstime import gps_seconds_to_datetime64
+    from navsofe.io.navrecords import NAV_FIELDS, nav_records
+
+    week, toe = 2381, 410400.0
+    tables = {}
+    for sys_, a, prns in (("G", 26_560e3, (1, 2, 3, 4, 5)), ("E", 29_600e3, (11, 12, 13, 14)),
+                          ("C", 27_900e3, (21, 22, 23, 24))):
+        rows, svs, tocs = [], [], []
+        for k, prn in enumerate(prns):
+            v = dict.fromkeys(NAV_FIELDS, 0.0)
+            v.update(sqrtA=np.sqrt(a), Eccentricity=0.005, Io=np.deg2rad(55.0), Omega0=-0.6 + 0.5 * k,
+                     omega=0.3, M0=0.9 * k + (0.4 if sys_ == "E" else 0.0), Toe=toe - (14.0 if sys_ == "C" else 0.0),
+                     GPSWeek=week, FitIntvl=4.0, SVclockBias=2e-5 * (k + 1), SVclockDrift=1e-11)
+            rows.append([v[f] for f in NAV_FIELDS])
+            svs.append(f"{sys_}{prn:02d}")
+            tocs.append(gps_seconds_to_datetime64(week * 604800.0 + v["Toe"]))
+        tables[sys_] = nav_records(svs, tocs, rows)
+    return MultiEphemeris.from_tables(tables), week * 604800.0 + toe
+
+
+def test_multi_gnss_residuals_with_one_clock_per_system():
+    """Synthetic G+E+C codes (light time solved by fixed-point iteration, independent of the
+    SPP's transmission-time step) with a receiver clock per system: the diagnostics recover
+    each system's clock and leave residuals < 1 cm; a 20 m Galileo fault is the one outlier."""
+    import xarray as xr
+
+    from navsofe.earth import C_LIGHT
+    from navsofe.gnss.geometry import sagnac_rotate
+    from navsofe.gpstime import gps_seconds_to_datetime64
+
+    src, t0 = _multi_constellation()
+    rx = ARL_XYZ
+    t = t0 + 30.0 * np.arange(24)
+    svs = src.satellites
+    clocks = {"G": 1000.0 + 0.5 * (t - t0), "E": 1030.0 + 0.5 * (t - t0), "C": 920.0 + 0.5 * (t - t0)}
+    pr = np.full((t.size, len(svs)), np.nan)
+    for k, tk in enumerate(t):
+        tau = np.full(len(svs), 0.07)
+        for _ in range(8):
+            st = src.state(svs, tk - tau)
+            tau = np.linalg.norm(sagnac_rotate(st.pos, tau) - rx, axis=1) / C_LIGHT
+        pr[k] = C_LIGHT * tau + np.array([clocks[sv[0]][k] for sv in svs]) - C_LIGHT * st.clock
+    pr[10, svs.index("E12")] += 20.0
+    code = np.where([[s[0] == "C" for s in svs]], np.nan, pr)
+    obs = xr.Dataset({"C1C": (("time", "sv"), code), "C2I": (("time", "sv"), np.where(np.isnan(code), pr, np.nan))},
+                     coords={"time": gps_seconds_to_datetime64(t), "sv": svs})
+    opts = SppOptions(systems="GEC", elevation_mask=-np.pi / 2, apply_tgd=False)
+    ds = pseudorange_diagnostics(obs, src, rx, options=opts, apply_models=False)
+    assert list(ds["system"].values) == ["G", "E", "C"] and ds.attrs["systems"] == "GEC"
+    for c in "GEC":
+        got = ds["system_clock"].sel(system=c).values
+        assert np.allclose(got, clocks[c], atol=1e-2), c
+    assert np.allclose(ds["clock"].values, clocks["G"], atol=1e-2)
+    res = ds["residual"].values.copy()
+    res[10, svs.index("E12")] = 0.0
+    assert np.nanmax(np.abs(res)) < 1e-2 and np.isfinite(ds["residual"].values).all()
+    flagged = np.argwhere(ds["outlier"].values == 1)
+    assert flagged.tolist() == [[10, svs.index("E12")]]

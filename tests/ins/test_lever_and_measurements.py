@@ -170,3 +170,47 @@ def test_tightly_coupled_jacobians(turn):
     assert np.allclose(y0, np.concatenate([yp, yd]))
     H = np.vstack([Hp, Hd])
     assert np.allclose(H, J, atol=5e-3), np.array2string(np.abs(H - J).max(axis=0), precision=2)
+
+
+def test_tightly_coupled_inter_system_bias_jacobian(turn):
+    """Multi-GNSS: a Galileo and a BeiDou code carry their system's inter-system bias state;
+    H against finite differences of the measurement over every state, ISBs included."""
+    from navsofe.ins.tight import RawAiding, RawEpoch, TightInput
+
+    lay = StateLayout(clock=True, isb_systems="EC")
+    assert lay.n == 19 and lay.names[-2:] == ["isb_E", "isb_C"] and lay.clk == slice(15, 19)
+    nav = nav_from_truth(turn, 2)
+    nav.clk = np.array([1000.0, -5.0, 12.0, -30.0])
+    r = earth.geodetic_to_ecef(*antenna_position(nav, np.zeros(3)))
+    c_ne = frames.dcm_gps_from_nav(*antenna_position(nav, np.zeros(3)))
+    dirs = np.array([[0.3, 0.4, 0.87], [-0.6, 0.2, 0.77], [0.1, -0.8, 0.59], [0.7, -0.1, 0.71], [0.0, 0.6, 0.8]])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    ps = r + (dirs @ c_ne.T) * 2.0e7
+    vs = np.cross(np.array([0, 0, 1.0]), ps) * 1e-4
+    svs = np.array(["G01", "G02", "E11", "C21", "C22"])
+    isb = np.array([-1, -1, 0, 1, 1])
+    lam = np.array([0.19, 0.19, 0.19, 0.192, 0.192])
+    pr = np.linalg.norm(ps - r, axis=1) + 5.0 + np.where(isb >= 0, nav.clk[2:][np.maximum(isb, 0)], 0.0)
+    ep = RawEpoch(turn["time"].values[2], svs, pr, np.full(5, 1.0), ps, vs, np.zeros(5), np.zeros(5),
+                  np.full(5, 2.5), isb, lam)
+    inp = TightInput(np.array([ep.t]), [ep], None, (0.5, 0.5), 0.1, 0.0, (0.0, 0.0), "iono-free",
+                     use=np.array([True]), isb_systems="EC")
+    assert inp.clock_sigmas == (30.0, 3.0, 10.0, 10.0)
+    w = np.array([0.01, 0.02, 0.3])
+    ra = RawAiding(inp, np.zeros(3), 0.0)
+    eng = _Eng(nav, lay, w)
+    ra.apply(eng, ep.t)
+    (_, Hp, yp, Rp), (_, Hd, yd, _) = eng.calls
+    # the sigma of each code carries its ionosphere-free factor
+    assert np.all(np.diag(Rp) > 2.5**2 * 0.5)
+    assert np.array_equal(Hp[:, 17:19], -np.array([[0, 0], [0, 0], [1, 0], [0, 1], [0, 1]]))
+
+    def run(n):
+        e = _Eng(n, lay, w - (n.bg - nav.bg))
+        ra.apply(e, ep.t)
+        return np.concatenate([e.calls[0][2], e.calls[1][2]])
+
+    eps = np.concatenate([[1e-2] * 3, [1e-3] * 3, [1e-4] * 3, [1e-5] * 3, [1e-4] * 3, [1e-2, 1e-3, 1e-2, 1e-2]])
+    y0, J = _numeric_jacobian(run, nav, lay, eps)
+    assert np.allclose(y0, np.concatenate([yp, yd]))
+    assert np.allclose(np.vstack([Hp, Hd]), J, atol=5e-3)

@@ -29,7 +29,8 @@ def test_shipped_walk_configuration_is_tight():
     s = process_settings(load_config("walk-tc"))
     assert s.mode == "tight" and s.gnss.code == "iono-free" and s.gnss.code_sigma == (0.5, 0.5)
     assert s.gnss.elevation_mask == pytest.approx(np.deg2rad(10.0)) and s.gnss.clock_psd is None
-    assert s.filter.imu_dt == pytest.approx(0.006)
+    assert s.filter.imu_dt == pytest.approx(0.006) and s.gnss.systems == "G"
+    assert process_settings(load_config("walk-tc-gec")).gnss.systems == "GEC"
 
 
 def _write(tmp_path, text):
@@ -48,6 +49,8 @@ def _write(tmp_path, text):
     ("[constraints]\nnhc_sigma = '0.1 m/s'\n", ["[constraints] nhc_sigma", "two values"]),
     ("[outages]\nstart = '1e400 s'\n", ["[outages] start", "finite"]),
     ("use_position = true\n", ["[gnss] use_position", "no longer taken", "count them twice"]),
+    ("constellations = 'GX'\n", ["[gnss] constellations", "G, R, E, C"]),
+    ("constellations = 'GG'\n", ["[gnss] constellations", "each once"]),
 ])
 def test_bad_settings_name_file_table_and_key(tmp_path, extra, fragments):
     p = _write(tmp_path, extra)

@@ -19,6 +19,13 @@ the geometry-free phase (dual frequency) or code-minus-carrier (single frequency
 and one **time-tag offset** estimate: a receiver time tag late by dt makes the modelled range too
 long by rho_dot dt, so after removing the common clock the residuals follow
 -(rho_dot_i - mean rho_dot) dt; dt is the least-squares slope over all satellites and epochs.
+
+Multi-GNSS (``options.systems`` other than "G", orbits from
+:class:`navsofe.gnss.systems.MultiEphemeris`): the codes of
+:func:`navsofe.gnss.systems.code_selection` (ionosphere-free pairs per system, GLONASS with its
+frequency channels), and one common clock per system and epoch (the median over that
+system's satellites), since each system's time and receiver delays differ; ``system_clock``
+holds them. Cycle slips of non-GPS satellites come from the loss-of-lock indicator only.
 """
 
 from __future__ import annotations
@@ -151,7 +158,15 @@ def pseudorange_diagnostics(obs: xr.Dataset, source: BroadcastEphemeris | Precis
         ``clock`` [m]; ``attrs``: ``time_tag_offset`` and ``time_tag_offset_sigma`` [s].
     """
     opts = options or SppOptions(elevation_mask=0.0)
-    pr, _, is_gps, svs = select_pseudoranges(obs, opts)
+    multi = opts.systems != "G"
+    if multi:
+        from navsofe.gnss.systems import multi_pseudoranges
+
+        svs = [str(s) for s in obs["sv"].values]
+        pr, _, _, is_gps = multi_pseudoranges(obs, opts.systems, opts.dual_frequency,
+                                              getattr(source, "glonass_channel", None))
+    else:
+        pr, _, is_gps, svs = select_pseudoranges(obs, opts)
     t = datetime64_to_gps_seconds(obs["time"].values)
     nt, ns = pr.shape
     rx = np.asarray(receiver_position, dtype=float)
@@ -189,10 +204,22 @@ def pseudorange_diagnostics(obs: xr.Dataset, source: BroadcastEphemeris | Precis
         resid_raw[k, cols] = np.where(keep, v, np.nan)
         rdot[k, cols] = np.where(keep, np.einsum("ij,ij->i", los, vs), np.nan)
         elev[k, cols] = el
+    letters = np.array([x[:1] for x in svs])
+    systems = [c for c in "GRECJ" if c in opts.systems] if multi else ["G"]
+    sys_clock = np.full((nt, len(systems)), np.nan)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        clock = np.nanmedian(resid_raw, axis=1)
-    resid = resid_raw - clock[:, None]
+        if multi:  # one common clock per system (module docstring)
+            resid = np.full_like(resid_raw, np.nan)
+            for j, c in enumerate(systems):
+                m = letters == c
+                if m.any():
+                    sys_clock[:, j] = np.nanmedian(resid_raw[:, m], axis=1)
+                    resid[:, m] = resid_raw[:, m] - sys_clock[:, j][:, None]
+            clock = sys_clock[:, 0]
+        else:
+            clock = np.nanmedian(resid_raw, axis=1)
+            resid = resid_raw - clock[:, None]
     # per-satellite bias + drift fits (time relative to the first epoch)
     tt = t - t[0]
     bias = np.full(ns, np.nan)
@@ -223,6 +250,12 @@ def pseudorange_diagnostics(obs: xr.Dataset, source: BroadcastEphemeris | Precis
         idx = np.nonzero(ok)[0]
         outlier[idx[~good], j] = True
     slips = detect_cycle_slips(obs.transpose("time", "sv"), dual_frequency=opts.dual_frequency)
+    if multi:  # the GPS wavelengths of the phase combinations: LLI only for the other systems
+        lli = np.zeros_like(slips)
+        for name in ("L1lli", "L1Clli"):
+            if name in obs:
+                lli |= (np.nan_to_num(obs[name].transpose("time", "sv").values).astype(int) & 1) == 1
+        slips = np.where((letters == "G")[None, :], slips, lli)
     dt_tag, dt_sig = estimate_time_tag_offset(np.where(outlier, np.nan, resid), rdot)
     ds = xr.Dataset(coords={"time": obs["time"].values, "sv": svs})
     ds["residual"] = (("time", "sv"), resid, {"units": "m", "long_name": "pseudorange - range - common clock"})
@@ -237,7 +270,11 @@ def pseudorange_diagnostics(obs: xr.Dataset, source: BroadcastEphemeris | Precis
     ds["drift"] = ("sv", drift, {"units": "m/s"})
     ds["fit_rms"] = ("sv", fit_rms, {"units": "m"})
     ds["n_obs"] = ("sv", n_obs, {"units": "1"})
+    if multi:
+        ds = ds.assign_coords(system=systems)
+        ds["system_clock"] = (("time", "system"), sys_clock,
+                              {"units": "m", "long_name": "common receiver clock of each system (median)"})
     ds["time"].attrs["time_system"] = "GPS"
-    ds.attrs.update(time_tag_offset=dt_tag, time_tag_offset_sigma=dt_sig, time_tag_offset_units="s",
+    ds.attrs.update(systems="".join(systems), time_tag_offset=dt_tag, time_tag_offset_sigma=dt_sig, time_tag_offset_units="s",
                     dual_frequency=int(opts.dual_frequency), models_applied=int(apply_models), time_system="GPS")
     return ds

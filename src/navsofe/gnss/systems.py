@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike
 
 from navsofe.gnss.ephemeris import BroadcastEphemeris, SatState, kepler_orbit
 
-__all__ = ["multi_pseudoranges", "GalileoEphemeris", "BeidouEphemeris", "MultiEphemeris", "FREQUENCIES", "CODE_PAIRS", "SF_CODES",
+__all__ = ["multi_pseudoranges", "code_selection", "GalileoEphemeris", "BeidouEphemeris", "MultiEphemeris", "FREQUENCIES", "CODE_PAIRS", "SF_CODES",
            "glonass_frequency", "carrier_frequency", "BDT_OFFSET", "beidou_geo"]
 
 MU_CGCS = 3.986004418e14
@@ -185,19 +185,30 @@ class MultiEphemeris:
 
 def multi_pseudoranges(obs: xr.Dataset, systems: str, dual_frequency: bool, channel_of=None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Code [m], Doppler [Hz], its wavelength [m] and the mask of the systems: :func:`code_selection`
+    without the per-satellite gammas and C/N0."""
+    pr, dop, lam, use, _, _ = code_selection(obs, systems, dual_frequency, channel_of)
+    return pr, dop, lam, use
+
+
+def code_selection(obs: xr.Dataset, systems: str, dual_frequency: bool, channel_of=None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Code [m], Doppler [Hz] and its wavelength [m] per (time, sv) for the satellites of ``systems``.
 
     Dual frequency: the ionosphere-free combination (gamma P1 - P2)/(gamma - 1),
     gamma = (f1/f2)^2, of the first available pair of :data:`CODE_PAIRS` (GLONASS: gamma = (9/7)^2
     for every channel); single frequency: the first of :data:`SF_CODES`. The Doppler is the one
     of the first-frequency code's band. ``channel_of(svs)`` gives GLONASS channels (their
-    Doppler wavelength). Returns (pr, doppler, wavelength, mask of the selected systems).
+    Doppler wavelength). Returns (pr, doppler, wavelength, mask of the selected systems,
+    gamma per sv (NaN: single frequency or none), C/N0 [dB-Hz] of the first code per (time, sv)).
     """
     svs = [str(s) for s in obs["sv"].values]
     nt, ns = obs.sizes["time"], len(svs)
     pr = np.full((nt, ns), np.nan)
     dop = np.full((nt, ns), np.nan)
     lam = np.full(ns, np.nan)
+    gam = np.full(ns, np.nan)
+    cn0 = np.full((nt, ns), np.nan)
     chan = np.full(ns, np.nan) if channel_of is None else np.asarray(channel_of(svs), dtype=float)
     use = np.array([s[0] in systems for s in svs])
 
@@ -226,6 +237,7 @@ def multi_pseudoranges(obs: xr.Dataset, systems: str, dual_frequency: bool, chan
                     f2 = carrier_frequency(c2, sv, chan[j] if sys_ == "R" else 0.0)
                     g = (9.0 / 7.0) ** 2 if sys_ == "R" else (f1 / f2) ** 2
                     pr[:, j] = (g * p1 - p2) / (g - 1.0)
+                    gam[j] = g
                     first = c1
                     break
                 if first:
@@ -238,8 +250,11 @@ def multi_pseudoranges(obs: xr.Dataset, systems: str, dual_frequency: bool, chan
                     break
         if first is None:
             continue
+        s_ = col("S" + first[1:], j)
+        if s_ is not None:
+            cn0[:, j] = s_
         d = col("D" + first[1:], j)
         if d is not None:
             dop[:, j] = d
             lam[j] = 299792458.0 / carrier_frequency(first, sv, chan[j])
-    return pr, dop, lam, use
+    return pr, dop, lam, use, gam, cn0

@@ -10,6 +10,9 @@ States (all errors are *computed minus true*, Groves 2013 §14.2 convention, in 
 ``ba``       residual accelerometer bias (body axes)                               m/s^2
 ``sg, sa``   residual scale-factor errors (optional)                                1
 ``clk``      receiver clock bias and drift, c dt_hat - c dt (optional, tightly coupled) m, m/s
+             then one inter-system bias per further system (``isb_systems``,        m
+             multi-GNSS tightly coupled): the receiver clock against that system's
+             time minus the first system's, a random constant
 ===========  =====================================================================  ========
 
 Compensated sensor outputs are omega_hat = omega + bg + diag(omega) sg + w_g and
@@ -50,10 +53,12 @@ __all__ = ["StateLayout", "error_dynamics", "initial_covariance"]
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Index layout of the error state: 15 core states, optional scale factors and clock."""
+    """Index layout of the error state: 15 core states, optional scale factors and clock
+    (bias, drift, then one inter-system bias per letter of ``isb_systems``, e.g. "EC")."""
 
     scale_factors: bool = False
     clock: bool = False
+    isb_systems: str = ""
 
     @property
     def names(self) -> list[str]:
@@ -62,7 +67,7 @@ class StateLayout:
         if self.scale_factors:
             n += ["sg_x", "sg_y", "sg_z", "sa_x", "sa_y", "sa_z"]
         if self.clock:
-            n += ["clk_bias", "clk_drift"]
+            n += ["clk_bias", "clk_drift"] + [f"isb_{c}" for c in self.isb_systems]
         return n
 
     @property
@@ -71,12 +76,12 @@ class StateLayout:
         if self.scale_factors:
             u += ["1"] * 6
         if self.clock:
-            u += ["m", "m/s"]
+            u += ["m", "m/s"] + ["m"] * len(self.isb_systems)
         return u
 
     @property
     def n(self) -> int:
-        return 15 + (6 if self.scale_factors else 0) + (2 if self.clock else 0)
+        return 15 + (6 if self.scale_factors else 0) + (2 + len(self.isb_systems) if self.clock else 0)
 
     pos = slice(0, 3)
     vel = slice(3, 6)
@@ -97,7 +102,7 @@ class StateLayout:
         if not self.clock:
             return None
         s = 21 if self.scale_factors else 15
-        return slice(s, s + 2)
+        return slice(s, s + 2 + len(self.isb_systems))
 
 
 def _gravity_derivatives(lat: float, h: float) -> tuple[float, float]:
@@ -195,8 +200,9 @@ def error_dynamics(layout: StateLayout, model: ImuErrorModel, lat: float, h: flo
 
 
 def initial_covariance(layout: StateLayout, model: ImuErrorModel, sigma_pos: np.ndarray, sigma_vel: np.ndarray,
-                       sigma_att: np.ndarray, sigma_clock: tuple[float, float] = (1e3, 1e2)) -> np.ndarray:
-    """Diagonal P0 from the alignment sigmas and the sensor model."""
+                       sigma_att: np.ndarray, sigma_clock: tuple[float, ...] = (1e3, 1e2)) -> np.ndarray:
+    """Diagonal P0 from the alignment sigmas and the sensor model (``sigma_clock``: bias [m],
+    drift [m/s], then one [m] per inter-system bias of the layout)."""
     d = np.concatenate([np.broadcast_to(sigma_pos, 3), np.broadcast_to(sigma_vel, 3), np.broadcast_to(sigma_att, 3),
                         np.full(3, model.gyro.bias_sigma), np.full(3, model.accel.bias_sigma)])
     if layout.scale_factors:

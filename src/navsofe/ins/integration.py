@@ -198,7 +198,7 @@ class IntegrationEngine:
         self.f_b = f_b
         self.vel_history = (times, vel_hist)
         if self.layout.clock:  # nominal receiver clock: b(t + T) = b(t) + d T
-            new.clk = np.array([nav.clk[0] + nav.clk[1] * span, nav.clk[1]])
+            new.clk = np.concatenate([[nav.clk[0] + nav.clk[1] * span, nav.clk[1]], nav.clk[2:]])
         self.nav = new
 
     def _propagate_numpy(self, t: float) -> None:
@@ -234,7 +234,7 @@ class IntegrationEngine:
         self.vel_history = (times, np.stack([np.cos(a) * vt[:, 0] - np.sin(a) * vt[:, 1],
                                              np.sin(a) * vt[:, 0] + np.cos(a) * vt[:, 1], vt[:, 2]], axis=1))
         if self.layout.clock:  # nominal receiver clock: b(t + T) = b(t) + d T
-            new.clk = np.array([nav.clk[0] + nav.clk[1] * span, nav.clk[1]])
+            new.clk = np.concatenate([[nav.clk[0] + nav.clk[1] * span, nav.clk[1]], nav.clk[2:]])
         self.nav = new
 
     def step(self, t: float, aiding: list) -> None:

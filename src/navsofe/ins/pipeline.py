@@ -265,11 +265,12 @@ def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move:
                                            -(c @ lever))
     nav.vel_t = nav.c_tn.T @ track.vel[i_al]
     scale = settings.filter.scale_factors
-    layout = StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None)
+    layout = StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None,
+                         isb_systems=tight.isb_systems if tight is not None else "")
     tilt = al.tilt_sigma
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i_al])),
                             np.sqrt(np.diagonal(track.cov_vel[i_al])), np.array([tilt, tilt, sig_h]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2))
+                            sigma_clock=tight.clock_sigmas if tight is not None else (1e3, 1e2))
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
         nav.clk = tight.clock0(t_al)

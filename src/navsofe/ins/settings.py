@@ -37,6 +37,9 @@ class GnssSettings:
     # tightly coupled: raw pseudorange and Doppler
     #: "iono-free" (C1C/C2L when both exist) or "L1"
     code: str = "iono-free"
+    #: satellite systems of the tightly coupled filter (RINEX letters, "G" or e.g. "GREC"):
+    #: one receiver clock and an inter-system bias state per further system (navsofe.ins.tight)
+    systems: str = "G"
     #: C/N0 mask [dB-Hz]
     cn0_mask: float = 0.0
     #: code sigma^2 = a^2 + b^2 / sin^2(el): (a, b) [m]

@@ -71,6 +71,9 @@ def solution_dataset(eng: IntegrationEngine, t_ref: float, outages: list, lever:
         if lay.clock:
             ds["clock_bias" + suf] = ("time", tr.clk[:, 0], {"units": "m", "long_name": "receiver clock bias c dt"})
             ds["clock_drift" + suf] = ("time", tr.clk[:, 1], {"units": "m/s"})
+            for j, c in enumerate(lay.isb_systems):
+                ds[f"isb_{c}" + suf] = ("time", tr.clk[:, 2 + j], {"units": "m", "long_name": f"inter-system bias "
+                                        f"of system {c}: receiver clock against its time minus clock_bias ({label})"})
     ds["in_outage"] = ("time", outage_mask(t, outages).astype(np.int8), {"units": "1", "long_name": "inside a simulated GNSS outage"})
     ds["aided"] = ("time", [",".join(sorted(set(e.aided))) for e in eng.epochs], {"units": "1", "long_name": "aiding applied"})
     inn = eng.innovations

@@ -22,10 +22,23 @@ a TCXO (Brown & Hwang 2012 Table 9.1: h0 = 2e-19, h-2 = 2e-20; S_b = h0/2 c^2, S
 
 Initial position, velocity, heading and clock come from single-point positioning of the same
 raw data (:func:`navsofe.gnss.spp.solve_epoch`), so no GNSS position solution is used.
+
+Multi-GNSS (``settings.systems``, e.g. "GEC"; orbits of each system from
+:class:`navsofe.gnss.systems.MultiEphemeris`): the receiver clock b is the first system's, and
+each further system s has an inter-system bias state isb_s (random constant; the receiver's
+time against that system's time, hardware delays included), so a code of system s reads
+rho_hat = ... + b + isb_s and H has -1 in its isb_s column as well. Codes: the first
+ionosphere-free pair of :data:`navsofe.gnss.systems.CODE_PAIRS` per satellite (GLONASS: gamma =
+(9/7)^2 for every channel) with the noise factor sqrt(gamma^2 + 1)/(gamma - 1) of its own
+gamma, or the single-frequency code; Doppler wavelengths per satellite (GLONASS: of its
+frequency channel k, f1 = 1602 + 0.5625 k MHz). The SPP of the alignment solves one clock per
+system; the initial isb_s is the median over its epochs of (clock_s - clock_1). GLONASS
+inter-frequency code biases are not modelled.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +52,7 @@ from navsofe.gnss.atmosphere import tropo_delay
 from navsofe.gnss.ephemeris import GAMMA_L1L2, BroadcastEphemeris, state_at_transmission
 from navsofe.gnss.geometry import sagnac_rotate
 from navsofe.gnss.spp import LAMBDA_L1
+from navsofe.gnss.systems import MultiEphemeris, code_selection
 from navsofe.gpstime import datetime64_to_gps_seconds, day_of_year
 from navsofe.ins.navstate import antenna_position, antenna_velocity
 from navsofe.ins.robust import robust_update
@@ -60,7 +74,11 @@ class RawEpoch:
     vel_s: np.ndarray
     clk_s: np.ndarray  # s
     clkr_s: np.ndarray  # s/s
-    sigma_factor: float = 1.0
+    sigma_factor: float | np.ndarray = 1.0
+    #: inter-system bias column of each satellite (-1: the first system, no bias)
+    isb: np.ndarray | None = None
+    #: Doppler wavelength [m] per satellite (None: GPS L1)
+    wavelength: np.ndarray | None = None
 
 
 @dataclass
@@ -69,7 +87,7 @@ class TightInput:
 
     t_abs: np.ndarray
     epochs: list[RawEpoch]
-    eph: BroadcastEphemeris
+    eph: BroadcastEphemeris | MultiEphemeris
     code_sigma: tuple[float, float]
     doppler_sigma: float
     elevation_mask: float
@@ -81,13 +99,28 @@ class TightInput:
     clock_sigma0: tuple[float, float] = (30.0, 3.0)
     #: (mode, Huber k, p_fa) of navsofe.ins.robust
     gating: tuple = ("gate", 3.0, 1e-3)
+    #: the systems after the first, one inter-system bias state each (module docstring)
+    isb_systems: str = ""
+    #: initial sigma of each inter-system bias [m]
+    isb_sigma0: float = 10.0
+    #: the system whose time the receiver clock state b refers to
+    clock_system: str = "G"
+
+    @property
+    def clock_sigmas(self) -> tuple[float, ...]:
+        """Initial sigmas of the clock states: bias [m], drift [m/s], each inter-system bias [m]."""
+        return tuple(self.clock_sigma0) + (self.isb_sigma0,) * len(self.isb_systems)
 
     @classmethod
-    def from_observations(cls, raw: xr.Dataset, ephemeris: xr.Dataset, settings: GnssSettings) -> TightInput:
+    def from_observations(cls, raw: xr.Dataset, ephemeris: xr.Dataset | dict, settings: GnssSettings) -> TightInput:
         """The GPS epochs of ``raw`` (RXM-RAWX layout: ``C1C`` [m], ``D1C`` [Hz], ``S1C`` [dB-Hz],
         optionally ``C2L``, over (time, sv)) with the satellite states at transmission from the
-        broadcast ``ephemeris`` (record table); codes, sigmas and masks from ``settings``."""
+        broadcast ``ephemeris`` (record table); codes, sigmas and masks from ``settings``.
+        With ``settings.systems`` other than "G", ``ephemeris`` is a dict of record tables per
+        system letter and every listed system's codes are used (module docstring)."""
         g = settings
+        if g.systems != "G":
+            return cls._from_multi(raw, ephemeris, g)
         eph = BroadcastEphemeris(ephemeris)
         t_abs = datetime64_to_gps_seconds(raw["time"].values)
         svs_all = np.array([str(s) for s in raw["sv"].values])
@@ -124,6 +157,47 @@ class TightInput:
                    (float(psd[0]), float(psd[1])), comb, gate=g.gate,
                    gating=(g.gating, g.huber_k, g.p_fa))
 
+    @classmethod
+    def _from_multi(cls, raw: xr.Dataset, ephemeris: dict, g: GnssSettings) -> TightInput:
+        tables = ephemeris if isinstance(ephemeris, dict) else {"G": ephemeris}
+        eph = MultiEphemeris.from_tables({k: v for k, v in tables.items() if k in g.systems})
+        t_abs = datetime64_to_gps_seconds(raw["time"].values)
+        pr_all, dop, lam, use, gam, cn0 = code_selection(raw, g.systems, g.code == "iono-free", eph.glonass_channel)
+        svs_all = np.array([str(s) for s in raw["sv"].values])
+        have = set(eph.satellites)
+        keep = use & np.array([s in have for s in svs_all])
+        svs, pr, dop, lam, gam, cn0 = svs_all[keep], pr_all[:, keep], dop[:, keep], lam[keep], gam[keep], cn0[:, keep]
+        comb = "iono-free" if np.isfinite(gam).any() else "L1"
+        factor = np.where(np.isfinite(gam), np.sqrt(gam**2 + 1.0) / (gam - 1.0), 1.0)
+        present = [c for c in "GREC" if c in g.systems and any(x[0] == c for x in svs)]
+        if not present:
+            raise UserError(f"tightly coupled: no {g.systems} satellite has both codes and an ephemeris")
+        isb_sys = "".join(present[1:])
+        col = np.array([isb_sys.find(x[0]) if x[0] in isb_sys else -1 for x in svs], dtype=int)
+        epochs = []
+        for k in range(len(t_abs)):
+            m = np.isfinite(pr[k]) & (np.nan_to_num(cn0[k], nan=np.inf) >= g.cn0_mask)
+            s, p = svs[m], pr[k, m]
+            if m.sum():
+                st, _ = state_at_transmission(eph, s, t_abs[k], p)
+                ok = st.valid
+            else:
+                st, ok = None, np.zeros(0, bool)
+            if not ok.any():
+                epochs.append(RawEpoch(t_abs[k], svs[:0], np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
+                                       np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int), np.zeros(0)))
+                continue
+            wl = np.where(np.isfinite(lam[m]), lam[m], np.nan)[ok]
+            epochs.append(RawEpoch(t_abs[k], s[ok], p[ok], -wl * dop[k, m][ok], st.pos[ok], st.vel[ok], st.clock[ok],
+                                   st.clock_rate[ok], factor[m][ok], col[m][ok], wl))
+        a, b = g.code_sigma
+        psd = g.clock_psd
+        if psd is None:
+            psd = (TCXO_H0 / 2 * earth.C_LIGHT**2, 2 * np.pi**2 * TCXO_HM2 * earth.C_LIGHT**2)
+        return cls(t_abs, epochs, eph, (float(a), float(b)), g.doppler_sigma, g.elevation_mask,
+                   (float(psd[0]), float(psd[1])), comb, gate=g.gate, gating=(g.gating, g.huber_k, g.p_fa),
+                   isb_systems=isb_sys, clock_system=present[0])
+
     # -- single-point solution of the same raw data (for alignment and the initial clock) --------
     def spp_track(self, t_ref: float):
         """(t, lat, lon, alt, vel_enu, cov_pos, cov_vel) from SPP of each epoch (ellipsoidal heights)."""
@@ -133,14 +207,24 @@ class TightInput:
                          ionosphere="none", apply_tgd=False, sigma_a=self.code_sigma[0], sigma_b=self.code_sigma[1])
         rows = []
         x0 = None
+        first = self.clock_system
+        isb_rows = []
         for ep in self.epochs:
             if len(ep.svs) < 4:
                 continue
-            d = -ep.rr / LAMBDA_L1
-            sol = solve_epoch(ep.t, ep.svs, ep.pr, self.eph, opt, x0=x0, doppler=d)
+            lam = LAMBDA_L1 if ep.wavelength is None else ep.wavelength
+            d = -ep.rr / lam
+            sol = solve_epoch(ep.t, ep.svs, ep.pr, self.eph, opt, x0=x0, doppler=d,
+                              wavelength=None if ep.wavelength is None else lam)
             if not sol.valid or sol.velocity is None:
                 continue
             x0 = sol.x
+            if self.isb_systems:
+                clk = dict(zip(sol.clock_systems, sol.x[3:], strict=True))
+                ref = clk.get(first, np.nan)
+                isb_rows.append([clk.get(c, np.nan) - ref for c in self.isb_systems])
+                if not np.isfinite(ref):
+                    continue
             lat, lon, h = earth.ecef_to_geodetic(sol.x[:3])
             c_ne = frames.dcm_gps_from_nav(lat, lon)
             v = c_ne.T @ sol.velocity[:3]
@@ -149,7 +233,11 @@ class TightInput:
         if len(rows) < 10:
             raise UserError("tightly coupled: fewer than 10 epochs with a single-point solution for the alignment")
         t = np.array([r[0] for r in rows])
-        self.spp = {"t": t, "clock": np.array([r[6] for r in rows]), "drift": np.array([r[7] for r in rows]),
+        if self.isb_systems:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                self.spp["isb"] = np.nan_to_num(np.nanmedian(np.array(isb_rows), axis=0))
+        self.spp |= {"t": t, "clock": np.array([r[6] for r in rows]), "drift": np.array([r[7] for r in rows]),
                     "lat": np.array([r[1] for r in rows]), "lon": np.array([r[2] for r in rows]),
                     "alt": np.array([r[3] for r in rows])}
         cov_p = np.array([np.diag(r[5] ** 2) for r in rows])
@@ -160,7 +248,10 @@ class TightInput:
     def clock0(self, t: float) -> np.ndarray:
         """Clock bias [m] and drift [m/s] from the SPP at the epoch nearest t (engine time)."""
         i = int(np.argmin(np.abs(self.spp["t"] - t)))
-        return np.array([self.spp["clock"][i], self.spp["drift"][i]])
+        out = np.array([self.spp["clock"][i], self.spp["drift"][i]])
+        if self.isb_systems:
+            out = np.concatenate([out, self.spp["isb"]])
+        return out
 
     def set_outages(self, outages: list, remove: bool = True, t_ref: float | None = None) -> None:
         t = self.t_abs - (self.t_abs[0] if t_ref is None else t_ref)
@@ -214,6 +305,8 @@ class RawAiding:
         b = c_bn @ np.cross(eng.omega_b, self.lever)
         # pseudoranges
         pred = rho + nav.clk[0] - earth.C_LIGHT * ep.clk_s + trop
+        if ep.isb is not None and len(nav.clk) > 2:  # inter-system biases (module docstring)
+            pred = pred + np.where(ep.isb >= 0, nav.clk[2:][np.maximum(ep.isb, 0)], 0.0)
         y = ep.pr - pred
         sa, sb = self.inp.code_sigma
         sig2 = (sa**2 + sb**2 / np.sin(np.maximum(el, 0.05)) ** 2) * ep.sigma_factor**2
@@ -221,6 +314,9 @@ class RawAiding:
         H[:, 0:3] = e_n
         H[:, 6:9] = -e_n @ skew(a)
         H[:, ic] = -1.0
+        if ep.isb is not None and len(nav.clk) > 2:
+            j = np.flatnonzero(ep.isb >= 0)
+            H[j, ic + 2 + ep.isb[j]] = -1.0
         k = np.flatnonzero(keep)
         robust_update(eng, "pr", [str(s) for s in ep.svs[k]], H[k], y[k], np.diag(sig2[k]), self.inp.gate,
                       *self.inp.gating)

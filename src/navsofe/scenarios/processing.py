@@ -183,8 +183,16 @@ def _gnss_settings(g: Table) -> GnssSettings:
         elevation_mask=g.quantity("elevation_mask", "rad", d.elevation_mask),
         clock_psd=_pair(g, "clock_psd", None, None),
         gating=g.choice("gating", ("gate", "huber", "fde"), d.gating), huber_k=g.quantity("huber_k", "1", d.huber_k),
-        p_fa=g.quantity("p_fa", "1", d.p_fa),
+        p_fa=g.quantity("p_fa", "1", d.p_fa), systems=_constellations(g, d.systems),
     )
+
+
+def _constellations(g: Table, default: str) -> str:
+    """[gnss] constellations = "GREC" (RINEX letters G, R, E, C, in any order, no repeats)."""
+    v = g.string("constellations", default).strip().upper()
+    if not v or any(c not in "GREC" for c in v) or len(set(v)) != len(v):
+        raise g.error("constellations", "expected system letters out of G, R, E, C, each once (e.g. \"GEC\")")
+    return v
 
 
 def process_settings(cfg: dict) -> ProcessSettings:
@@ -294,9 +302,15 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None) -> ProcessIn
 
         ubx = gnss.file("ubx", search_parents=True)
         log = read_ubx(ubx)
-        if log.ephemeris is None or not len(log.ephemeris["sv"]):
+        if settings.gnss.systems != "G":
+            ephemeris = {k: v for k, v in (log.navigation or {}).items() if k in settings.gnss.systems}
+            if not ephemeris:
+                raise UserError(f"{ubx}: no {settings.gnss.systems} ephemerides could be decoded from RXM-SFRBX")
+            observations = log.rawx
+        elif log.ephemeris is None or not len(log.ephemeris["sv"]):
             raise UserError(f"{ubx}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
-        observations, ephemeris = log.rawx, log.ephemeris
+        else:
+            observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
         raise gnss.error(None, "need 'pos' (loosely coupled) or 'ubx' with mode = 'tight'")
     return ProcessInput(imu_ds, fixes, observations, ephemeris)
