@@ -181,8 +181,9 @@ def test_tightly_coupled_inter_system_bias_jacobian(turn):
     assert lay.n == 19 and lay.names[-2:] == ["isb_E", "isb_C"] and lay.clk == slice(15, 19)
     nav = nav_from_truth(turn, 2)
     nav.clk = np.array([1000.0, -5.0, 12.0, -30.0])
-    r = earth.geodetic_to_ecef(*antenna_position(nav, np.zeros(3)))
-    c_ne = frames.dcm_gps_from_nav(*antenna_position(nav, np.zeros(3)))
+    la, lo, al = antenna_position(nav, np.zeros(3))
+    r = earth.geodetic_to_ecef(la, lo, al)
+    c_ne = frames.dcm_gps_from_nav(la, lo)
     dirs = np.array([[0.3, 0.4, 0.87], [-0.6, 0.2, 0.77], [0.1, -0.8, 0.59], [0.7, -0.1, 0.71], [0.0, 0.6, 0.8]])
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     ps = r + (dirs @ c_ne.T) * 2.0e7

@@ -52,3 +52,30 @@ def test_walk_multi_gnss_spp_against_rtk(walk, shared_data):
     h, n, _, _ = walk_spp(shared_data, "GEC")
     assert len(h) > 250 and np.median(n) >= 10
     assert np.sqrt(np.mean(h**2)) < 7.5  # 6.89 m with 11 satellites (7.85 m GPS only, 4 satellites)
+
+
+def test_walk_tight_input_all_constellations(walk):
+    """The tightly coupled filter's input from the walk's GPS, Galileo and BeiDou codes (first
+    30 s): one inter-system bias per further system, each code with its own ionosphere-free
+    noise factor and Doppler wavelength; the initial biases from the per-system SPP clocks.
+    (The whole run, walk-tc-gec: examples/walk_tc_multignss.py, docs/real-data.md.)"""
+    from navsofe.gnss.systems import FREQUENCIES
+    from navsofe.ins.settings import GnssSettings
+    from navsofe.ins.tight import TightInput
+
+    raw = walk.rawx.isel(time=slice(0, 120))
+    inp = TightInput.from_observations(raw, walk.navigation, GnssSettings(systems="GEC"))
+    assert (inp.isb_systems, inp.clock_system, inp.combination) == ("EC", "G", "iono-free")
+    ep = inp.epochs[60]
+    letters = np.array([s[0] for s in ep.svs])
+    assert set(letters) == {"G", "E", "C"} and len(ep.svs) >= 12
+    assert np.array_equal(ep.isb, np.select([letters == "E", letters == "C"], [0, 1], -1))
+    g_l1l2 = (FREQUENCIES["G", "1"] / FREQUENCIES["G", "2"]) ** 2
+    assert np.allclose(ep.sigma_factor[letters == "G"], np.sqrt(g_l1l2**2 + 1) / (g_l1l2 - 1))  # 2.98
+    g_e = (FREQUENCIES["E", "1"] / FREQUENCIES["E", "5"]) ** 2
+    assert np.allclose(ep.sigma_factor[letters == "E"], np.sqrt(g_e**2 + 1) / (g_e - 1))  # 2.59
+    assert np.allclose(ep.wavelength[letters == "G"], 299792458.0 / 1575.42e6)
+    inp.spp_track(inp.t_abs[0])
+    isb = inp.clock0(0.0)[2:]
+    assert isb.shape == (2,) and np.all(np.abs(isb) < 30.0)
+    assert inp.clock_sigmas == (30.0, 3.0, 10.0, 10.0)

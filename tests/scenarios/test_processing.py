@@ -77,5 +77,5 @@ def test_missing_files_are_named(tmp_path):
     with pytest.raises(UserError, match=r"\[imu\] file: file 'x.csv' not found \(tried relative to the configuration's"):
         read_inputs(cfg)
     with pytest.raises(UserError, match=r"no-such: no such processing configuration file, and not a shipped "
-                                        r"processing configuration \(shipped: drive_0708-lc, walk-tc\)"):
+                                        r"processing configuration \(shipped: drive_0708-lc, walk-tc, walk-tc-gec\)"):
         resolve_config("no-such")
