@@ -268,7 +268,8 @@ class InitialState:
 def _layout(model: ImuErrorModel, settings: ProcessSettings, tight: TightInput | None) -> StateLayout:
     scale, odo = settings.filter.scale_factors, settings.odometry
     return StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None,
-                       odometer=odo.enabled and odo.scale_factor)
+                       odometer=odo.enabled and odo.scale_factor,
+                       isb_systems=tight.isb_systems if tight is not None else "")
 
 
 def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move: float, model: ImuErrorModel,
@@ -308,7 +309,7 @@ def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move:
     tilt = al.tilt_sigma
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i_al])),
                             np.sqrt(np.diagonal(track.cov_vel[i_al])), np.array([tilt, tilt, sig_h]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2),
+                            sigma_clock=tight.clock_sigmas if tight is not None else (1e3, 1e2),
                             sigma_odometer=settings.odometry.scale_sigma)
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
@@ -348,7 +349,7 @@ def motion_state(imu: ImuData, track: AlignmentTrack, t_move: float, model: ImuE
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i0])),
                             np.sqrt(np.diagonal(track.cov_vel[i0])),
                             np.array([ma.sigma_tilt, ma.sigma_tilt, ma.sigma_heading]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2),
+                            sigma_clock=tight.clock_sigmas if tight is not None else (1e3, 1e2),
                             sigma_odometer=settings.odometry.scale_sigma)
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
