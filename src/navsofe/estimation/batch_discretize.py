@@ -87,6 +87,15 @@ class TransitionBatch:
         return Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i],
                           self.qd_cd[i], self.qd_dd[i])
 
+    def transitions(self) -> list[Transition]:
+        """Every step as a :class:`~navsofe.estimation.discretize.Transition` (the same as
+        :meth:`transition` of each, their nonzero flags found for the stack at once)."""
+        K = len(self)
+        has_cd = np.any(self.phi_cd.reshape(K, -1) != 0, axis=1).tolist()
+        has_qcd = np.any(self.qd_cd.reshape(K, -1) != 0, axis=1).tolist()
+        return [Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i], self.qd_cd[i],
+                           self.qd_dd[i], has_qcd=has_qcd[i], has_cd=has_cd[i]) for i in range(K)]
+
 
 def blocks_from_dense(F: np.ndarray, Qc: np.ndarray, structure: Structure):
     """(A, B, l, Qcc, q) of stacked model-ordered F, Qc (K, n, n) in internal order.
@@ -705,7 +714,7 @@ class PlannedDiscretizer:
                                       self.structure)
             return [discretize(F[j], Qc[j], float(h[j]), self.structure) for j in range(K)]
         batch = discretize_blocks(A, B, l, Qcc, q, h, Qcd=Qcd)
-        items = [batch.transition(j) for j in range(K)]
+        items = batch.transitions()
 
         def noise_roots() -> None:
             noise_sqrt_batch(batch, items)

@@ -350,18 +350,7 @@ class _Chunk:
         dt, nc, p = self.dtype, self.nc, self.dperm
         nd = len(p)
         K = max(len(self.tables), 1)
-        phi_cds = [tr.phi_cd[:, p] for tr in self.tables]
-        drives = [np.flatnonzero(np.any(x != 0, axis=0)) for x in phi_cds]
-        m = max([len(x) for x in drives] + [0])
-        phi_cc = np.zeros((K, nc, nc), dtype=dt)
-        phi_drv = np.zeros((K, nc, m), dtype=dt)
-        drv = np.zeros((K, m), dtype=np.int64)
-        lam = np.ones((K, nd), dtype=dt)
-        for k, (tr, x, dv) in enumerate(zip(self.tables, phi_cds, drives, strict=True)):
-            phi_cc[k] = tr.phi_cc
-            phi_drv[k, :, : len(dv)] = x[:, dv]
-            drv[k, : len(dv)] = dv
-            lam[k] = tr.lam[p]
+        phi_cc, phi_drv, drv, lam = self._phi_tables(K)
         if not ud:
             qcc = np.zeros((K, nc, nc), dtype=dt)
             qcd = np.zeros((K, nc, nd), dtype=dt)
@@ -384,6 +373,27 @@ class _Chunk:
             L = len(Sk)
             S[k, :L], G[k, :L, :L], g[k, :L], nS[k] = Sk, Gk, gk, L
         return phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS
+
+    def _phi_tables(self, K: int):
+        """(phi_cc (K, nc, nc), phi_drv (K, nc, m), drv (K, m), lam (K, nd)) of the tables:
+        drv[k] the kernel-order diagonal states that drive C in table k (increasing, padded
+        with 0), phi_drv[k] their columns of Phi_cd (padded with zeros), stacked at once."""
+        dt, nc, p = self.dtype, self.nc, self.dperm
+        nd = len(p)
+        if not self.tables:
+            return (np.zeros((K, nc, nc), dtype=dt), np.zeros((K, nc, 0), dtype=dt), np.zeros((K, 0), dtype=np.int64),
+                    np.ones((K, nd), dtype=dt))
+        phi_cd = np.array([tr.phi_cd for tr in self.tables], dtype=float).reshape(K, nc, nd)[:, :, p]
+        nz = np.any(phi_cd != 0, axis=1)  # (K, nd)
+        counts = nz.sum(axis=1)
+        m = int(counts.max()) if K else 0
+        drv = np.argsort(~nz, axis=1, kind="stable")[:, :m].astype(np.int64)
+        valid = np.arange(m)[None, :] < counts[:, None]
+        drv[~valid] = 0
+        phi_drv = np.where(valid[:, None, :], np.take_along_axis(phi_cd, drv[:, None, :], axis=2), 0.0).astype(dt)
+        phi_cc = np.array([tr.phi_cc for tr in self.tables], dtype=float).reshape(K, nc, nc).astype(dt)
+        lam = np.array([tr.lam for tr in self.tables], dtype=float).reshape(K, nd)[:, p].astype(dt)
+        return phi_cc, phi_drv, drv, lam
 
     def _noise_factors(self, tables) -> list:
         """:meth:`_noise_factor` of each table; the uncached ones are built stacked and those

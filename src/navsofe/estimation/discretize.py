@@ -120,13 +120,16 @@ class Transition:
         Diagonal of Qd_dd.
     has_qcd : bool, optional
         Whether qd_cd has a nonzero entry (computed when omitted).
+    has_cd : bool, optional
+        Whether phi_cd has a nonzero entry (computed when omitted).
 
     References
     ----------
     Seed eq 2.25 in discrete form: P+ = Phi P Phi^T + Qd (:meth:`propagate_cov`).
     """
 
-    def __init__(self, nc, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd, has_qcd: bool | None = None):
+    def __init__(self, nc, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd, has_qcd: bool | None = None,
+                 has_cd: bool | None = None):
         self.nc = nc
         self.phi_cc = phi_cc
         self.phi_cd = phi_cd
@@ -134,7 +137,7 @@ class Transition:
         self.qd_cc = qd_cc
         self.qd_cd = qd_cd
         self.qd_dd = qd_dd
-        self.has_cd = bool(np.any(phi_cd))
+        self.has_cd = bool(np.any(phi_cd)) if has_cd is None else has_cd
         self.has_qcd = bool(np.any(qd_cd)) if has_qcd is None else has_qcd
         self._sqrt = None
         self._sqrt_source = None
