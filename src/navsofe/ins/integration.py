@@ -198,7 +198,7 @@ class IntegrationEngine:
         self.f_b = f_b
         self.vel_history = (times, vel_hist)
         if self.layout.clock:  # nominal receiver clock: b(t + T) = b(t) + d T
-            new.clk = np.array([nav.clk[0] + nav.clk[1] * span, nav.clk[1]])
+            new.clk = np.concatenate([[nav.clk[0] + nav.clk[1] * span, nav.clk[1]], nav.clk[2:]])
         self.nav = new
 
     def _propagate_numpy(self, t: float) -> None:
@@ -234,7 +234,7 @@ class IntegrationEngine:
         self.vel_history = (times, np.stack([np.cos(a) * vt[:, 0] - np.sin(a) * vt[:, 1],
                                              np.sin(a) * vt[:, 0] + np.cos(a) * vt[:, 1], vt[:, 2]], axis=1))
         if self.layout.clock:  # nominal receiver clock: b(t + T) = b(t) + d T
-            new.clk = np.array([nav.clk[0] + nav.clk[1] * span, nav.clk[1]])
+            new.clk = np.concatenate([[nav.clk[0] + nav.clk[1] * span, nav.clk[1]], nav.clk[2:]])
         self.nav = new
 
     def step(self, t: float, aiding: list) -> None:
@@ -248,6 +248,9 @@ class IntegrationEngine:
         self.kf.mark(t)
         if np.any(x != 0):
             self.nav = apply_correction(self.nav, x, self.layout)
+            for a in aiding:  # states a source keeps itself (the odometer scale factor)
+                if hasattr(a, "feedback"):
+                    a.feedback(x, self)
         self.kf.reset_states(np.arange(self.layout.n))
         self.epochs.append(Epoch(t, nav_minus, self.nav.copy(), self.kf.P.copy(), self.omega_b.copy(),
                                  self.f_b.copy(), list(self._aided)))

@@ -33,6 +33,7 @@ from navsofe.ins.settings import (
     ConstraintSettings,
     FilterSettings,
     GnssSettings,
+    OdometrySettings,
     OutageSettings,
     ProcessSettings,
 )
@@ -42,7 +43,13 @@ from navsofe.io.tables import TABLE_KEYS
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
            "read_inputs", "run_process"]
 
-TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference"}
+TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference",
+            "odometry"}
+#: [odometry]: the table (navsofe.io.odometry) and the aiding / dead-reckoning settings
+ODOMETRY_CONFIG_KEYS = {"table", "columns", "time_scale", "time_units", "leap_seconds", "boot_offset", "time_offset",
+                        "speed_units", "yaw_rate_units", "yaw_rate_axis", "sigma", "scale_factor", "scale_sigma",
+                        "lever_arm", "max_gap", "gate", "allow_missing", "speed_noise", "yaw_rate_noise",
+                        "yaw_rate_bias_sigma", "yaw_rate_bias_rw", "height_rw"}
 KEYS = {
     "process": {"name", "description", "mode", "duration", "allow_unaided"},
     "imu": {"file", "tag", "time_offset", "mounting", "gyro_noise", "accel_noise", "gyro_bias_sigma",
@@ -61,6 +68,7 @@ KEYS = {
     "output": {"pos", "kml"},
     # a separate reference trajectory for the evaluation (navsofe.scenarios.user_data)
     "reference": {"pos", "lever_arm", "max_quality"} | TABLE_KEYS | FIX_KEYS,
+    "odometry": ODOMETRY_CONFIG_KEYS,
 }
 # generic tables (navsofe.io.tables, navsofe.io.schemas): [imu] table = ..., [gnss] table = ...
 KEYS["imu"] |= TABLE_KEYS | IMU_KEYS
@@ -135,7 +143,8 @@ def load_config(path: str | Path) -> dict:
             raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
-    for k in ("imu", "gnss"):
+    odometry_only = isinstance(cfg.get("process"), dict) and cfg["process"].get("mode") == "odometry"
+    for k in ("gnss",) if odometry_only else ("imu", "gnss"):
         if k not in cfg:
             raise src.error(f"missing table [{k}]")
     cfg["_path"] = str(path)
@@ -190,8 +199,16 @@ def _gnss_settings(g: Table) -> GnssSettings:
         elevation_mask=g.quantity("elevation_mask", "rad", d.elevation_mask),
         clock_psd=_pair(g, "clock_psd", None, None),
         gating=g.choice("gating", ("gate", "huber", "fde"), d.gating), huber_k=g.quantity("huber_k", "1", d.huber_k),
-        p_fa=g.quantity("p_fa", "1", d.p_fa),
+        p_fa=g.quantity("p_fa", "1", d.p_fa), systems=_constellations(g, d.systems),
     )
+
+
+def _constellations(g: Table, default: str) -> str:
+    """[gnss] constellations = "GREC" (RINEX letters G, R, E, C, in any order, no repeats)."""
+    v = g.string("constellations", default).strip().upper()
+    if not v or any(c not in "GREC" for c in v) or len(set(v)) != len(v):
+        raise g.error("constellations", "expected system letters out of G, R, E, C, each once (e.g. \"GEC\")")
+    return v
 
 
 def process_settings(cfg: dict) -> ProcessSettings:
@@ -255,8 +272,36 @@ def process_settings(cfg: dict) -> ProcessSettings:
     for key in ("duration", "period"):
         if getattr(outages, key) <= 0:
             raise out.error(key, f"the outage {key} must be positive, got {getattr(outages, key):g} s")
+    return replace(_process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages),
+                   odometry=odometry_settings(cfg))
+
+
+def odometry_settings(cfg: dict) -> OdometrySettings:
+    """The [odometry] table's aiding and dead-reckoning settings (disabled when it is absent)."""
+    o, d = config_table(cfg, "odometry"), OdometrySettings()
+    if "odometry" not in cfg:
+        return d
+    try:
+        lever = np.asarray(o.quantities("lever_arm", "m", [0.0, 0.0, 0.0]), dtype=float).reshape(3)
+    except ValueError:
+        raise o.error("lever_arm", "expected [forward, right, down] in m") from None
+    return OdometrySettings(
+        enabled=True, sigma=o.quantity("sigma", "m/s", d.sigma), scale_factor=o.boolean("scale_factor", d.scale_factor),
+        scale_sigma=o.quantity("scale_sigma", "1", d.scale_sigma), lever_arm=lever,
+        max_gap=o.quantity("max_gap", "s", d.max_gap), gate=o.quantity("gate", "1", d.gate),
+        allow_missing=o.boolean("allow_missing", d.allow_missing),
+        speed_noise=o.quantity("speed_noise", "m/s/sqrt(Hz)", d.speed_noise),
+        yaw_rate_noise=o.quantity("yaw_rate_noise", "rad/s/sqrt(Hz)", d.yaw_rate_noise),
+        yaw_rate_bias_sigma=o.quantity("yaw_rate_bias_sigma", "rad/s", d.yaw_rate_bias_sigma),
+        yaw_rate_bias_rw=o.quantity("yaw_rate_bias_rw", "rad/s/sqrt(s)", d.yaw_rate_bias_rw),
+        height_rw=o.quantity("height_rw", "m/sqrt(s)", d.height_rw))
+
+
+def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages) -> ProcessSettings:
+    mode = proc.choice("mode", ("loose", "tight", "odometry"), "loose")
+    no_imu = mode == "odometry" and "imu" not in cfg  # odometry + GNSS only: no IMU model needed
     return ProcessSettings(
-        imu_model=imu_model(cfg), mode=proc.choice("mode", ("loose", "tight"), "loose"),
+        imu_model=ImuErrorModel(TriadModel(0.0, 0.0), TriadModel(0.0, 0.0), "none") if no_imu else imu_model(cfg), mode=mode,
         duration=proc.quantity("duration", "s", None), mounting=mounting,
         noise_from_allan=imu.boolean("noise_from_allan", False), gnss=_gnss_settings(gnss), alignment=alignment,
         constraints=constraints, filter=filter_, outages=outages, name=proc.string("name", ""),
@@ -264,7 +309,8 @@ def process_settings(cfg: dict) -> ProcessSettings:
         source=cfg.get("_path", ""))
 
 
-def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None, gnss=None) -> ProcessInput:
+def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None, gnss=None,
+                odometry=None) -> ProcessInput:
     """Read the files a configuration names.
 
     Parameters
@@ -276,6 +322,8 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
     imu, gnss : DataFrame, Dataset, str or Path, optional
         Generic tables in place of the files (``navsofe.process``; their declarations are the
         [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
+    odometry : DataFrame, Dataset, str or Path, optional
+        The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
 
     Returns
     -------
@@ -298,7 +346,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
 
     imu_data, gnss_data = imu, gnss
     imu, gnss = config_table(cfg, "imu"), config_table(cfg, "gnss")
-    if imu_data is not None or imu.one_of("file", "table") == "table":
+    if settings.mode == "odometry" and imu_data is None and "imu" not in cfg:
+        imu_ds = None  # odometry + GNSS dead reckoning (navsofe.ins.dead_reckoning)
+    elif imu_data is not None or imu.one_of("file", "table") == "table":
         imu_ds = read_imu_table(table_source(imu, imu_data), imu_table_spec(imu))
     else:
         imu_ds = read_imu_log(imu.file("file", search_parents=True),
@@ -321,12 +371,24 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
 
         ubx = gnss.file("ubx", search_parents=True)
         log = read_ubx(ubx)
-        if log.ephemeris is None or not len(log.ephemeris["sv"]):
+        if settings.gnss.systems != "G":
+            ephemeris = {k: v for k, v in (log.navigation or {}).items() if k in settings.gnss.systems}
+            if not ephemeris:
+                raise UserError(f"{ubx}: no {settings.gnss.systems} ephemerides could be decoded from RXM-SFRBX")
+            observations = log.rawx
+        elif log.ephemeris is None or not len(log.ephemeris["sv"]):
             raise UserError(f"{ubx}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
-        observations, ephemeris = log.rawx, log.ephemeris
+        else:
+            observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
         raise gnss.error(None, "need 'pos' or 'table' (loosely coupled) or 'ubx' with mode = 'tight'")
-    return ProcessInput(imu_ds, fixes, observations, ephemeris)
+    odo_ds = None
+    if settings.odometry.enabled:
+        from navsofe.io.odometry import odometry_table_spec, read_odometry_table
+
+        odo = config_table(cfg, "odometry")
+        odo_ds = read_odometry_table(table_source(odo, odometry), odometry_table_spec(odo))
+    return ProcessInput(imu_ds, fixes, observations, ephemeris, odometry=odo_ds)
 
 
 def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress=None) -> ProcessResult:
