@@ -60,6 +60,11 @@ def test_time_scales_gps_utc_and_boot_clock_agree_on_one_instant():
     assert TimeSpec("utc").to_gps_ns(np.array([utc]), where)[0] == gps_ns
     assert TimeSpec("utc").to_gps_ns([str(utc) + "Z"], where)[0] == gps_ns
     assert TimeSpec("utc", leap_seconds=17).to_gps_ns([posix], where)[0] == gps_ns - 1_000_000_000
+    aware = pd.DataFrame({"time": pd.DatetimeIndex([utc, utc + np.timedelta64(1, "s")]).tz_localize("UTC")
+                          .tz_convert("Asia/Tokyo")})
+    assert read_table(aware, "GNSS").gps_ns(TimeSpec("utc"))[0] == gps_ns  # a tz-aware column is UTC
+    with pytest.raises(DataFormatError, match="column 'time': time-zone-aware date-times are UTC"):
+        read_table(aware, "GNSS").gps_ns(TimeSpec("gps"))
     boot = TimeSpec("boot", units="ms", boot_offset=T0 - 12.5)
     assert boot.to_gps_ns([12_500], where)[0] == gps_ns
     assert TimeSpec("gps", offset=-0.125).to_gps_ns([T0], where)[0] == gps_ns - 125_000_000

@@ -170,6 +170,8 @@ class TableData:
     columns: dict[str, np.ndarray]
     name: str
     rename: dict[str, str] = field(default_factory=dict)
+    #: columns that held time-zone-aware date-times (now naive UTC): only ``time_scale = "utc"`` takes them
+    utc_columns: set[str] = field(default_factory=set)
 
     def __len__(self) -> int:
         return len(next(iter(self.columns.values()))) if self.columns else 0
@@ -226,6 +228,9 @@ class TableData:
         numpy.ndarray of int64
             GPST [ns since the GPS epoch].
         """
+        if self.column_name(canonical) in self.utc_columns and spec.scale != "utc":
+            raise DataFormatError(f"{self.where(canonical)}: time-zone-aware date-times are UTC, but the declared "
+                                  f"time_scale is {spec.scale!r} (declare 'utc')")
         ns = spec.to_gps_ns(self.raw(canonical), self.where(canonical))
         dec = np.flatnonzero(np.diff(ns) <= 0)
         if dec.size:
@@ -249,6 +254,15 @@ def _is_float(s: Any) -> bool:
         return True
     except (TypeError, ValueError):
         return False
+
+
+def _column(series) -> np.ndarray:
+    """A DataFrame column as a NumPy array; time-zone-aware date-times as naive UTC datetime64."""
+    import pandas as pd
+
+    if isinstance(series.dtype, pd.DatetimeTZDtype):
+        return series.dt.tz_convert("UTC").dt.tz_localize(None).to_numpy(dtype="datetime64[ns]")
+    return series.to_numpy()
 
 
 def _from_dataset(ds) -> dict[str, np.ndarray]:
@@ -294,10 +308,10 @@ def read_table(source: Any, what: str, rename: Mapping[str, str] | None = None) 
         df = source
         if "time" not in df.columns and df.index.name is not None:
             df = df.reset_index()
-        cols = {str(c): df[c].to_numpy() for c in df.columns}
+        cols = {str(c): _column(df[c]) for c in df.columns}
         name = f"the {what} DataFrame"
     elif isinstance(source, xr.Dataset):
-        cols, name = _from_dataset(source), f"the {what} Dataset"
+        cols, name, df = _from_dataset(source), f"the {what} Dataset", None
     elif isinstance(source, str | Path):
         path = Path(source)
         name = path.name
@@ -323,17 +337,18 @@ def read_table(source: Any, what: str, rename: Mapping[str, str] | None = None) 
             msg = " ".join(str(exc).split())[:160]
             raise DataFormatError(f"{name}: cannot read the table ({type(exc).__name__}: {msg})") from None
         df.columns = [str(c).strip() for c in df.columns]
-        cols = {c: df[c].to_numpy() for c in df.columns}
+        cols = {c: _column(df[c]) for c in df.columns}
     else:
         raise TypeError(f"a {what} table must be a file name, a pandas DataFrame or an xarray Dataset, "
                         f"got {type(source).__name__}")
-    return _checked(cols, name, rename)
+    utc = {str(c) for c in df.columns if isinstance(df[c].dtype, pd.DatetimeTZDtype)} if df is not None else set()
+    return _checked(cols, name, rename, utc)
 
 
-def _checked(cols: dict[str, np.ndarray], name: str, rename: dict[str, str]) -> TableData:
+def _checked(cols: dict[str, np.ndarray], name: str, rename: dict[str, str], utc: set[str] = frozenset()) -> TableData:
     if not cols or not len(next(iter(cols.values()))):
         raise DataFormatError(f"{name}: an empty table (no rows)")
-    return TableData(cols, name, rename)
+    return TableData(cols, name, rename, set(utc))
 
 
 def column_names(t: Table, allowed: Iterable[str]) -> dict[str, str]:
