@@ -143,7 +143,8 @@ def load_config(path: str | Path) -> dict:
             raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
-    for k in ("imu", "gnss"):
+    odometry_only = isinstance(cfg.get("process"), dict) and cfg["process"].get("mode") == "odometry"
+    for k in ("gnss",) if odometry_only else ("imu", "gnss"):
         if k not in cfg:
             raise src.error(f"missing table [{k}]")
     cfg["_path"] = str(path)
@@ -198,8 +199,16 @@ def _gnss_settings(g: Table) -> GnssSettings:
         elevation_mask=g.quantity("elevation_mask", "rad", d.elevation_mask),
         clock_psd=_pair(g, "clock_psd", None, None),
         gating=g.choice("gating", ("gate", "huber", "fde"), d.gating), huber_k=g.quantity("huber_k", "1", d.huber_k),
-        p_fa=g.quantity("p_fa", "1", d.p_fa),
+        p_fa=g.quantity("p_fa", "1", d.p_fa), systems=_constellations(g, d.systems),
     )
+
+
+def _constellations(g: Table, default: str) -> str:
+    """[gnss] constellations = "GREC" (RINEX letters G, R, E, C, in any order, no repeats)."""
+    v = g.string("constellations", default).strip().upper()
+    if not v or any(c not in "GREC" for c in v) or len(set(v)) != len(v):
+        raise g.error("constellations", "expected system letters out of G, R, E, C, each once (e.g. \"GEC\")")
+    return v
 
 
 def process_settings(cfg: dict) -> ProcessSettings:
@@ -289,8 +298,10 @@ def odometry_settings(cfg: dict) -> OdometrySettings:
 
 
 def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages) -> ProcessSettings:
+    mode = proc.choice("mode", ("loose", "tight", "odometry"), "loose")
+    no_imu = mode == "odometry" and "imu" not in cfg  # odometry + GNSS only: no IMU model needed
     return ProcessSettings(
-        imu_model=imu_model(cfg), mode=proc.choice("mode", ("loose", "tight"), "loose"),
+        imu_model=ImuErrorModel(TriadModel(0.0, 0.0), TriadModel(0.0, 0.0), "none") if no_imu else imu_model(cfg), mode=mode,
         duration=proc.quantity("duration", "s", None), mounting=mounting,
         noise_from_allan=imu.boolean("noise_from_allan", False), gnss=_gnss_settings(gnss), alignment=alignment,
         constraints=constraints, filter=filter_, outages=outages, name=proc.string("name", ""),
@@ -310,7 +321,8 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         Its settings (default :func:`process_settings` of ``cfg``).
     imu, gnss : DataFrame, Dataset, str or Path, optional
         Generic tables in place of the files (``navsofe.process``; their declarations are the
-        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
+        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`); a ``gnss`` file ending ``.pos``
+        is read as RTKLIB ``.pos``.
     odometry : DataFrame, Dataset, str or Path, optional
         The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
 
@@ -335,7 +347,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
 
     imu_data, gnss_data = imu, gnss
     imu, gnss = config_table(cfg, "imu"), config_table(cfg, "gnss")
-    if imu_data is not None or imu.one_of("file", "table") == "table":
+    if settings.mode == "odometry" and imu_data is None and "imu" not in cfg:
+        imu_ds = None  # odometry + GNSS dead reckoning (navsofe.ins.dead_reckoning)
+    elif imu_data is not None or imu.one_of("file", "table") == "table":
         imu_ds = read_imu_table(table_source(imu, imu_data), imu_table_spec(imu))
     else:
         imu_ds = read_imu_log(imu.file("file", search_parents=True),
@@ -346,7 +360,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
     if height_ref == "msl" and n_geoid is None:
         raise gnss.error("geoid_undulation", "needed with height = 'msl' (N = h - H, in m)")
     fixes = None
-    if gnss_data is not None or "table" in gnss:
+    if isinstance(gnss_data, str | Path) and Path(gnss_data).suffix.lower() == ".pos":  # navsofe.process(gnss=".pos")
+        fixes = read_pos(table_source(gnss, gnss_data), height_reference=height_ref, geoid_undulation=n_geoid)
+    elif gnss_data is not None or "table" in gnss:
         if "pos" in gnss and gnss_data is None:
             gnss.one_of("pos", "table")
         fixes = read_fixes_table(table_source(gnss, gnss_data), fix_table_spec(gnss))
@@ -358,9 +374,15 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
 
         ubx = gnss.file("ubx", search_parents=True)
         log = read_ubx(ubx)
-        if log.ephemeris is None or not len(log.ephemeris["sv"]):
+        if settings.gnss.systems != "G":
+            ephemeris = {k: v for k, v in (log.navigation or {}).items() if k in settings.gnss.systems}
+            if not ephemeris:
+                raise UserError(f"{ubx}: no {settings.gnss.systems} ephemerides could be decoded from RXM-SFRBX")
+            observations = log.rawx
+        elif log.ephemeris is None or not len(log.ephemeris["sv"]):
             raise UserError(f"{ubx}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
-        observations, ephemeris = log.rawx, log.ephemeris
+        else:
+            observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
         raise gnss.error(None, "need 'pos' or 'table' (loosely coupled) or 'ubx' with mode = 'tight'")
     odo_ds = None
