@@ -14,10 +14,6 @@ from navsofe.estimation._kernels import HAVE_NUMBA
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the carried factors are compiled-only; the "
                                 "NumPy leg runs the covariance form they are compared with")
 
-_FIELDS = ("sigma_filter", "error_mean", "error_std", "nees_mean", "nis_mean", "residual_mean", "residual_std",
-           "residual_sigma")
-
-
 def _both(sc, runs: int, seed: int, monkeypatch, **patch):
     out = {}
     for carried in (True, False):
@@ -30,20 +26,24 @@ def _both(sc, runs: int, seed: int, monkeypatch, **patch):
 
 
 def _max_rel(a, b) -> dict[str, float]:
-    """Largest difference of each statistic relative to the largest value of its column."""
+    """Largest difference of every statistic (sigmas, errors, derived outputs, NEES, residuals,
+    NIS) relative to the largest value of its column."""
     out = {}
-    for v in _FIELDS:
+    for v in a.data_vars:
         x, y = a[v].values, b[v].values
-        s = np.abs(y).max(axis=0, keepdims=True)
+        if x.dtype.kind != "f" or not x.size:
+            continue
+        s = np.abs(y).max(axis=0, keepdims=True) if y.ndim > 1 else np.abs(y).max()
         s = np.where(s > 0, s, 1.0)
-        out[v] = float(np.max(np.abs(x - y) / s)) if x.size else 0.0
+        out[v] = float(np.max(np.abs(x - y) / s))
     return out
 
 
 def test_carried_factors_equal_the_covariance_form_gps_ins(monkeypatch):
     """gps-ins-static (115 states, F relinearised per run), alignment and the first GPS epochs:
-    every statistic within 1e-7 of its scale (measured: sigmas 2e-14, errors 2e-10, NEES 3e-9),
-    and no difference in the rejections."""
+    every statistic within 1e-7 of its scale (measured: sigmas 2e-14, errors 2e-10, NEES 5e-9:
+    the carried factors give the NEES by back substitution, U y = e, the covariance form by a
+    solve on P), and no difference in the rejections."""
     sc = navsofe.load_scenario("gps-ins-static")
     sc.filter.linearization = "estimate"
     sc.t_end = 520.0

@@ -12,8 +12,9 @@ through the whole run, so nothing is O(n^3) per step:
 * :func:`update_runs`: the residual gate h P h^T + r from the factors, then Bierman's scalar
   update (:func:`navsofe.estimation._kernels.bierman_rows`, seed eqs 2.37-2.42) of the
   accepted runs, gains K = P^- h^T / (h P^- h^T + r);
+* :func:`output_runs`: the output records' sigmas, derived sigmas and NEES from the factors;
 * :func:`covariance_runs`: P_r = U_r D_r U_r^T (seed eq 2.34), scattered to the engine's
-  internal order, for the output records and resets.
+  internal order, for resets and a hand-over to the covariance form.
 """
 
 from __future__ import annotations
@@ -233,3 +234,39 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Mont
                     x = Pk[i, k]
                     P[q, oi, order[k]] = x
                     P[q, order[k], oi] = x
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def output_runs(L, d, E, R, sd, s2, nees):  # pragma: no cover
+        """The output statistics of every run from its factors (kernel order): sd[r] the
+        sigmas sqrt(diag P), s2[r, k] = R_k P R_k^T of the rows R (K, n), and
+        nees[r] = e^T P^+ e = sum over d_j > 0 of y_j^2 / d_j with U y = e (states with
+        d_j = 0 -- zero variance, or exactly dependent on others -- left out)."""
+        B, n = d.shape
+        acc = np.empty(n)
+        y = np.empty(n)
+        for q in range(B):
+            Lq = L[q]
+            dq = d[q]
+            acc[:] = 0.0
+            for j in range(n):
+                dj = dq[j]
+                if dj > 0.0:
+                    for i in range(j):
+                        x = Lq[j, i]
+                        acc[i] += x * x * dj
+                    acc[j] += dj
+            for i in range(n):
+                sd[q, i] = np.sqrt(max(acc[i], 0.0))
+            for k in range(R.shape[0]):
+                s2[q, k] = max(_ud_quadform(Lq, dq, R[k]), 0.0)
+            for i in range(n):
+                y[i] = E[q, i]
+            tot = 0.0
+            for j in range(n - 1, -1, -1):  # U y = e from the last state (row j of L = column j of U)
+                yj = y[j]
+                if yj != 0.0:
+                    for i in range(j):
+                        y[i] -= Lq[j, i] * yj
+                if dq[j] > 0.0:
+                    tot += yj * yj / dq[j]
+            nees[q] = tot

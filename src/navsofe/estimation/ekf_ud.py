@@ -156,6 +156,23 @@ class CarriedRunFilters:
                             threshold is not None, gains, sig, ok)
         return Xh + gains[:, self.qinv] * res[:, None], sig, ok
 
+    def output_statistics(self, E: np.ndarray, R: np.ndarray):
+        """(sigmas (B, n), R_k P R_k^T (B, K), NEES (B,)) of every run from its factors,
+        internal order, for estimation errors E (B, n) and rows R (K, n); None once handed
+        over. NEES = e^T P^+ e: the states with d_j = 0 (no variance) are left out, as the
+        covariance form leaves out the states without variance."""
+        if self.fallback is not None:
+            return None
+        from navsofe.estimation import _ekf_kernels as kernels
+
+        B, n = E.shape
+        sd = np.empty((B, n))
+        s2 = np.empty((B, len(R)))
+        nees = np.empty(B)
+        kernels.output_runs(self.L, self.d, np.ascontiguousarray(E[:, self.q]),
+                            np.ascontiguousarray(R[:, self.q], dtype=float), sd, s2, nees)
+        return sd[:, self.qinv], s2, nees
+
     def covariance(self) -> np.ndarray:
         """P (B, n, n) of every run, internal order."""
         if self.fallback is not None:

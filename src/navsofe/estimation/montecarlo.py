@@ -161,7 +161,7 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
         if ev.updates:
             Xh, isc = _update_epoch(prep, ev.updates, t, X, Xh, filt, noise, sums, isc)
         if ev.output is not None:
-            sums.output(prep, ev.output, t, X, Xh, filt.covariance())
+            sums.output(prep, ev.output, t, X, Xh, filt)
     return sums.result(block, len(runs))
 
 
@@ -409,22 +409,30 @@ class _BlockSums:
         self.nis[:, isc] = piece_means(np.asarray((r / sig) ** 2, float), lay)
         self.rejected[isc] = int(np.count_nonzero(~ok[:self.n_runs]))
 
-    def output(self, prep: Prepared, k: int, t: float, X, Xh, P) -> None:
-        """Record output time k; P is the filter covariance, per run (B, n, n) or shared (n, n)."""
+    def output(self, prep: Prepared, k: int, t: float, X, Xh, filt) -> None:
+        """Record output time k of the filters ``filt``: their covariance, per run (B, n, n) or
+        shared (n, n), or the statistics carried U-D factors give directly
+        (:meth:`navsofe.estimation.ekf_ud.CarriedRunFilters.output_statistics`)."""
         sf_inv, lay = prep.sf.inverse, self.layout
-        per_run = P.ndim == 3
         E = X @ prep.mapping_at(t).T - Xh.astype(float)  # e = M(t) x - x_hat (M = T if constant)
         em, e2 = piece_moments(E, lay)
         self.err_mean[:, k] = em[:, sf_inv]
         self.err_m2[:, k] = e2[:, sf_inv]
-        P = np.asarray(P, dtype=float)
-        sd = np.sqrt(np.clip(np.diagonal(P, axis1=-2, axis2=-1), 0, None))
-        self.sigf_mean[:, k] = (piece_means(sd, lay) if per_run else np.broadcast_to(sd, (len(lay), sd.size)))[:, sf_inv]
-        self.nees_mean[:, k] = piece_means(_nees(E, P), lay)
         rows = prep.derived_rows(t)
-        if per_run and rows:  # row^T P_r row of every derived row and run, one batched product
-            Rm = np.array([row for _n, _u, row in rows], dtype=float)
-            S2 = np.sum((P @ Rm.T) * Rm.T, axis=1)
+        Rm = np.array([row for _n, _u, row in rows], dtype=float).reshape(len(rows), E.shape[1])
+        stats = filt.output_statistics(E, Rm) if hasattr(filt, "output_statistics") else None
+        if stats is not None:
+            sd, S2, nees = stats
+            per_run = True
+        else:
+            P = np.asarray(filt.covariance(), dtype=float)
+            per_run = P.ndim == 3
+            sd = np.sqrt(np.clip(np.diagonal(P, axis1=-2, axis2=-1), 0, None))
+            nees = _nees(E, P)
+            if per_run and rows:  # row^T P_r row of every derived row and run, one batched product
+                S2 = np.sum((P @ Rm.T) * Rm.T, axis=1)
+        self.sigf_mean[:, k] = (piece_means(sd, lay) if per_run else np.broadcast_to(sd, (len(lay), sd.size)))[:, sf_inv]
+        self.nees_mean[:, k] = piece_means(nees, lay)
         for j, (name, _u, row) in enumerate(rows):
             dm, d2m = piece_moments(E @ row, lay)
             self.derived[name][0][:, k] = dm
