@@ -79,3 +79,33 @@ def test_walk_tight_input_all_constellations(walk):
     isb = inp.clock0(0.0)[2:]
     assert isb.shape == (2,) and np.all(np.abs(isb) < 30.0)
     assert inp.clock_sigmas == (30.0, 3.0, 10.0, 10.0)
+
+
+def test_walk_tight_input_from_an_observation_table(walk):
+    """The same walk epochs as an observation table (pseudorange, range rate, satellite states
+    given per row): TightInput.from_table gives the epochs and clocks of the raw path."""
+    import pandas as pd
+
+    from navsofe.gpstime import gps_seconds_to_datetime64
+    from navsofe.ins.settings import GnssSettings
+    from navsofe.ins.tight import TightInput
+    from navsofe.io.observation_table import read_observation_table
+
+    raw = walk.rawx.isel(time=slice(0, 80))
+    g = GnssSettings(systems="GEC")
+    a = TightInput.from_observations(raw, walk.navigation, g)
+    rows = [dict(time=str(gps_seconds_to_datetime64(ep.t)), system=s[0], prn=int(s[1:]), pseudorange=ep.pr[i],
+                 range_rate=ep.rr[i], sat_x=ep.pos_s[i, 0], sat_y=ep.pos_s[i, 1], sat_z=ep.pos_s[i, 2],
+                 sat_vx=ep.vel_s[i, 0], sat_vy=ep.vel_s[i, 1], sat_vz=ep.vel_s[i, 2], sat_clock=ep.clk_s[i],
+                 sat_clock_rate=ep.clkr_s[i]) for ep in a.epochs for i, s in enumerate(ep.svs)]
+    b = TightInput.from_table(read_observation_table(pd.DataFrame(rows)), g)
+    assert (b.isb_systems, b.clock_system) == (a.isb_systems, a.clock_system) == ("EC", "G")
+    for ea, eb in zip(a.epochs[::10], b.epochs[::10], strict=True):
+        order = np.argsort(eb.svs)
+        ia = np.argsort(ea.svs)
+        assert np.array_equal(ea.svs[ia], eb.svs[order]) and np.array_equal(ea.isb[ia], eb.isb[order])
+        assert np.allclose(ea.pos_s[ia], eb.pos_s[order], atol=1e-3)
+        assert np.allclose(ea.pr[ia], eb.pr[order]) and np.allclose(ea.rr[ia], eb.rr[order], equal_nan=True)
+    a.spp_track(a.t_abs[0])
+    b.spp_track(b.t_abs[0])
+    assert np.allclose(a.clock0(0.0), b.clock0(0.0), atol=0.05)

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from navsofe.errors import UserError
-from navsofe.scenarios.processing import load_config, process_settings, read_inputs, resolve_config
+from navsofe.scenarios.processing import (
+    config_table,
+    load_config,
+    process_settings,
+    read_inputs,
+    resolve_config,
+)
 
 
 def test_shipped_car_configuration_in_si():
@@ -79,3 +85,20 @@ def test_missing_files_are_named(tmp_path):
     with pytest.raises(UserError, match=r"no-such: no such processing configuration file, and not a shipped "
                                         r"processing configuration \(shipped: drive_0708-lc, walk-tc, walk-tc-gec\)"):
         resolve_config("no-such")
+
+
+def test_observation_table_section_declarations(tmp_path):
+    """[observations] (the table that replaces [gnss] ubx in mode 'tight') takes the table and
+    time keys and its own; a bad declaration names the table and key."""
+    from navsofe.io.observation_table import observation_table_spec
+
+    p = _write(tmp_path, "[process]\nmode = 'tight'\n[observations]\ntable = 'obs.csv'\nsat_clock_units = 'm'\n"
+                         "time_scale = 'utc'\ncolumns = {prn = 'svid'}\n")
+    spec = observation_table_spec(config_table(load_config(p), "observations"))
+    assert (spec.sat_clock_units, spec.time.scale, dict(spec.rename)) == ("m", "utc", {"prn": "svid"})
+    for extra, frag in (("sat_frame = 'inertial'\n", "[observations] sat_frame"),
+                        ("columns = {satx = 'x'}\n", "unknown column 'satx'"), ("bogus = 1\n", "bogus")):
+        with pytest.raises(UserError) as exc:
+            cfg = load_config(_write(tmp_path, "[observations]\ntable = 'obs.csv'\n" + extra))
+            observation_table_spec(config_table(cfg, "observations"))
+        assert frag in str(exc.value) and "\n" not in str(exc.value)

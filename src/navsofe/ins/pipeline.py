@@ -151,6 +151,8 @@ def _raw_input(data: ProcessInput, settings: ProcessSettings) -> TightInput | No
     """The raw epochs prepared for the tightly coupled filter (mode "tight"), else None."""
     if settings.mode != "tight":
         return None
+    if data.observations is not None and data.observations.attrs.get("navsofe_kind") == "observation_table":
+        return TightInput.from_table(data.observations, settings.gnss)
     if data.observations is None or data.ephemeris is None:
         raise UserError(f"{_where(settings)}: mode 'tight' needs raw observations and broadcast ephemerides")
     return TightInput.from_observations(data.observations, data.ephemeris, settings.gnss)

@@ -34,6 +34,10 @@ gamma, or the single-frequency code; Doppler wavelengths per satellite (GLONASS:
 frequency channel k, f1 = 1602 + 0.5625 k MHz). The SPP of the alignment solves one clock per
 system; the initial isb_s is the median over its epochs of (clock_s - clock_1). GLONASS
 inter-frequency code biases are not modelled.
+
+Observation tables (:meth:`TightInput.from_table`): pseudoranges, range rates and satellite
+states as a table gives them (:mod:`navsofe.io.observation_table`,
+:class:`navsofe.gnss.given.GivenSatellites`), with the same clock and inter-system bias states.
 """
 
 from __future__ import annotations
@@ -79,6 +83,8 @@ class RawEpoch:
     isb: np.ndarray | None = None
     #: Doppler wavelength [m] per satellite (None: GPS L1)
     wavelength: np.ndarray | None = None
+    #: given code sigma [m] per satellite (NaN or None: the elevation model)
+    sigma: np.ndarray | None = None
 
 
 @dataclass
@@ -198,6 +204,48 @@ class TightInput:
                    (float(psd[0]), float(psd[1])), comb, gate=g.gate, gating=(g.gating, g.huber_k, g.p_fa),
                    isb_systems=isb_sys, clock_system=present[0])
 
+    @classmethod
+    def from_table(cls, obs: xr.Dataset, settings: GnssSettings) -> TightInput:
+        """The epochs of an observation table with given satellite states
+        (:func:`navsofe.io.observation_table.read_observation_table`): its pseudoranges as given
+        (no combination is formed), its range rates, its per-measurement sigma where given (else
+        the elevation model), the satellites of ``settings.systems``, one inter-system bias
+        state per further system present."""
+        from navsofe.gnss.given import GivenSatellites
+
+        g = settings
+        eph = GivenSatellites(obs)
+        t_abs = eph.t_rx
+        svs_all = eph.sv
+        keep = np.array([x[0] in g.systems for x in svs_all])
+        svs = svs_all[keep]
+        grid = {k: obs[k].transpose("time", "sv").values.astype(float)[:, keep] for k in
+                ("pseudorange", "range_rate", "sigma", "cn0")}
+        present = [c for c in "GRECJ" if c in g.systems and any(x[0] == c for x in svs)]
+        if not present:
+            raise UserError(f"tightly coupled: the observation table has no satellite of the systems {g.systems}")
+        isb_sys = "".join(present[1:])
+        col = np.array([isb_sys.find(x[0]) if x[0] in isb_sys else -1 for x in svs], dtype=int)
+        epochs = []
+        for k in range(len(t_abs)):
+            m = np.isfinite(grid["pseudorange"][k]) & (np.nan_to_num(grid["cn0"][k], nan=np.inf) >= g.cn0_mask)
+            s, p = svs[m], grid["pseudorange"][k, m]
+            if not m.any():
+                epochs.append(RawEpoch(t_abs[k], s, p, p, np.zeros((0, 3)), np.zeros((0, 3)), p, p))
+                continue
+            st, _ = state_at_transmission(eph, s, t_abs[k], p)
+            ok = st.valid
+            epochs.append(RawEpoch(t_abs[k], s[ok], p[ok], grid["range_rate"][k, m][ok], st.pos[ok], st.vel[ok],
+                                   st.clock[ok], st.clock_rate[ok], np.ones(int(ok.sum())), col[m][ok], None,
+                                   grid["sigma"][k, m][ok]))
+        a, b = g.code_sigma
+        psd = g.clock_psd
+        if psd is None:
+            psd = (TCXO_H0 / 2 * earth.C_LIGHT**2, 2 * np.pi**2 * TCXO_HM2 * earth.C_LIGHT**2)
+        return cls(t_abs, epochs, eph, (float(a), float(b)), g.doppler_sigma, g.elevation_mask,
+                   (float(psd[0]), float(psd[1])), "as given", gate=g.gate, gating=(g.gating, g.huber_k, g.p_fa),
+                   isb_systems=isb_sys, clock_system=present[0])
+
     # -- single-point solution of the same raw data (for alignment and the initial clock) --------
     def spp_track(self, t_ref: float):
         """(t, lat, lon, alt, vel_enu, cov_pos, cov_vel) from SPP of each epoch (ellipsoidal heights)."""
@@ -310,6 +358,8 @@ class RawAiding:
         y = ep.pr - pred
         sa, sb = self.inp.code_sigma
         sig2 = (sa**2 + sb**2 / np.sin(np.maximum(el, 0.05)) ** 2) * ep.sigma_factor**2
+        if ep.sigma is not None:  # given per-measurement sigmas (observation tables)
+            sig2 = np.where(np.isfinite(ep.sigma), np.nan_to_num(ep.sigma) ** 2, sig2)
         H = np.zeros((len(y), n))
         H[:, 0:3] = e_n
         H[:, 6:9] = -e_n @ skew(a)

@@ -37,6 +37,7 @@ from navsofe.ins.settings import (
     OutageSettings,
     ProcessSettings,
 )
+from navsofe.io.observation_table import OBS_KEYS
 from navsofe.io.schemas import FIX_KEYS, IMU_KEYS
 from navsofe.io.tables import TABLE_KEYS
 
@@ -44,7 +45,7 @@ __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", 
            "read_inputs", "run_process"]
 
 TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference",
-            "odometry"}
+            "odometry", "observations"}
 #: [odometry]: the table (navsofe.io.odometry) and the aiding / dead-reckoning settings
 ODOMETRY_CONFIG_KEYS = {"table", "columns", "time_scale", "time_units", "leap_seconds", "boot_offset", "time_offset",
                         "speed_units", "yaw_rate_units", "yaw_rate_axis", "sigma", "scale_factor", "scale_sigma",
@@ -69,6 +70,8 @@ KEYS = {
     # a separate reference trajectory for the evaluation (navsofe.scenarios.user_data)
     "reference": {"pos", "lever_arm", "max_quality"} | TABLE_KEYS | FIX_KEYS,
     "odometry": ODOMETRY_CONFIG_KEYS,
+    # pseudorange/Doppler observations with given satellite states (navsofe.io.observation_table)
+    "observations": TABLE_KEYS | OBS_KEYS,
 }
 # generic tables (navsofe.io.tables, navsofe.io.schemas): [imu] table = ..., [gnss] table = ...
 KEYS["imu"] |= TABLE_KEYS | IMU_KEYS
@@ -310,7 +313,7 @@ def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, fi
 
 
 def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None, gnss=None,
-                odometry=None) -> ProcessInput:
+                odometry=None, observations=None) -> ProcessInput:
     """Read the files a configuration names.
 
     Parameters
@@ -324,6 +327,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
     odometry : DataFrame, Dataset, str or Path, optional
         The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
+    observations : DataFrame, Dataset, str or Path, optional
+        Pseudorange/Doppler observations with given satellite states in place of
+        ``[observations] table`` (mode "tight", :mod:`navsofe.io.observation_table`).
 
     Returns
     -------
@@ -365,8 +371,13 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         fixes = read_fixes_table(table_source(gnss, gnss_data), fix_table_spec(gnss))
     elif "pos" in gnss:
         fixes = read_pos(gnss.file("pos", search_parents=True), height_reference=height_ref, geoid_undulation=n_geoid)
-    observations = ephemeris = None
-    if settings.mode == "tight":
+    obs_data, observations, ephemeris = observations, None, None
+    if settings.mode == "tight" and (obs_data is not None or "observations" in cfg):
+        from navsofe.io.observation_table import observation_table_spec, read_observation_table
+
+        ot = config_table(cfg, "observations")
+        observations = read_observation_table(table_source(ot, obs_data), observation_table_spec(ot))
+    elif settings.mode == "tight":
         from navsofe.io.ubx import read_ubx
 
         ubx = gnss.file("ubx", search_parents=True)

@@ -249,7 +249,7 @@ def evaluation_line(name: str, s: dict, reference: str | None) -> str:
 
 
 def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, reference: Any = None,
-            outages: bool | None = None, progress=None, odometry: Any = None) -> ProcessRun:
+            outages: bool | None = None, progress=None, odometry: Any = None, observations: Any = None) -> ProcessRun:
     """Process recorded data given as DataFrames, Datasets or files (module docstring).
 
     Parameters
@@ -266,6 +266,10 @@ def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, ref
     odometry : DataFrame, Dataset, str or Path, optional
         The odometry table (``[odometry]`` declares it, :mod:`navsofe.io.odometry`); default
         the configuration's ``[odometry] table``.
+    observations : DataFrame, Dataset, str or Path, optional
+        Pseudorange/Doppler observations with given satellite states for mode "tight"
+        (``[observations]`` declares them, :mod:`navsofe.io.observation_table`); default the
+        configuration's ``[observations] table``.
     outages : bool, optional
         Overrides ``[outages] enabled``.
     progress : callable, optional
@@ -290,5 +294,5 @@ def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, ref
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
-    data = read_inputs(cfg, settings, imu=imu, gnss=gnss, odometry=odometry)
+    data = read_inputs(cfg, settings, imu=imu, gnss=gnss, odometry=odometry, observations=observations)
     return evaluate_run(cfg, run_pipeline(data, settings, progress=progress), reference)
