@@ -109,3 +109,69 @@ def test_walk_tight_input_from_an_observation_table(walk):
     a.spp_track(a.t_abs[0])
     b.spp_track(b.t_abs[0])
     assert np.allclose(a.clock0(0.0), b.clock0(0.0), atol=0.05)
+
+
+def _glonass_words(fields: list[tuple[int, int, float, bool]]) -> tuple[int, ...]:
+    """Four u-blox words of one GLONASS string: (list index = 85 - ICD bit, n bits, value,
+    sign-magnitude) per field; the idle bit and the Hamming bits 0."""
+    bits = [0] * 128
+    for start, n, value, sm in fields:
+        v = int(round(value))
+        mag = abs(v) if sm else v & ((1 << n) - 1)
+        for i in range(n - (1 if sm else 0)):
+            bits[start + n - 1 - i] = (mag >> i) & 1
+        if sm:
+            bits[start] = 1 if v < 0 else 0
+    return tuple(int("".join(map(str, bits[32 * k:32 * k + 32])), 2) for k in range(4))
+
+
+def test_glonass_strings_decoded_and_the_icd_example_orbit():
+    """Strings 1-4 built from the ICD 5.1 Table 4.5 layout with the state of the ICD's
+    numerical-integration example (t_b = 11700 s: x = 7003.008789 km, ..., its result 600 s
+    later x = 7523.174819 km, y = -10506.961965 km, z = 21999.239413 km, v = (0.950126,
+    2.855687, 1.040679) km/s), negative sign-magnitude fields, the channel from freqId: the
+    decoded record integrated by GlonassEphemeris reproduces the ICD's result."""
+    import pandas as pd
+
+    from navsofe.gnss.glonass import GlonassEphemeris
+    from navsofe.gpstime import datetime64_to_gps_seconds
+    from navsofe.io.ubx_gnss import decode_glonass_string, glonass_ephemerides, glonass_string
+
+    state = {"x": (7003.008789, 0.7835417, 0.0), "y": (-12206.626953, 2.8042530, 1.7e-9),
+             "z": (21280.765625, 1.3525150, -5.41e-9)}
+    tau_n, gamma_n, tb = -2.1e-5, -1.8e-12, 11700.0
+
+    def orbit(axis):
+        p, v, a = state[axis]
+        return [(21, 24, v * 2**20, True), (45, 5, a * 2**30, True), (50, 27, p * 2**11, True)]
+
+    s1 = [(1, 4, 1, False), (7, 2, 1, False), (9, 5, 3, False), (14, 6, 14, False), (20, 1, 1, False)] + orbit("x")
+    s2 = [(1, 4, 2, False), (5, 3, 0, False), (9, 7, tb / 900, False)] + orbit("y")
+    s3 = [(1, 4, 3, False), (6, 11, gamma_n * 2**40, True), (20, 1, 0, False)] + orbit("z")
+    s4 = [(1, 4, 4, False), (5, 22, tau_n * 2**30, True), (32, 5, 3, False), (59, 11, 1234, False),
+          (70, 5, 7, False)]
+    words = [_glonass_words(s) for s in (s1, s2, s3, s4)]
+    d = [decode_glonass_string(glonass_string(w)) for w in words]
+    assert [x["string"] for x in d] == [1, 2, 3, 4]
+    assert d[0]["tk"] == 3 * 3600 + 14 * 60 + 30 and d[1]["tb"] == tb and d[3]["nt"] == 1234 and d[3]["n"] == 7
+    assert d[0]["x"] == pytest.approx(7003.008789e3, abs=0.5) and d[1]["y"] == pytest.approx(-12206.626953e3, abs=0.5)
+    assert d[2]["az"] == pytest.approx(-5.41e-6, abs=4.7e-7) and d[2]["gamma_n"] == pytest.approx(gamma_n, abs=1e-12)
+    assert d[3]["tau_n"] == pytest.approx(tau_n, abs=1e-9) and d[3]["en"] == 3
+    # the frame as an SFRBX table: Moscow day 2024-05-19 (UTC 2024-05-18 21:00), GPS - UTC = 18 s
+    t_b = float(datetime64_to_gps_seconds(np.datetime64("2024-05-18T21:00:00"))) + 18.0 + tb
+    sf = pd.DataFrame(dict(gnss=6, sv="R07", sig_id=0, freq_id=7 - 3, n_words=4, words=words, record=np.arange(4),
+                           t_rawx=t_b + 100.0 + 2.0 * np.arange(4)))
+    nav = glonass_ephemerides(sf, 18)
+    assert nav.sizes["record"] == 1 and nav["t_toe"].values[0] == t_b and nav["channel"].values[0] == -3
+    assert nav["tau_n"].values[0] == pytest.approx(-tau_n, abs=1e-9)  # the RINEX sign
+    eph = GlonassEphemeris(nav)
+    st = eph.state(["R07"], [t_b + 600.0])
+    assert st.valid[0] and st.clock[0] == pytest.approx(-tau_n + gamma_n * 600.0, abs=1e-9)
+    icd = np.array([7523.174819, -10506.961965, 21999.239413]) * 1e3
+    assert np.linalg.norm(st.pos[0] - icd) < 1.5, st.pos[0] - icd
+    assert np.linalg.norm(st.vel[0] - np.array([0.950126, 2.855687, 1.040679]) * 1e3) < 5e-3
+    # a string whose idle bit is set is refused; an incomplete frame gives no ephemeris
+    bad = list(words[0])
+    bad[0] |= 1 << 31
+    assert glonass_string(bad) is None
+    assert glonass_ephemerides(sf.iloc[:3], 18) is None

@@ -13,7 +13,7 @@
     [rad], ``height`` (ellipsoidal, m), ``height_msl`` [m], ``vel_n``/``vel_e``/``vel_d`` [m/s],
     ``h_acc``/``v_acc`` [m], ``s_acc`` [m/s], ``num_sv``, ``fix_type``, ``carr_soln``, ``pdop``;
   - ``sfrbx``: ``pandas.DataFrame`` of the raw navigation words (``gnss``, ``sv``, ``sig_id``,
-    ``words``, ``record``);
+    ``freq_id`` (GLONASS: channel + 7), ``words``, ``record``);
   - ``ephemeris``: the GPS LNAV subframes 1-3 decoded into broadcast ephemerides
     (IS-GPS-200N §20.3.3.3-20.3.3.4, Tables 20-I, 20-III; parity §20.3.5.2), in the record
     record table of :mod:`navsofe.io.navrecords` (as :func:`navsofe.io.rinex.read_rinex_nav`), usable by
@@ -334,7 +334,7 @@ def read_ubx(path: str | Path, *, decode_ephemeris: bool = True) -> UbxLog:
                 elif ident == "RXM-SFRBX":
                     words = tuple(getattr(msg, f"dwrd_{i:02d}") for i in range(1, msg.numWords + 1))
                     sf_rows.append(dict(gnss=msg.gnssId, sv=_sv_name(msg.gnssId, msg.svId), sig_id=msg.sigId,
-                                        n_words=msg.numWords, words=words, record=count,
+                                        freq_id=msg.freqId, n_words=msg.numWords, words=words, record=count,
                                         t_rawx=week_sow_to_gps_seconds(*rawx_rows[-1][0]) if rawx_rows else np.nan))
                 pos = stream.tell()
         except (UBXStreamError, UBXParseError, UBXMessageError, UBXTypeError) as exc:
@@ -345,16 +345,18 @@ def read_ubx(path: str | Path, *, decode_ephemeris: bool = True) -> UbxLog:
         raise DataFormatError(f"{path.name}: record 1: no UBX messages found (not a UBX log?)")
     rawx = _rawx_dataset(rawx_rows)
     pvt = _pvt_dataset(pvt_rows, rawx)
-    sf = pd.DataFrame(sf_rows, columns=["gnss", "sv", "sig_id", "n_words", "words", "record", "t_rawx"])
+    sf = pd.DataFrame(sf_rows, columns=["gnss", "sv", "sig_id", "freq_id", "n_words", "words", "record", "t_rawx"])
     week_ref = int(rawx_rows[0][-1]) if rawx_rows else None
     eph = _ephemerides(sf, week_ref) if decode_ephemeris and len(sf) else None
     if eph is not None:
         eph.attrs["file"] = str(path)
     nav = {"G": eph}
     if decode_ephemeris and len(sf):
-        from navsofe.io.ubx_gnss import beidou_ephemerides, galileo_ephemerides
+        from navsofe.io.ubx_gnss import beidou_ephemerides, galileo_ephemerides, glonass_ephemerides
 
         nav["E"], nav["C"] = galileo_ephemerides(sf), beidou_ephemerides(sf)
+        if (sf["gnss"] == 6).any() and rawx_rows:  # GPS - UTC as the receiver states it (RAWX leapS)
+            nav["R"] = glonass_ephemerides(sf, int(rawx_rows[0][1]))
     nav = {k: v for k, v in nav.items() if v is not None}
     return UbxLog(rawx=rawx, nav_pvt=pvt, sfrbx=sf, ephemeris=eph, file=str(path), navigation=nav)
 

@@ -23,8 +23,12 @@ AODE, ``GPSWeek`` = the BDT week + 1356 and the times of clock and ephemeris on 
   Klobuchar alpha/beta, a0-a2, AODE / Delta n, C_uc, M0, e, C_us, C_rc, C_rs, sqrt A, t_oe /
   i0, C_ic, OmegaDot, C_is, IDOT, Omega0, omega. D2 (GEO, 2-s pages) is not decoded.
 
-GLONASS strings are not decoded (the shipped walk log has no GLONASS); GLONASS enters through
-RINEX 3 navigation files (:mod:`navsofe.io.rinex_nav3`).
+* **GLONASS L1OF strings** (u-blox gnssId 6, 4 words: the 85-bit string MSB first, the idle
+  bit first): strings 1-4 (GLONASS ICD 5.1 §4.4, Table 4.5; sign-magnitude fields) -> the
+  PZ-90 state at t_b, tau_n, gamma_n, health, the channel from the u-blox freqId; the record
+  table of :mod:`navsofe.io.rinex_nav3` (system "R"), integrated by
+  :class:`navsofe.gnss.glonass.GlonassEphemeris`. The Hamming check bits are not verified (the
+  shipped walk log has no GLONASS; the decoder is tested on synthetic strings).
 """
 
 from __future__ import annotations
@@ -37,7 +41,8 @@ from navsofe.gpstime import gps_seconds_to_datetime64, week_sow_to_gps_seconds
 from navsofe.io.navrecords import NAV_FIELDS, nav_records
 
 __all__ = ["inav_page", "decode_inav_word", "galileo_ephemerides", "decode_bds_d1_subframe", "beidou_ephemerides",
-           "crc24q_ok", "bch15_ok", "GST_WEEK_OFFSET", "BDT_WEEK_OFFSET"]
+           "crc24q_ok", "bch15_ok", "GST_WEEK_OFFSET", "BDT_WEEK_OFFSET", "glonass_string", "decode_glonass_string",
+           "glonass_tb_gps", "glonass_ephemerides"]
 
 _PI = 3.1415926535898
 #: GPS week of GST week 0 (1999-08-22) and of BDT week 0 (2006-01-01)
@@ -311,4 +316,114 @@ def beidou_ephemerides(sf: pd.DataFrame) -> xr.Dataset | None:
     ds = nav_records([meta[k][0] for k in keys], [meta[k][1] for k in keys], [records[k] for k in keys])
     ds.attrs.update(reader="navsofe UBX RXM-SFRBX BeiDou D1 decoder", system="C", time_system="BDT",
                     tgd_meaning="TGD = TGD1 (B1I), IODC = TGD2 (B2I) [s]; toc/toe on BDT")
+    return ds
+
+
+# ----------------------------------------------------------------------------- GLONASS L1OF strings
+
+
+def _sm(b: list[int], start: int, n: int) -> int:
+    """A GLONASS sign-magnitude field: the first bit is the sign (1 negative), the rest the magnitude."""
+    mag = _u(b, start + 1, n - 1)
+    return -mag if b[start] else mag
+
+
+def glonass_string(words) -> list[int] | None:
+    """The 85 bits of a GLONASS navigation string (ICD bits 85 .. 1, MSB first, the idle bit
+    first) from the 4 u-blox words, or None when the idle bit is not 0. The Hamming code (the
+    last 8 bits) is not checked."""
+    if len(words) < 3:
+        return None
+    b = _bits_of(list(words)[:4] + [0] * (4 - min(len(words), 4)))[:85]
+    return None if b[0] else b
+
+
+def decode_glonass_string(b: list[int]) -> dict:
+    """Strings 1-4 of an 85-bit GLONASS string (GLONASS ICD 5.1 §4.4, Table 4.5) -> SI values.
+
+    Index 0 is ICD bit 85 (idle); m (bits 84-81) is the string number. String 1: P1, t_k (h,
+    min, 30 s), x', x'', x; 2: B_n, P2, t_b (15-min units), y', y'', y; 3: P3, gamma_n, P,
+    l_n, z', z'', z; 4: tau_n, delta tau_n, E_n, P4, F_T, N_T, n, M. Positions 2^-11 km,
+    velocities 2^-20 km/s, accelerations 2^-30 km/s^2, gamma 2^-40, tau 2^-30 s; signed
+    fields are sign-magnitude.
+    """
+    m = _u(b, 1, 4)
+    out: dict = {"string": m}
+    if m in (1, 2, 3):
+        axis = "xyz"[m - 1]
+        out.update({f"v{axis}": _sm(b, 21, 24) * 2.0**-20 * 1e3, f"a{axis}": _sm(b, 45, 5) * 2.0**-30 * 1e3,
+                    axis: _sm(b, 50, 27) * 2.0**-11 * 1e3})
+    if m == 1:
+        out.update(p1=_u(b, 7, 2), tk=_u(b, 9, 5) * 3600.0 + _u(b, 14, 6) * 60.0 + _u(b, 20, 1) * 30.0)
+    elif m == 2:
+        out.update(bn=_u(b, 5, 3), p2=_u(b, 8, 1), tb=_u(b, 9, 7) * 900.0)
+    elif m == 3:
+        out.update(p3=_u(b, 5, 1), gamma_n=_sm(b, 6, 11) * 2.0**-40, p=_u(b, 18, 2), ln=_u(b, 20, 1))
+    elif m == 4:
+        out.update(tau_n=_sm(b, 5, 22) * 2.0**-30, dtau_n=_sm(b, 27, 5) * 2.0**-30, en=_u(b, 32, 5),
+                   p4=_u(b, 51, 1), ft=_u(b, 52, 4), nt=_u(b, 59, 11), n=_u(b, 70, 5), m_type=_u(b, 75, 2))
+    return out
+
+
+def glonass_tb_gps(tb: float, t_near_gps: float, leap_seconds: int) -> float:
+    """GPS time [s] of t_b (seconds of the Moscow day, UTC(SU) + 3 h) for the day nearest to the
+    reception time ``t_near_gps`` [GPS s]; ``leap_seconds`` = GPS - UTC [s]."""
+    moscow = t_near_gps - leap_seconds + 10800.0  # seconds since the GPS epoch on the UTC(SU)+3 h scale
+    day0 = np.floor(moscow / 86400.0) * 86400.0
+    cand = day0 + tb + np.array([-86400.0, 0.0, 86400.0])
+    t = cand[np.argmin(np.abs(cand - moscow))]
+    return float(t - 10800.0 + leap_seconds)
+
+
+def glonass_ephemerides(sf: pd.DataFrame, leap_seconds: int) -> xr.Dataset | None:
+    """GLONASS ephemerides (the record table of :mod:`navsofe.io.rinex_nav3`, system "R") from the
+    L1OF strings of an SFRBX table (u-blox gnssId 6): strings 1-4 of one frame (t_b of string 2,
+    received within 10 s) give the PZ-90 state at t_b (GPST from the reception time and
+    ``leap_seconds``), tau_n (stored as -tau_n, the RINEX sign), gamma_n, health (B_n's MSB or
+    l_n) and the frequency channel (u-blox freqId - 7, when the table has ``freq_id``)."""
+    rows = sf[(sf["gnss"] == 6) & (sf["n_words"] >= 4)]
+    have_freq = "freq_id" in sf.columns
+    cur: dict[str, dict[int, tuple[dict, float]]] = {}
+    out: dict[tuple, dict] = {}
+    for _, r in rows.iterrows():
+        b = glonass_string(r["words"])
+        if b is None:
+            continue
+        d = decode_glonass_string(b)
+        if d["string"] not in (1, 2, 3, 4):
+            continue
+        t_rx = float(r["t_rawx"])
+        c = cur.setdefault(r["sv"], {})
+        c[d["string"]] = (d, t_rx)
+        if d["string"] != 4 or not all(k in c for k in (1, 2, 3)):
+            continue
+        ts = [c[k][1] for k in (1, 2, 3, 4)]
+        if not (np.all(np.isfinite(ts)) and max(ts) - min(ts) <= 10.0 and np.all(np.diff(ts) >= 0)):
+            continue
+        s1, s2, s3, s4 = (c[k][0] for k in (1, 2, 3, 4))
+        t_b = glonass_tb_gps(s2["tb"], ts[1], leap_seconds)
+        key = (r["sv"], t_b)
+        if key in out:
+            continue
+        chan = float(r["freq_id"]) - 7.0 if have_freq and np.isfinite(r["freq_id"]) else np.nan
+        out[key] = dict(sv=r["sv"], t_toe=t_b, tau_n=-s4["tau_n"], gamma_n=s3["gamma_n"], frame_time=s1["tk"],
+                        x=s1["x"], vx=s1["vx"], ax=s1["ax"], health=float((s2["bn"] >> 2) | s3["ln"]), y=s2["y"],
+                        vy=s2["vy"], ay=s2["ay"], channel=chan, z=s3["z"], vz=s3["vz"], az=s3["az"],
+                        age=float(s4["en"]))
+    if not out:
+        return None
+    recs = sorted(out.values(), key=lambda v: (v["sv"], v["t_toe"]))
+    ds = xr.Dataset(coords={"record": np.arange(len(recs))})
+    ds["sv"] = ("record", np.array([v["sv"] for v in recs], dtype="U3"))
+    t = np.array([v["t_toe"] for v in recs])
+    ds["toc"] = ("record", gps_seconds_to_datetime64(t), {"long_name": "t_b, GPST"})
+    ds["t_toe"] = ("record", t, {"units": "s since 1980-01-06 GPST"})
+    units = {"tau_n": "s", "gamma_n": "1", "frame_time": "s", "health": "1", "channel": "1", "age": "day"}
+    for name in ("tau_n", "gamma_n", "frame_time", "x", "vx", "ax", "health", "y", "vy", "ay", "channel", "z", "vz",
+                 "az", "age"):
+        unit = units.get(name, "m" if len(name) == 1 else "m/s" if name[0] == "v" else "m/s^2")
+        ds[name] = ("record", np.array([v[name] for v in recs], dtype=float), {"units": unit})
+    ds.attrs.update(reader="navsofe UBX RXM-SFRBX GLONASS L1OF string decoder (strings 1-4)", system="R",
+                    time_system="GPS", leap_seconds=int(leap_seconds),
+                    tau_meaning="tau_n = -tau_n of the ICD (the RINEX sign): clock = tau_n + gamma_n (t - t_b)")
     return ds
