@@ -133,3 +133,120 @@ def test_odometry_mode_from_tables_on_the_command_line(run, tmp_path, capsys):
     cfg.write_text(base.replace("[odometry]\n", "[odometry]\ntime_offset = '1e5 s'\n"))
     assert main(["process", str(cfg), "--out", str(tmp_path / "dr2.nc")]) == 2
     assert "inside the odometry span" in capsys.readouterr().err
+
+
+class _Sats:
+    """Satellites fixed in ECEF (their own clocks 1 us), the ``state(sv, t)`` interface."""
+
+    def __init__(self, pos: dict):
+        self.pos = pos
+
+    def state(self, svs, t):
+        from navsofe.gnss.ephemeris import SatState
+
+        n = len(svs)
+        return SatState(np.array([self.pos[s] for s in svs]), np.zeros((n, 3)), np.full(n, 1e-6), np.zeros(n),
+                        np.zeros(n), np.ones(n, bool), np.full(n, -1))
+
+
+def _pseudoranges(run):
+    """Seven satellites fixed in ECEF around the start, pseudoranges (0.8 m noise, receiver clock
+    150 m + 0.4 m/s t, Sagnac, troposphere) and range rates at the 1-Hz epochs of ``run``."""
+    from navsofe.earth import C_LIGHT
+    from navsofe.gnss.atmosphere import tropo_delay
+    from navsofe.gnss.geometry import line_of_sight, sagnac_rotate
+    from navsofe.gpstime import day_of_year
+
+    (t, lat, lon), data = run
+    r0 = earth.geodetic_to_ecef(lat[0], lon[0], 100.0)
+    up = r0 / np.linalg.norm(r0)
+    east = np.cross([0, 0, 1.0], up)
+    east /= np.linalg.norm(east)
+    north = np.cross(up, east)
+    sats = {}
+    for j, (az, el) in enumerate([(0, 70), (60, 35), (130, 50), (200, 25), (250, 60), (310, 30), (20, 15)]):
+        a, e = np.deg2rad(az), np.deg2rad(el)
+        d = np.cos(e) * (np.sin(a) * east + np.cos(a) * north) + np.sin(e) * up
+        rho = -r0 @ d + np.sqrt((r0 @ d) ** 2 - r0 @ r0 + 26.56e6**2)  # to a 26,560-km orbit radius
+        sats[f"G{j + 1:02d}"] = r0 + rho * d
+    rng = np.random.default_rng(5)
+    ig = np.arange(0, len(t), 500)
+    svs = np.array(sorted(sats))
+    pos = np.array([sats[s] for s in svs])
+    epochs, rates = [], []
+    for k in ig:
+        r = earth.geodetic_to_ecef(lat[k], lon[k], 100.0)
+        k1 = min(k + 1, len(t) - 1)
+        k0 = k1 - 1
+        v_rx = (earth.geodetic_to_ecef(lat[k1], lon[k1], 100.0) - earth.geodetic_to_ecef(lat[k0], lon[k0], 100.0)) / (
+            t[k1] - t[k0])  # the receiver velocity (2-ms difference)
+        tau = np.full(len(svs), 0.07)
+        for _ in range(3):
+            u, rr = line_of_sight(r, sagnac_rotate(pos, tau))
+            tau = rr / C_LIGHT
+        n_g = np.array([np.cos(lat[k]) * np.cos(lon[k]), np.cos(lat[k]) * np.sin(lon[k]), np.sin(lat[k])])
+        el_g = np.arcsin(np.clip(u @ n_g, -1, 1))
+        pr = rr + 150.0 + 0.4 * t[k] - C_LIGHT * 1e-6 + tropo_delay(el_g, lat[k], 100.0, day_of_year(T0 + t[k])) + \
+            rng.normal(size=len(svs)) * 0.8
+        epochs.append((svs, pr, np.full(len(svs), 0.8)))
+        rates.append(-u @ v_rx + 0.4 + rng.normal(size=len(svs)) * 0.05)
+    return ig, sats, epochs, rates
+
+
+def test_dead_reckoning_with_pseudoranges_only(run):
+    """Odometry + pseudoranges with given satellite positions, no fix at all: the clock states
+    come in, the path, scale factor and bias are recovered and the code innovations are N(0, 1)."""
+    from navsofe.ins.dead_reckoning import DeadReckoning, DrState
+
+    (t, lat, lon), data = run
+    o = data.odometry
+    ig, sats, epochs, _ = _pseudoranges(run)
+    dr = DeadReckoning(o["t_gps"].values - T0, o["speed"].values, o["yaw_rate"].values, SV * np.sqrt(0.1),
+                       SW * np.sqrt(0.1), 0.1, 1e-6, clock_systems="G", clock_psd=(0.1, 0.01),
+                       elevation_mask=np.deg2rad(5.0))
+    s0 = DrState(0.0, *earth.llh_offset(lat[0], lon[0], 100.0, np.array([3.0, -2.0, 1.0])), np.deg2rad(32.0),
+                 clk=np.array([0.0, 0.0]))
+    P0 = np.diag([5.0, 5.0, 5.0, np.deg2rad(3.0), 0.05, np.deg2rad(0.5), 1e3, 10.0]) ** 2
+    dr.run(s0, P0, t[ig], None, np.ones(len(ig), bool), pseudoranges=epochs, sats=_Sats(sats), t_ref=T0)
+    st = [e[0] for e in dr.epochs]
+    P = np.array([e[1] for e in dr.epochs])
+    d = earth.enu_offset(np.array([x.lat for x in st]), np.array([x.lon for x in st]), 100.0, lat[ig], lon[ig],
+                         100.0)
+    eh = np.hypot(d[:, 0], d[:, 1])
+    assert np.sqrt(np.mean(eh[20:] ** 2)) < 1.0 and eh[20:].max() < 2.5, (np.sqrt(np.mean(eh[20:] ** 2)), eh.max())
+    k, sk = st[-1].scale, np.sqrt(P[-1, 4, 4])
+    b, sb = st[-1].bias, np.sqrt(P[-1, 5, 5])
+    assert abs(k - K) < 3 * sk and abs(b - B) < 3 * sb, (k, sk, np.rad2deg(b), np.rad2deg(sb))
+    assert abs(st[-1].clk[0] - (150.0 + 0.4 * t[ig][-1])) < 3 * np.sqrt(P[-1, 6, 6]) + 1.0
+    z = np.array([i.value / i.sigma for i in dr.innovations if i.kind == "pr" and i.accepted])
+    assert len(z) > 1000 and 0.8 < np.sqrt(np.mean(z[70:] ** 2)) < 1.25, np.sqrt(np.mean(z**2))
+
+
+def test_odometry_mode_with_an_observation_table(run):
+    """The pipeline's mode "odometry" on an observation table (pseudoranges and range rates with
+    the satellite positions given, navsofe.io.observation_table) and no fix."""
+    import pandas as pd
+
+    from navsofe.io.observation_table import read_observation_table
+
+    (t, lat, lon), data = run
+    ig, sats, epochs, rates = _pseudoranges(run)
+    rows = []
+    for k, (svs, pr, sig), rr in zip(ig, epochs, rates, strict=True):
+        for sv, p, q, r in zip(svs, pr, sig, rr, strict=True):
+            x = sats[sv]
+            rows.append({"time": T0 + t[k], "system": "G", "prn": int(sv[1:]), "pseudorange": p, "range_rate": r,
+                         "sat_x": x[0], "sat_y": x[1], "sat_z": x[2], "sat_vx": 0.0, "sat_vy": 0.0, "sat_vz": 0.0,
+                         "sat_clock": 1e-6, "sigma": q})
+    obs = read_observation_table(pd.DataFrame(rows))
+    res = process(ProcessInput(None, observations=obs, odometry=data.odometry), _settings())
+    sol = res.solution
+    assert sol.attrs["gnss_input"] == "pseudoranges" and "clock_bias_G" in sol
+    i = np.searchsorted(t, sol["t"].values - 1e-9)
+    d = earth.enu_offset(sol["lat"].values, sol["lon"].values, 100.0, lat[i], lon[i], 100.0)
+    eh = np.hypot(d[:, 0], d[:, 1])
+    assert np.sqrt(np.mean(eh[20:] ** 2)) < 1.0, np.sqrt(np.mean(eh[20:] ** 2))
+    assert abs(sol["odometer_scale"].values[-1] - K) < 3 * sol["sigma_odometer_scale"].values[-1]
+    m = sol["innov_kind"].values == "pr"
+    z = sol["innov_value"].values[m] / sol["innov_sigma"].values[m]
+    assert 0.8 < np.sqrt(np.mean(z[70:] ** 2)) < 1.25

@@ -25,7 +25,10 @@ Q = G Qc G^T dt per odometry step (dt << the time constants). Updates at the GNS
   r_a = r + (l_F sin psi + l_R cos psi, l_F cos psi - l_R sin psi, -l_D),
   y = r_gnss - r_hat_a (ENU), H = [I, d r_a / d psi, 0, 0];
 * velocity (when the fixes have it): v_EN = v (sin psi, cos psi), the odometer's own speed
-  noise (sigma_v^2 = speed_noise^2 / dt_odo) added to R, H on (dpsi, dk).
+  noise (sigma_v^2 = speed_noise^2 / dt_odo) added to R, H on (dpsi, dk);
+* pseudoranges with given satellite states (:meth:`DeadReckoning.pseudorange_update`, the
+  model of :mod:`navsofe.gnss.spp`), with receiver-clock states c dt per system and a common
+  drift (b' = d + w_b, d' = w_d) appended to the error state (``clock_systems``).
 
 A fix is rejected when one of its components exceeds the ``gate`` [sigma]; the innovations
 are recorded with their predicted sigma (the consistency check: they must be N(0, 1) once
@@ -63,9 +66,12 @@ class DrState:
     scale: float = 0.0
     bias: float = 0.0
     speed: float = 0.0
+    #: receiver clock, pseudorange aiding only: c dt per system [m], then the common drift [m/s]
+    clk: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def copy(self) -> DrState:
-        return DrState(self.t, self.lat, self.lon, self.alt, self.heading, self.scale, self.bias, self.speed)
+        return DrState(self.t, self.lat, self.lon, self.alt, self.heading, self.scale, self.bias, self.speed,
+                       self.clk.copy())
 
 
 @dataclass
@@ -93,6 +99,12 @@ class DeadReckoning:
     bias_rw: float
     lever: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gate: float | None = None
+    #: pseudorange aiding: the systems with a receiver clock each ("" : none), the clock PSDs
+    #: (S_b [m^2/s], S_d [m^2/s^3]), elevation mask [rad], code sigma (a, b) [m]
+    clock_systems: str = ""
+    clock_psd: tuple[float, float] = (0.0, 0.0)
+    elevation_mask: float = float(np.deg2rad(10.0))
+    code_sigma: tuple[float, float] = (0.5, 0.5)
     innovations: list = field(default_factory=list, init=False)
     epochs: list = field(default_factory=list, init=False)
 
@@ -103,6 +115,7 @@ class DeadReckoning:
         if np.any(~np.isfinite(self.yaw_rate)):
             raise UserError("odometry: mode 'odometry' needs a yaw_rate column (finite values) in the odometry table")
         self.lever = np.asarray(self.lever, dtype=float)
+        self.n = 6 + (len(self.clock_systems) + 1 if self.clock_systems else 0)
         self.dt_odo = float(np.median(np.diff(self.t))) if len(self.t) > 1 else 1.0
 
     # -- propagation --------------------------------------------------------------------
@@ -126,17 +139,25 @@ class DeadReckoning:
             v, w = zv / g, zw - s.bias
             psi_m = s.heading + 0.5 * w * dt
             sp, cp = np.sin(psi_m), np.cos(psi_m)
-            F = np.zeros((6, 6))
+            n = self.n
+            F = np.zeros((n, n))
             F[0, 3], F[1, 3] = v * cp, -v * sp
             F[0, 4], F[1, 4] = -v * sp / g, -v * cp / g
             F[3, 5] = -1.0
-            G = np.zeros((6, 4))
+            G = np.zeros((n, 4))
             G[0, 0], G[1, 0] = -sp / g, -cp / g
             G[3, 1] = -1.0
             G[2, 2] = 1.0
             G[5, 3] = 1.0
-            Phi = np.eye(6) + F * dt + 0.5 * (F @ F) * dt * dt
-            P = Phi @ P @ Phi.T + G @ qc @ G.T * dt
+            Qd = G @ qc @ G.T * dt
+            if n > 6:  # clocks: b_j' = d + w_b, d' = w_d
+                F[6:n - 1, n - 1] = 1.0
+                Qd[np.arange(6, n - 1), np.arange(6, n - 1)] += self.clock_psd[0] * dt
+                Qd[n - 1, n - 1] += self.clock_psd[1] * dt
+                s.clk = s.clk.copy()
+                s.clk[:-1] += s.clk[-1] * dt
+            Phi = np.eye(n) + F * dt + 0.5 * (F @ F) * dt * dt
+            P = Phi @ P @ Phi.T + Qd
             s.lat, s.lon, s.alt = earth.llh_offset(s.lat, s.lon, s.alt, np.array([v * dt * sp, v * dt * cp, 0.0]))
             s.lat, s.lon, s.alt = float(s.lat), float(s.lon), float(s.alt)
             s.heading = float(np.mod(s.heading + w * dt, 2 * np.pi))
@@ -162,13 +183,15 @@ class DeadReckoning:
             return s, P
         K = np.linalg.solve(S, H @ P).T
         x = K @ y
-        IKH = np.eye(6) - K @ H
+        IKH = np.eye(self.n) - K @ H
         P = IKH @ P @ IKH.T + K @ R @ K.T
         s = s.copy()
         s.lat, s.lon, s.alt = (float(v) for v in earth.llh_offset(s.lat, s.lon, s.alt, x[0:3]))
         s.heading = float(np.mod(s.heading + x[3], 2 * np.pi))
         s.scale += float(x[4])
         s.bias += float(x[5])
+        if self.n > 6:
+            s.clk = s.clk + x[6:]
         return s, 0.5 * (P + P.T)
 
     def fix_update(self, s: DrState, P: np.ndarray, lat: float, lon: float, alt: float, cov_pos: np.ndarray,
@@ -177,7 +200,7 @@ class DeadReckoning:
         arm, d_arm = self._arm(s.heading)
         la, lo, al = earth.llh_offset(s.lat, s.lon, s.alt, arm)
         y = earth.enu_offset(lat, lon, alt, la, lo, al)
-        H = np.zeros((3, 6))
+        H = np.zeros((3, self.n))
         H[:, 0:3] = np.eye(3)
         H[:, 3] = d_arm
         s, P = self._update(s, P, "gnss_pos", _ENU, np.asarray(y, dtype=float), H, np.asarray(cov_pos, dtype=float))
@@ -187,7 +210,7 @@ class DeadReckoning:
             v = zv / g
             sp, cp = np.sin(s.heading), np.cos(s.heading)
             y = np.asarray(vel[:2], dtype=float) - v * np.array([sp, cp])
-            H = np.zeros((2, 6))
+            H = np.zeros((2, self.n))
             H[:, 3] = v * np.array([cp, -sp])
             H[:, 4] = -v / g * np.array([sp, cp])
             u = np.array([sp, cp])
@@ -195,25 +218,81 @@ class DeadReckoning:
             s, P = self._update(s, P, "gnss_vel", _ENU[:2], y, H, R)
         return s, P
 
-    def run(self, s0: DrState, P0: np.ndarray, times: np.ndarray, fixes, use: np.ndarray) -> None:
+    def pseudorange_update(self, s: DrState, P: np.ndarray, t_gps: float, svs: np.ndarray, pr: np.ndarray,
+                           sats, sigma: np.ndarray | None = None) -> tuple[DrState, np.ndarray]:
+        """Pseudoranges ``pr`` [m] of satellites ``svs`` received at GPS time ``t_gps``, satellite
+        states from ``sats`` (``state(sv, t)``: ECEF at transmission, clock [s], e.g.
+        :class:`navsofe.gnss.given.GivenSatellites`). Model (as :mod:`navsofe.gnss.spp`):
+        P = |R_z(omega_e tau) r_s(t - tau) - r_a| + c dt_sys - c dt_s + T(el) + w, the antenna
+        r_a through the lever arm, T Saastamoinen x Niell; y = P - P_hat,
+        H = [-u_ENU, d(-u . arm)/d psi, 0, 0, 1 (the system's clock), 0 (drift)]; the code
+        sigma is the given one or a^2 + b^2 / sin^2 el (``code_sigma``); below
+        ``elevation_mask`` no update."""
+        from navsofe.earth import C_LIGHT
+        from navsofe.gnss.atmosphere import tropo_delay
+        from navsofe.gnss.geometry import line_of_sight, sagnac_rotate
+        from navsofe.gpstime import day_of_year
+
+        arm, d_arm = self._arm(s.heading)
+        la, lo, al = (float(v) for v in earth.llh_offset(s.lat, s.lon, s.alt, arm))
+        r_a = earth.geodetic_to_ecef(la, lo, al)
+        sl, cl, so, co = np.sin(la), np.cos(la), np.sin(lo), np.cos(lo)
+        c_ne = np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])  # ECEF -> ENU
+        svs = np.asarray(svs).astype(str)
+        pr = np.asarray(pr, dtype=float)
+        tau = pr / C_LIGHT
+        st = sats.state(svs, t_gps - tau)
+        ok = st.valid & np.isfinite(pr)
+        if not ok.any():
+            return s, P
+        svs, pr, tau = svs[ok], pr[ok], tau[ok]
+        for _ in range(2):  # the travel time from the geometric range
+            rs = sagnac_rotate(st.pos[ok], tau)
+            u, rng = line_of_sight(r_a, rs)
+            tau = rng / C_LIGHT
+        u_enu = u @ c_ne.T
+        el = np.arcsin(np.clip(u_enu[:, 2], -1.0, 1.0))
+        ix = np.array([self.clock_systems.find(v[0]) for v in svs])
+        keep = (el >= self.elevation_mask) & (ix >= 0)
+        if not keep.any():
+            return s, P
+        pred = rng + s.clk[np.maximum(ix, 0)] - C_LIGHT * st.clock[ok] + tropo_delay(el, la, al, day_of_year(t_gps))
+        y = (pr - pred)[keep]
+        H = np.zeros((int(keep.sum()), self.n))
+        H[:, 0:3] = -u_enu[keep]
+        H[:, 3] = -u_enu[keep] @ d_arm
+        H[np.arange(len(y)), 6 + ix[keep]] = 1.0
+        if sigma is not None and np.all(np.isfinite(np.asarray(sigma, dtype=float)[ok][keep])):
+            var = np.asarray(sigma, dtype=float)[ok][keep] ** 2
+        else:
+            a, b = self.code_sigma
+            var = a * a + b * b / np.sin(el[keep]) ** 2
+        return self._update(s, P, "pr", list(svs[keep]), y, H, np.diag(var))
+
+    def run(self, s0: DrState, P0: np.ndarray, times: np.ndarray, fixes, use: np.ndarray, *,
+            pseudoranges: list | None = None, sats=None, t_ref: float = 0.0) -> None:
         """Filter over the epochs ``times`` [s] (> s0.t): propagate, then apply fix i where
         ``use[i]``; ``fixes`` has ``lat``, ``lon``, ``alt``, ``vel``, ``cov_pos``, ``cov_vel``,
-        ``vel_measured`` at the same epochs (:class:`navsofe.ins.pipeline.AlignmentTrack`)."""
+        ``vel_measured`` at the same epochs (:class:`navsofe.ins.pipeline.AlignmentTrack`), or is
+        None. ``pseudoranges[i]``: None or (svs, pr [m], sigma [m] or None) received at
+        ``t_ref + times[i]`` (GPS s), with the satellite source ``sats``
+        (:meth:`pseudorange_update`; the clock states must exist)."""
         s, P = s0.copy(), np.array(P0, dtype=float)
         self.epochs = [(s.copy(), P.copy(), "")]
         for i, t in enumerate(np.asarray(times, dtype=float).tolist()):
             if t <= s.t + 1e-9:
                 continue
             s, P = self.propagate(s, P, t)
-            aided = ""
-            if use[i]:
-                n0 = len(self.innovations)
+            n0 = len(self.innovations)
+            if fixes is not None and use[i]:
                 vel = fixes.vel[i] if fixes.vel_measured else None
                 s, P = self.fix_update(s, P, float(fixes.lat[i]), float(fixes.lon[i]), float(fixes.alt[i]),
                                        fixes.cov_pos[i], vel, fixes.cov_vel[i] if vel is not None else None)
-                aided = ",".join(sorted({n.kind for n in self.innovations[n0:] if n.accepted}))
+            if pseudoranges is not None and pseudoranges[i] is not None and use[i]:
+                svs, pr, sig = pseudoranges[i]
+                s, P = self.pseudorange_update(s, P, t_ref + t, svs, pr, sats, sig)
+            aided = ",".join(sorted({n.kind for n in self.innovations[n0:] if n.accepted}))
             self.epochs.append((s.copy(), P.copy(), aided))
-
 
 def dr_solution_dataset(dr: DeadReckoning, t_ref: float, outages: list, *, name: str = "", config: str = ""
                         ) -> xr.Dataset:

@@ -530,8 +530,12 @@ def process_odometry(data: ProcessInput, settings: ProcessSettings) -> ProcessRe
     where, o, g = _where(settings), settings.odometry, settings.gnss
     if data.odometry is None:
         raise UserError(f"{where}: mode 'odometry' needs an [odometry] table")
+    obs = data.observations
+    if data.fixes is None and obs is not None and obs.attrs.get("navsofe_kind") == "observation_table":
+        return _odometry_pseudoranges(data, settings)
     if data.fixes is None:
-        raise UserError(f"{where}: mode 'odometry' needs GNSS fixes ([gnss] pos or table)")
+        raise UserError(f"{where}: mode 'odometry' needs GNSS fixes ([gnss] pos or table) or an observation table "
+                        "(pseudoranges with given satellite states)")
     t_ref = float(datetime64_to_gps_seconds(data.fixes["time"].values)[0])
     track = alignment_track(data, replace(settings, mode="loose"), t_ref, None)
     t_odo = data.odometry["t_gps"].values - t_ref
@@ -581,3 +585,78 @@ class _Subset:
         for k in ("lat", "lon", "alt", "vel", "cov_pos", "cov_vel"):
             setattr(self, k, getattr(track, k)[keep])
         self.vel_measured = bool(track.vel_measured and use_velocity)  # the fixes' own velocities only
+
+
+def _odometry_pseudoranges(data: ProcessInput, settings: ProcessSettings) -> ProcessResult:
+    """:func:`process_odometry` aided by the pseudoranges of an observation table with given
+    satellite states (:mod:`navsofe.io.observation_table`) instead of fixes: one receiver clock
+    per system and a common drift (TCXO PSDs unless ``[gnss] clock_psd``); the start (position,
+    heading, clocks) from the table's single-point solutions (:func:`navsofe.gnss.given.spp_from_table`)."""
+    from navsofe.gnss.given import GivenSatellites, spp_from_table
+    from navsofe.ins.tight import TCXO_H0, TCXO_HM2
+
+    where, o, g = _where(settings), settings.odometry, settings.gnss
+    obs = data.observations
+    sats = GivenSatellites(obs)
+    spp = spp_from_table(obs)
+    t_abs = datetime64_to_gps_seconds(obs["time"].values)
+    t_ref = float(t_abs[0])
+    t = t_abs - t_ref
+    lat, lon, h = spp["lat"].values, spp["lon"].values, spp["height"].values
+    v_ecef = np.stack([spp[k].values for k in ("vel_x", "vel_y", "vel_z")], axis=1)
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    ve = -so * v_ecef[:, 0] + co * v_ecef[:, 1]
+    vn = -sl * co * v_ecef[:, 0] - sl * so * v_ecef[:, 1] + cl * v_ecef[:, 2]
+    speed = np.hypot(ve, vn)
+    t_odo = data.odometry["t_gps"].values - t_ref
+    ok = (spp["valid"].values == 1) & np.isfinite(speed) & (speed >= settings.alignment.align_speed)
+    ok &= (t >= t_odo[0] - 1e-9) & (t <= t_odo[-1] + 1e-9)
+    cand = np.flatnonzero(ok)
+    if not len(cand):
+        raise UserError(f"{where}: no single-point solution of the observation table faster than align_speed = "
+                        f"{settings.alignment.align_speed} m/s (Doppler or range rate needed) inside the odometry "
+                        "span; cannot start the dead reckoning")
+    i0 = int(cand[0])
+    systems = sats.systems
+    psd = g.clock_psd if g.clock_psd is not None else (TCXO_H0 / 2 * earth.C_LIGHT**2,
+                                                       2 * np.pi**2 * TCXO_HM2 * earth.C_LIGHT**2)
+    dr = DeadReckoning(t_odo, data.odometry["speed"].values, data.odometry["yaw_rate"].values, o.speed_noise,
+                       o.yaw_rate_noise, o.height_rw, o.yaw_rate_bias_rw, np.asarray(g.lever_arm, dtype=float),
+                       g.gate, clock_systems=systems, clock_psd=tuple(psd), elevation_mask=g.elevation_mask,
+                       code_sigma=tuple(g.code_sigma))
+    psi0 = float(np.mod(np.arctan2(ve[i0], vn[i0]), 2 * np.pi))
+    arm, _ = dr._arm(psi0)
+    la, lo, al = (float(v) for v in llh_offset(float(lat[i0]), float(lon[i0]), float(h[i0]), -arm))
+    clk0 = np.nan_to_num(spp["system_clock"].values[i0])
+    s0 = DrState(float(t[i0]), la, lo, al, psi0, clk=np.concatenate([clk0, [np.nan_to_num(spp["clock_drift"].values[i0])]]))
+    n = dr.n
+    P0 = np.zeros((n, n))
+    sig_h = float(np.hypot(0.2 / speed[i0], settings.alignment.heading_sigma_extra))
+    P0[np.arange(n), np.arange(n)] = np.concatenate([[10.0, 10.0, 15.0, sig_h, o.scale_sigma, o.yaw_rate_bias_sigma],
+                                                     np.full(len(systems), 30.0), [3.0]]) ** 2
+    outs = outage_windows(t, settings)
+    use = np.ones(len(t), dtype=bool) if not outs else ~outage_mask(t, outs)
+    keep = (t > s0.t + 1e-9) & (t <= t_odo[-1] + 1e-9)
+    if settings.duration is not None:
+        keep &= t <= t[0] + settings.duration + 1e-9
+    pr = obs["pseudorange"].transpose("time", "sv").values.astype(float)
+    sig = obs["sigma"].transpose("time", "sv").values.astype(float)
+    svs = np.array([str(v) for v in obs["sv"].values])
+    epochs = []
+    for k in np.flatnonzero(keep):
+        m = np.isfinite(pr[k])
+        epochs.append((svs[m], pr[k, m], sig[k, m] if np.all(np.isfinite(sig[k, m])) else None) if m.any() else None)
+    dr.run(s0, P0, t[keep], None, use[keep], pseudoranges=epochs, sats=sats, t_ref=t_ref)
+    if not settings.allow_unaided and not any(i.kind == "pr" and i.accepted for i in dr.innovations):
+        raise UserError(f"{where}: no pseudorange update was applied over the run (all withheld, gated, masked or "
+                        "outside the odometry span): the solution would be dead reckoning only; set [process] "
+                        "allow_unaided = true to accept that")
+    sol = dr_solution_dataset(dr, t_ref, outs, name=settings.name, config=settings.source)
+    if dr.n > 6:
+        st = [e[0] for e in dr.epochs]
+        for j, c in enumerate(systems):
+            sol[f"clock_bias_{c}"] = ("time", np.array([x.clk[j] for x in st]), {"units": "m",
+                                                                                "long_name": f"receiver clock c dt, {c}"})
+        sol["clock_drift"] = ("time", np.array([x.clk[-1] for x in st]), {"units": "m/s"})
+    sol.attrs.update(align_time_s=s0.t, alignment_method="spp_track", gnss_input="pseudoranges")
+    return ProcessResult(sol, dr, outs, t_ref, {}, settings)
