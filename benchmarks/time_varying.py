@@ -5,7 +5,9 @@ Run: ``python benchmarks/time_varying.py [--mc]``. On ``ln93-fighter`` (the
 covariance analysis with ``discretization = "series"`` and with ``"expm"`` (the Van Loan
 exponential per step) side by side, prints both run times and the largest relative difference
 over every output (filter sigmas, derived outputs, residual sigmas), then the series run with
-the step halved (0.5 s) against the 1 s run. ``--mc`` adds the 100-run Monte Carlo. Last line:
+the step halved (0.5 s) against the 1 s run, then the same halving under the fourth- and
+sixth-order Magnus rules (``time_rule``, docs/engine.md). ``--mc`` adds the 100-run Monte
+Carlo. Last line (the default midpoint rule):
 ``series=<s> expm=<s> ratio=<expm/series> max_rel=<x> halved_rel=<x>``.
 """
 
@@ -43,9 +45,10 @@ def max_rel(a, b) -> float:
     return worst
 
 
-def covariance(sc, method: str, dt: float | None = None):
+def covariance(sc, method: str, dt: float | None = None, rule: str = "midpoint"):
     p = sc.problem()
     p.discretization = method
+    p.time_rule = rule
     if dt is not None:
         p.dt = dt
     t = time.perf_counter()
@@ -67,6 +70,11 @@ def main() -> None:
     # the outputs at the same times: the 0.5 s run has every 1 s output time
     rel_half = max_rel(half, fast) if half.sigma_filter.shape == fast.sigma_filter.shape else float("nan")
     print(f"ln93-fighter step 0.5 s  series {t_half:7.2f} s  max relative difference to 1 s {rel_half:.2e}")
+    for rule in ("magnus4", "magnus6"):
+        one, t_one = covariance(sc, "series", rule=rule)
+        two, t_two = covariance(sc, "series", dt=0.5, rule=rule)
+        print(f"ln93-fighter {rule}: 1 s {t_one:7.2f} s, 0.5 s {t_two:7.2f} s, max relative difference "
+              f"0.5 s / 1 s {max_rel(two, one):.2e}, 1 s to the midpoint rule {max_rel(one, fast):.2e}")
     if "--mc" in sys.argv:
         t = time.perf_counter()
         ds = navsofe.run(sc.copy(), mode="montecarlo", runs=100, progress=False)
