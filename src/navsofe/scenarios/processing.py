@@ -330,7 +330,7 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
     observations : DataFrame, Dataset, str or Path, optional
         Pseudorange/Doppler observations with given satellite states in place of
-        ``[observations] table`` (mode "tight", :mod:`navsofe.io.observation_table`).
+        ``[observations] table`` (modes "tight" and "odometry", :mod:`navsofe.io.observation_table`).
 
     Returns
     -------
@@ -375,7 +375,7 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
     elif "pos" in gnss:
         fixes = read_pos(gnss.file("pos", search_parents=True), height_reference=height_ref, geoid_undulation=n_geoid)
     obs_data, observations, ephemeris = observations, None, None
-    if settings.mode == "tight" and (obs_data is not None or "observations" in cfg):
+    if settings.mode in ("tight", "odometry") and (obs_data is not None or "observations" in cfg):
         from navsofe.io.observation_table import observation_table_spec, read_observation_table
 
         ot = config_table(cfg, "observations")
