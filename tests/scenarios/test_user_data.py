@@ -120,6 +120,10 @@ def test_a_bad_declaration_names_the_configuration_key(tmp_path, record):
     cfg["imu"]["gyro_units"], cfg["imu"]["time_scale"] = "deg/s", "boot"
     with pytest.raises(UserError, match=r"\[imu\] boot_offset: needed"):
         navsofe.process(cfg, imu=record[0], gnss=record[1])
+    cfg["imu"]["time_scale"] = "utc"
+    del cfg["imu"]["accel_bias_sigma"], cfg["imu"]["accel_bias_rw"]  # a singular smoother, not a LinAlgError
+    with pytest.raises(UserError, match=r"\[imu\] accel_bias_sigma: the accel bias has neither"):
+        navsofe.process(cfg, imu=record[0], gnss=record[1])
 
 
 def _solution(n: int = 61) -> xr.Dataset:

@@ -41,7 +41,7 @@ from navsofe.io.schemas import FIX_KEYS, IMU_KEYS
 from navsofe.io.tables import TABLE_KEYS
 
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
-           "read_inputs", "run_process"]
+           "read_inputs", "run_process", "check_smoothable"]
 
 TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference",
             "odometry"}
@@ -417,4 +417,29 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
+    check_smoothable(cfg, settings)
     return process(read_inputs(cfg, settings), settings, progress=progress)
+
+
+def check_smoothable(cfg: dict, settings: ProcessSettings) -> None:
+    """A UserError naming the key when an IMU bias has neither an initial sigma nor process noise
+    and the RTS smoother is on: those states keep zero variance and the smoother's predicted
+    covariance is singular (a NumPy LinAlgError otherwise).
+
+    Parameters
+    ----------
+    cfg : dict
+        The checked configuration (its [imu] table names the key).
+    settings : ProcessSettings
+        Its settings.
+    """
+    if not settings.filter.smoother or "imu" not in cfg:
+        return
+    t = config_table(cfg, "imu")
+    for name, tri in (("gyro", settings.imu_model.gyro), ("accel", settings.imu_model.accel)):
+        noise = tri.bias_rw if tri.bias_model == "random_walk" else tri.bias_markov_sigma
+        if np.any((np.broadcast_to(tri.bias_sigma, (3,)) == 0) & (np.broadcast_to(noise, (3,)) == 0)):
+            grow = f"{name}_bias_rw" if tri.bias_model == "random_walk" else f"{name}_bias_markov_sigma"
+            raise t.error(f"{name}_bias_sigma", f"the {name} bias has neither an initial sigma nor {grow} (both 0 on "
+                                                f"an axis): its states would have zero variance and the RTS smoother "
+                                                f"a singular covariance; give one, or [filter] smoother = false")
