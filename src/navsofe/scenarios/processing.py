@@ -417,8 +417,9 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
+    data = read_inputs(cfg, settings)  # the files' errors first
     check_smoothable(cfg, settings)
-    return process(read_inputs(cfg, settings), settings, progress=progress)
+    return process(data, settings, progress=progress)
 
 
 def check_smoothable(cfg: dict, settings: ProcessSettings) -> None:
@@ -433,7 +434,7 @@ def check_smoothable(cfg: dict, settings: ProcessSettings) -> None:
     settings : ProcessSettings
         Its settings.
     """
-    if not settings.filter.smoother or "imu" not in cfg:
+    if not settings.filter.smoother or "imu" not in cfg or settings.mode == "odometry":
         return
     t = config_table(cfg, "imu")
     for name, tri in (("gyro", settings.imu_model.gyro), ("accel", settings.imu_model.accel)):

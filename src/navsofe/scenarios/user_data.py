@@ -291,6 +291,6 @@ def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, ref
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
-    check_smoothable(cfg, settings)
     data = read_inputs(cfg, settings, imu=imu, gnss=gnss, odometry=odometry)
+    check_smoothable(cfg, settings)
     return evaluate_run(cfg, run_pipeline(data, settings, progress=progress), reference)
