@@ -42,7 +42,7 @@ from navsofe.io.schemas import FIX_KEYS, IMU_KEYS
 from navsofe.io.tables import TABLE_KEYS
 
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
-           "read_inputs", "run_process"]
+           "read_inputs", "run_process", "check_smoothable"]
 
 TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference",
             "odometry", "observations"}
@@ -330,7 +330,7 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
     observations : DataFrame, Dataset, str or Path, optional
         Pseudorange/Doppler observations with given satellite states in place of
-        ``[observations] table`` (mode "tight", :mod:`navsofe.io.observation_table`).
+        ``[observations] table`` (modes "tight" and "odometry", :mod:`navsofe.io.observation_table`).
 
     Returns
     -------
@@ -375,7 +375,7 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
     elif "pos" in gnss:
         fixes = read_pos(gnss.file("pos", search_parents=True), height_reference=height_ref, geoid_undulation=n_geoid)
     obs_data, observations, ephemeris = observations, None, None
-    if settings.mode == "tight" and (obs_data is not None or "observations" in cfg):
+    if settings.mode in ("tight", "odometry") and (obs_data is not None or "observations" in cfg):
         from navsofe.io.observation_table import observation_table_spec, read_observation_table
 
         ot = config_table(cfg, "observations")
@@ -428,4 +428,30 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
-    return process(read_inputs(cfg, settings), settings, progress=progress)
+    data = read_inputs(cfg, settings)  # the files' errors first
+    check_smoothable(cfg, settings)
+    return process(data, settings, progress=progress)
+
+
+def check_smoothable(cfg: dict, settings: ProcessSettings) -> None:
+    """A UserError naming the key when an IMU bias has neither an initial sigma nor process noise
+    and the RTS smoother is on: those states keep zero variance and the smoother's predicted
+    covariance is singular (a NumPy LinAlgError otherwise).
+
+    Parameters
+    ----------
+    cfg : dict
+        The checked configuration (its [imu] table names the key).
+    settings : ProcessSettings
+        Its settings.
+    """
+    if not settings.filter.smoother or "imu" not in cfg or settings.mode == "odometry":
+        return
+    t = config_table(cfg, "imu")
+    for name, tri in (("gyro", settings.imu_model.gyro), ("accel", settings.imu_model.accel)):
+        noise = tri.bias_rw if tri.bias_model == "random_walk" else tri.bias_markov_sigma
+        if np.any((np.broadcast_to(tri.bias_sigma, (3,)) == 0) & (np.broadcast_to(noise, (3,)) == 0)):
+            grow = f"{name}_bias_rw" if tri.bias_model == "random_walk" else f"{name}_bias_markov_sigma"
+            raise t.error(f"{name}_bias_sigma", f"the {name} bias has neither an initial sigma nor {grow} (both 0 on "
+                                                f"an axis): its states would have zero variance and the RTS smoother "
+                                                f"a singular covariance; give one, or [filter] smoother = false")
