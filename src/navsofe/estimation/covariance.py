@@ -43,6 +43,8 @@ from navsofe.estimation.whitening import decorrelate_pair
 
 #: The compiled path that runs each scalar update form.
 COMPILED_PATH = {"ud": "ud-carried", "joseph": "covariance-form"}
+#: Relative difference of T Phi_t and Phi_f T below which a time-varying map's D is taken as zero
+ROUNDOFF = 1e-12
 
 
 class NonPositiveInnovationWarning(RuntimeWarning):
@@ -374,18 +376,33 @@ def _propagate_joint_varying(prep: Prepared, tr_t, tr_f, Ptt, Pte, Pee, ts: floa
     T1 = prep.mapping_at(ts + h, before=True)
     key = id(tr_t)
     hit = cache.get(key)
+    Tref = prep.T
     if hit is None:
         cache.clear()
         Qt = tr_t.qd()
-        Tref = prep.T
-        hit = cache[key] = (Qt, tr_t.phi(), tr_f.phi(), Qt @ Tref.T, Tref @ Qt @ Tref.T, np.any(Qt != 0, axis=0))
-    Qt, Phit, Phif, QtT, TQtT, noisy = hit
-    moved = np.flatnonzero(np.any(T1 != prep.T, axis=0))
+        Phit, Phif = tr_t.phi(), tr_f.phi()
+        A, B = Tref @ Phit, Phif @ Tref
+        Dref = A - B
+        # where the filter's own Phi_f reproduces the truth's (the same F on the states it keeps)
+        # the two products differ only by the discretisations' round-off: exactly zero there
+        Dref[np.abs(Dref) <= ROUNDOFF * (np.abs(A) + np.abs(B))] = 0.0
+        hit = cache[key] = (Qt, Phit, Phif, Qt @ Tref.T, Tref @ Qt @ Tref.T, np.any(Qt != 0, axis=0), Dref,
+                            np.any(Dref != 0, axis=0))
+    Qt, Phit, Phif, QtT, TQtT, noisy, Dref, dcols = hit
+    d0, d1 = T0 != Tref, T1 != Tref
+    moved = np.flatnonzero(np.any(d0, axis=0) | np.any(d1, axis=0))
     if moved.size and np.any(noisy[moved]):
         QtT = Qt @ T1.T
         TQtT = T1 @ QtT
-    D = T1 @ Phit - Phif @ T0
-    cols = np.flatnonzero(np.any(D != 0, axis=0))
+    if moved.size:  # D = Dref + (T1 - Tref) Phi_t - Phi_f (T0 - Tref), on the rows and columns that moved
+        rows = np.flatnonzero(np.any(d0, axis=1) | np.any(d1, axis=1))
+        D = Dref.copy()
+        D[rows] += (T1[rows] - Tref[rows])[:, moved] @ Phit[moved]
+        D[:, moved] -= Phif[:, rows] @ (T0[rows] - Tref[rows])[:, moved]
+        cols = np.flatnonzero(np.any(D != 0, axis=0))
+    else:
+        D = Dref
+        cols = np.flatnonzero(dcols)
     Z = tr_f.right_t(Pte)  # Pte Phi_f^T
     if cols.size:
         Dc = D[:, cols]

@@ -28,7 +28,7 @@ from navsofe.frames import DCM_GPS_FROM_LITTON
 
 from .model import GPSErrorDynamics
 
-__all__ = ["LOS_KINDS", "los_unit_vectors", "los_combinations"]
+__all__ = ["LOS_KINDS", "los_unit_vectors", "LosTable", "los_combinations"]
 
 #: The combination-state designs: name -> (state suffix, description)
 LOS_KINDS = {
@@ -66,6 +66,48 @@ def los_unit_vectors(gps: GPSErrorDynamics, t: float, before: bool = False) -> n
     return u
 
 
+class LosTable:
+    """u_k(t) of :func:`los_unit_vectors` on the channel plan's time grid, computed at once
+    (one vectorised satellite evaluation for the whole run, before and after each grid time);
+    a time off the grid is evaluated directly.
+
+    Parameters
+    ----------
+    gps : GPSErrorDynamics
+        The GPS error model.
+    """
+
+    def __init__(self, gps: GPSErrorDynamics) -> None:
+        self.gps = gps
+        grid = np.asarray(gps.grid, dtype=float)
+        sats = np.asarray(gps.sat_index, dtype=int)
+        prev = np.vstack([sats[:1], sats[:-1]])
+        r = gps.nominal.ecef_grid(grid)
+        self.tables = []
+        for s in (sats, prev):
+            p, _ = gps.satellites_many(grid, s, r)
+            d = p - r[:, None, :]
+            u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+            u[s < 0] = 0.0
+            self.tables.append(u)
+        self._cache: dict[tuple[float, bool], np.ndarray] = {}
+
+    def unit(self, t: float, before: bool = False) -> np.ndarray:
+        """u_k(t) (n_channels, 3) [1]; ``before``: the satellites tracked just before t."""
+        gps = self.gps
+        x = (float(t) - gps.grid_t0) / gps.grid_dt
+        k = int(round(x))
+        if abs(x - k) <= 1e-6 and 0 <= k < len(gps.grid):
+            return self.tables[1 if before else 0][k]
+        key = (round(float(t), 9), bool(before))
+        hit = self._cache.get(key)
+        if hit is None:
+            if len(self._cache) > 256:
+                self._cache.clear()
+            hit = self._cache[key] = los_unit_vectors(gps, t, before)
+        return hit
+
+
 def los_combinations(truth_states: StateSpace, gps: GPSErrorDynamics, kind: str = "los",
                      prefix: str = "gps", q: float = 0.0, tau: float | None = None,
                      channels: Sequence[int] | None = None) -> list:
@@ -99,16 +141,8 @@ def los_combinations(truth_states: StateSpace, gps: GPSErrorDynamics, kind: str 
         raise ValueError(f"line-of-sight kind must be one of {sorted(LOS_KINDS)}, got {kind!r}")
     suffix, desc = LOS_KINDS[kind]
     n_t = len(truth_states)
-    cache: dict[tuple[float, bool], np.ndarray] = {}
-
-    def unit(t: float, before: bool) -> np.ndarray:
-        key = (round(float(t), 9), bool(before))
-        hit = cache.get(key)
-        if hit is None:
-            if len(cache) > 256:
-                cache.clear()
-            hit = cache[key] = los_unit_vectors(gps, t, before)
-        return hit
+    table = LosTable(gps)
+    unit = table.unit
 
     out = []
     for k in (range(gps.n_channels) if channels is None else channels):
