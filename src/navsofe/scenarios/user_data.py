@@ -86,7 +86,7 @@ def config_from_mapping(mapping: dict, name: str = "<configuration>") -> dict:
             raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
-    if "imu" not in cfg:
+    if "imu" not in cfg and cfg.get("process", {}).get("mode") != "odometry":  # odometry + GNSS: no IMU
         raise src.error("missing table [imu]")
     cfg.setdefault("gnss", {})
     cfg["_path"] = mapping.get("_path", name)
@@ -249,7 +249,7 @@ def evaluation_line(name: str, s: dict, reference: str | None) -> str:
 
 
 def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, reference: Any = None,
-            outages: bool | None = None, progress=None) -> ProcessRun:
+            outages: bool | None = None, progress=None, odometry: Any = None) -> ProcessRun:
     """Process recorded data given as DataFrames, Datasets or files (module docstring).
 
     Parameters
@@ -263,6 +263,9 @@ def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, ref
         The GNSS-fix table (``[gnss]`` declares it); default the configuration's files.
     reference : DataFrame, Dataset, str or Path, optional
         A reference table or ``.pos`` file (``[reference]`` declares it) for the evaluation.
+    odometry : DataFrame, Dataset, str or Path, optional
+        The odometry table (``[odometry]`` declares it, :mod:`navsofe.io.odometry`); default
+        the configuration's ``[odometry] table``.
     outages : bool, optional
         Overrides ``[outages] enabled``.
     progress : callable, optional
@@ -287,5 +290,5 @@ def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, ref
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
-    data = read_inputs(cfg, settings, imu=imu, gnss=gnss)
+    data = read_inputs(cfg, settings, imu=imu, gnss=gnss, odometry=odometry)
     return evaluate_run(cfg, run_pipeline(data, settings, progress=progress), reference)
