@@ -154,3 +154,15 @@ def test_stage_boundary_update_belongs_to_the_stage_that_ends(tmp_path):
     sc = load_scenario(write(tmp_path, text))
     times = sc.truth.measurement("range").schedule.times_in(0.0, 60.0)
     assert times.max() == 30.0 and times.min() == 1.0
+
+
+def test_time_rule_reaches_the_problem_and_a_bad_one_is_one_line(tmp_path):
+    text = GOOD.replace('duration = "60 s"', 'duration = "60 s"\n    rule = "magnus4"')
+    sc = load_scenario(write(tmp_path, text))
+    assert sc.problem().time_rule == "magnus4"
+    # the demo model is time-invariant: every rule is its exact exponential
+    a = navsofe.run(sc, progress=False)
+    b = navsofe.run(load_scenario(write(tmp_path, GOOD, "g.toml")), progress=False)
+    np.testing.assert_allclose(a["sigma_true"].values, b["sigma_true"].values, rtol=1e-10)
+    with pytest.raises(ScenarioError, match=r"time.rule.*magnus4.*trapezoid"):
+        load_scenario(write(tmp_path, text.replace('"magnus4"', '"trapezoid"'), "bad.toml"))

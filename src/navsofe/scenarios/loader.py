@@ -17,7 +17,13 @@ import numpy as np
 from navsofe.config import OPTIONS, ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
 from navsofe.estimation.faults import FAULT_KINDS, Fault, with_faults
-from navsofe.estimation.problem import FILTER_PATHS, FilterDesign, InitialCondition, Problem
+from navsofe.estimation.problem import (
+    FILTER_PATHS,
+    TIME_RULES,
+    FilterDesign,
+    InitialCondition,
+    Problem,
+)
 from navsofe.estimation.system import Dynamics, Schedule, System
 from navsofe.models.base import CompositeDynamics
 from navsofe.models.generic import ReducedFilter, ReducedMeasurement
@@ -74,6 +80,7 @@ class Scenario:
     stages: list[tuple[str, float, float]] = field(default_factory=list)
     spec: dict = field(default_factory=dict)
     faults: list[Fault] = field(default_factory=list)
+    time_rule: str = "midpoint"
 
     def problem(self) -> Problem:
         return Problem(
@@ -88,6 +95,7 @@ class Scenario:
             keep_truth=self.run.save_restart,
             stages=list(self.stages),
             faults=list(self.faults),
+            time_rule=self.time_rule,
         )
 
     def copy(self) -> Scenario:
@@ -168,7 +176,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     description = str(meta.get("description", ""))
 
     # ---- time line and stages ----
-    tt = ctx.subtable(spec, "time", {"start", "duration", "end", "step", "output_interval"})
+    tt = ctx.subtable(spec, "time", {"start", "duration", "end", "step", "output_interval", "rule"})
     t0 = tt.quantity("start", "s", 0.0)
     stages = []
     stage_specs = spec.get("stages", [])
@@ -202,6 +210,9 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         raise tt.error(None, "'step' and 'output_interval' must be positive")
     if (t_end - t0) / dt > MAX_STEPS:
         raise tt.error(None, f"the run would take {(t_end - t0) / dt:.3g} steps (at most {MAX_STEPS:.0e})")
+    time_rule = str(tt.get("rule", "midpoint"))
+    if time_rule not in TIME_RULES:
+        raise tt.error("rule", f"expected one of {', '.join(sorted(TIME_RULES))}, got {time_rule!r}")
 
     # ---- trajectory ----
     trajectory = None
@@ -285,7 +296,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         name=name, description=description, source=source, truth=truth, filter=design,
         t0=t0, t_end=t_end, dt=dt, output_interval=out_int, run=run, trajectory=trajectory,
         initial=initial, stages=[(s[0], s[1], s[2]) for s in stages], spec=spec,
-        faults=_faults(ctx, spec, truth, t0, t_end),
+        faults=_faults(ctx, spec, truth, t0, t_end), time_rule=time_rule,
     )
 
 
