@@ -900,6 +900,7 @@ def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) ->
     out = _alloc(prep, S, problem)
     t = problem.t0
     cache: dict = {}
+    tmp_te = tmp_ee = None
     for ev in prep.events:
         for ts, h in substeps(t, ev.time, prep.step_limit):
             tr_t, tr_f = prep.transitions(ts, h)
@@ -912,18 +913,23 @@ def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) ->
                     Qt[proc] = noise(tr_t, ts, h)
                 Qt[S] = tr_t.qd()
                 M = T @ tr_t.phi() - tr_f.phi() @ T
-                cache[key] = (Qt, np.matmul(Qt, T.T), np.matmul(np.matmul(T, Qt), T.T), M, bool(np.any(M)),
-                              (tr_t, tr_f))
-            Qt, QtT, TQtT, M, has_m, _keep = cache[key]
+                # M = T Phi_t - Phi_f T is zero outside the filter states whose model differs
+                # from the truth's: its products are taken on its nonzero rows and columns
+                mr = np.flatnonzero(np.any(M != 0, axis=1))
+                mc = np.flatnonzero(np.any(M != 0, axis=0))
+                cache[key] = (Qt, np.matmul(Qt, T.T), np.matmul(np.matmul(T, Qt), T.T),
+                              (mr, mc, np.ascontiguousarray(M[np.ix_(mr, mc)])), len(mr) > 0, (tr_t, tr_f))
+            Qt, QtT, TQtT, (mr, mc, Mrc), has_m, _keep = cache[key]
             Z = _right_t(tr_f, Pte)
+            Pee_new = tr_f.sandwich(Pee) + TQtT
             if has_m:
-                Y = np.matmul(Ptt, M.T)
-                MZ = np.matmul(M, Z)
-                Pee_new = np.matmul(M, Y) + MZ + np.swapaxes(MZ, 1, 2) + tr_f.sandwich(Pee) + TQtT
-                Pte = _left(tr_t, Y + Z) + QtT
-            else:
-                Pee_new = tr_f.sandwich(Pee) + TQtT
-                Pte = _left(tr_t, Z) + QtT
+                Yr = np.matmul(Ptt[:, :, mc], Mrc.T)  # the nonzero columns of Ptt M^T
+                MZr = np.matmul(Mrc, Z[:, mc, :])  # the nonzero rows of M Z
+                Pee_new[:, mr, :] += MZr
+                Pee_new[:, :, mr] += np.swapaxes(MZr, 1, 2)
+                Pee_new[:, mr[:, None], mr[None, :]] += np.matmul(Mrc, Yr[:, mc, :])  # M Ptt M^T
+                Z[:, :, mr] += Yr
+            Pte = _left(tr_t, Z) + QtT
             Pee = 0.5 * (Pee_new + np.swapaxes(Pee_new, 1, 2))
             Ptt = tr_t.sandwich(Ptt) + Qt
         t = ev.time
@@ -946,9 +952,14 @@ def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) ->
                 alpha[meas_pos[name]] += rt_j
                 alpha[S] += rt_j
                 c = u + w
-                Pte = Pte - (Pte @ hf + Ptg)[:, :, None] * k[None, None, :]
-                kc = k[None, :, None] * c[:, None, :]
-                Pee = Pee - kc - np.swapaxes(kc, 1, 2) + alpha[:, None, None] * np.outer(k, k)[None]
+                if tmp_te is None or tmp_te.shape != Pte.shape:
+                    tmp_te, tmp_ee = np.empty_like(Pte), np.empty_like(Pee)
+                Pte -= np.multiply((Pte @ hf + Ptg)[:, :, None], k[None, None, :], out=tmp_te)
+                # Pee - k c^T - c k^T + alpha k k^T = Pee - k d^T - d k^T, d = c - alpha k / 2:
+                # two outer products written row-wise (no transposed pass)
+                dv = c - 0.5 * alpha[:, None] * k[None, :]
+                Pee -= np.multiply(k[None, :, None], dv[:, None, :], out=tmp_ee)
+                Pee -= np.multiply(dv[:, :, None], k[None, None, :], out=tmp_ee)
             filt.end_epoch()
         if ev.output is not None:
             _outputs(prep, t, ev.output, Pee[:S], Pee[S], np.asarray(filt.P, dtype=float), out)
