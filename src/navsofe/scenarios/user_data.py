@@ -35,6 +35,7 @@ from navsofe.scenarios.processing import (
     KEYS,
     REMOVED,
     TOP_KEYS,
+    check_smoothable,
     config_table,
     load_config,
     process_settings,
@@ -295,4 +296,5 @@ def process(config: dict | str | Path, *, imu: Any = None, gnss: Any = None, ref
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
     data = read_inputs(cfg, settings, imu=imu, gnss=gnss, odometry=odometry, observations=observations)
+    check_smoothable(cfg, settings)
     return evaluate_run(cfg, run_pipeline(data, settings, progress=progress), reference)
