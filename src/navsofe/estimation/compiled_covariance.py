@@ -392,7 +392,9 @@ class _Chunk:
         drv[~valid] = 0
         phi_drv = np.where(valid[:, None, :], np.take_along_axis(phi_cd, drv[:, None, :], axis=2), 0.0).astype(dt)
         phi_cc = np.array([tr.phi_cc for tr in self.tables], dtype=float).reshape(K, nc, nc).astype(dt)
-        lam = np.array([tr.lam for tr in self.tables], dtype=float).reshape(K, nd)[:, p].astype(dt)
+        # C order: a fancy index on the last axis gives an F-ordered array, a kernel type the
+        # warm-up (navsofe compile) does not make
+        lam = np.ascontiguousarray(np.array([tr.lam for tr in self.tables], dtype=float).reshape(K, nd)[:, p], dtype=dt)
         return phi_cc, phi_drv, drv, lam
 
     def _noise_factors(self, tables) -> list:
