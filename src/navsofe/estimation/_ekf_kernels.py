@@ -178,6 +178,26 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Mont
         return big
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _innovation_variance(L, d, h, r, nz):  # pragma: no cover
+        """h P h^T + r = r + sum_j d_j f_j^2 with f = U^T h^T, over the nonzero entries of h."""
+        n = d.shape[0]
+        m = 0
+        for i in range(n):
+            if h[i] != 0.0:
+                nz[m] = i
+                m += 1
+        a = r
+        for j in range(nz[0] if m else n, n):
+            acc = h[j]
+            for t in range(m):
+                i = nz[t]
+                if i >= j:
+                    break
+                acc += L[j, i] * h[i]
+            a += d[j] * acc * acc
+        return a
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
     def update_runs(L, d, H, r, res, threshold, gate, gains, sig, ok):  # pragma: no cover
         """One scalar update of every run: row H[r] (H (B, n), or (1, n) shared; kernel
         order), variance r, residual res[r]. With ``gate``: sigma = sqrt(h P h^T + r) from the
@@ -193,7 +213,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Mont
             h = H[0] if shared else H[q]
             accept = True
             if gate:
-                s = np.sqrt(_ud_quadform(L[q], d[q], h) + r)
+                s = np.sqrt(_innovation_variance(L[q], d[q], h, r, nz))
                 sig[q] = s
                 accept = abs(res[q]) <= threshold * s
             ok[q] = accept
