@@ -222,12 +222,13 @@ def test_dead_reckoning_with_pseudoranges_only(run):
     assert len(z) > 1000 and 0.8 < np.sqrt(np.mean(z[70:] ** 2)) < 1.25, np.sqrt(np.mean(z**2))
 
 
-def test_odometry_mode_with_an_observation_table(run):
+def test_odometry_mode_with_an_observation_table(run, tmp_path):
     """The pipeline's mode "odometry" on an observation table (pseudoranges and range rates with
     the satellite positions given, navsofe.io.observation_table) and no fix."""
     import pandas as pd
 
     from navsofe.io.observation_table import read_observation_table
+    from navsofe.scenarios.processing import run_process
 
     (t, lat, lon), data = run
     ig, sats, epochs, rates = _pseudoranges(run)
@@ -241,6 +242,17 @@ def test_odometry_mode_with_an_observation_table(run):
     obs = read_observation_table(pd.DataFrame(rows))
     res = process(ProcessInput(None, observations=obs, odometry=data.odometry), _settings())
     sol = res.solution
+    # the same from a configuration: [observations] and [odometry] tables, no [imu], no fix
+    pd.DataFrame(rows).to_csv(tmp_path / "obs.csv", index=False)
+    o = data.odometry
+    pd.DataFrame({"time": o["t_gps"].values, "speed": o["speed"].values,
+                  "yaw_rate": o["yaw_rate"].values}).to_csv(tmp_path / "odo.csv", index=False)
+    cfg = tmp_path / "pr.toml"
+    cfg.write_text("[process]\nmode = 'odometry'\n[gnss]\n[observations]\ntable = 'obs.csv'\n[odometry]\n"
+                   f"table = 'odo.csv'\nspeed_noise = {SV * np.sqrt(0.1)}\nyaw_rate_noise = {SW * np.sqrt(0.1)}\n"
+                   "yaw_rate_bias_rw = 1e-6\nheight_rw = 0.1\n")
+    again = run_process(cfg).solution
+    assert np.allclose(again["lat"].values, sol["lat"].values, rtol=0, atol=1e-12)
     assert sol.attrs["gnss_input"] == "pseudoranges" and "clock_bias_G" in sol
     i = np.searchsorted(t, sol["t"].values - 1e-9)
     d = earth.enu_offset(sol["lat"].values, sol["lon"].values, 100.0, lat[i], lon[i], 100.0)
