@@ -23,6 +23,7 @@ import navsofe
 #: (scenario, trajectory, design label). Add new designs here.
 SCENARIOS = [
     ("gps-ins-static", "static", "single filter, 115 states"),
+    ("gps-ins-static-1s", "static", "single filter, 115 states, GPS every 1 s"),
     ("gps-ins-static-reduced-nocode", "static", "single, code-loop states dropped"),
     ("gps-ins-static-reduced-los", "static", "single, LOS satellite states"),
     ("gps-ins-static-compact", "static", "single, compact"),
@@ -33,6 +34,7 @@ SCENARIOS = [
     ("gps-ins-cascaded-static-markov", "static", "cascade, Markov receiver errors, 10 s"),
     ("gps-ins-cascaded-static-outage", "static", "cascade, Markov, 60 s GPS outage"),
     ("gps-ins-fighter", "fighter", "single filter, 115 states"),
+    ("gps-ins-fighter-1s", "fighter", "single filter, 115 states, GPS every 1 s"),
     ("gps-ins-fighter-reduced-nocode", "fighter", "single, code-loop states dropped"),
     ("gps-ins-fighter-reduced-los", "fighter", "single, LOS satellite states"),
     ("gps-ins-fighter-compact", "fighter", "single, compact"),
