@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from navsofe.errors import UserError
-from navsofe.scenarios.processing import load_config, process_settings, read_inputs, resolve_config
+from navsofe.scenarios.processing import (
+    config_table,
+    load_config,
+    process_settings,
+    read_inputs,
+    resolve_config,
+)
 
 
 def test_shipped_car_configuration_in_si():
@@ -29,7 +35,8 @@ def test_shipped_walk_configuration_is_tight():
     s = process_settings(load_config("walk-tc"))
     assert s.mode == "tight" and s.gnss.code == "iono-free" and s.gnss.code_sigma == (0.5, 0.5)
     assert s.gnss.elevation_mask == pytest.approx(np.deg2rad(10.0)) and s.gnss.clock_psd is None
-    assert s.filter.imu_dt == pytest.approx(0.006)
+    assert s.filter.imu_dt == pytest.approx(0.006) and s.gnss.systems == "G"
+    assert process_settings(load_config("walk-tc-gec")).gnss.systems == "GEC"
 
 
 def _write(tmp_path, text):
@@ -44,10 +51,12 @@ def _write(tmp_path, text):
     ("[alignment]\ntilt_sigma = '0.2 m'\n", ["[alignment] tilt_sigma", "wrong unit"]),
     ("[alignment]\ntilt_sigma = nan\n", ["[alignment] tilt_sigma", "finite"]),
     ("[filter]\nsmoother = 'yes'\n", ["[filter] smoother", "expected true or false"]),
-    ("[process]\nmode = 'tightly'\n", ["[process] mode", "expected 'loose' or 'tight'"]),
+    ("[process]\nmode = 'tightly'\n", ["[process] mode", "expected 'loose', 'tight' or 'odometry'"]),
     ("[constraints]\nnhc_sigma = '0.1 m/s'\n", ["[constraints] nhc_sigma", "two values"]),
     ("[outages]\nstart = '1e400 s'\n", ["[outages] start", "finite"]),
     ("use_position = true\n", ["[gnss] use_position", "no longer taken", "count them twice"]),
+    ("constellations = 'GX'\n", ["[gnss] constellations", "G, R, E, C"]),
+    ("constellations = 'GG'\n", ["[gnss] constellations", "each once"]),
 ])
 def test_bad_settings_name_file_table_and_key(tmp_path, extra, fragments):
     p = _write(tmp_path, extra)
@@ -74,5 +83,22 @@ def test_missing_files_are_named(tmp_path):
     with pytest.raises(UserError, match=r"\[imu\] file: file 'x.csv' not found \(tried relative to the configuration's"):
         read_inputs(cfg)
     with pytest.raises(UserError, match=r"no-such: no such processing configuration file, and not a shipped "
-                                        r"processing configuration \(shipped: drive_0708-lc, walk-tc\)"):
+                                        r"processing configuration \(shipped: drive_0708-lc, walk-tc, walk-tc-gec\)"):
         resolve_config("no-such")
+
+
+def test_observation_table_section_declarations(tmp_path):
+    """[observations] (the table that replaces [gnss] ubx in mode 'tight') takes the table and
+    time keys and its own; a bad declaration names the table and key."""
+    from navsofe.io.observation_table import observation_table_spec
+
+    p = _write(tmp_path, "[process]\nmode = 'tight'\n[observations]\ntable = 'obs.csv'\nsat_clock_units = 'm'\n"
+                         "time_scale = 'utc'\ncolumns = {prn = 'svid'}\n")
+    spec = observation_table_spec(config_table(load_config(p), "observations"))
+    assert (spec.sat_clock_units, spec.time.scale, dict(spec.rename)) == ("m", "utc", {"prn": "svid"})
+    for extra, frag in (("sat_frame = 'inertial'\n", "[observations] sat_frame"),
+                        ("columns = {satx = 'x'}\n", "unknown column 'satx'"), ("bogus = 1\n", "bogus")):
+        with pytest.raises(UserError) as exc:
+            cfg = load_config(_write(tmp_path, "[observations]\ntable = 'obs.csv'\n" + extra))
+            observation_table_spec(config_table(cfg, "observations"))
+        assert frag in str(exc.value) and "\n" not in str(exc.value)

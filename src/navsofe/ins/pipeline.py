@@ -45,6 +45,7 @@ from navsofe.ins.alignment import (
     rotate_heading,
     static_alignment,
 )
+from navsofe.ins.dead_reckoning import DeadReckoning, DrState, dr_solution_dataset
 from navsofe.ins.errorstate import StateLayout, initial_covariance
 from navsofe.ins.fixes import select_quality, velocity_from_positions
 from navsofe.ins.imu_data import ImuData
@@ -60,7 +61,7 @@ from navsofe.trajectory.strapdown import quat_from_dcm
 
 __all__ = ["ProcessInput", "ProcessResult", "AlignmentTrack", "process", "alignment_track", "static_segment",
            "static_allan", "initial_state", "motion_state", "outage_windows", "aiding_sources", "pos_covariances", "check_aided",
-           "check_odometry", "odometer_variables"]
+           "check_odometry", "odometer_variables", "process_odometry"]
 
 
 @dataclass
@@ -150,6 +151,8 @@ def _raw_input(data: ProcessInput, settings: ProcessSettings) -> TightInput | No
     """The raw epochs prepared for the tightly coupled filter (mode "tight"), else None."""
     if settings.mode != "tight":
         return None
+    if data.observations is not None and data.observations.attrs.get("navsofe_kind") == "observation_table":
+        return TightInput.from_table(data.observations, settings.gnss)
     if data.observations is None or data.ephemeris is None:
         raise UserError(f"{_where(settings)}: mode 'tight' needs raw observations and broadcast ephemerides")
     return TightInput.from_observations(data.observations, data.ephemeris, settings.gnss)
@@ -267,7 +270,8 @@ class InitialState:
 def _layout(model: ImuErrorModel, settings: ProcessSettings, tight: TightInput | None) -> StateLayout:
     scale, odo = settings.filter.scale_factors, settings.odometry
     return StateLayout(scale_factors=model.scale_factors if scale is None else scale, clock=tight is not None,
-                       odometer=odo.enabled and odo.scale_factor)
+                       odometer=odo.enabled and odo.scale_factor,
+                       isb_systems=tight.isb_systems if tight is not None else "")
 
 
 def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move: float, model: ImuErrorModel,
@@ -307,7 +311,7 @@ def initial_state(imu: ImuData, track: AlignmentTrack, stat: np.ndarray, t_move:
     tilt = al.tilt_sigma
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i_al])),
                             np.sqrt(np.diagonal(track.cov_vel[i_al])), np.array([tilt, tilt, sig_h]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2),
+                            sigma_clock=tight.clock_sigmas if tight is not None else (1e3, 1e2),
                             sigma_odometer=settings.odometry.scale_sigma)
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
@@ -347,7 +351,7 @@ def motion_state(imu: ImuData, track: AlignmentTrack, t_move: float, model: ImuE
     P0 = initial_covariance(layout, model, np.sqrt(np.diagonal(track.cov_pos[i0])),
                             np.sqrt(np.diagonal(track.cov_vel[i0])),
                             np.array([ma.sigma_tilt, ma.sigma_tilt, ma.sigma_heading]),
-                            sigma_clock=tight.clock_sigma0 if tight is not None else (1e3, 1e2),
+                            sigma_clock=tight.clock_sigmas if tight is not None else (1e3, 1e2),
                             sigma_odometer=settings.odometry.scale_sigma)
     P0 = levelling_covariance(P0, c, float(earth.normal_gravity(nav.lat, nav.alt)))
     if tight is not None:
@@ -467,6 +471,8 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
     navsofe.errors.UserError
         Data that cannot be processed (no GNSS epoch, no static segment, ...; one line).
     """
+    if settings.mode == "odometry":
+        return process_odometry(data, settings)
     tight, t_gnss_abs, t_ref, imu, track, stat, t_move = _prepare(data, settings)
     if stat is None:  # in-motion alignment: no static segment for the Allan fit
         if settings.noise_from_allan or settings.noise_scale is not None:
@@ -514,3 +520,145 @@ def process(data: ProcessInput, settings: ProcessSettings, *, progress=None) -> 
         ref = {"t": t_all, "lat": pos["lat"].values, "lon": pos["lon"].values, "alt": pos["height"].values,
                "q": pos["q"].values}
     return ProcessResult(sol, eng, outs, t_ref, ref, settings)
+
+
+def process_odometry(data: ProcessInput, settings: ProcessSettings) -> ProcessResult:
+    """``mode = "odometry"``: speed and yaw-rate dead reckoning aided by the GNSS fixes, no IMU
+    (:mod:`navsofe.ins.dead_reckoning`). The filter starts at the first fix faster than
+    ``align_speed`` inside the odometry span, heading = the GNSS course there (sigma as the
+    INS's, ``heading_sigma_extra`` included); ``lever_arm`` of [gnss] is the antenna relative to
+    the odometer's reference point. Outages, quality selection and the no-update rule as for
+    the INS."""
+    where, o, g = _where(settings), settings.odometry, settings.gnss
+    if data.odometry is None:
+        raise UserError(f"{where}: mode 'odometry' needs an [odometry] table")
+    obs = data.observations
+    if data.fixes is None and obs is not None and obs.attrs.get("navsofe_kind") == "observation_table":
+        return _odometry_pseudoranges(data, settings)
+    if data.fixes is None:
+        raise UserError(f"{where}: mode 'odometry' needs GNSS fixes ([gnss] pos or table) or an observation table "
+                        "(pseudoranges with given satellite states)")
+    t_ref = float(datetime64_to_gps_seconds(data.fixes["time"].values)[0])
+    track = alignment_track(data, replace(settings, mode="loose"), t_ref, None)
+    t_odo = data.odometry["t_gps"].values - t_ref
+    dr = DeadReckoning(t_odo, data.odometry["speed"].values, data.odometry["yaw_rate"].values, o.speed_noise,
+                       o.yaw_rate_noise, o.height_rw, o.yaw_rate_bias_rw, np.asarray(g.lever_arm, dtype=float),
+                       g.gate)
+    inside = (track.t >= t_odo[0] - 1e-9) & (track.t <= t_odo[-1] + 1e-9)
+    cand = np.flatnonzero(inside & (track.speed >= settings.alignment.align_speed) & np.isfinite(track.speed))
+    if not len(cand):
+        raise UserError(f"{where}: no GNSS epoch faster than align_speed = {settings.alignment.align_speed} m/s "
+                        "inside the odometry span; cannot start the dead reckoning")
+    i0 = int(cand[0])
+    v0 = track.vel[i0]
+    sig_h = float(np.hypot(np.sqrt(track.cov_vel[i0, 0, 0] + track.cov_vel[i0, 1, 1]) / track.speed[i0],
+                           settings.alignment.heading_sigma_extra))
+    psi0 = float(np.mod(np.arctan2(v0[0], v0[1]), 2 * np.pi))
+    arm, _ = dr._arm(psi0)
+    lat, lon, alt = (float(v) for v in llh_offset(float(track.lat[i0]), float(track.lon[i0]), float(track.alt[i0]),
+                                                  -arm))
+    s0 = DrState(float(track.t[i0]), lat, lon, alt, psi0)
+    P0 = np.zeros((6, 6))
+    P0[0:3, 0:3] = track.cov_pos[i0]
+    P0[3, 3], P0[4, 4], P0[5, 5] = sig_h**2, o.scale_sigma**2, o.yaw_rate_bias_sigma**2
+    outs = outage_windows(track.t, settings)
+    use = np.ones(len(track.t), dtype=bool) if not outs else ~outage_mask(track.t, outs)
+    use &= select_quality(data.fixes["q"].values, g.max_quality, where)
+    keep = (track.t > s0.t + 1e-9) & inside
+    if settings.duration is not None:
+        keep &= track.t <= track.t[0] + settings.duration + 1e-9
+    dr.run(s0, P0, track.t[keep], _Subset(track, keep, g.use_velocity), use[keep])
+    if not settings.allow_unaided and not any(i.kind == "gnss_pos" and i.accepted for i in dr.innovations):
+        raise UserError(f"{where}: no GNSS position fix update was applied over the run (all withheld, gated or "
+                        "outside the odometry span): the solution would be dead reckoning only; set [process] "
+                        "allow_unaided = true to accept that")
+    sol = dr_solution_dataset(dr, t_ref, outs, name=settings.name, config=settings.source)
+    sol.attrs.update(align_time_s=s0.t, alignment_method="gnss_track")
+    pos = data.fixes
+    ref = {"t": track.t, "lat": pos["lat"].values, "lon": pos["lon"].values, "alt": pos["height"].values,
+           "q": pos["q"].values}
+    return ProcessResult(sol, dr, outs, t_ref, ref, settings)
+
+
+class _Subset:
+    """The fixes of an AlignmentTrack at a mask of its epochs (what DeadReckoning.run reads)."""
+
+    def __init__(self, track: AlignmentTrack, keep: np.ndarray, use_velocity: bool) -> None:
+        for k in ("lat", "lon", "alt", "vel", "cov_pos", "cov_vel"):
+            setattr(self, k, getattr(track, k)[keep])
+        self.vel_measured = bool(track.vel_measured and use_velocity)  # the fixes' own velocities only
+
+
+def _odometry_pseudoranges(data: ProcessInput, settings: ProcessSettings) -> ProcessResult:
+    """:func:`process_odometry` aided by the pseudoranges of an observation table with given
+    satellite states (:mod:`navsofe.io.observation_table`) instead of fixes: one receiver clock
+    per system and a common drift (TCXO PSDs unless ``[gnss] clock_psd``); the start (position,
+    heading, clocks) from the table's single-point solutions (:func:`navsofe.gnss.given.spp_from_table`)."""
+    from navsofe.gnss.given import GivenSatellites, spp_from_table
+    from navsofe.ins.tight import TCXO_H0, TCXO_HM2
+
+    where, o, g = _where(settings), settings.odometry, settings.gnss
+    obs = data.observations
+    sats = GivenSatellites(obs)
+    spp = spp_from_table(obs)
+    t_abs = datetime64_to_gps_seconds(obs["time"].values)
+    t_ref = float(t_abs[0])
+    t = t_abs - t_ref
+    lat, lon, h = spp["lat"].values, spp["lon"].values, spp["height"].values
+    v_ecef = np.stack([spp[k].values for k in ("vel_x", "vel_y", "vel_z")], axis=1)
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    ve = -so * v_ecef[:, 0] + co * v_ecef[:, 1]
+    vn = -sl * co * v_ecef[:, 0] - sl * so * v_ecef[:, 1] + cl * v_ecef[:, 2]
+    speed = np.hypot(ve, vn)
+    t_odo = data.odometry["t_gps"].values - t_ref
+    ok = (spp["valid"].values == 1) & np.isfinite(speed) & (speed >= settings.alignment.align_speed)
+    ok &= (t >= t_odo[0] - 1e-9) & (t <= t_odo[-1] + 1e-9)
+    cand = np.flatnonzero(ok)
+    if not len(cand):
+        raise UserError(f"{where}: no single-point solution of the observation table faster than align_speed = "
+                        f"{settings.alignment.align_speed} m/s (Doppler or range rate needed) inside the odometry "
+                        "span; cannot start the dead reckoning")
+    i0 = int(cand[0])
+    systems = sats.systems
+    psd = g.clock_psd if g.clock_psd is not None else (TCXO_H0 / 2 * earth.C_LIGHT**2,
+                                                       2 * np.pi**2 * TCXO_HM2 * earth.C_LIGHT**2)
+    dr = DeadReckoning(t_odo, data.odometry["speed"].values, data.odometry["yaw_rate"].values, o.speed_noise,
+                       o.yaw_rate_noise, o.height_rw, o.yaw_rate_bias_rw, np.asarray(g.lever_arm, dtype=float),
+                       g.gate, clock_systems=systems, clock_psd=tuple(psd), elevation_mask=g.elevation_mask,
+                       code_sigma=tuple(g.code_sigma))
+    psi0 = float(np.mod(np.arctan2(ve[i0], vn[i0]), 2 * np.pi))
+    arm, _ = dr._arm(psi0)
+    la, lo, al = (float(v) for v in llh_offset(float(lat[i0]), float(lon[i0]), float(h[i0]), -arm))
+    clk0 = np.nan_to_num(spp["system_clock"].values[i0])
+    s0 = DrState(float(t[i0]), la, lo, al, psi0, clk=np.concatenate([clk0, [np.nan_to_num(spp["clock_drift"].values[i0])]]))
+    n = dr.n
+    P0 = np.zeros((n, n))
+    sig_h = float(np.hypot(0.2 / speed[i0], settings.alignment.heading_sigma_extra))
+    P0[np.arange(n), np.arange(n)] = np.concatenate([[10.0, 10.0, 15.0, sig_h, o.scale_sigma, o.yaw_rate_bias_sigma],
+                                                     np.full(len(systems), 30.0), [3.0]]) ** 2
+    outs = outage_windows(t, settings)
+    use = np.ones(len(t), dtype=bool) if not outs else ~outage_mask(t, outs)
+    keep = (t > s0.t + 1e-9) & (t <= t_odo[-1] + 1e-9)
+    if settings.duration is not None:
+        keep &= t <= t[0] + settings.duration + 1e-9
+    pr = obs["pseudorange"].transpose("time", "sv").values.astype(float)
+    sig = obs["sigma"].transpose("time", "sv").values.astype(float)
+    svs = np.array([str(v) for v in obs["sv"].values])
+    epochs = []
+    for k in np.flatnonzero(keep):
+        m = np.isfinite(pr[k])
+        epochs.append((svs[m], pr[k, m], sig[k, m] if np.all(np.isfinite(sig[k, m])) else None) if m.any() else None)
+    dr.run(s0, P0, t[keep], None, use[keep], pseudoranges=epochs, sats=sats, t_ref=t_ref)
+    if not settings.allow_unaided and not any(i.kind == "pr" and i.accepted for i in dr.innovations):
+        raise UserError(f"{where}: no pseudorange update was applied over the run (all withheld, gated, masked or "
+                        "outside the odometry span): the solution would be dead reckoning only; set [process] "
+                        "allow_unaided = true to accept that")
+    sol = dr_solution_dataset(dr, t_ref, outs, name=settings.name, config=settings.source)
+    if dr.n > 6:
+        st = [e[0] for e in dr.epochs]
+        for j, c in enumerate(systems):
+            sol[f"clock_bias_{c}"] = ("time", np.array([x.clk[j] for x in st]), {"units": "m",
+                                                                                "long_name": f"receiver clock c dt, {c}"})
+        sol["clock_drift"] = ("time", np.array([x.clk[-1] for x in st]), {"units": "m/s"})
+    sol.attrs.update(align_time_s=s0.t, alignment_method="spp_track", gnss_input="pseudoranges")
+    return ProcessResult(sol, dr, outs, t_ref, {}, settings)

@@ -17,7 +17,13 @@ import numpy as np
 from navsofe.config import OPTIONS, ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
 from navsofe.estimation.faults import FAULT_KINDS, Fault, with_faults
-from navsofe.estimation.problem import FILTER_PATHS, FilterDesign, InitialCondition, Problem
+from navsofe.estimation.problem import (
+    FILTER_PATHS,
+    TIME_RULES,
+    FilterDesign,
+    InitialCondition,
+    Problem,
+)
 from navsofe.estimation.system import Dynamics, Schedule, System
 from navsofe.models.base import CompositeDynamics
 from navsofe.models.generic import ReducedFilter, ReducedMeasurement
@@ -28,6 +34,7 @@ from navsofe.models.registry import (
     model_names,
 )
 from navsofe.scenarios.catalog import library_dir, list_scenarios  # noqa: F401 (re-exported)
+from navsofe.scenarios.input_cache import cached
 from navsofe.units import power_per_second
 
 TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements", "stages", "run", "initial",
@@ -73,6 +80,7 @@ class Scenario:
     stages: list[tuple[str, float, float]] = field(default_factory=list)
     spec: dict = field(default_factory=dict)
     faults: list[Fault] = field(default_factory=list)
+    time_rule: str = "midpoint"
 
     def problem(self) -> Problem:
         return Problem(
@@ -87,6 +95,7 @@ class Scenario:
             keep_truth=self.run.save_restart,
             stages=list(self.stages),
             faults=list(self.faults),
+            time_rule=self.time_rule,
         )
 
     def copy(self) -> Scenario:
@@ -167,7 +176,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     description = str(meta.get("description", ""))
 
     # ---- time line and stages ----
-    tt = ctx.subtable(spec, "time", {"start", "duration", "end", "step", "output_interval"})
+    tt = ctx.subtable(spec, "time", {"start", "duration", "end", "step", "output_interval", "rule"})
     t0 = tt.quantity("start", "s", 0.0)
     stages = []
     stage_specs = spec.get("stages", [])
@@ -201,11 +210,15 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         raise tt.error(None, "'step' and 'output_interval' must be positive")
     if (t_end - t0) / dt > MAX_STEPS:
         raise tt.error(None, f"the run would take {(t_end - t0) / dt:.3g} steps (at most {MAX_STEPS:.0e})")
+    time_rule = str(tt.get("rule", "midpoint"))
+    if time_rule not in TIME_RULES:
+        raise tt.error("rule", f"expected one of {', '.join(sorted(TIME_RULES))}, got {time_rule!r}")
 
     # ---- trajectory ----
     trajectory = None
     if "trajectory" in spec:
-        trajectory = _load_trajectory(ctx, spec["trajectory"], t0, t_end)
+        trajectory = cached("trajectory", [ctx.source, spec["trajectory"], t0, t_end],
+                            lambda: _load_trajectory(ctx, spec["trajectory"], t0, t_end))
 
     # ---- truth ----
     truth_spec = spec.get("truth")
@@ -283,7 +296,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         name=name, description=description, source=source, truth=truth, filter=design,
         t0=t0, t_end=t_end, dt=dt, output_interval=out_int, run=run, trajectory=trajectory,
         initial=initial, stages=[(s[0], s[1], s[2]) for s in stages], spec=spec,
-        faults=_faults(ctx, spec, truth, t0, t_end),
+        faults=_faults(ctx, spec, truth, t0, t_end), time_rule=time_rule,
     )
 
 
@@ -421,7 +434,8 @@ def _one_model(ctx: ConfigSource, m: dict, where: str, trajectory) -> Dynamics:
         raise m.error("model", f"unknown model {m['model']!r}; known: {model_names()}") from None
     opts = dict(m.sub("options"))  # not a table: one line naming it
     if str(m["model"]) == "gps":  # the loader reads the files models need; models read none
-        opts["almanac"] = _read_almanac(ctx, opts.get("almanac"), f"{where}.options")
+        alm = opts.get("almanac")
+        opts["almanac"] = cached("almanac", [ctx.source, alm], lambda: _read_almanac(ctx, alm, f"{where}.options"))
     try:
         dyn = factory(trajectory, ConfigSource(ctx.source, style=OPTIONS).table(opts, f"{where}.options"))
     except ScenarioError as exc:

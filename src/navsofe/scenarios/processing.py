@@ -37,14 +37,15 @@ from navsofe.ins.settings import (
     OutageSettings,
     ProcessSettings,
 )
+from navsofe.io.observation_table import OBS_KEYS
 from navsofe.io.schemas import FIX_KEYS, IMU_KEYS
 from navsofe.io.tables import TABLE_KEYS
 
 __all__ = ["TOP_KEYS", "KEYS", "resolve_config", "load_config", "config_table", "imu_model", "process_settings",
-           "read_inputs", "run_process"]
+           "read_inputs", "run_process", "check_smoothable"]
 
 TOP_KEYS = {"process", "imu", "gnss", "alignment", "constraints", "filter", "outages", "output", "reference",
-            "odometry"}
+            "odometry", "observations"}
 #: [odometry]: the table (navsofe.io.odometry) and the aiding / dead-reckoning settings
 ODOMETRY_CONFIG_KEYS = {"table", "columns", "time_scale", "time_units", "leap_seconds", "boot_offset", "time_offset",
                         "speed_units", "yaw_rate_units", "yaw_rate_axis", "sigma", "scale_factor", "scale_sigma",
@@ -69,6 +70,8 @@ KEYS = {
     # a separate reference trajectory for the evaluation (navsofe.scenarios.user_data)
     "reference": {"pos", "lever_arm", "max_quality"} | TABLE_KEYS | FIX_KEYS,
     "odometry": ODOMETRY_CONFIG_KEYS,
+    # pseudorange/Doppler observations with given satellite states (navsofe.io.observation_table)
+    "observations": TABLE_KEYS | OBS_KEYS,
 }
 # generic tables (navsofe.io.tables, navsofe.io.schemas): [imu] table = ..., [gnss] table = ...
 KEYS["imu"] |= TABLE_KEYS | IMU_KEYS
@@ -143,7 +146,8 @@ def load_config(path: str | Path) -> dict:
             raise src.error(why, table, key)
     for k, v in cfg.items():
         src.table(v, k, KEYS[k])
-    for k in ("imu", "gnss"):
+    odometry_only = isinstance(cfg.get("process"), dict) and cfg["process"].get("mode") == "odometry"
+    for k in ("gnss",) if odometry_only else ("imu", "gnss"):
         if k not in cfg:
             raise src.error(f"missing table [{k}]")
     cfg["_path"] = str(path)
@@ -198,8 +202,16 @@ def _gnss_settings(g: Table) -> GnssSettings:
         elevation_mask=g.quantity("elevation_mask", "rad", d.elevation_mask),
         clock_psd=_pair(g, "clock_psd", None, None),
         gating=g.choice("gating", ("gate", "huber", "fde"), d.gating), huber_k=g.quantity("huber_k", "1", d.huber_k),
-        p_fa=g.quantity("p_fa", "1", d.p_fa),
+        p_fa=g.quantity("p_fa", "1", d.p_fa), systems=_constellations(g, d.systems),
     )
+
+
+def _constellations(g: Table, default: str) -> str:
+    """[gnss] constellations = "GREC" (RINEX letters G, R, E, C, in any order, no repeats)."""
+    v = g.string("constellations", default).strip().upper()
+    if not v or any(c not in "GREC" for c in v) or len(set(v)) != len(v):
+        raise g.error("constellations", "expected system letters out of G, R, E, C, each once (e.g. \"GEC\")")
+    return v
 
 
 def process_settings(cfg: dict) -> ProcessSettings:
@@ -289,8 +301,10 @@ def odometry_settings(cfg: dict) -> OdometrySettings:
 
 
 def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, filter_, outages) -> ProcessSettings:
+    mode = proc.choice("mode", ("loose", "tight", "odometry"), "loose")
+    no_imu = mode == "odometry" and "imu" not in cfg  # odometry + GNSS only: no IMU model needed
     return ProcessSettings(
-        imu_model=imu_model(cfg), mode=proc.choice("mode", ("loose", "tight"), "loose"),
+        imu_model=ImuErrorModel(TriadModel(0.0, 0.0), TriadModel(0.0, 0.0), "none") if no_imu else imu_model(cfg), mode=mode,
         duration=proc.quantity("duration", "s", None), mounting=mounting,
         noise_from_allan=imu.boolean("noise_from_allan", False), gnss=_gnss_settings(gnss), alignment=alignment,
         constraints=constraints, filter=filter_, outages=outages, name=proc.string("name", ""),
@@ -299,7 +313,7 @@ def _process_settings(cfg, proc, imu, gnss, mounting, alignment, constraints, fi
 
 
 def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None, gnss=None,
-                odometry=None) -> ProcessInput:
+                odometry=None, observations=None) -> ProcessInput:
     """Read the files a configuration names.
 
     Parameters
@@ -310,9 +324,13 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
         Its settings (default :func:`process_settings` of ``cfg``).
     imu, gnss : DataFrame, Dataset, str or Path, optional
         Generic tables in place of the files (``navsofe.process``; their declarations are the
-        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`).
+        [imu] and [gnss] tables', :mod:`navsofe.io.schemas`); a ``gnss`` file ending ``.pos``
+        is read as RTKLIB ``.pos``.
     odometry : DataFrame, Dataset, str or Path, optional
         The odometry table in place of ``[odometry] table`` (:mod:`navsofe.io.odometry`).
+    observations : DataFrame, Dataset, str or Path, optional
+        Pseudorange/Doppler observations with given satellite states in place of
+        ``[observations] table`` (modes "tight" and "odometry", :mod:`navsofe.io.observation_table`).
 
     Returns
     -------
@@ -335,7 +353,9 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
 
     imu_data, gnss_data = imu, gnss
     imu, gnss = config_table(cfg, "imu"), config_table(cfg, "gnss")
-    if imu_data is not None or imu.one_of("file", "table") == "table":
+    if settings.mode == "odometry" and imu_data is None and "imu" not in cfg:
+        imu_ds = None  # odometry + GNSS dead reckoning (navsofe.ins.dead_reckoning)
+    elif imu_data is not None or imu.one_of("file", "table") == "table":
         imu_ds = read_imu_table(table_source(imu, imu_data), imu_table_spec(imu))
     else:
         imu_ds = read_imu_log(imu.file("file", search_parents=True),
@@ -346,21 +366,34 @@ def read_inputs(cfg: dict, settings: ProcessSettings | None = None, *, imu=None,
     if height_ref == "msl" and n_geoid is None:
         raise gnss.error("geoid_undulation", "needed with height = 'msl' (N = h - H, in m)")
     fixes = None
-    if gnss_data is not None or "table" in gnss:
+    if isinstance(gnss_data, str | Path) and Path(gnss_data).suffix.lower() == ".pos":  # navsofe.process(gnss=".pos")
+        fixes = read_pos(table_source(gnss, gnss_data), height_reference=height_ref, geoid_undulation=n_geoid)
+    elif gnss_data is not None or "table" in gnss:
         if "pos" in gnss and gnss_data is None:
             gnss.one_of("pos", "table")
         fixes = read_fixes_table(table_source(gnss, gnss_data), fix_table_spec(gnss))
     elif "pos" in gnss:
         fixes = read_pos(gnss.file("pos", search_parents=True), height_reference=height_ref, geoid_undulation=n_geoid)
-    observations = ephemeris = None
-    if settings.mode == "tight":
+    obs_data, observations, ephemeris = observations, None, None
+    if settings.mode in ("tight", "odometry") and (obs_data is not None or "observations" in cfg):
+        from navsofe.io.observation_table import observation_table_spec, read_observation_table
+
+        ot = config_table(cfg, "observations")
+        observations = read_observation_table(table_source(ot, obs_data), observation_table_spec(ot))
+    elif settings.mode == "tight":
         from navsofe.io.ubx import read_ubx
 
         ubx = gnss.file("ubx", search_parents=True)
         log = read_ubx(ubx)
-        if log.ephemeris is None or not len(log.ephemeris["sv"]):
+        if settings.gnss.systems != "G":
+            ephemeris = {k: v for k, v in (log.navigation or {}).items() if k in settings.gnss.systems}
+            if not ephemeris:
+                raise UserError(f"{ubx}: no {settings.gnss.systems} ephemerides could be decoded from RXM-SFRBX")
+            observations = log.rawx
+        elif log.ephemeris is None or not len(log.ephemeris["sv"]):
             raise UserError(f"{ubx}: no GPS LNAV ephemerides could be decoded from RXM-SFRBX")
-        observations, ephemeris = log.rawx, log.ephemeris
+        else:
+            observations, ephemeris = log.rawx, log.ephemeris
     if fixes is None and observations is None:
         raise gnss.error(None, "need 'pos' or 'table' (loosely coupled) or 'ubx' with mode = 'tight'")
     odo_ds = None
@@ -395,4 +428,30 @@ def run_process(cfg: dict | str | Path, *, outages: bool | None = None, progress
     settings = process_settings(cfg)
     if outages is not None:
         settings = replace(settings, outages=replace(settings.outages, enabled=outages))
-    return process(read_inputs(cfg, settings), settings, progress=progress)
+    data = read_inputs(cfg, settings)  # the files' errors first
+    check_smoothable(cfg, settings)
+    return process(data, settings, progress=progress)
+
+
+def check_smoothable(cfg: dict, settings: ProcessSettings) -> None:
+    """A UserError naming the key when an IMU bias has neither an initial sigma nor process noise
+    and the RTS smoother is on: those states keep zero variance and the smoother's predicted
+    covariance is singular (a NumPy LinAlgError otherwise).
+
+    Parameters
+    ----------
+    cfg : dict
+        The checked configuration (its [imu] table names the key).
+    settings : ProcessSettings
+        Its settings.
+    """
+    if not settings.filter.smoother or "imu" not in cfg or settings.mode == "odometry":
+        return
+    t = config_table(cfg, "imu")
+    for name, tri in (("gyro", settings.imu_model.gyro), ("accel", settings.imu_model.accel)):
+        noise = tri.bias_rw if tri.bias_model == "random_walk" else tri.bias_markov_sigma
+        if np.any((np.broadcast_to(tri.bias_sigma, (3,)) == 0) & (np.broadcast_to(noise, (3,)) == 0)):
+            grow = f"{name}_bias_rw" if tri.bias_model == "random_walk" else f"{name}_bias_markov_sigma"
+            raise t.error(f"{name}_bias_sigma", f"the {name} bias has neither an initial sigma nor {grow} (both 0 on "
+                                                f"an axis): its states would have zero variance and the RTS smoother "
+                                                f"a singular covariance; give one, or [filter] smoother = false")
