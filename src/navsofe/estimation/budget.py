@@ -478,36 +478,46 @@ class _ChunkSources:
         self._val = None
 
     def _member_noise(self, tr: Transition, ts: float, h: float):
+        """(supports, blocks) of every process member for this transition, computed once per
+        distinct Qd (the transitions of a time-varying model share it between noise changes)."""
         qd = self.noise(tr, ts, h)
         if qd is not self._key:
             qk = qd[:, self.q][:, :, self.q]
             sup = [np.flatnonzero(np.any(x != 0, axis=1)) for x in qk]
-            self._key, self._val = qd, (qk, sup)
+            self._key, self._val = qd, (sup, [x[np.ix_(i, i)] for x, i in zip(qk, sup, strict=True)])
         return self._val
 
     def arrays(self, tables: list, first: list) -> tuple:
         K = max(len(tables), 1)
-        marks = [np.flatnonzero(tr.lam[self.dperm] != 1.0) for tr in tables]
-        markov = np.zeros((K, max([len(x) for x in marks] + [1])), dtype=np.int64)
-        nmk = np.zeros(K, dtype=np.int64)
-        for k, x in enumerate(marks):
-            markov[k, :len(x)] = x
-            nmk[k] = len(x)
+        if not tables:  # a chunk of updates only (after a reset): no transition to apply
+            return (np.zeros((1, 1), dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros((1, 0, 1), dtype=np.int64),
+                    np.zeros((1, 0), dtype=np.int64), np.zeros((1, 0, 1, 1)))
+        lam = np.array([tr.lam for tr in tables], dtype=float).reshape(len(tables), -1)[:, self.dperm]
+        marks = lam != 1.0
+        nmk = marks.sum(axis=1).astype(np.int64)
+        markov = np.zeros((K, max(int(nmk.max()) if len(nmk) else 0, 1)), dtype=np.int64)
+        for k in range(len(tables)):
+            markov[k, :nmk[k]] = np.flatnonzero(marks[k])
         if self.noise is None:
             return markov, nmk, np.zeros((K, 0, 1), dtype=np.int64), np.zeros((K, 0), dtype=np.int64), \
                 np.zeros((K, 0, 1, 1))
         per = [self._member_noise(tr, ts, h) for tr, (ts, h) in zip(tables, first, strict=True)]
-        npr = len(per[0][1])
-        ms = max([len(x) for _qk, sup in per for x in sup] + [1])
-        qsup = np.zeros((K, npr, ms), dtype=np.int64)
-        qn = np.zeros((K, npr), dtype=np.int64)
-        qblk = np.zeros((K, npr, ms, ms))
-        for k, (qk, sup) in enumerate(per):
-            for b, idx in enumerate(sup):
-                qsup[k, b, :len(idx)] = idx
-                qn[k, b] = len(idx)
-                qblk[k, b, :len(idx), :len(idx)] = qk[b][np.ix_(idx, idx)]
-        return markov, nmk, qsup, qn, qblk
+        distinct = {id(x): x for x in per}
+        npr = len(per[0][0])
+        ms = max([len(i) for sup, _b in distinct.values() for i in sup] + [1])
+        packed = {}
+        for key, (sup, blocks) in distinct.items():
+            qsup = np.zeros((npr, ms), dtype=np.int64)
+            qn = np.zeros(npr, dtype=np.int64)
+            qblk = np.zeros((npr, ms, ms))
+            for b, (idx, blk) in enumerate(zip(sup, blocks, strict=True)):
+                qsup[b, :len(idx)] = idx
+                qn[b] = len(idx)
+                qblk[b, :len(idx), :len(idx)] = blk
+            packed[key] = (qsup, qn, qblk)
+        which = [id(x) for x in per]
+        return (markov, nmk, np.ascontiguousarray([packed[w][0] for w in which]),
+                np.ascontiguousarray([packed[w][1] for w in which]), np.ascontiguousarray([packed[w][2] for w in which]))
 
 
 def _fused(problem: Problem, prep: Prepared, sources: list[Source], progress) -> BudgetResult | None:
