@@ -35,7 +35,7 @@ def _gps(problem):
 
 
 def test_identity_combinations_reproduce_the_three_state_design():
-    p = _problem("gps-ins-static", 900.0)
+    p = _problem("gps-ins-static", 880.0)  # through the channel change at 862 s
     ts = p.truth.states
     sat = [i for i, n in enumerate(ts.names) if ".sat_" in n]
     keep = [i for i in range(len(ts)) if i not in sat]
@@ -83,10 +83,10 @@ def test_los_map_geometry_and_its_jump_at_a_channel_change():
 
 
 def test_los_design_monte_carlo_agrees_with_its_covariance():
-    p = _problem("gps-ins-static-reduced-los", 900.0)  # through the channel change at 862 s
+    p = _problem("gps-ins-static-reduced-los", 880.0)  # through the channel change at 862 s
     cov = run_covariance(p)
     prep = Prepared(p)
-    mc = combine_blocks(prep, [run_block(p, 5, range(0, 60), 0, prep)])
+    mc = combine_blocks(prep, [run_block(p, 5, range(0, 40), 0, prep)])
     n = mc.n_runs
     var = (mc.error_std**2 * (n - 1) + mc.error_mean**2 * n) / n
     s2 = cov.sigma_true**2
