@@ -48,6 +48,7 @@ def test_naive_cascade_is_over_confident_and_the_markov_one_is_not():
     assert naive["receiver_sigma_up_error"].values[-1] > naive["receiver_sigma_filter_up_error"].values[-1]
     assert naive.attrs["state_count_ins"] == 29 and markov.attrs["state_count_ins"] == 35
     assert naive.attrs["state_count_receiver"] == 8
+    assert naive.attrs["filter_path"] == "filter-chain" and naive.attrs["filter_matched"] == 0
     assert np.all(naive["mean_lat_error"].values == 0.0)  # a vehicle at rest: no motion lag
 
 

@@ -183,6 +183,8 @@ def run(
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.node()} {platform.machine()} ({os.cpu_count()} CPUs)",
     })
+    if is_cascade(sc):  # the filters are the chain's, not the scenario's [filter]
+        ds.attrs.update({"filter_path": "filter-chain", "filter_matched": 0, "filter_update": "joseph"})
     if out is not None:
         write_results(ds, out)
         if mode == "montecarlo" and ck_finish is not None:
