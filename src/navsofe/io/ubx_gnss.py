@@ -1,4 +1,4 @@
-"""Galileo I/NAV and BeiDou D1 navigation messages from u-blox RXM-SFRBX, decoded into ephemerides.
+"""Galileo I/NAV, BeiDou D1/D2 and GLONASS navigation messages from u-blox RXM-SFRBX, decoded into ephemerides.
 
 The tables are the record table of :mod:`navsofe.io.navrecords` (the GPS field layout, as RINEX 3
 stores these systems): Galileo fields follow RINEX 3.04 Table A8 (``CodesL2`` = data sources,
@@ -21,7 +21,17 @@ AODE, ``GPSWeek`` = the BDT week + 1356 and the times of clock and ephemeris on 
   after splitting each word into its two 11-bit halves. Subframes 1-3 (BDS-SIS-ICD-B1I 3.0
   §5.2.4, Figures 5-4 to 5-6, Table 5-9): SOW, SatH1, AODC, URAI, WN, t_oc, TGD1, TGD2, the
   Klobuchar alpha/beta, a0-a2, AODE / Delta n, C_uc, M0, e, C_us, C_rc, C_rs, sqrt A, t_oe /
-  i0, C_ic, OmegaDot, C_is, IDOT, Omega0, omega. D2 (GEO, 2-s pages) is not decoded.
+  i0, C_ic, OmegaDot, C_is, IDOT, Omega0, omega.
+* **BeiDou D2** (GEO, PRN 1-5 and 59-63; u-blox sigId 1 B1I D2, 3 B2I D2, 10 B3I D2, or 0): the
+  same words, BCH check and SOW; subframe 1 of each 3-s frame carries one of 10 pages (page number
+  4 bits after the SOW), so an ephemeris takes one 30-s page cycle (§5.3.3, Figure 5-11): page 1
+  SatH1, AODC, URAI, WN, t_oc, TGD1, TGD2; 3 a0, a1 (MSBs); 4 a1, a2, AODE, Delta n, C_uc; 5
+  C_uc, M0, C_us, e; 6 e, sqrt A, C_ic; 7 C_ic, C_is, t_oe, i0; 8 i0, C_rc, C_rs, OmegaDot; 9
+  OmegaDot, Omega0, omega; 10 omega, IDOT (the fields split over two pages are joined MSBs
+  first, then sign-extended). Pages 1 and 3-10 are combined only when their SOWs are those of
+  one cycle (SOW_1 + 3 (p - 1)) and t_oc = t_oe, so no page of another issue is mixed in; the
+  record is the D1 one, and :class:`navsofe.gnss.systems.BeidouEphemeris` applies the GEO
+  rotation.
 
 * **GLONASS L1OF strings** (u-blox gnssId 6, 4 words: the 85-bit string MSB first, the idle
   bit first): strings 1-4 (GLONASS ICD 5.1 §4.4, Table 4.5; sign-magnitude fields) -> the
@@ -41,6 +51,7 @@ from navsofe.gpstime import gps_seconds_to_datetime64, week_sow_to_gps_seconds
 from navsofe.io.navrecords import NAV_FIELDS, nav_records
 
 __all__ = ["inav_page", "decode_inav_word", "galileo_ephemerides", "decode_bds_d1_subframe", "beidou_ephemerides",
+           "decode_bds_d2_page", "bds_d2_ephemeris",
            "crc24q_ok", "bch15_ok", "GST_WEEK_OFFSET", "BDT_WEEK_OFFSET", "glonass_string", "decode_glonass_string",
            "glonass_tb_gps", "glonass_ephemerides"]
 
@@ -274,15 +285,144 @@ def decode_bds_d1_subframe(words) -> dict | None:
     return out
 
 
+#: D2 subframe 1 pages 1 and 3-10 (BDS-SIS-ICD-B1I 3.0 §5.3.3, Figure 5-11): the fields of each
+#: page in transmission order after the page number, as (name, [(word, first info bit, n bits),
+#: ...]); the info bits of word 1 are 0-25, of words 2-10 0-21 (the parity bits not counted);
+#: "_msb"/"_lsb": the two pieces of a field that continues on the next page
+_D2_PAGES: dict[int, list[tuple[str, list[tuple[int, int, int]]]]] = {
+    1: [("sath1", [(2, 16, 1)]), ("aodc", [(2, 17, 5)]), ("urai", [(3, 0, 4)]), ("wn", [(3, 4, 13)]),
+        ("toc", [(3, 17, 5), (4, 0, 12)]), ("tgd1", [(4, 12, 10)]), ("tgd2", [(5, 0, 10)])],
+    3: [("a0", [(4, 10, 12), (5, 0, 12)]), ("a1_msb", [(5, 12, 4)])],
+    4: [("a1_lsb", [(2, 16, 6), (3, 0, 12)]), ("a2", [(3, 12, 10), (4, 0, 1)]), ("aode", [(4, 1, 5)]),
+        ("deltan", [(4, 6, 16)]), ("cuc_msb", [(5, 0, 14)])],
+    5: [("cuc_lsb", [(2, 16, 4)]), ("m0", [(2, 20, 2), (3, 0, 22), (4, 0, 8)]), ("cus", [(4, 8, 14), (5, 0, 4)]),
+        ("e_msb", [(5, 4, 10)])],
+    6: [("e_lsb", [(2, 16, 6), (3, 0, 16)]), ("sqrta", [(3, 16, 6), (4, 0, 22), (5, 0, 4)]), ("cic_msb", [(5, 4, 10)])],
+    7: [("cic_lsb", [(2, 16, 6), (3, 0, 2)]), ("cis", [(3, 2, 18)]), ("toe", [(3, 20, 2), (4, 0, 15)]),
+        ("i0_msb", [(4, 15, 7), (5, 0, 14)])],
+    8: [("i0_lsb", [(2, 16, 6), (3, 0, 5)]), ("crc", [(3, 5, 17), (4, 0, 1)]), ("crs", [(4, 1, 18)]),
+        ("omegadot_msb", [(4, 19, 3), (5, 0, 16)])],
+    9: [("omegadot_lsb", [(2, 16, 5)]), ("omega0", [(2, 21, 1), (3, 0, 22), (4, 0, 9)]),
+        ("omega_msb", [(4, 9, 13), (5, 0, 14)])],
+    10: [("omega_lsb", [(2, 16, 5)]), ("idot", [(2, 21, 1), (3, 0, 13)])],
+}
+#: signed (two's complement) D2 fields, whole or reassembled, and the scale factors of all
+#: (BDS-SIS-ICD-B1I 3.0 Table 5-9, the same as D1; TGDs 0.1 ns; toc, toe 2^3 s)
+_D2_SIGNED = {"tgd1", "tgd2", "a0", "a1", "a2", "deltan", "cuc", "m0", "cus", "cic", "cis", "i0", "crc", "crs",
+              "omegadot", "omega0", "omega", "idot"}
+_D2_SCALE = {"toc": 8.0, "tgd1": 1e-10, "tgd2": 1e-10, "a0": 2.0**-33, "a1": 2.0**-50, "a2": 2.0**-66,
+             "deltan": 2.0**-43 * _PI, "cuc": 2.0**-31, "m0": 2.0**-31 * _PI, "e": 2.0**-33, "cus": 2.0**-31,
+             "sqrta": 2.0**-19, "cic": 2.0**-31, "cis": 2.0**-31, "toe": 8.0, "i0": 2.0**-31 * _PI,
+             "crc": 2.0**-6, "crs": 2.0**-6, "omegadot": 2.0**-43 * _PI, "omega0": 2.0**-31 * _PI,
+             "omega": 2.0**-31 * _PI, "idot": 2.0**-43 * _PI}
+#: the fields split over two pages: (name, MSB piece, LSB piece, LSB bits)
+_D2_SPLIT = [("a1", "a1_msb", "a1_lsb", 18), ("cuc", "cuc_msb", "cuc_lsb", 4), ("e", "e_msb", "e_lsb", 22),
+             ("cic", "cic_msb", "cic_lsb", 8), ("i0", "i0_msb", "i0_lsb", 11),
+             ("omegadot", "omegadot_msb", "omegadot_lsb", 5), ("omega", "omega_msb", "omega_lsb", 5)]
+#: the width [bits] of each page field or piece
+_D2_WIDTH = {name: sum(n for _, _, n in parts) for fields in _D2_PAGES.values() for name, parts in fields}
+
+
+def _bits_n(n: int, v: int) -> int:
+    return v - (1 << n) if v >> (n - 1) else v
+
+
+def decode_bds_d2_page(words) -> dict | None:
+    """Decode one D2 subframe (GEO, 10 u-blox words, BCH-checked like D1) -> ``subframe``,
+    ``sow`` and, for subframe 1, ``page`` and the raw integers of the page's fields
+    (:data:`_D2_PAGES`; pieces of split fields unsigned), or None. Page 2 (ionosphere) and
+    subframes 2-5 give only the header."""
+    if len(words) < 10:
+        return None
+    b = _d1_bits(words)
+    if b is None or _u(b, 0, 11) != 0x712:
+        return None
+    out: dict = {"subframe": _u(b, 15, 3), "sow": _field(b, [(_w(1, 18), 8), (_w(2, 0), 12)])}
+    if out["subframe"] != 1:
+        return out
+    out["page"] = page = _u(b, _w(2, 12), 4)
+    for name, parts in _D2_PAGES.get(page, []):
+        out[name] = _field(b, [(_w(k, off), n) for k, off, n in parts])
+        if name in _D2_SIGNED:
+            out[name] = _bits_n(_D2_WIDTH[name], out[name])
+    return out
+
+
+def bds_d2_ephemeris(pages: dict[int, dict]) -> dict | None:
+    """One D2 ephemeris (SI values, the names of :func:`decode_bds_d1_subframe`) from subframe-1
+    pages 1 and 3-10 of one 30-s page cycle, or None: page p must carry SOW = SOW_1 + 3 (p - 1)
+    (one page per 3-s frame, so no page of another cycle, AODE or t_oe is mixed in), and t_oc
+    (page 1) must equal t_oe (page 7), as the ICD issues them together."""
+    need = (1, 3, 4, 5, 6, 7, 8, 9, 10)
+    if not all(p in pages for p in need):
+        return None
+    sow1 = pages[1]["sow"]
+    if any(pages[p]["sow"] != sow1 + 3 * (p - 1) for p in need):
+        return None
+    raw: dict = {}
+    for p in need:
+        raw.update({k: v for k, v in pages[p].items() if k not in ("subframe", "sow", "page")})
+    for name, msb, lsb, n_lsb in _D2_SPLIT:
+        v = (raw.pop(msb) << n_lsb) | raw.pop(lsb)
+        raw[name] = _bits_n(_D2_WIDTH[msb] + n_lsb, v) if name in _D2_SIGNED else v
+    if raw["toc"] != raw["toe"]:
+        return None
+    out = {k: raw[k] * _D2_SCALE[k] if k in _D2_SCALE else raw[k] for k in raw}
+    out["sow"] = sow1
+    return out
+
+
+def _bds_record(s1: dict, s2: dict, s3: dict, toe: float) -> tuple[list[float], float, np.datetime64]:
+    """The record-table row of a BeiDou ephemeris (fields of :func:`decode_bds_d1_subframe`:
+    ``s1`` clock and header, ``s2``/``s3`` orbit), its week, and t_oc as a datetime64 (BDT)."""
+    week = s1["wn"] + BDT_WEEK_OFFSET
+    vals = {"SVclockBias": s1["a0"], "SVclockDrift": s1["a1"], "SVclockDriftRate": s1["a2"],
+            "IODE": s1["aode"], "Crs": s2["crs"], "DeltaN": s2["deltan"], "M0": s2["m0"], "Cuc": s2["cuc"],
+            "Eccentricity": s2["e"], "Cus": s2["cus"], "sqrtA": s2["sqrta"], "Toe": toe, "Cic": s3["cic"],
+            "Omega0": s3["omega0"], "Cis": s3["cis"], "Io": s3["i0"], "Crc": s2["crc"], "omega": s3["omega"],
+            "OmegaDot": s3["omegadot"], "IDOT": s3["idot"], "CodesL2": 0.0, "GPSWeek": float(week),
+            "L2Pflag": 0.0, "SVacc": float(s1["urai"]), "health": float(s1["sath1"]), "TGD": s1["tgd1"],
+            "IODC": s1["tgd2"], "TransTime": float(s1["sow"]), "FitIntvl": np.nan}
+    wk_toc = week + (1 if s1["toc"] - s1["sow"] < -302400 else -1 if s1["toc"] - s1["sow"] > 302400 else 0)
+    return ([float(vals[f]) for f in NAV_FIELDS], float(week),
+            gps_seconds_to_datetime64(week_sow_to_gps_seconds(wk_toc, s1["toc"])))
+
+
+#: u-blox sigIds read for BeiDou: 0 B1I D1, 4 B3I D1 (MEO/IGSO); 1 B1I D2, 3 B2I D2, 10 B3I D2
+#: and 0 (receivers without a sigId write 0) for GEO
+_BDS_D1_SIGS = (0, 4)
+_BDS_D2_SIGS = (0, 1, 3, 10)
+
+
 def beidou_ephemerides(sf: pd.DataFrame) -> xr.Dataset | None:
-    """BeiDou MEO/IGSO ephemerides from the D1 subframes of an SFRBX table (times on BDT)."""
-    rows = sf[(sf["gnss"] == 3) & (sf["sig_id"].isin([0, 4])) & (sf["n_words"] >= 10)]
+    """BeiDou ephemerides from an SFRBX table (times on BDT): D1 subframes 1-3 of MEO/IGSO
+    satellites, D2 subframe-1 pages 1-10 of GEO satellites (PRN 1-5, 59-63)."""
+    rows = sf[(sf["gnss"] == 3) & (sf["sig_id"].isin(_BDS_D1_SIGS + _BDS_D2_SIGS)) & (sf["n_words"] >= 10)]
     latest: dict[str, dict[int, dict]] = {}
+    d2: dict[tuple, dict[int, dict]] = {}
     records: dict[tuple, list[float]] = {}
     meta: dict[tuple, tuple] = {}
-    for sv, words in zip(rows["sv"], rows["words"], strict=True):
+    for sv, sig, words in zip(rows["sv"], rows["sig_id"], rows["words"], strict=True):
         prn = int(sv[1:])
         if prn <= 5 or prn >= 59:  # GEO: D2
+            if int(sig) not in _BDS_D2_SIGS:
+                continue
+            p = decode_bds_d2_page(list(words))
+            if p is None or p["subframe"] != 1:
+                continue
+            cur = d2.setdefault((sv, int(sig)), {})
+            cur[p["page"]] = p
+            if p["page"] != 10:
+                continue
+            eph = bds_d2_ephemeris(cur)
+            if eph is None:
+                continue
+            key = (sv, eph["aode"], eph["toe"])
+            if key not in records:
+                records[key], _, toc = _bds_record(eph, eph, eph, eph["toe"])
+                meta[key] = (sv, toc)
+            continue
+        if int(sig) not in _BDS_D1_SIGS:
             continue
         d = decode_bds_d1_subframe(list(words))
         if d is None or d["subframe"] not in (1, 2, 3):
@@ -296,25 +436,16 @@ def beidou_ephemerides(sf: pd.DataFrame) -> xr.Dataset | None:
         if not (s2["sow"] - s1["sow"] == 6 and s3["sow"] - s2["sow"] == 6):
             continue
         toe = ((s2["toe_msb"] << 15) | s3["toe_lsb"]) * 8.0
-        week = s1["wn"] + BDT_WEEK_OFFSET
         key = (sv, s1["aode"], toe)
         if key in records:
             continue
-        vals = {"SVclockBias": s1["a0"], "SVclockDrift": s1["a1"], "SVclockDriftRate": s1["a2"],
-                "IODE": s1["aode"], "Crs": s2["crs"], "DeltaN": s2["deltan"], "M0": s2["m0"], "Cuc": s2["cuc"],
-                "Eccentricity": s2["e"], "Cus": s2["cus"], "sqrtA": s2["sqrta"], "Toe": toe, "Cic": s3["cic"],
-                "Omega0": s3["omega0"], "Cis": s3["cis"], "Io": s3["i0"], "Crc": s2["crc"], "omega": s3["omega"],
-                "OmegaDot": s3["omegadot"], "IDOT": s3["idot"], "CodesL2": 0.0, "GPSWeek": float(week),
-                "L2Pflag": 0.0, "SVacc": float(s1["urai"]), "health": float(s1["sath1"]), "TGD": s1["tgd1"],
-                "IODC": s1["tgd2"], "TransTime": float(s1["sow"]), "FitIntvl": np.nan}
-        wk_toc = week + (1 if s1["toc"] - s1["sow"] < -302400 else -1 if s1["toc"] - s1["sow"] > 302400 else 0)
-        records[key] = [float(vals[f]) for f in NAV_FIELDS]
-        meta[key] = (sv, gps_seconds_to_datetime64(week_sow_to_gps_seconds(wk_toc, s1["toc"])))
+        records[key], _, toc = _bds_record(s1, s2, s3, toe)
+        meta[key] = (sv, toc)
     if not records:
         return None
     keys = list(records)
     ds = nav_records([meta[k][0] for k in keys], [meta[k][1] for k in keys], [records[k] for k in keys])
-    ds.attrs.update(reader="navsofe UBX RXM-SFRBX BeiDou D1 decoder", system="C", time_system="BDT",
+    ds.attrs.update(reader="navsofe UBX RXM-SFRBX BeiDou D1/D2 decoder", system="C", time_system="BDT",
                     tgd_meaning="TGD = TGD1 (B1I), IODC = TGD2 (B2I) [s]; toc/toe on BDT")
     return ds
 
