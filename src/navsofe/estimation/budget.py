@@ -609,17 +609,8 @@ def _fused(problem: Problem, prep: Prepared, sources: list[Source], progress) ->
                 C[:, k, :] = 0.0
                 C[:, :, k] = 0.0
                 X[k, :] = 0.0
-                for j in np.unique(owner[idx]):
-                    sel = owner[idx] == j
-                    if j < 0:
-                        if np.any(cov[np.ix_(sel, sel)] != 0):
-                            raise RuntimeError("a reset re-initialises states of no initial source")
-                        continue
-                    L = _psd_sqrt(cov[np.ix_(sel, sel)])
-                    new = np.zeros((n, L.shape[1]))
-                    new[k[sel]] = L
-                    X = np.hstack([X, new])
-                    col_box[0] = np.concatenate([col_box[0], np.full(L.shape[1], j, dtype=np.int64)])
+                for j, sel in _owned_reset_blocks(owner[idx], cov):
+                    X, col_box[0] = _extend_initial_factor(X, col_box[0], k[sel], j, cov[np.ix_(sel, sel)])
             X_box[0] = np.ascontiguousarray(X)
         t = ev.time
         for i, comps in ev.updates:
@@ -703,17 +694,8 @@ def _matched(problem: Problem, prep: Prepared, sources: list[Source], progress) 
                 C[idx, :, :] = 0.0
                 C[:, :, idx] = 0.0
                 X[idx, :] = 0.0
-                for j in np.unique(owner[idx]):
-                    sel = owner[idx] == j
-                    if j < 0:
-                        if np.any(cov[np.ix_(sel, sel)] != 0):
-                            raise RuntimeError("a reset re-initialises states of no initial source")
-                        continue
-                    L = _psd_sqrt(cov[np.ix_(sel, sel)])
-                    new = np.zeros((n, L.shape[1]))
-                    new[idx[sel]] = L
-                    X = np.hstack([X, new])
-                    col = np.concatenate([col, np.full(L.shape[1], j)])
+                for j, sel in _owned_reset_blocks(owner[idx], cov):
+                    X, col = _extend_initial_factor(X, col, idx[sel], j, cov[np.ix_(sel, sel)])
         if ev.updates:
             rows = _epoch_rows(prep, ev, t, rows_cache)
             m = len(rows)
@@ -976,6 +958,33 @@ def _joint(problem: Problem, prep: Prepared, sources: list[Source], progress) ->
     return _result(prep, sources, out, filt.nonpositive)
 
 
+def _owned_reset_blocks(owners: np.ndarray, cov: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """Split a truth reset's fresh covariance by the initial source that owns each state.
+
+    Returns ``(source, mask)`` pairs over the reset's states; a fresh covariance on states that
+    belong to no initial source is refused (it would fall outside every contribution).
+    """
+    out = []
+    for j in np.unique(owners):
+        sel = owners == j
+        if j < 0:
+            if np.any(cov[np.ix_(sel, sel)] != 0):
+                raise RuntimeError("a reset re-initialises states of no initial source")
+            continue
+        out.append((int(j), sel))
+    return out
+
+
+def _extend_initial_factor(X: np.ndarray, col: np.ndarray, rows: np.ndarray, source: int,
+                           block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Append the square root of a reset's fresh covariance ``block`` (on ``rows``) to the
+    initial-condition factor ``X``, its columns owned by ``source`` (``col``)."""
+    L = _psd_sqrt(block)
+    new = np.zeros((X.shape[0], L.shape[1]))
+    new[rows] = L
+    return np.hstack([X, new]), np.concatenate([col, np.full(L.shape[1], source, dtype=np.int64)])
+
+
 def _joint_resets(Ptt, Pte, Pee, T, rt, rf, owner, S):
     """The reset transform of :func:`navsofe.estimation.covariance._apply_resets` on every
     member; the fresh covariance goes to the owning initial source and to the total."""
@@ -988,12 +997,7 @@ def _joint_resets(Ptt, Pte, Pee, T, rt, rf, owner, S):
         cov = np.asarray(cov)
         A[idx, idx] = 0.0
         Qn[S][np.ix_(idx, idx)] = cov
-        for j in np.unique(owner[idx]):
-            sel = owner[idx] == j
-            if j < 0:
-                if np.any(cov[np.ix_(sel, sel)] != 0):
-                    raise RuntimeError("a reset re-initialises states of no initial source")
-                continue
+        for j, sel in _owned_reset_blocks(owner[idx], cov):
             Qn[j][np.ix_(idx[sel], idx[sel])] = cov[np.ix_(sel, sel)]
     Af = np.eye(nf)
     for idx, _cov in rf:
