@@ -6,9 +6,9 @@ writable (an editable install, a virtual environment), else in numba's user-wide
 (``~/.cache/numba``; ``NUMBA_CACHE_DIR`` overrides both). A cold cache costs tens of seconds
 at the first run; a warm one a fraction of a second. :func:`warm_up` calls every kernel once
 with the argument types navsofe's runs pass -- the estimation engine (covariance analysis in
-float64 U-D and Joseph form and float32 U-D, the error budget's gain pass and stack, the Monte
-Carlo EKF on carried U-D factors, Bierman's update single, batched and masked, the
-U-D factorisation, Thornton's MWGS), the strapdown mechanisation (free and reference vertical)
+float64 U-D and Joseph form and float32 U-D, a mismatched filter's joint covariance, the error
+budget's gain pass and stack, the Monte Carlo EKF on carried U-D factors, Bierman's update
+single, batched and masked, the U-D factorisation, Thornton's MWGS), the strapdown mechanisation (free and reference vertical)
 and the recorded-data filter (its compiled forward loop with GNSS fixes, ZUPT/ZARU and NHC, and
 the error dynamics on their own) -- so that later runs only load them. It is run
 
@@ -41,7 +41,7 @@ _PACKAGE = Path(__file__).resolve().parent
 #: The modules that define compiled kernels (their sources key the stamp).
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
                   "estimation/_budget_kernels.py", "estimation/_ekf_kernels.py",
-                  "estimation/batch_discretize.py",
+                  "estimation/_joint_kernels.py", "estimation/batch_discretize.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 
 #: A background warm-up younger than this is taken to be still running [s].
@@ -147,6 +147,8 @@ def _engine_kernels() -> None:
         ud_update_inplace(U, d, h, 1.0)  # writable h
         h.flags.writeable = False
         ud_update_inplace(U, d, h, 1.0)  # read-only h (a broadcast or a view)
+    mismatched = FilterDesign(system, np.eye(n), matched=False)
+    run_covariance(Problem(system, mismatched, 0.0, 20.0, 1.0, 4.0))  # _joint_kernels: a mismatched filter
     from navsofe.estimation.budget import make_sources, run_budget
 
     problem = Problem(system, FilterDesign(system, np.eye(n), matched=True), 0.0, 20.0, 1.0, 4.0)

@@ -50,8 +50,9 @@ def test_auto_runs_the_compiled_path_of_the_update(update, expected):
     assert np.array_equal(run_covariance(explicit).sigma_filter, res.sigma_filter)
 
 
-def test_auto_runs_the_event_loop_for_a_mismatched_filter_or_a_restart_run():
-    assert choose_path(_problem(matched=False)) == "event-loop"
+def test_auto_runs_the_event_loop_for_a_mismatched_joseph_filter_or_a_restart_run():
+    assert choose_path(_problem(matched=False)) == ("ud-carried" if _kernels.HAVE_NUMBA else "event-loop")
+    assert choose_path(_problem("joseph", matched=False)) == "event-loop"
     prob = _problem()
     prob.keep_truth = True
     assert choose_path(prob) == "event-loop"
@@ -70,7 +71,7 @@ def test_the_event_loop_is_a_public_choice_and_agrees():
 @pytest.mark.parametrize(("kw", "message"), [
     ({"update": "joseph", "path": "ud-carried"}, "runs update = 'ud'"),
     ({"update": "ud", "path": "covariance-form"}, "runs update = 'joseph'"),
-    ({"path": "ud-carried", "matched": False}, "needs a matched filter"),
+    ({"update": "joseph", "path": "covariance-form", "matched": False}, "needs a matched filter"),
     ({"path": "fast"}, "filter path must be one of"),
 ])
 def test_a_path_that_cannot_run_is_refused(kw, message):

@@ -47,7 +47,7 @@ def test_identity_combinations_reproduce_the_three_state_design():
     comb = run_covariance(p)
     p.filter = FilterDesign(fsys, fd.matrix(0.0), matched=False, linearization="nominal")
     const = run_covariance(p)  # the same filter through the constant-T path
-    assert comb.path == const.path == "event-loop"
+    assert comb.path == const.path  # the compiled joint path with numba, else the event loop
     np.testing.assert_allclose(comb.sigma_true, const.sigma_true, rtol=1e-12, atol=0)
     np.testing.assert_allclose(comb.sigma_filter, const.sigma_filter, rtol=1e-12, atol=0)
     order = [ref.state_names.index(n) for n in comb.state_names]

@@ -132,13 +132,15 @@ def choose_path(problem: Problem, requested: str | None = None) -> str:
     str
         ``"ud-carried"``, ``"covariance-form"`` or ``"event-loop"`` (``"auto"`` resolved: the
         compiled path of ``update`` for a matched filter with numba and no truth covariance
-        kept, else the event loop).
+        kept; ``"ud-carried"`` for a mismatched filter with ``update="ud"`` in float64 and
+        numba, the compiled joint path of :mod:`.compiled_joint`; else the event loop).
 
     Raises
     ------
     UserError
         If the requested path cannot run the problem (the other ``update``, a mismatched
-        filter, a kept truth covariance, no numba) or is not a path.
+        filter other than U-D float64, a matched filter with a kept truth covariance, no
+        numba) or is not a path.
     """
     design = problem.filter
     path = design.path if requested is None else requested
@@ -146,16 +148,20 @@ def choose_path(problem: Problem, requested: str | None = None) -> str:
         raise UserError(f"filter path must be one of {', '.join(map(repr, FILTER_PATHS))}, got {path!r}")
     compiled = COMPILED_PATH.get(design.update)
     if path == "auto":
-        ok = compiled and design.matched and not problem.keep_truth and _kernels.HAVE_NUMBA
+        if not design.matched:
+            return "ud-carried" if _joint_compiled(design) else "event-loop"
+        ok = compiled and not problem.keep_truth and _kernels.HAVE_NUMBA
         return compiled if ok else "event-loop"
     if path == "event-loop":
         return path
     if path != compiled:
         need = next(u for u, p in COMPILED_PATH.items() if p == path)
         raise UserError(f"filter path {path!r} runs update = {need!r}, but the filter has update = {design.update!r}")
+    if not design.matched and not _joint_compiled(design):
+        raise UserError(f"filter path {path!r} needs a matched filter (the filter is the truth model) or, for a "
+                        "reduced or mistuned filter, update = 'ud' in float64 with numba; else use path 'event-loop'")
     if not design.matched:
-        raise UserError(f"filter path {path!r} needs a matched filter (the filter is the truth model); "
-                        "a reduced or mistuned filter runs on path 'event-loop'")
+        return path  # the compiled joint path (compiled_joint) keeps the truth covariance anyway
     if problem.keep_truth:
         raise UserError(f"filter path {path!r} does not propagate the truth covariance that a restart "
                         "file needs (save_restart): use path 'event-loop' or 'auto'")
@@ -163,6 +169,12 @@ def choose_path(problem: Problem, requested: str | None = None) -> str:
         raise UserError(f"filter path {path!r} is compiled with numba, which is not available "
                         "(NAVSOFE_NO_NUMBA is set or numba is not installed): use path 'event-loop' or 'auto'")
     return path
+
+
+def _joint_compiled(design) -> bool:
+    """Whether a mismatched design runs on the compiled joint path (:mod:`.compiled_joint`):
+    Bierman (U-D) updates in float64, with numba."""
+    return design.update == "ud" and np.dtype(design.dtype) == np.float64 and _kernels.HAVE_NUMBA
 
 
 def _run_covariance(problem: Problem, progress=None, *, force_joint: bool = False,
@@ -175,6 +187,13 @@ def _run_covariance(problem: Problem, progress=None, *, force_joint: bool = Fals
         ran = "event-loop" if force_joint else choose_path(problem, path)
         if ran == "event-loop":
             res = _event_loop(problem, prep, progress, force_joint)
+        elif not problem.filter.matched:
+            from navsofe.estimation import compiled_joint
+
+            try:
+                res = compiled_joint.run_joint(problem, prep, progress)
+            except compiled_joint.JointFallbackError:
+                res = _event_loop(problem, Prepared(problem), progress, False)
         else:
             from navsofe.estimation import compiled_covariance
 

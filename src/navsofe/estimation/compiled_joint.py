@@ -1,0 +1,280 @@
+"""Mismatched covariance analysis on the compiled event loop (:mod:`._joint_kernels`).
+
+The equations of :func:`navsofe.estimation.covariance.run_covariance` for a filter that is not
+the truth model (a reduced filter, a constant map T or a time-varying M(t) of combination
+states; docs/engine.md): the truth covariance Ptt, the cross covariance Pte of the truth and
+the estimation error, the error covariance Pee and the filter's own covariance, carried as
+U-D factors (as on path ``"ud-carried"``), propagate in one compiled call per chunk of events.
+Python builds the tables: the truth's and the filter's transitions (block form; the filter's
+in the kernel order of :func:`~navsofe.estimation.compiled_covariance.kernel_order`, in which
+Pte and Pee are kept too), the distinct maps M(t) as sparse rows, the scalar rows of truth and
+filter. Resets and jumps of M(t) (rare) are applied between chunks by the dense transform of
+the event loop (:func:`~navsofe.estimation.covariance._apply_resets`).
+
+Runs a U-D (``update="ud"``), float64 filter. If the filter's U-D factors leave the
+floating-point range, or a diagonal transition is too small to divide by, the whole analysis
+is repeated on the NumPy event loop (:class:`JointFallbackError`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navsofe.estimation.compiled_covariance import _Chunk, _State, kernel_order
+from navsofe.estimation.covariance import CovarianceResult, _apply_resets
+from navsofe.estimation.problem import Prepared, Problem, substeps
+from navsofe.estimation.whitening import decorrelate_pair
+
+__all__ = ["JointFallbackError", "run_joint", "sparse_rows"]
+
+#: events per compiled call
+CHUNK_EVENTS = 256
+
+
+class JointFallbackError(Exception):
+    """The compiled joint path cannot go on (factors out of range): run the event loop."""
+
+
+def sparse_rows(maps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maps (K of shape (n_f, n_t)) as padded sparse rows.
+
+    Parameters
+    ----------
+    maps : list of ndarray
+        Dense maps, rows in the order the kernel uses.
+
+    Returns
+    -------
+    ptr : ndarray of int64, shape (K, n_f + 1)
+        Row i of map k holds entries ``ptr[k, i]:ptr[k, i + 1]``.
+    col, val : ndarray, shape (K, nnz_max)
+        Column (truth state) and value of each entry, zero-padded.
+    """
+    M = np.asarray(maps, dtype=float)
+    K, nf, _nt = M.shape
+    nzm = M != 0
+    counts = nzm.sum(axis=2)  # (K, nf)
+    ptr = np.zeros((K, nf + 1), dtype=np.int64)
+    np.cumsum(counts, axis=1, out=ptr[:, 1:])
+    width = max(int(ptr[:, -1].max()) if K else 0, 1)
+    col = np.zeros((K, width), dtype=np.int64)
+    val = np.zeros((K, width))
+    k, i, j = np.nonzero(nzm)  # row-major: entries of one map in row order
+    pos = np.arange(len(k)) - np.concatenate([[0], np.cumsum(ptr[:, -1])[:-1]])[k]
+    col[k, pos] = j
+    val[k, pos] = M[k, i, j]
+    return ptr, col, val
+
+
+class _Maps:
+    """The distinct maps of one chunk (kept alive, so their ids stay unique)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.arrays: list[np.ndarray] = []
+        self.index: dict[int, int] = {}
+
+    def add(self, M: np.ndarray) -> int:
+        k = self.index.get(id(M))
+        if k is None:
+            k = self.index[id(M)] = len(self.arrays)
+            self.arrays.append(M)
+        return k
+
+
+def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
+    """Run a mismatched covariance analysis on the compiled joint path.
+
+    Parameters
+    ----------
+    problem : Problem
+        A filter design with ``update="ud"`` in float64, not matched.
+    prep : Prepared
+        ``Prepared(problem)``.
+    progress : callable or None
+        Called with the time [s] reached after each chunk of events.
+
+    Returns
+    -------
+    CovarianceResult
+        As the event loop's, with ``path="ud-carried"``.
+
+    Raises
+    ------
+    JointFallbackError
+        When the U-D factors leave the floating-point range (the caller runs the event loop).
+    """
+    from navsofe.estimation import _joint_kernels as kernels
+
+    nf, nt, c = prep.nf, prep.nt, prep.sf.nc
+    q = kernel_order(prep)
+    qinv = np.empty_like(q)
+    qinv[q] = np.arange(len(q))
+    varying = prep.state_map is not None
+
+    if problem.initial is not None:
+        ini = problem.initial
+        Ptt = prep.st.permute(ini.p_tt)
+        Pte = ini.p_te[np.ix_(prep.st.order, prep.sf.order)]
+        Pee = prep.sf.permute(ini.p_ee)
+        Pf0 = prep.sf.permute(ini.p_filter)
+    else:
+        _, Ptt = prep.truth_initial()
+        Pte = Ptt @ prep.T.T
+        Pee = prep.T @ Ptt @ prep.T.T
+        Pf0 = prep.filter_initial()
+    Ptt = np.ascontiguousarray(Ptt, dtype=float)
+    Pte = np.ascontiguousarray(Pte[:, q], dtype=float)
+    Pee = np.ascontiguousarray(Pee[np.ix_(q, q)], dtype=float)
+    state = _State(np.asarray(Pf0, dtype=float)[np.ix_(q, q)], c, True, np.float64)
+
+    n_out = len(prep.output_times)
+    sig_f = np.zeros((n_out, nf))
+    sig_t = np.zeros((n_out, nf))
+    names = [(name, unit) for name, unit, _ in prep.derived_rows(problem.t0)]
+    dsig_f = np.zeros((n_out, len(names)))
+    dsig_t = np.zeros((n_out, len(names)))
+    drows = np.zeros((n_out, len(names), nf))
+    n_sc = len(prep.scalars)
+    res_sig = np.zeros(n_sc)
+    res_true = np.zeros(n_sc)
+    rows_cache: dict[int, tuple] = {}
+
+    def rows_of(i, t):
+        """Decorrelated truth rows (internal order) and filter rows (kernel order) of measurement i at t."""
+        if i in rows_cache:
+            return rows_cache[i]
+        out = prep.measurement_rows(i, t)
+        Ht, Rt, Hf, Rf = out
+        Ht, rt, Hf, rf = decorrelate_pair(Ht, Rt, Hf, Rf, prep.pairs[i][0].name)
+        res = (np.asarray(Ht, dtype=float), np.asarray(rt, dtype=float), np.asarray(Hf, dtype=float)[:, q],
+               np.asarray(rf, dtype=float))
+        if prep._rows_cache.get(i) is out:  # a constant measurement
+            rows_cache[i] = res
+        return res
+
+    fchunk = _Chunk(np.float64, c, q[c:] - c)
+    tchunk = _Chunk(np.float64, prep.st.nc, np.arange(nt - prep.st.nc))
+    maps = _Maps()
+    kmaps: dict[int, np.ndarray] = {}  # id of an internal-order map -> its rows in kernel order
+
+    def kernel_map(M: np.ndarray) -> int:
+        Mk = kmaps.get(id(M))
+        if Mk is None or Mk[0] is not M:
+            if len(kmaps) > 64:
+                kmaps.clear()
+            Mk = kmaps[id(M)] = (M, np.ascontiguousarray(M[q]))
+        return maps.add(Mk[1])
+
+    steps: dict[str, list] = {"m0": [], "m1": []}
+    sc: dict[str, list] = {"HT": [], "RT": [], "map": []}
+    counter = {"isc": 0}
+    bad = {"n": 0}
+
+    def run_chunk() -> None:
+        ev = fchunk.event_arrays(nf)
+        ftab = fchunk.tables_arrays(ud=True)
+        if ftab is None:
+            raise JointFallbackError("a diagonal transition below 1e-150")
+        ttab = tchunk.tables_arrays(ud=False)
+        ptr, col, val = sparse_rows(maps.arrays)
+        i64 = np.int64
+        HT = np.array(sc["HT"], dtype=float).reshape(-1, nt)
+        RT = np.array(sc["RT"], dtype=float)
+        tr_ptr, f_ids, sc_ptr, H, R, out = ev
+        t_ids = np.array(tchunk.tr_ids, dtype=i64)
+        bad["n"] += kernels.run_events_joint(
+            Ptt, Pte, Pee, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
+            np.array(steps["m1"], dtype=i64), *ttab, *ftab, ptr, col, val, sc_ptr, H, R, HT, RT,
+            np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
+            fchunk.sc_offset)
+        if not state.sound():
+            raise JointFallbackError("U-D factors out of range")
+
+    def flush() -> None:
+        if fchunk.n_events:
+            run_chunk()
+            fchunk.reset()
+            tchunk.reset()
+            maps.reset()
+            for v in (*steps.values(), *sc.values()):
+                v.clear()
+        fchunk.sc_offset = counter["isc"]
+
+    def dense_transform(Ta, Tb, rt, rf) -> None:
+        """A reset or a jump of the map at one time, by the event loop's dense transform."""
+        nonlocal Ptt, Pte, Pee
+        Pf = state.covariance()[np.ix_(qinv, qinv)]
+        Ptt, Pte_i, Pee_i, Pf = _apply_resets(Ptt, Pte[:, qinv], Pee[np.ix_(qinv, qinv)], Pf, Ta, rt, rf, False,
+                                              T_before=Tb)
+        Ptt = np.ascontiguousarray(Ptt)
+        Pte = np.ascontiguousarray(Pte_i[:, q])
+        Pee = np.ascontiguousarray(Pee_i[np.ix_(q, q)])
+        state.set(Pf[np.ix_(q, q)])
+
+    T = prep.T
+    t = problem.t0
+    for ev in prep.events:
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            tr_t, tr_f = prep.transitions(ts, h)
+            fchunk.add_transition(tr_f)
+            tchunk.add_transition(tr_t)
+            if varying:
+                steps["m0"].append(kernel_map(prep.mapping_at(ts)))
+                steps["m1"].append(kernel_map(prep.mapping_at(ts + h, before=True)))
+            else:
+                k = kernel_map(T)
+                steps["m0"].append(k)
+                steps["m1"].append(k)
+        t = ev.time
+        jump = False
+        if varying and not ev.reset:
+            jump = not np.array_equal(prep.mapping_at(t, before=True), prep.mapping_at(t))
+        if ev.reset or jump:
+            fchunk.end_event(-1)
+            flush()
+            rt, rf = prep.resets(t) if ev.reset else ([], [])
+            dense_transform(prep.mapping_at(t), prep.mapping_at(t, before=True), rt, rf)
+        Tcur = prep.mapping_at(t)
+        for i, comps in ev.updates:
+            Ht, rt_vec, Hs, rs = rows_of(i, t)
+            km = kernel_map(Tcur)
+            for j in range(len(comps)):
+                fchunk.add_scalar(Hs[j], rs[j])
+                sc["HT"].append(Ht[j])
+                sc["RT"].append(rt_vec[j])
+                sc["map"].append(km)
+                counter["isc"] += 1
+        if ev.output is not None:
+            for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
+                drows[ev.output, j] = np.asarray(row)[q]
+        fchunk.end_event(-1 if ev.output is None else ev.output)
+        if fchunk.n_events >= CHUNK_EVENTS or fchunk.n_tables >= CHUNK_EVENTS:
+            flush()
+            if progress is not None:
+                progress(t)
+    flush()
+    if progress is not None:
+        progress(t)
+
+    to_model = qinv[prep.sf.inverse]  # model index -> kernel index
+    inv_t = prep.st.inverse
+    Pk = state.covariance()
+    final = {"p_filter": Pk[np.ix_(to_model, to_model)], "p_ee": Pee[np.ix_(to_model, to_model)],
+             "p_tt": Ptt[np.ix_(inv_t, inv_t)], "p_te": Pte[np.ix_(inv_t, to_model)]}
+    derived = {name: (unit, dsig_t[:, j].copy(), dsig_f[:, j].copy()) for j, (name, unit) in enumerate(names)}
+    return CovarianceResult(
+        times=prep.output_times,
+        **prep.result_labels(),
+        sigma_filter=sig_f[:, to_model],
+        sigma_true=sig_t[:, to_model],
+        derived=derived,
+        residual_sigma=res_sig,
+        residual_sigma_true=res_true,
+        final=final,
+        form="U-D factors carried through the run, joint covariance compiled",
+        path="ud-carried",
+        nonpositive_innovations=int(bad["n"]),
+    )

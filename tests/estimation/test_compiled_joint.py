@@ -1,0 +1,92 @@
+"""The compiled joint path of a mismatched filter (estimation/compiled_joint.py,
+_joint_kernels.py) against the NumPy event loop and an independent brute-force propagation:
+a 5-state truth with a turning combination state that jumps at a reset, the 115-state GPS/INS
+truth with a reduced filter (constant T) and with line-of-sight states (M(t) moving every
+step), static and on the fighter flight (time-varying transitions), in reduced run lengths."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from navsofe.estimation import _kernels
+from navsofe.estimation.compiled_joint import sparse_rows
+from navsofe.estimation.covariance import _run_covariance, run_covariance
+from navsofe.scenarios.loader import load_scenario
+
+needs_numba = pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: no compiled joint path")
+
+#: agreement of the compiled joint path with the event loop (the same equations, another order
+#: of the sums; the filter's U-D factors carried instead of re-formed at each epoch)
+RTOL = 1e-9
+
+
+def _combination_module():
+    path = Path(__file__).resolve().parents[1] / "models" / "test_combination.py"
+    spec = importlib.util.spec_from_file_location("_combination_case", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _assert_same(a, b, rtol=RTOL):
+    """Every output of two covariance results (sigmas, derived, residual sigmas, final blocks)."""
+    np.testing.assert_allclose(a.sigma_true, b.sigma_true, rtol=rtol, atol=0)
+    np.testing.assert_allclose(a.sigma_filter, b.sigma_filter, rtol=rtol, atol=0)
+    np.testing.assert_allclose(a.residual_sigma, b.residual_sigma, rtol=rtol, atol=0)
+    np.testing.assert_allclose(a.residual_sigma_true, b.residual_sigma_true, rtol=rtol, atol=0)
+    for name, (_u, st, sf) in b.derived.items():
+        np.testing.assert_allclose(a.derived[name][1], st, rtol=rtol, atol=0)
+        np.testing.assert_allclose(a.derived[name][2], sf, rtol=rtol, atol=0)
+    for key in ("p_tt", "p_te", "p_ee", "p_filter"):
+        scale = np.max(np.abs(b.final[key]))
+        np.testing.assert_allclose(a.final[key], b.final[key], rtol=0, atol=rtol * scale)
+
+
+def test_sparse_rows_hold_the_maps():
+    rng = np.random.default_rng(1)
+    maps = [np.where(rng.random((4, 6)) < 0.3, rng.normal(size=(4, 6)), 0.0) for _ in range(3)]
+    ptr, col, val = sparse_rows(maps)
+    for k, M in enumerate(maps):
+        back = np.zeros_like(M)
+        for i in range(4):
+            for p in range(ptr[k, i], ptr[k, i + 1]):
+                back[i, col[k, p]] = val[k, p]
+        np.testing.assert_array_equal(back, M)
+
+
+@needs_numba
+def test_turning_combination_with_a_jump_at_a_reset_equals_brute_force_and_the_event_loop():
+    mod = _combination_module()
+    problem, fd = mod.small_problem()
+    problem.filter.update = "ud"
+    res = run_covariance(problem)
+    assert res.path == "ud-carried"
+    times, sig_true, sig_f = mod.brute_force(problem, fd)
+    k = np.searchsorted(res.times, times)
+    np.testing.assert_allclose(res.sigma_filter[k], sig_f, rtol=1e-9)
+    np.testing.assert_allclose(res.sigma_true[k], sig_true, rtol=1e-9)
+    _assert_same(res, _run_covariance(problem, path="event-loop"), rtol=1e-11)
+
+
+def _segment(name: str, t_end: float):
+    p = load_scenario(name).problem()
+    p.t_end = t_end
+    return p
+
+
+@needs_numba
+@pytest.mark.parametrize(("name", "t_end"), [
+    ("gps-ins-static-reduced-nocode", 300.0),  # constant T (code-loop states dropped)
+    ("gps-ins-static-reduced-los", 300.0),  # M(t) moving at every step
+    ("gps-ins-fighter-compact", 60.0),  # time-varying transitions, M(t), added Q
+])
+def test_gps_ins_segments_equal_the_event_loop(name, t_end):
+    """Before the first pseudorange (490 s static): see the next test for the epoch after it."""
+    p = _segment(name, t_end)
+    res = run_covariance(p)
+    assert res.path == "ud-carried"
+    _assert_same(res, _run_covariance(p, path="event-loop"))
