@@ -390,9 +390,12 @@ class DynamicsRelinearization:
     truth X (B, n_t) and estimates X_hat (B, n_f), internal orders).
     """
 
-    def __init__(self, prep) -> None:
+    def __init__(self, prep, dynamics=None, structure: Structure | None = None) -> None:
         self.prep = prep
-        self.dyn = prep.problem.filter.system.dynamics
+        #: the model whose F is relinearised (default the filter's; the nonlinear truth of
+        #: :mod:`navsofe.estimation.nonlinear_truth` passes the truth's) and its partition
+        self.dyn = prep.problem.filter.system.dynamics if dynamics is None else dynamics
+        self.structure = prep.sf if structure is None else structure
         self._cache: dict = {}
         self._masked: tuple | None = None
 
@@ -404,18 +407,24 @@ class DynamicsRelinearization:
             return None
         idx, G = sens
         F, Qc = self.dyn.matrices(tm)
-        return transition_derivative(F, Qc, dt, self.prep.sf, idx, self._active(F, G), self._cache,
+        return transition_derivative(F, Qc, dt, self.structure, idx, self._active(F, G, idx), self._cache,
                                      REUSE_TOLERANCE)
 
-    def _active(self, F: np.ndarray, G: np.ndarray) -> np.ndarray:
+    def _active(self, F: np.ndarray, G: np.ndarray, idx=None) -> np.ndarray:
         """G on the entries of F that are nonzero on the reference trajectory (cached by the
         pattern): a coupling the model does not have there (the transport rate of a vehicle
-        at rest) is not created by the relinearisation."""
+        at rest) is not created by the relinearisation. Directions the model lists in
+        ``unmasked_sensitivity`` (model indices; the LN-93's attitude terms, whose second-order
+        couplings lie where the reference F is zero) are kept whole."""
         pat = F != 0
         hit = self._masked
         if hit is not None and hit[0] is G and np.array_equal(hit[1], pat):
             return hit[2]
         Gm = np.where(pat, G, 0.0)
+        whole = getattr(self.dyn, "unmasked_sensitivity", ())
+        if len(whole) and idx is not None:
+            keep = np.isin(np.asarray(idx), np.asarray(whole))
+            Gm[keep] = G[keep]
         Gm.setflags(write=False)
         self._masked = (G, pat, Gm)
         return Gm

@@ -30,6 +30,7 @@ from navsofe.estimation.filter_covariance import (
     TransitionCast,
     reset_filter_covariance,
 )
+from navsofe.estimation.nonlinear_truth import midpoint_estimates, nonlinear_truth
 from navsofe.estimation.problem import FILTER_PATHS, Prepared, Problem, blas_single_thread, substeps
 from navsofe.estimation.reduction import combine_pieces, dyadic_pieces, piece_means, piece_moments
 from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov, ud_update_inplace
@@ -151,10 +152,11 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
     noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
     sums = _BlockSums(prep, runs)
     relin = relinearization(prep) if design.linearization == "estimate" else None
+    truth_nl = nonlinear_truth(prep)
     t = problem.t0
     isc = 0
     for ev in prep.events:
-        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise, relin)
+        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise, relin, truth_nl)
         t = ev.time
         if ev.reset:
             X, Xh = _resets(prep, t, X, Xh, filt, streams)
@@ -209,20 +211,27 @@ class _NoisePlan:
         return xi
 
 
-def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan, relin=None):
+def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan, relin=None,
+               truth_nl=None):
     """Truth x+ = Phi_t x + w (w drawn exactly from Qd), estimates x_hat+ = Phi_f x_hat and
     the filter covariance from t to t_next, in steps of at most ``prep.step_limit``. With
     ``relin`` (the EKF, :mod:`navsofe.estimation.ekf`) each run's Phi_f and Qd_f are those of
-    its own trajectory, the reference corrected by its estimation error at the step's start."""
+    its own trajectory, the reference corrected by its estimation error at the step's start.
+    With ``truth_nl`` (:mod:`navsofe.estimation.nonlinear_truth`) each run's truth propagates
+    on its own trajectory, and the EKF's estimates by the same midpoint rule."""
     for ts, h in substeps(t, t_next, prep.step_limit):
         tr_t, tr_f = prep.transitions(ts, h)
         if relin is not None:
             tr_f = relin(ts, h, tr_f, X, Xh)
-        X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
+        if truth_nl is None:
+            X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
+        else:
+            X = truth_nl.step(ts, h, tr_t, X, noise.next_xi())
         for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
             if f.kind == "state_jump" and ts < f.time <= ts + h:
                 X[:, prep.st.inverse[f.state]] += f.size
-        Xh = filt.propagate(filt.cast(tr_f), Xh)
+        Xh_next = filt.propagate(filt.cast(tr_f), Xh)
+        Xh = Xh_next if truth_nl is None else midpoint_estimates(tr_f, Xh, Xh_next)
     return X, Xh
 
 

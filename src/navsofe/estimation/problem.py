@@ -153,6 +153,10 @@ class Problem:
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
     faults: list = field(default_factory=list)
+    #: The truth's error dynamics in Monte Carlo (:mod:`navsofe.estimation.nonlinear_truth`):
+    #: ``"linear"``, x+ = Phi(true trajectory) x + w; ``"nonlinear"``, each run on its own
+    #: trajectory (true + x), x+ = Phi(x/2) x + w, w ~ N(0, Qd(x)).
+    truth_dynamics: str = "linear"
 
     def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
         """(truth, filter) measurement pairs in processing order."""

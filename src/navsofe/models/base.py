@@ -148,6 +148,12 @@ class CompositeDynamics(Dynamics):
         self._sens_cache = (ids, out, [None if s is None else s[1] for s in sens_parts])
         return out
 
+    @property
+    def unmasked_sensitivity(self) -> tuple[int, ...]:
+        """The parts' directions used whole by the EKF relinearisation, composite indices."""
+        return tuple(int(self.offsets[k]) + int(i) for k, p in enumerate(self.parts)
+                     for i in getattr(p, "unmasked_sensitivity", ()))
+
     def matrices_along(self, t: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (B, n, n) with each part's block evaluated on the filter trajectories; Qc as
         :meth:`matrices` (the parts' Qc do not depend on the trajectory error)."""

@@ -218,6 +218,11 @@ class CombinationFilter(Dynamics):
         Gf[:, : self.nk, : self.nk] = G
         return idx, Gf
 
+    @property
+    def unmasked_sensitivity(self) -> tuple[int, ...]:
+        """The base's directions used whole by the EKF relinearisation (kept states come first)."""
+        return tuple(getattr(self.base, "unmasked_sensitivity", ()))
+
     def coupled_states(self):
         return self.base.coupled_states()
 

@@ -151,6 +151,12 @@ class ReducedFilter(Dynamics):
             return None
         return np.array([pos[int(idx[m])] for m in sel]), np.asarray(G)[sel][:, self.keep][:, :, self.keep]
 
+    @property
+    def unmasked_sensitivity(self) -> tuple[int, ...]:
+        """The parent's directions used whole by the EKF relinearisation, among the kept states."""
+        pos = {int(j): i for i, j in enumerate(self.keep)}
+        return tuple(pos[int(i)] for i in getattr(self.parent, "unmasked_sensitivity", ()) if int(i) in pos)
+
     def initial_covariance(self) -> np.ndarray:
         P = np.array(self.parent.initial_covariance()[self._ix])
         for i, var in self.p0_override.items():

@@ -89,6 +89,9 @@ def run(
     if runs < 1 or batch < 1:
         raise UserError("runs and batch must be positive")
     problem = sc.problem()
+    if problem.truth_dynamics != "linear" and mode != "montecarlo":
+        raise UserError(f"[truth] dynamics = {problem.truth_dynamics!r} is a Monte Carlo truth: run mode "
+                        "'montecarlo' (covariance analysis propagates the linear error model)")
     t_start = time.perf_counter()
     show = _progress_enabled(progress)
 
@@ -177,6 +180,7 @@ def run(
         "filter_linearization": problem.filter.linearization,
         "filter_path": problem.filter.path,
         "filter_matched": int(problem.filter.matched),
+        **({"truth_dynamics": problem.truth_dynamics} if problem.truth_dynamics != "linear" else {}),
         "stages": json.dumps([list(s) for s in sc.stages]),
         "navsofe_version": __version__,
         "run_time_s": round(elapsed, 4),

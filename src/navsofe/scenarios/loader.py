@@ -17,6 +17,7 @@ import numpy as np
 from navsofe.config import OPTIONS, ConfigSource, Table, check_numbers, read_toml, resolve_file
 from navsofe.errors import ScenarioError
 from navsofe.estimation.faults import FAULT_KINDS, Fault, with_faults
+from navsofe.estimation.nonlinear_truth import TRUTH_DYNAMICS
 from navsofe.estimation.problem import (
     FILTER_PATHS,
     TIME_RULES,
@@ -81,6 +82,9 @@ class Scenario:
     spec: dict = field(default_factory=dict)
     faults: list[Fault] = field(default_factory=list)
     time_rule: str = "midpoint"
+    #: ``[truth] dynamics``: "linear" (default) or "nonlinear" (Monte Carlo truth on each
+    #: run's own trajectory, :mod:`navsofe.estimation.nonlinear_truth`)
+    truth_dynamics: str = "linear"
 
     def problem(self) -> Problem:
         return Problem(
@@ -96,6 +100,7 @@ class Scenario:
             stages=list(self.stages),
             faults=list(self.faults),
             time_rule=self.time_rule,
+            truth_dynamics=self.truth_dynamics,
         )
 
     def copy(self) -> Scenario:
@@ -224,6 +229,10 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
     truth_spec = spec.get("truth")
     if not isinstance(truth_spec, dict):
         raise ctx.error("missing [truth] table (model = ...)", "truth")
+    truth_spec = dict(truth_spec)
+    truth_dynamics = truth_spec.pop("dynamics", "linear")
+    if truth_dynamics not in TRUTH_DYNAMICS:
+        raise ctx.error(f"dynamics: expected 'linear' or 'nonlinear', got {truth_dynamics!r}", "truth")
     dyn = _build_truth_dynamics(ctx, truth_spec, trajectory)
 
     # ---- measurements ----
@@ -296,7 +305,7 @@ def build_scenario(spec: dict, source: str = "<scenario>") -> Scenario:
         name=name, description=description, source=source, truth=truth, filter=design,
         t0=t0, t_end=t_end, dt=dt, output_interval=out_int, run=run, trajectory=trajectory,
         initial=initial, stages=[(s[0], s[1], s[2]) for s in stages], spec=spec,
-        faults=_faults(ctx, spec, truth, t0, t_end), time_rule=time_rule,
+        faults=_faults(ctx, spec, truth, t0, t_end), time_rule=time_rule, truth_dynamics=truth_dynamics,
     )
 
 

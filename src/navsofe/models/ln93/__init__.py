@@ -5,7 +5,11 @@ Scenario files name it ``model = "ln93"``. Options (all optional):
 * ``p0``: ``"static"`` (default) or ``"fighter"`` -- the Appendix B initial-σ column;
 * ``vertical_cycle``: period of the vertical-channel Δ0 algorithm (eq 3.14), s, default 1;
 * ``latitude_deg``, ``longitude_deg``, ``altitude_m``, ``yaw_deg``: a static position, used
-  only when the scenario gives no trajectory.
+  only when the scenario gives no trajectory;
+* ``attitude_terms``: true to add the second-order attitude terms (the specific force resolved
+  by the erroneous attitude) to the model's trajectory dependence, default false (MSOFE's:
+  the specific force is the true trajectory's). Used by a nonlinear truth
+  (``[truth] dynamics = "nonlinear"``) and by the EKF of a filter sharing the model.
 
 Public names: :class:`LN93Dynamics`, :func:`build`, :func:`static_trajectory`,
 :func:`state_space`, ``NAMES`` (local state names in seed order).
@@ -39,7 +43,7 @@ __all__ = [
     "trajectory_terms",
 ]
 
-_OPTIONS = {"p0", "vertical_cycle", "latitude_deg", "longitude_deg", "altitude_m", "yaw_deg"}
+_OPTIONS = {"p0", "vertical_cycle", "latitude_deg", "longitude_deg", "altitude_m", "yaw_deg", "attitude_terms"}
 
 
 def static_trajectory(
@@ -127,6 +131,7 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> L
     options = options_table(options, "ln93", _OPTIONS)
     p0 = options.choice("p0", tuple(P0_SETS), "static")
     cycle = options.positive("vertical_cycle", 1.0)
+    attitude_terms = bool(options.boolean("attitude_terms", False))
     if trajectory is None:
         if "latitude_deg" not in options:
             raise ScenarioError(
@@ -145,6 +150,8 @@ def build(trajectory: xr.Dataset | None, options: Mapping[str, Any] | None) -> L
     elif any(k in options for k in ("latitude_deg", "longitude_deg", "altitude_m", "yaw_deg")):
         raise ScenarioError("ln93: option 'latitude_deg' etc. only apply without a trajectory")
     try:
-        return LN93Dynamics(trajectory, p0=p0, vertical_cycle=cycle)
+        dyn = LN93Dynamics(trajectory, p0=p0, vertical_cycle=cycle)
     except (KeyError, ValueError) as exc:
         raise ScenarioError(f"ln93: bad trajectory: {exc}") from None
+    dyn.attitude_terms = attitude_terms
+    return dyn

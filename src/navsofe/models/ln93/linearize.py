@@ -30,6 +30,11 @@ from . import parameters as par
 #: Model indices of the states whose errors move the filter's trajectory:
 #: dtheta_x, dtheta_y, dtheta_z, dV_x, dV_y, dV_z, dh.
 TRAJECTORY_STATES = np.array([0, 1, 2, 6, 7, 8, 9])
+#: Model indices of the attitude errors dphi_x, dphi_y, dphi_z (second-order terms,
+#: :func:`attitude_sensitivity`).
+ATTITUDE_STATES = np.array([3, 4, 5])
+_ATT = slice(3, 6)
+_VEL = slice(6, 9)
 _NAV = slice(0, 9)
 # term-table columns (model.py's layout)
 _AT = slice(16, 19)
@@ -119,4 +124,34 @@ def f_sensitivity(v: np.ndarray) -> np.ndarray:
     e[np.arange(k), TRAJECTORY_STATES] = 1j * _COMPLEX_STEP
     G = np.zeros((k, 93, 93))
     G[:, _NAV, _NAV] = nav_block(v, *trajectory_offsets(v, e)).imag / _COMPLEX_STEP
+    return G
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def attitude_sensitivity(v: np.ndarray) -> np.ndarray:
+    """G (3, 93, 93): the second-order attitude terms of the velocity error equation.
+
+    The INS resolves the specific force A (true frame, the term row's A_x, A_y, A_z) with its
+    erroneous attitude E = exp(-[dphi x]) (dphi the rotation vector of the attitude error:
+    with it the tilts' own dynamics dphi' = -omega x dphi is exact, the error DCM being
+    conjugated by the frame rotation), so the velocity error is driven by
+
+        (E - I) A = -[dphi x] A + (1/2) [dphi x]^2 A + O(dphi^3),
+
+    whose first-order term is Table C.1's A x dphi and whose Hessian is
+    d^2/(dphi_k dphi_j) = (1/2) ([e_k x][e_j x] + [e_j x][e_k x]) A, symmetric in (k, j):
+    F(dphi) = F0 + sum_k dphi_k G_k is the Jacobian of the second-order model. With a 10-30 deg
+    heading error (a coarse alignment) the tilt-driven velocity error is rotated by the heading
+    error, (1/2) dphi_z dphi_x A_z in dV_x: 9-26 % of the first-order term (the third order,
+    -(|dphi|^2/6) dphi x A, is 0.5-4.5 %). Sensor-error products (E - I) C eps, of the heading
+    error with the gyro and accelerometer errors, are left out (docs/engine.md)."""
+    A = np.asarray(v[_AT], dtype=float)
+    e = np.eye(3)
+    G = np.zeros((3, 93, 93))
+    for k in range(3):
+        for j in range(3):
+            G[k, _VEL, 3 + j] = 0.5 * (_skew(e[k]) @ _skew(e[j]) + _skew(e[j]) @ _skew(e[k])) @ A
     return G

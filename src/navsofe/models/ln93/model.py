@@ -264,6 +264,12 @@ class LN93Dynamics(Dynamics):
 
     time_invariant = False
 
+    #: Second-order attitude terms in :meth:`trajectory_sensitivity` (the specific force
+    #: resolved by the erroneous attitude, :func:`.linearize.attitude_sensitivity`); option
+    #: ``attitude_terms`` (for a nonlinear truth, ``[truth] dynamics = "nonlinear"``). Off:
+    #: MSOFE's EKF, whose specific force is the true trajectory's.
+    attitude_terms: bool = False
+
     def __init__(
         self,
         trajectory: xr.Dataset,
@@ -361,19 +367,34 @@ class LN93Dynamics(Dynamics):
         """dF/de of the navigation block at the reference trajectory (:mod:`.linearize`,
         seed §4.4.1): the position-angle, velocity and altitude errors move the trajectory."""
         v = self.terms_at(float(t))
-        key = v.tobytes()
+        key = (v.tobytes(), self.attitude_terms)
         hit = getattr(self, "_sens", None)
         if hit is None or hit[0] != key:
             G = linearize.f_sensitivity(v)
+            idx = linearize.TRAJECTORY_STATES
+            if self.attitude_terms:
+                G = np.concatenate([G, linearize.attitude_sensitivity(v)])
+                idx = np.concatenate([idx, linearize.ATTITUDE_STATES])
             G.setflags(write=False)
-            hit = self._sens = (key, (linearize.TRAJECTORY_STATES, G))
+            hit = self._sens = (key, (idx, G))
         return hit[1]
+
+    @property
+    def unmasked_sensitivity(self) -> tuple[int, ...]:
+        """Directions whose G is used whole by the relinearisation (:mod:`navsofe.estimation.ekf`):
+        the attitude terms' couplings lie where the reference F is zero (dV_x on dphi_x)."""
+        return tuple(int(i) for i in linearize.ATTITUDE_STATES) if self.attitude_terms else ()
 
     def matrices_along(self, t: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (B, 93, 93) on the filter trajectories true + e (eqs 4.7-4.18 to first order in e),
         Qc unchanged (the specific force, attitude, k1-k4 and beta_dg stay the true ones)."""
         F0, Qc = self.matrices(t)
-        return linearize.f_along(F0, self.terms_at(float(t)), errors), Qc
+        v = self.terms_at(float(t))
+        F = linearize.f_along(F0, v, errors)
+        if self.attitude_terms:  # the second-order model's Jacobian is linear in dphi
+            F += np.einsum("bk,kij->bij", np.atleast_2d(errors)[:, linearize.ATTITUDE_STATES],
+                           linearize.attitude_sensitivity(v))
+        return F, Qc
 
     def error_sources(self) -> tuple[list[str], list[str]]:
         """Error-budget groups of the 93 states (:data:`~navsofe.models.ln93.states.BUDGET_GROUPS`):
