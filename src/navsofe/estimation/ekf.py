@@ -32,7 +32,8 @@ a filter variance of 1e-32 rad^2 at rest) by rho_hat x_hat with rho_hat ~ e_V / 
 
 The derivatives are computed once per distinct (F0, Qc, G, dt) and shared by every run (a
 static trajectory computes them once); each run then costs a few multiply-adds on the coupled
-rows. The truth propagates on the true trajectory as before.
+rows. The default truth propagates on the true trajectory; a nonlinear truth on each run's
+own (:mod:`navsofe.estimation.nonlinear_truth`, which also corrects the EKF's estimates).
 """
 
 from __future__ import annotations
