@@ -74,19 +74,45 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 out[nc + i, j] = li * X[nc + i, j]
 
     @_jit
+    def _coupled_rows_t(phi_cc, phi_drv, drv, Xt, top):
+        """top (nc, k) = [Phi_cc, Phi_drv] Xt, Xt (nc + m, k) holding the coupled and driving
+        columns of a matrix as rows (row-axpy form: the zeros of Phi cost nothing)."""
+        nc = phi_cc.shape[0]
+        m = drv.shape[0]
+        k = Xt.shape[1]
+        top[:, :] = 0.0
+        for i in range(nc):
+            for p in range(nc):
+                w = phi_cc[i, p]
+                if w != 0.0:
+                    for r in range(k):
+                        top[i, r] += w * Xt[p, r]
+            for a in range(m):
+                w = phi_drv[i, a]
+                if w != 0.0:
+                    for r in range(k):
+                        top[i, r] += w * Xt[nc + a, r]
+
+    @_jit
     def phi_right_t(X, phi_cc, phi_drv, drv, lam, out):
-        """out = X Phi^T for X (k, n) (out distinct from X)."""
+        """out = X Phi^T for X (k, n) (out distinct from X): the coupled columns as
+        (Phi_c X^T)^T from a transposed copy of X's coupled and driving columns."""
         nc = phi_cc.shape[0]
         k, n = X.shape
         m = drv.shape[0] if nc > 0 else 0
-        for r in range(k):
-            for i in range(nc):
-                acc = 0.0
+        if nc > 0:
+            Xt = np.empty((nc + m, k))
+            for r in range(k):
                 for p in range(nc):
-                    acc += X[r, p] * phi_cc[i, p]
+                    Xt[p, r] = X[r, p]
                 for a in range(m):
-                    acc += X[r, nc + drv[a]] * phi_drv[i, a]
-                out[r, i] = acc
+                    Xt[nc + a, r] = X[r, nc + drv[a]]
+            top = np.empty((nc, k))
+            _coupled_rows_t(phi_cc, phi_drv, drv, Xt, top)
+            for r in range(k):
+                for i in range(nc):
+                    out[r, i] = top[i, r]
+        for r in range(k):
             for j in range(n - nc):
                 out[r, nc + j] = X[r, nc + j] * lam[j]
 
@@ -113,17 +139,17 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         r = nc + drv[a]
                         for j in range(n):
                             R[i, j] += w * P[r, j]
+            Rt = np.empty((nc + m, nc))  # R's coupled and driving columns as rows
+            for i in range(nc):
+                for p in range(nc):
+                    Rt[p, i] = R[i, p]
+                for a in range(m):
+                    Rt[nc + a, i] = R[i, nc + drv[a]]
+            cc = np.empty((nc, nc))  # cc = Phi_c R_c^T = (R Phi_c^T)^T
+            _coupled_rows_t(phi_cc, phi_drv, drv, Rt, cc)
             for i in range(nc):
                 for j in range(i, nc):  # (R Phi_c^T)_ij, symmetrised
-                    a1 = 0.0
-                    a2 = 0.0
-                    for p in range(nc):
-                        a1 += R[i, p] * phi_cc[j, p]
-                        a2 += R[j, p] * phi_cc[i, p]
-                    for a in range(m):
-                        a1 += R[i, nc + drv[a]] * phi_drv[j, a]
-                        a2 += R[j, nc + drv[a]] * phi_drv[i, a]
-                    v = 0.5 * (a1 + a2)
+                    v = 0.5 * (cc[i, j] + cc[j, i])
                     if noise:
                         v += qcc[i, j]
                     P[i, j] = v
@@ -310,7 +336,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             hi = h[i]
             if hi != 0.0:
                 for a in range(nf):
-                    u[a] += Pee[a, i] * hi
+                    u[a] += Pee[i, a] * hi  # Pee symmetric: its row
                 for a in range(nt):
                     ph[a] += Pte[a, i] * hi
         w[:] = 0.0
@@ -321,7 +347,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 for a in range(nf):
                     w[a] += Pte[j, a] * gj
                 for a in range(nt):
-                    pg[a] += Ptt[a, j] * gj
+                    pg[a] += Ptt[j, a] * gj  # Ptt symmetric: its row
         alpha = rt
         for i in range(nf):
             alpha += h[i] * u[i] + 2.0 * h[i] * w[i]

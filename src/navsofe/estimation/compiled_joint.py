@@ -50,19 +50,28 @@ def sparse_rows(maps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndar
     col, val : ndarray, shape (K, nnz_max)
         Column (truth state) and value of each entry, zero-padded.
     """
-    M = np.asarray(maps, dtype=float)
-    K, nf, _nt = M.shape
-    nzm = M != 0
-    counts = nzm.sum(axis=2)  # (K, nf)
+    K = len(maps)
+    if K == 0:  # a chunk of output records only
+        return np.zeros((1, 1), dtype=np.int64), np.zeros((1, 1), dtype=np.int64), np.zeros((1, 1))
+    nf = maps[0].shape[0]
+    mask = maps[0] != 0
+    for M in maps[1:]:
+        mask |= M != 0
+    I, J = np.nonzero(mask)  # the union pattern, row by row
+    vals = np.array([M[I, J] for M in maps]).reshape(K, len(I))
+    keep = vals != 0  # each map's own entries (a zero of the union is left out)
+    counts = np.zeros((K, nf), dtype=np.int64)
+    for k in range(K):
+        counts[k] = np.bincount(I[keep[k]], minlength=nf)
     ptr = np.zeros((K, nf + 1), dtype=np.int64)
     np.cumsum(counts, axis=1, out=ptr[:, 1:])
-    width = max(int(ptr[:, -1].max()) if K else 0, 1)
+    width = max(int(ptr[:, -1].max()), 1)
     col = np.zeros((K, width), dtype=np.int64)
     val = np.zeros((K, width))
-    k, i, j = np.nonzero(nzm)  # row-major: entries of one map in row order
-    pos = np.arange(len(k)) - np.concatenate([[0], np.cumsum(ptr[:, -1])[:-1]])[k]
-    col[k, pos] = j
-    val[k, pos] = M[k, i, j]
+    kk, e = np.nonzero(keep)  # entry e of map kk, in row order within each map
+    pos = np.arange(len(kk)) - np.concatenate([[0], np.cumsum(ptr[:, -1])[:-1]])[kk]
+    col[kk, pos] = J[e]
+    val[kk, pos] = vals[kk, e]
     return ptr, col, val
 
 

@@ -252,6 +252,10 @@ class Prepared:
         if problem.time_rule not in TIME_RULES:
             raise ValueError(f"time_rule must be one of {TIME_RULES}, got {problem.time_rule!r}")
         self._planned_t = self._planned_f = None
+        from navsofe.estimation.shared_transitions import RestrictedTransitions
+
+        #: the filter's transitions cut from the truth's (a reduced filter without retuning)
+        self.shared = RestrictedTransitions.build(problem, self.st, self.sf)
         planned = problem.discretization == "series" or problem.time_rule == "magnus4"
         if planned and not (tdyn.time_invariant and fdyn.time_invariant):
             self._plan_time_varying(tdyn, fdyn)
@@ -269,7 +273,7 @@ class Prepared:
         plan = self.step_plan()
         if not tdyn.time_invariant:
             self._planned_t = PlannedDiscretizer(tdyn, self.st, self.disc_t, plan, rule=rule, method=method)
-        if not fdyn.time_invariant and not self.matched:
+        if not fdyn.time_invariant and not self.matched and self.shared is None:
             self._planned_f = PlannedDiscretizer(fdyn, self.sf, self.disc_f, plan, rule=rule, method=method)
 
     def step_plan(self) -> list[tuple[float, float]]:
@@ -323,6 +327,10 @@ class Prepared:
             tr_t = self.disc_t(Ft, Qt, h)
         if self.matched:
             return tr_t, tr_t
+        if self.shared is not None:
+            tr_f = self.shared(tr_t, h)
+            if tr_f is not None:
+                return tr_t, tr_f
         if self._planned_f is not None:
             return tr_t, self._planned_f(t, h)
         Ff, Qf = self.problem.filter.system.dynamics.matrices(tm)
@@ -338,7 +346,10 @@ class Prepared:
         hit = self._map_cache.get(key)
         if hit is None:
             m = self.state_map.matrix_before(t) if before else self.state_map.matrix(t)
-            hit = np.asarray(m, dtype=float)[np.ix_(self.sf.order, self.st.order)]
+            flat = self.__dict__.get("_map_flat")
+            if flat is None:
+                flat = self._map_flat = (self.sf.order[:, None] * self.nt + self.st.order[None, :]).ravel()
+            hit = np.asarray(m, dtype=float).reshape(-1).take(flat).reshape(self.nf, self.nt)
             if len(self._map_cache) > 64:
                 self._map_cache.clear()
             self._map_cache[key] = hit

@@ -19,7 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navsofe.estimation.system import Dynamics, Measurement, State, StateMap, StateSpace
+from navsofe.estimation.system import (
+    Dynamics,
+    MatrixEntries,
+    Measurement,
+    State,
+    StateMap,
+    StateSpace,
+)
 from navsofe.models.generic import ReducedFilter
 
 __all__ = ["CombinationState", "CombinationFilter", "CombinationMap", "CombinationMeasurement"]
@@ -146,13 +153,38 @@ class CombinationFilter(Dynamics):
         Fk, Qk = self.base.matrices(t)
         n = len(self.states)
         F = np.zeros((n, n))
-        Q = np.zeros((n, n))
         F[: self.nk, : self.nk] = Fk
-        Q[: self.nk, : self.nk] = Qk
         i = np.arange(self.nk, n)
         F[i, i] = self._fc
+        hit = getattr(self, "_q_cache", None)
+        if hit is not None and hit[0] is Qk:  # the kept states' Qc is read-only: the same object, the same Qc
+            return F, hit[1]
+        Q = np.zeros((n, n))
+        Q[: self.nk, : self.nk] = Qk
         Q[i, i] = self._qc
+        if not Qk.flags.writeable:
+            Q.setflags(write=False)
+            self._q_cache = (Qk, Q)
         return F, Q
+
+    def transition_restriction(self):
+        """The kept states' :meth:`ReducedFilter.transition_restriction` with the combination
+        states as extra diagonal states (their F = -1/tau or 0 and Qc = q), else None."""
+        r = self.base.transition_restriction()
+        if r is None:
+            return None
+        return r[0], r[1], self._fc, self._qc
+
+    def entries_at(self, times: np.ndarray) -> MatrixEntries:
+        """The kept states' entries (:meth:`ReducedFilter.entries_at`) and the combination
+        states' diagonal (the values of :meth:`matrices`, vectorised)."""
+        e = self.base.entries_at(times)
+        k = len(e.times)
+        i = np.arange(self.nk, len(self.states))
+        return MatrixEntries(e.times, np.concatenate([e.f_rows, i]), np.concatenate([e.f_cols, i]),
+                             np.concatenate([e.f_values, np.broadcast_to(self._fc, (k, len(i)))], axis=1),
+                             np.concatenate([e.q_rows, i]), np.concatenate([e.q_cols, i]),
+                             np.concatenate([e.q_values, np.broadcast_to(self._qc, (k, len(i)))], axis=1))
 
     def initial_covariance(self) -> np.ndarray:
         n = len(self.states)
@@ -276,6 +308,19 @@ class CombinationMeasurement(Measurement):
     @property
     def linear(self) -> bool:
         return self.parent.linear
+
+    @property
+    def constant(self) -> bool:
+        """A constant parent whose H is zero on every truth state a combination involves: then
+        H E(t) sees only the kept states' fixed columns of E and never changes."""
+        if not self.parent.constant:
+            return False
+        hit = getattr(self, "_constant", None)
+        if hit is None:
+            H = np.atleast_2d(self.parent.jacobian(None, self.dyn.t0))
+            support = [int(i) for c in self.dyn.combos for i in c.support]
+            hit = self._constant = not np.any(H[..., support])
+        return hit
 
     @property
     def quantized(self) -> bool:

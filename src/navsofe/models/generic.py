@@ -17,7 +17,14 @@ import numpy as np
 
 from navsofe.config import options_table
 from navsofe.errors import ScenarioError
-from navsofe.estimation.system import Dynamics, Measurement, Schedule, State, StateSpace
+from navsofe.estimation.system import (
+    Dynamics,
+    MatrixEntries,
+    Measurement,
+    Schedule,
+    State,
+    StateSpace,
+)
 from navsofe.models.base import LinearMeasurement, LinearTimeInvariant
 from navsofe.models.registry import register_measurement, register_model
 from navsofe.units import power_per_second
@@ -133,10 +140,52 @@ class ReducedFilter(Dynamics):
         self._ix = np.ix_(self.keep, self.keep)
         sq = np.sqrt(self.q_scale)
         self._qmul = np.outer(sq, sq)
+        self._flat = (self.keep[:, None] * len(ps) + self.keep[None, :]).ravel()
+        self._q_cache: tuple | None = None
 
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         F, Q = self.parent.matrices(t)
-        return F[self._ix], Q[self._ix] * self._qmul + np.diag(self.q_add)
+        n = len(self.keep)
+        Ff = F.reshape(-1).take(self._flat).reshape(n, n)
+        hit = self._q_cache
+        if hit is not None and hit[0] is Q:  # a read-only Qc is the same while it is the same object
+            return Ff, hit[1]
+        Qf = Q.reshape(-1).take(self._flat).reshape(n, n) * self._qmul + np.diag(self.q_add)
+        if not Q.flags.writeable:
+            Qf.setflags(write=False)
+            self._q_cache = (Q, Qf)
+        return Ff, Qf
+
+    def transition_restriction(self):
+        """(parent, keep, rates, q) when F and Qc are the parent's on the kept states exactly (no
+        retuning; the engine then takes the transitions from the parent's,
+        :mod:`navsofe.estimation.shared_transitions`), else None."""
+        if np.all(self.q_scale == 1.0) and not np.any(self.q_add):
+            return self.parent, self.keep, np.zeros(0), np.zeros(0)
+        return None
+
+    def entries_at(self, times: np.ndarray) -> MatrixEntries:
+        """The parent's entries on the kept states, Qc scaled and with the added Q (the values
+        of :meth:`matrices`, vectorised)."""
+        e = self.parent.entries_at(times)
+        pos = np.full(len(self.parent.states), -1)
+        pos[self.keep] = np.arange(len(self.keep))
+        fs = (pos[e.f_rows] >= 0) & (pos[e.f_cols] >= 0)
+        qs = (pos[e.q_rows] >= 0) & (pos[e.q_cols] >= 0)
+        qr, qc = pos[e.q_rows[qs]], pos[e.q_cols[qs]]
+        qv = np.asarray(e.q_values, dtype=float)[:, qs] * self._qmul[qr, qc]
+        extra = []
+        for i in np.flatnonzero(self.q_add):
+            hit = np.flatnonzero((qr == i) & (qc == i))
+            if hit.size:
+                qv[:, hit[0]] += self.q_add[i]
+            else:
+                extra.append(i)
+        if extra:
+            ex = np.asarray(extra, dtype=int)
+            qr, qc = np.concatenate([qr, ex]), np.concatenate([qc, ex])
+            qv = np.concatenate([qv, np.broadcast_to(self.q_add[ex], (qv.shape[0], len(ex)))], axis=1)
+        return MatrixEntries(e.times, pos[e.f_rows[fs]], pos[e.f_cols[fs]], np.asarray(e.f_values)[:, fs], qr, qc, qv)
 
     def trajectory_sensitivity(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
         """The parent's dF/de_k restricted to the kept states (the errors of states the filter
@@ -211,6 +260,11 @@ class ReducedMeasurement(Measurement):
     @property
     def linear(self) -> bool:
         return self.parent.linear
+
+    @property
+    def constant(self) -> bool:
+        """The parent's: H restricted to the kept states and R (its own or a fixed retuned one)."""
+        return self.parent.constant
 
     def _embed(self, x):
         x = np.asarray(x, dtype=float)

@@ -1,0 +1,128 @@
+"""A reduced filter's transitions taken from the truth's discretisation of the same step.
+
+A filter model that is the truth's restricted to some of its states (no retuning: F_f =
+F_t[keep, keep], Qc_f = Qc_t[keep, keep]), possibly with extra first-order Markov or random-walk
+states of its own (combination states), declares it with ``transition_restriction()`` ->
+``(parent, keep, lam_rate, q)`` (``keep``: the truth states of its first ``len(keep)`` states,
+model order; ``lam_rate``, ``q``: F and Qc of its extra diagonal states). When every coupled
+truth state is kept (in the same internal order) and no dropped truth state both drives the
+coupled ones and has noise of its own, the filter's Phi and Qd over a step are the truth's on
+the kept states, exactly (Phi_cc, Qd_cc and Qd_cd involve only the coupled states and the
+noisy drivers, which the two share; Phi_cd and Phi_dd are taken column by column), plus, for
+the extra states, lam = exp(f h) and Qd = q (exp(2 f h) - 1) / (2 f) (q h for a random walk).
+The filter then needs no discretisation of its own (docs/engine.md, "The compiled joint loop").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navsofe.estimation.discretize import Structure, Transition
+
+__all__ = ["RestrictedTransitions"]
+
+
+class RestrictedTransitions:
+    """Filter transitions cut from truth transitions (module docstring).
+
+    Parameters
+    ----------
+    truth, filt : Structure
+        The truth's and the filter's internal orders.
+    keep : ndarray of int
+        Truth model index of each of the filter's first ``len(keep)`` model states.
+    rate, q : ndarray
+        F [1/s] and Qc of the filter's extra diagonal states (model order after the kept ones).
+
+    Call it as ``rt(tr_t, h)``: the filter's Transition for the truth's ``tr_t`` over ``h`` [s],
+    or None when the step has a dropped noisy driver (the caller discretises the filter).
+    """
+
+    def __init__(self, truth: Structure, filt: Structure, keep, rate, q) -> None:
+        keep = np.asarray(keep, dtype=int)
+        nk = len(keep)
+        c = truth.nc
+        self.nc = c
+        d_model = filt.order[c:]
+        self.kept_d = d_model < nk  # filter D states that are truth states
+        self.truth_d = truth.inverse[keep[d_model[self.kept_d]]] - c  # their truth D positions
+        extra = d_model[~self.kept_d] - nk
+        self.rate = np.asarray(rate, dtype=float)[extra]
+        self.q = np.asarray(q, dtype=float)[extra]
+        dropped = np.setdiff1d(np.arange(truth.n), keep)
+        self.dropped_d = truth.inverse[dropped] - c
+        self._cache: dict[int, tuple] = {}
+        self._extra: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._last_noise: tuple | None = None
+
+    @staticmethod
+    def build(problem, st: Structure, sf: Structure) -> RestrictedTransitions | None:
+        """The sharing for ``problem`` when its filter declares a restriction of its truth and
+        the structures fit (module docstring), else None."""
+        if problem.filter.matched:
+            return None
+        fdyn, tdyn = problem.filter.system.dynamics, problem.truth.dynamics
+        declare = getattr(fdyn, "transition_restriction", None)
+        r = declare() if callable(declare) else None
+        if r is None or r[0] is not tdyn:
+            return None
+        _parent, keep, rate, q = r
+        keep = np.asarray(keep, dtype=int)
+        c = st.nc
+        if sf.nc != c or len(keep) > len(fdyn.states):
+            return None
+        fc = sf.order[:c]
+        if np.any(fc >= len(keep)) or not np.array_equal(keep[fc], st.order[:c]):
+            return None  # the coupled states are not the truth's, in the same order
+        if tdyn.time_invariant != fdyn.time_invariant:
+            return None
+        out = RestrictedTransitions(st, sf, keep, rate, q)
+        return out if np.all(out.dropped_d >= 0) else None
+
+    def _extra_blocks(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        hit = self._extra.get(h)
+        if hit is None:
+            f, q = self.rate, self.q
+            lam = np.exp(f * h)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                qd = np.where(f != 0, q * np.expm1(2.0 * f * h) / np.where(f != 0, 2.0 * f, 1.0), q * h)
+            hit = self._extra[h] = (lam, qd)
+        return hit
+
+    def __call__(self, tr: Transition, h: float) -> Transition | None:
+        key = id(tr)
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is tr:
+            return hit[1]
+        dd = self.dropped_d
+        if dd.size and np.any((tr.qd_dd[dd] > 0) & np.any(tr.phi_cd[:, dd] != 0, axis=0)):
+            return None  # a dropped noisy driver: Qd_cc is not the filter's
+        nd = len(self.kept_d)
+        kd = self.kept_d
+        td = self.truth_d
+        phi_cd = np.zeros((self.nc, nd))
+        phi_cd[:, kd] = tr.phi_cd[:, td]
+        h = float(round(h, 12))
+        # the same truth noise (and lambdas) give the same filter arrays, so that what is cached
+        # on their identity (the U-D noise factors of the compiled loops) is found again
+        src = (tr.qd_cc, tr.qd_cd, tr.qd_dd, tr.lam, h)
+        last = self._last_noise
+        if last is not None and all(a is b for a, b in zip(last[0], src, strict=True)):
+            lam, qd_cd, qd_dd = last[1]
+        else:
+            qd_cd = np.zeros((self.nc, nd))
+            qd_cd[:, kd] = tr.qd_cd[:, td]
+            lam = np.empty(nd)
+            qd_dd = np.empty(nd)
+            lam[kd] = tr.lam[td]
+            qd_dd[kd] = tr.qd_dd[td]
+            if not kd.all():
+                lx, qx = self._extra_blocks(h)
+                lam[~kd] = lx
+                qd_dd[~kd] = qx
+            self._last_noise = (src, (lam, qd_cd, qd_dd))
+        out = Transition(self.nc, tr.phi_cc, phi_cd, lam, tr.qd_cc, qd_cd, qd_dd, has_qcd=bool(np.any(qd_cd)))
+        if len(self._cache) > 4:
+            self._cache.clear()
+        self._cache[key] = (tr, out)
+        return out
