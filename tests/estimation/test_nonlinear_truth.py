@@ -1,9 +1,6 @@
 """The nonlinear Monte Carlo truth (navsofe/estimation/nonlinear_truth.py; seed §2.6, §4.4).
 
-* Against an independent nonlinear INS integration (the navigation equations in a local-level
-  frame on the rotating Earth, perfect sensors at rest, RK4; no use of the model's F): from a
-  20 deg heading error and 1 mrad tilts, the velocity error after 300 s of the nonlinear truth
-  (LN-93 with its second-order attitude terms) is 8x closer to it than the linear truth's.
+* Against the independent nonlinear navigator: tests/models/test_ln93_attitude_terms.py.
 * The per-run pieces: the midpoint state transition and the per-run noise against dense
   products, and the EKF's midpoint estimate propagation.
 * The issue's case: 1 nmi position and 1 deg azimuth initial errors (shipped 0.5 deg tilts),
@@ -17,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.linalg import expm, logm
 from scipy.stats import chi2
 
 import navsofe
@@ -30,47 +26,6 @@ from navsofe.estimation.nonlinear_truth import (
     run_noise,
 )
 from navsofe.estimation.problem import Prepared
-from navsofe.models.ln93 import parameters as par
-
-
-def _skew(a):
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def _ins_at_rest(phi0, T, dt, v):
-    """Computed-minus-true horizontal velocity [m/s] after T of a strapdown INS at rest with the
-    initial attitude error C = exp(-[phi0 x]) (body = true ENU frame, perfect gyros and
-    accelerometers measuring the LN-93 term row's specific force A and the Earth rate):
-    dC/dt = C [w_ib x] - [w_in x] C, dv/dt = C f - (2 w_ie + w_en) x v + g, dL/dt = v_N / R_N,
-    vertical channel held (baro); each of the two integrations (perturbed, true) by RK4."""
-    lat0, A, crx, cry = v[34], np.array(v[16:19]), v[27], v[28]
-
-    def w_ie(L):
-        return par.OMEGA * np.array([0.0, np.cos(L), np.sin(L)])
-
-    w_ib = w_ie(lat0)
-
-    def rhs(s):
-        C, vel, L = s[:9].reshape(3, 3), s[9:12], s[12]
-        w_en = np.array([-vel[1] * cry, vel[0] * crx, vel[0] * crx * np.tan(L)])
-        dC = C @ _skew(w_ib) - _skew(w_ie(L) + w_en) @ C
-        dv = C @ A - np.cross(2.0 * w_ie(L) + w_en, vel) - A
-        dv[2] = 0.0
-        return np.concatenate([dC.ravel(), dv, [vel[1] * cry]])
-
-    def run(C0):
-        s = np.concatenate([C0.ravel(), np.zeros(3), [lat0]])
-        for _ in range(round(T / dt)):
-            k1 = rhs(s)
-            k2 = rhs(s + 0.5 * dt * k1)
-            k3 = rhs(s + 0.5 * dt * k2)
-            k4 = rhs(s + dt * k3)
-            s = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return s
-
-    a, b = run(expm(-_skew(phi0))), run(np.eye(3))
-    W = np.real(logm(a[:9].reshape(3, 3) @ b[:9].reshape(3, 3).T))
-    return a[9:11] - b[9:11], -np.array([W[2, 1], W[0, 2], W[1, 0]])
 
 
 def _alignment(nonlinear: bool, attitude_terms: bool = True):
@@ -79,37 +34,6 @@ def _alignment(nonlinear: bool, attitude_terms: bool = True):
         sc.truth_dynamics = "nonlinear"
     sc.truth.dynamics.attitude_terms = attitude_terms  # the matched filter shares the model
     return sc
-
-
-def test_nonlinear_truth_matches_an_independent_ins_integration():
-    """20 deg heading and 1 mrad tilts, 300 s at rest: the truth's velocity error against the
-    integration's (6.9 m/s): nonlinear truth 0.136 m/s off (2 %: the third-order term of the
-    attitude error, |phi|^2/6), linear truth 1.18 m/s (17 %: the heading error rotating the
-    tilt-driven velocity error, (1/2) dphi_z dphi_x g in dV_x). The attitude itself is linear
-    to second order (the error DCM is conjugated by the frame rotation): both truths agree with
-    the integration's to 3.4e-5 rad (the position-angle part of the heading error, the same in
-    both)."""
-    sc = _alignment(True)
-    prep = Prepared(sc.problem())
-    nl = NonlinearTruth(prep)
-    phi0 = np.array([1e-3, -1e-3, np.deg2rad(20.0)])
-    T, h = 300.0, 2.0
-    x = np.zeros((2, 93))
-    x[:, 3:6] = phi0
-    X = x[:, prep.st.order]
-    XL = X.copy()
-    for k in range(round(T / h)):
-        tr = prep.transitions(k * h, h)[0]
-        X = nl.step(k * h, h, tr, X, np.zeros_like(X))  # noise-free
-        XL = tr.propagate_states(XL)
-    xn, xl = X[0, prep.st.inverse], XL[0, prep.st.inverse]
-    dv, phi = _ins_at_rest(phi0, T, 0.25, sc.truth.dynamics.terms_at(0.0))
-    err_nl, err_lin = np.abs(xn[6:8] - dv).max(), np.abs(xl[6:8] - dv).max()
-    scale = np.abs(dv).max()
-    assert 5.0 < scale < 10.0
-    assert err_nl < 0.03 * scale, (err_nl, scale)
-    assert err_lin > 0.12 * scale and err_lin > 6.0 * err_nl, (err_lin, err_nl)
-    assert np.abs(xn[3:6] - phi).max() < 1e-4 and np.abs(xl[3:6] - phi).max() < 1e-4
 
 
 def test_per_run_pieces_match_dense_products():
