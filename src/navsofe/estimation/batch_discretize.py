@@ -644,9 +644,9 @@ class PlannedDiscretizer:
         (start, length) [s] of every step, in order.
     window : int
         Steps discretised per compiled call.
-    rule : {"midpoint", "magnus4"}
-        The model at each step's midpoint, or the fourth-order Magnus step from its two Gauss
-        points (:func:`magnus_blocks`).
+    rule : {"midpoint", "magnus4", "magnus6"}
+        The model at each step's midpoint, or the fourth- / sixth-order Magnus step from its
+        two / three Gauss points (:func:`magnus_blocks`, :func:`magnus6_blocks`).
     method : {"series", "expm"}
         The compiled kernel, or the Van Loan reference per step
         (:func:`~navsofe.estimation.discretize.discretize`).
@@ -681,7 +681,7 @@ class PlannedDiscretizer:
     def __call__(self, t: float, h: float):
         i = self.index.get((round(t, 9), round(h, 12)))
         if i is None:
-            return self._single_magnus(t, h) if self.rule == "magnus4" else self._single(t, h)
+            return self._single(t, h) if self.rule == "midpoint" else self._single_magnus(t, h)
         if not (self._lo <= i < self._lo + len(self._items)):
             self._compute(i)
         tr = self._items[i - self._lo]

@@ -132,7 +132,8 @@ def choose_path(problem: Problem, requested: str | None = None) -> str:
     str
         ``"ud-carried"``, ``"covariance-form"`` or ``"event-loop"`` (``"auto"`` resolved: the
         compiled path of ``update`` for a matched filter with numba and no truth covariance
-        kept, else the event loop).
+        kept, else the event loop; a Magnus rule on a time-varying model with ``update = "ud"``
+        runs the event loop, :func:`_signed_noise`).
 
     Raises
     ------
@@ -145,11 +146,17 @@ def choose_path(problem: Problem, requested: str | None = None) -> str:
     if path not in FILTER_PATHS:
         raise UserError(f"filter path must be one of {', '.join(map(repr, FILTER_PATHS))}, got {path!r}")
     compiled = COMPILED_PATH.get(design.update)
+    signed_noise = _signed_noise(problem)
     if path == "auto":
-        ok = compiled and design.matched and not problem.keep_truth and _kernels.HAVE_NUMBA
+        ok = (compiled and design.matched and not problem.keep_truth and _kernels.HAVE_NUMBA
+              and not (signed_noise and compiled == "ud-carried"))
         return compiled if ok else "event-loop"
     if path == "event-loop":
         return path
+    if signed_noise and path == "ud-carried":
+        raise UserError(f"filter path 'ud-carried' adds Qd as positive rank-one terms, which the "
+                        f"time rule {problem.time_rule!r} does not give (its Qd is not positive "
+                        "semi-definite to within its truncation error): use path 'event-loop' or 'auto'")
     if path != compiled:
         need = next(u for u, p in COMPILED_PATH.items() if p == path)
         raise UserError(f"filter path {path!r} runs update = {need!r}, but the filter has update = {design.update!r}")
@@ -163,6 +170,22 @@ def choose_path(problem: Problem, requested: str | None = None) -> str:
         raise UserError(f"filter path {path!r} is compiled with numba, which is not available "
                         "(NAVSOFE_NO_NUMBA is set or numba is not installed): use path 'event-loop' or 'auto'")
     return path
+
+
+def _signed_noise(problem: Problem) -> bool:
+    """Whether the steps' Qd may be indefinite: a Magnus rule on a time-varying model.
+
+    The Magnus step's effective noise (docs/engine.md, "The rule in time") carries commutator
+    terms F_2 Qc_1 + Qc_1 F_2^T - ..., which are not positive semi-definite, so Qd has negative
+    eigenvalues of the size of the rule's truncation error (correlation-scaled -5e-3 on LN-93
+    at 1 s, -2e-9 at 1/16 s). The U-D carried kernel adds Qd as positive rank-one terms from
+    its U-D factors, which cannot hold those; P propagated as a matrix (the event loop, the
+    covariance form) takes Qd as it is.
+    """
+    if problem.time_rule == "midpoint":
+        return False
+    dyns = (problem.truth.dynamics, problem.filter.system.dynamics)
+    return not all(d.time_invariant for d in dyns)
 
 
 def _run_covariance(problem: Problem, progress=None, *, force_joint: bool = False,

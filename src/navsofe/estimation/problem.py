@@ -248,7 +248,7 @@ class Prepared:
         if problem.time_rule not in TIME_RULES:
             raise ValueError(f"time_rule must be one of {TIME_RULES}, got {problem.time_rule!r}")
         self._planned_t = self._planned_f = None
-        planned = problem.discretization == "series" or problem.time_rule == "magnus4"
+        planned = problem.discretization == "series" or problem.time_rule != "midpoint"
         if planned and not (tdyn.time_invariant and fdyn.time_invariant):
             self._plan_time_varying(tdyn, fdyn)
 
