@@ -6,8 +6,8 @@ writable (an editable install, a virtual environment), else in numba's user-wide
 (``~/.cache/numba``; ``NUMBA_CACHE_DIR`` overrides both). A cold cache costs tens of seconds
 at the first run; a warm one a fraction of a second. :func:`warm_up` calls every kernel once
 with the argument types navsofe's runs pass -- the estimation engine (covariance analysis in
-float64 U-D and Joseph form and float32 U-D, the error budget's gain pass and stack, the Monte
-Carlo EKF on carried U-D factors, Bierman's update single, batched and masked, the
+float64 U-D and Joseph form and float32 U-D, the filter chain's compiled steps, the error
+budget's gain pass and stack, the Monte Carlo EKF on carried U-D factors, Bierman's update single, batched and masked, the
 U-D factorisation, Thornton's MWGS), the strapdown mechanisation (free and reference vertical)
 and the recorded-data filter (its compiled forward loop with GNSS fixes, ZUPT/ZARU and NHC, and
 the error dynamics on their own) -- so that later runs only load them. It is run
@@ -40,7 +40,7 @@ _PACKAGE = Path(__file__).resolve().parent
 
 #: The modules that define compiled kernels (their sources key the stamp).
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
-                  "estimation/_budget_kernels.py", "estimation/_ekf_kernels.py",
+                  "estimation/_budget_kernels.py", "estimation/_ekf_kernels.py", "estimation/_chain_kernels.py",
                   "estimation/batch_discretize.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 
@@ -172,6 +172,41 @@ def _engine_kernels() -> None:
     ud_propagate(np.eye(3), np.ones(3), np.eye(3), np.eye(3))  # the MWGS kernel, as ud_propagate calls it
     w = [np.empty(3) for _ in range(3)]
     _kernels.bierman_rows(np.eye(3), np.ones(3), np.ones(3), 1.0, *w, np.empty(3, dtype=np.int64))  # L = U^T stored
+    _chain_kernels_warm_up()
+
+
+def _chain_kernels_warm_up() -> None:
+    """The filter chain's compiled steps (:mod:`navsofe.estimation._chain_kernels`) on a
+    three-state truth, a two-state first filter and a two-state second filter."""
+    import numpy as np
+
+    from navsofe.estimation.chain import (
+        FilterChain,
+        LinkedMeasurement,
+        SecondFilter,
+        run_chain_covariance,
+    )
+    from navsofe.estimation.problem import FilterDesign, Problem
+    from navsofe.estimation.system import Schedule, State, StateSpace, System
+    from navsofe.models.base import LinearMeasurement, LinearTimeInvariant
+
+    def space(prefix, k):
+        return StateSpace([State(f"s{i}", "1") for i in range(k)], prefix)
+
+    Ft = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -0.1]])
+    truth = System(LinearTimeInvariant(space("t", 3), Ft, np.diag([0.0, 1e-3, 1e-2]), np.eye(3)),
+                   [LinearMeasurement("z", np.array([[1.0, 0.0, 1.0]]), 1.0, Schedule(period=1.0))])
+    first = System(LinearTimeInvariant(space("r", 2), np.array([[0.0, 1.0], [0.0, 0.0]]), np.diag([0.0, 1e-2]),
+                                       np.eye(2)),
+                   [LinearMeasurement("z", np.array([[1.0, 0.0]]), 1.0, Schedule(period=1.0))])
+    link = LinkedMeasurement("o", Schedule(period=2.0), lambda t: ["p"],
+                             lambda t: (np.zeros((1, 3)), np.array([[1.0, 0.0]]), np.zeros((1, 1))),
+                             lambda t, p1: (np.array([[1.0, 0.0]]), np.array([[p1[0, 0]]])))
+    second = SecondFilter(LinearTimeInvariant(space("i", 2), np.array([[0.0, 0.0], [0.0, -0.1]]), np.eye(2) * 1e-3,
+                                              np.eye(2)), np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+                          np.array([[0.0, 0.0], [1.0, 0.0]]), [link])
+    run_chain_covariance(FilterChain(Problem(truth, FilterDesign(first, np.array([[1.0, 0, 0], [0, 1, 0]])), 0.0,
+                                             6.0, 1.0, 2.0), second), path="compiled")
 
 
 def _ins_kernels() -> None:

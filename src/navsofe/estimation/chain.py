@@ -393,7 +393,7 @@ def _sig(x):
     return np.sqrt(np.clip(x, 0.0, None))
 
 
-def run_chain_covariance(chain: FilterChain, progress=None) -> ChainResult:
+def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") -> ChainResult:
     """Covariance analysis of a filter chain: the joint [x; e1; e2] covariance and mean.
 
     Parameters
@@ -402,6 +402,11 @@ def run_chain_covariance(chain: FilterChain, progress=None) -> ChainResult:
         Truth, first filter (its problem) and second filter.
     progress : callable, optional
         Called with the current time [s].
+    path : {"auto", "compiled", "reference"}
+        ``"reference"``: the covariance of [x; e1; e2] in NumPy (module docstring);
+        ``"compiled"``: that of [x; x1_hat; x2_hat] on compiled steps
+        (:mod:`navsofe.estimation.chain_fast`, the same outputs to round-off); ``"auto"``:
+        compiled when numba is there, else the reference.
 
     Returns
     -------
@@ -414,8 +419,19 @@ def run_chain_covariance(chain: FilterChain, progress=None) -> ChainResult:
     Maybeck (1979) §6.8 (true error covariance of a mismatched filter), applied to the
     augmented state of both filters' errors (module docstring); seed §1.2-1.3.
     """
+    if path not in ("auto", "compiled", "reference"):
+        raise ValueError(f"path must be 'auto', 'compiled' or 'reference', got {path!r}")
+    if path == "auto":
+        from navsofe._numba import HAVE_NUMBA
+
+        path = "compiled" if HAVE_NUMBA else "reference"
     with blas_single_thread():
-        return _covariance(_Chain(chain), progress)
+        c = _Chain(chain)
+        if path == "compiled":
+            from navsofe.estimation.chain_fast import run_fast
+
+            return run_fast(c, progress)
+        return _covariance(c, progress)
 
 
 def _initial(c: _Chain):
@@ -521,20 +537,84 @@ def _batch_gain(P: np.ndarray, H: np.ndarray, r: np.ndarray):
     return 0.5 * (Pn + Pn.T), K
 
 
+class _Outputs:
+    """The records of a chain covariance analysis at its output times, and its result."""
+
+    def __init__(self, c: _Chain) -> None:
+        self.c = c
+        K = len(c.prep.output_times)
+        self.K = K
+        self.st_true = np.zeros((K, c.n2))
+        self.st_filt = np.zeros((K, c.n2))
+        self.st_mean = np.zeros((K, c.n2))
+        self.der: dict = {}
+        self.der1: dict = {}
+        self.scal_t: list = []
+        self.scal_ty: list = []
+        self.scal_c: list = []
+        self.rs: list = []
+        self.rs_t: list = []
+
+    def scalar(self, t: float, name: str, comp: str, s: float, alpha: float) -> None:
+        """A scalar update of the second filter: its own and the true residual variance (NaN: none)."""
+        self.scal_t.append(t)
+        self.scal_ty.append(name)
+        self.scal_c.append(comp)
+        self.rs.append(np.sqrt(s) if np.isfinite(s) else np.nan)
+        self.rs_t.append(np.sqrt(max(alpha, 0.0)) if np.isfinite(alpha) else np.nan)
+
+    def record(self, k: int, t: float, PEE: np.ndarray, P1: np.ndarray, P2: np.ndarray, mE: np.ndarray) -> None:
+        """Output k at t from the errors' covariance PEE and mean mE ([e1; e2], internal orders)
+        and the filters' own covariances P1, P2."""
+        c = self.c
+        n1, K = c.n1, self.K
+        sl2 = slice(n1, n1 + c.n2)
+        Pe2 = PEE[sl2, sl2]
+        Pe1 = PEE[:n1, :n1]
+        self.st_true[k] = _sig(np.diagonal(Pe2))[c.s2.inverse]
+        self.st_filt[k] = _sig(np.diagonal(P2))[c.s2.inverse]
+        self.st_mean[k] = mE[sl2][c.s2.inverse]
+        d2, d1 = c.derived(t)
+        for name, unit, row in d2:
+            e = self.der.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
+            e[1][k] = _sig(row @ Pe2 @ row)
+            e[2][k] = _sig(row @ P2 @ row)
+            e[3][k] = row @ mE[sl2]
+        for name, unit, row in d1:
+            e = self.der1.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
+            e[1][k] = _sig(row @ Pe1 @ row)
+            e[2][k] = _sig(row @ P1 @ row)
+            e[3][k] = row @ mE[:n1]
+
+    def result(self, nonpos: int, **kw) -> ChainResult:
+        """The :class:`ChainResult` (a warning when some updates met h P h^T + r <= 0)."""
+        c = self.c
+        names = c.d2.states
+        if nonpos:
+            import warnings
+
+            from navsofe.estimation.covariance import NonPositiveInnovationWarning
+
+            warnings.warn(f"filter chain: {nonpos} updates with h P h^T + r <= 0", NonPositiveInnovationWarning,
+                          stacklevel=4)
+        return ChainResult(
+            times=c.prep.output_times, state_names=list(names.names), state_units=list(names.units),
+            state_groups=list(names.groups), sigma_filter=self.st_filt, sigma_true=self.st_true, mean=self.st_mean,
+            derived={n: (u, s, f) for n, (u, s, f, _m) in self.der.items()},
+            derived_mean={n: mm for n, (_u, _s, _f, mm) in self.der.items()},
+            first_derived=self.der1,
+            scalar_times=np.asarray(self.scal_t, float), scalar_types=self.scal_ty, scalar_components=self.scal_c,
+            residual_sigma=np.asarray(self.rs, float), residual_sigma_true=np.asarray(self.rs_t, float),
+            nonpositive_innovations=nonpos, **kw,
+        )
+
+
 def _covariance(c: _Chain, progress) -> ChainResult:
     pr = c.prep
     p1 = pr.problem
     nt, n1 = c.nt, c.n1
     J = _JointCovariance(c)
-    outs = pr.output_times
-    K = len(outs)
-    sl2 = slice(n1, n1 + c.n2)  # within E
-    sl1 = slice(0, n1)
-    st_true = np.zeros((K, c.n2))
-    st_filt = np.zeros((K, c.n2))
-    st_mean = np.zeros((K, c.n2))
-    der, der1 = {}, {}
-    scal_t, scal_ty, scal_c, rs, rs_t = [], [], [], [], []
+    out = _Outputs(c)
     nonpos = 0
     t = p1.t0
     for tev, ev, upd2 in c.events:
@@ -560,58 +640,20 @@ def _covariance(c: _Chain, progress) -> ChainResult:
             meas = c.sec.measurements[j]
             for q in range(a_rows.shape[0]):
                 J.P2, k2, s = _joseph(J.P2, h2_rows[q], rf[q])
-                scal_t.append(tev)
-                scal_ty.append(meas.name)
-                scal_c.append(comps[q] if q < len(comps) else str(q))
+                comp = comps[q] if q < len(comps) else str(q)
                 if k2 is None:
                     nonpos += 1
-                    rs.append(np.nan)
-                    rs_t.append(np.nan)
+                    out.scalar(tev, meas.name, comp, np.nan, np.nan)
                     continue
-                rs.append(np.sqrt(s))
                 KE = np.zeros((c.n1 + c.n2, 1))
                 KE[n1:, 0] = k2
                 S = J.update(a_rows[q:q + 1], KE, np.array([[rt[q]]]))
-                rs_t.append(np.sqrt(max(float(S[0, 0]) - 0.0, 0.0)))
+                out.scalar(tev, meas.name, comp, s, float(S[0, 0]))
         if ev is not None and ev.output is not None:
-            k = ev.output
-            Pe2 = J.PEE[sl2, sl2]
-            Pe1 = J.PEE[sl1, sl1]
-            mE = J.m[nt:]
-            st_true[k] = _sig(np.diagonal(Pe2))[c.s2.inverse]
-            st_filt[k] = _sig(np.diagonal(J.P2))[c.s2.inverse]
-            st_mean[k] = mE[sl2][c.s2.inverse]
-            d2, d1 = c.derived(tev)
-            for name, unit, row in d2:
-                e = der.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
-                e[1][k] = _sig(row @ Pe2 @ row)
-                e[2][k] = _sig(row @ J.P2 @ row)
-                e[3][k] = row @ mE[sl2]
-            for name, unit, row in d1:
-                e = der1.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
-                e[1][k] = _sig(row @ Pe1 @ row)
-                e[2][k] = _sig(row @ J.P1 @ row)
-                e[3][k] = row @ mE[sl1]
+            out.record(ev.output, tev, J.PEE, J.P1, J.P2, J.m[nt:])
         if progress is not None:
             progress(tev)
-    names = c.d2.states
-    if nonpos:
-        import warnings
-
-        from navsofe.estimation.covariance import NonPositiveInnovationWarning
-
-        warnings.warn(f"filter chain: {nonpos} updates with h P h^T + r <= 0", NonPositiveInnovationWarning,
-                      stacklevel=3)
-    return ChainResult(
-        times=outs, state_names=list(names.names), state_units=list(names.units), state_groups=list(names.groups),
-        sigma_filter=st_filt, sigma_true=st_true, mean=st_mean,
-        derived={n: (u, s, f) for n, (u, s, f, _m) in der.items()},
-        derived_mean={n: mm for n, (_u, _s, _f, mm) in der.items()},
-        first_derived=der1,
-        scalar_times=np.asarray(scal_t, float), scalar_types=scal_ty, scalar_components=scal_c,
-        residual_sigma=np.asarray(rs, float), residual_sigma_true=np.asarray(rs_t, float),
-        nonpositive_innovations=nonpos,
-    )
+    return out.result(nonpos)
 
 
 def run_chain_montecarlo(chain: FilterChain, runs: int, seed: int = 0, batch: int = 50) -> ChainMonteCarloResult:

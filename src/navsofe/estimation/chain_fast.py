@@ -1,0 +1,154 @@
+"""The fast covariance analysis of a filter chain (path ``"compiled"`` of
+:func:`navsofe.estimation.chain.run_chain_covariance`; docs/architectures.md).
+
+The same joint state [x; e1; e2] and the same equations as the reference
+(:func:`navsofe.estimation.chain._covariance`), on compiled steps that use the transition's
+structure (:mod:`navsofe.estimation._chain_kernels`): the truth's Phi in block form (coupled
+rows, the diagonal of the Markov states, the few columns that drive the coupled ones), the
+sparse maps W_x = [T1; Tx] and W_s = [T1; S] instead of the dense A_Ex the reference rebuilds
+at every step, and scalar updates that touch only the errors' rows. The first filter's vector
+measurements take the same vector update as in the reference (gain from the Cholesky factor
+of H P1 H^T + R, Joseph form), the second filter's sequential scalar Joseph updates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navsofe.estimation import _chain_kernels as kernels
+from navsofe.estimation.problem import substeps
+
+__all__ = ["run_fast"]
+
+class _Tables:
+    """Kernel arrays of each transition, kept while the same Transition object recurs."""
+
+    def __init__(self) -> None:
+        self._t: dict[int, tuple] = {}
+        self._f: dict[int, tuple] = {}
+
+    def truth(self, tr) -> tuple:
+        """(phi_cc, phi_drv, drv, lam, qcc, qcd, qdd) of a truth transition."""
+        hit = self._t.get(id(tr))
+        if hit is not None and hit[0] is tr:
+            return hit[1]
+        drv = np.flatnonzero(np.any(tr.phi_cd != 0, axis=0)).astype(np.int64)
+        arrays = (np.ascontiguousarray(tr.phi_cc, dtype=float), np.ascontiguousarray(tr.phi_cd[:, drv], dtype=float),
+                  drv, np.ascontiguousarray(tr.lam, dtype=float), np.ascontiguousarray(tr.qd_cc, dtype=float),
+                  np.ascontiguousarray(tr.qd_cd, dtype=float), np.ascontiguousarray(tr.qd_dd, dtype=float))
+        if len(self._t) > 16:
+            self._t.clear()
+        self._t[id(tr)] = (tr, arrays)
+        return arrays
+
+    def dense(self, tr) -> tuple:
+        """(Phi, Qd) dense (internal order) of a filter's transition."""
+        hit = self._f.get(id(tr))
+        if hit is not None and hit[0] is tr:
+            return hit[1]
+        arrays = (np.ascontiguousarray(tr.phi()), np.ascontiguousarray(tr.qd()))
+        if len(self._f) > 16:
+            self._f.clear()
+        self._f[id(tr)] = (tr, arrays)
+        return arrays
+
+
+def _coords(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, columns, values) of the nonzero entries of W."""
+    r, c = np.nonzero(W)
+    return r.astype(np.int64), c.astype(np.int64), np.ascontiguousarray(W[r, c], dtype=float)
+
+
+class _Joint:
+    """The joint covariance of [x; e1; e2] (truth internal order) in blocks Pxx, PEx, PEE, and its mean."""
+
+    def __init__(self, c) -> None:
+        from navsofe.estimation.chain import _initial
+
+        P, m, P1, P2, _G = _initial(c)
+        nt = c.nt
+        self.nt = nt
+        self.Pxx = np.ascontiguousarray(P[:nt, :nt])
+        self.PEx = np.ascontiguousarray(P[nt:, :nt])
+        self.PEE = np.ascontiguousarray(P[nt:, nt:])
+        self.m = np.ascontiguousarray(m, dtype=float)
+        self.P1 = np.ascontiguousarray(P1, dtype=float)
+        self.P2 = np.ascontiguousarray(P2, dtype=float)
+        self.Tr = np.ascontiguousarray(c.Tr, dtype=float)
+        self.maps = (*_coords(np.vstack([c.T1, c.Tx])), *_coords(np.vstack([c.T1, c.S])))
+
+    def blocks(self) -> tuple:
+        return self.Pxx, self.PEx, self.PEE, self.m
+
+    def reset(self, idx, cov) -> None:
+        """Truth states idx drawn anew: their rows and columns zero, their covariance ``cov``."""
+        idx = np.asarray(idx)
+        self.Pxx[idx, :] = 0.0
+        self.Pxx[:, idx] = 0.0
+        self.Pxx[np.ix_(idx, idx)] = cov
+        self.PEx[:, idx] = 0.0
+        self.m[idx] = 0.0
+
+
+def run_fast(c, progress):
+    """Covariance analysis of a prepared chain (:class:`navsofe.estimation.chain._Chain`) on
+    compiled steps (module docstring).
+
+    Parameters
+    ----------
+    c : _Chain
+        The chain's internal orders, maps and time line.
+    progress : callable or None
+        Called with the current time [s].
+
+    Returns
+    -------
+    ChainResult
+        The same outputs as the reference path (to round-off).
+    """
+    from navsofe.estimation.chain import _Outputs
+
+    pr = c.prep
+    p1 = pr.problem
+    J = _Joint(c)
+    out = _Outputs(c)
+    tab = _Tables()
+    zero_d1 = np.zeros(c.n1)
+    nonpos = 0
+    t = p1.t0
+    blocks = J.blocks()
+    for tev, ev, upd2 in c.events:
+        for ts, h in substeps(t, tev, c.step_limit):
+            tr_t, tr_1, tr_2 = c.transitions(ts, h)
+            phi1, q1 = tab.dense(tr_1)
+            phi2, q2 = tab.dense(tr_2)
+            d1 = c.forcing(ts, h, phi1) if c.nominal is not None else None
+            kernels.propagate_chain(*blocks, *tab.truth(tr_t), phi1, phi2, J.Tr, *J.maps,
+                                    zero_d1 if d1 is None else np.ascontiguousarray(d1, dtype=float))
+            kernels.propagate_filter(J.P1, phi1, q1)
+            kernels.propagate_filter(J.P2, phi2, q2)
+        t = tev
+        if ev is not None and ev.reset:
+            for idx, cov in pr.resets(tev)[0]:
+                J.reset(idx, cov)
+        if ev is not None:
+            for i, _comps in ev.updates:
+                a, hf, rt, rf = c.first_rows(i, tev)
+                nonpos += kernels.update_first(*blocks, J.P1, J.Tr, a, _c(hf), _c(rf), _c(rt))
+        for j, comps in upd2:
+            a, hf, rt, rf, _cx, _cr = c.second_rows(j, tev, J.P1)
+            res, res_t = np.empty(len(rf)), np.empty(len(rf))
+            nonpos += kernels.update_chain(*blocks, J.P2, c.n1, a, _c(hf), _c(rf), _c(rt), res, res_t)
+            name = c.sec.measurements[j].name
+            for q in range(len(rf)):
+                out.scalar(tev, name, comps[q] if q < len(comps) else str(q), res[q], res_t[q])
+        if ev is not None and ev.output is not None:
+            out.record(ev.output, tev, J.PEE, J.P1, J.P2, J.m[c.nt:])
+        if progress is not None:
+            progress(tev)
+    return out.result(nonpos, form="filter chain: joint [x; e1; e2] covariance on compiled structured steps, "
+                                    "Joseph-form scalar filter updates")
+
+
+def _c(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
