@@ -153,6 +153,10 @@ class Problem:
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
     faults: list = field(default_factory=list)
+    #: The truth's error dynamics in Monte Carlo (:mod:`navsofe.estimation.nonlinear_truth`):
+    #: ``"linear"``, x+ = Phi(true trajectory) x + w; ``"nonlinear"``, each run on its own
+    #: trajectory (true + x), x+ = Phi(x/2) x + w, w ~ N(0, Qd(x)).
+    truth_dynamics: str = "linear"
 
     def active_measurements(self) -> list[tuple[Measurement, Measurement]]:
         """(truth, filter) measurement pairs in processing order."""
@@ -248,7 +252,7 @@ class Prepared:
         if problem.time_rule not in TIME_RULES:
             raise ValueError(f"time_rule must be one of {TIME_RULES}, got {problem.time_rule!r}")
         self._planned_t = self._planned_f = None
-        planned = problem.discretization == "series" or problem.time_rule == "magnus4"
+        planned = problem.discretization == "series" or problem.time_rule != "midpoint"
         if planned and not (tdyn.time_invariant and fdyn.time_invariant):
             self._plan_time_varying(tdyn, fdyn)
 
