@@ -45,6 +45,7 @@ import numpy as np
 
 from navsofe._numba import HAVE_NUMBA, jit
 from navsofe.estimation.discretize import Structure, Transition, discretize
+from navsofe.estimation.kernel_threads import run_split
 
 #: Taylor truncation target (relative, norm-wise): 2^-56, below the double round-off 2^-53
 _TOL = 2.0**-56
@@ -217,12 +218,21 @@ def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=Non
         qcd_cols = noisy.copy()
     out = TransitionBatch(c, np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)),
                           np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)))
-    _series_kernel(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float),
-                   np.ascontiguousarray(l, dtype=float), np.ascontiguousarray(Qcc, dtype=float),
-                   np.ascontiguousarray(q, dtype=float), np.array(h, dtype=float),
-                   noisy, quiet, out.phi_cc, out.phi_cd, out.lam, out.qd_cc, out.qd_cd, out.qd_dd,
-                   _TOL, _THETA, np.ascontiguousarray(Qcd), qcd_cols)
+    stacked = (np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float),
+               np.ascontiguousarray(l, dtype=float), np.ascontiguousarray(Qcc, dtype=float),
+               np.ascontiguousarray(q, dtype=float), np.array(h, dtype=float), np.ascontiguousarray(Qcd))
+    outputs = (out.phi_cc, out.phi_cd, out.lam, out.qd_cc, out.qd_cd, out.qd_dd)
+    # the steps are independent: contiguous chunks of them in threads (the same numbers)
+    run_split(_series_kernel, K, stacked, (noisy, quiet, qcd_cols), outputs, _series_args)
     return out
+
+
+def _series_args(stacked, shared, outputs) -> tuple:
+    """:func:`_series_kernel_py`'s argument list from the step-stacked inputs, the shared
+    driver indices and the outputs (:func:`~navsofe.estimation.kernel_threads.run_split`)."""
+    A, B, l, Qcc, q, h, Qcd = stacked
+    noisy, quiet, qcd_cols = shared
+    return (A, B, l, Qcc, q, h, noisy, quiet, *outputs, _TOL, _THETA, Qcd, qcd_cols)
 
 
 def _psi_coefficient_py(k, z):  # pragma: no cover - compiled
