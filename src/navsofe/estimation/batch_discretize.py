@@ -94,8 +94,36 @@ class TransitionBatch:
         K = len(self)
         has_cd = np.any(self.phi_cd.reshape(K, -1) != 0, axis=1).tolist()
         has_qcd = np.any(self.qd_cd.reshape(K, -1) != 0, axis=1).tolist()
-        return [Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i], self.qd_cd[i],
-                           self.qd_dd[i], has_qcd=has_qcd[i], has_cd=has_cd[i]) for i in range(K)]
+        out = [Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i], self.qd_cd[i],
+                          self.qd_dd[i], has_qcd=has_qcd[i], has_cd=has_cd[i]) for i in range(K)]
+        for i, tr in enumerate(out):
+            tr._row = (self, i)  # where its arrays sit: stack_transitions slices instead of copying
+        return out
+
+
+def stack_transitions(transitions, name: str) -> np.ndarray:
+    """``np.array([getattr(tr, name) for tr in transitions])``, the same values, with the runs of
+    consecutive steps of one :class:`TransitionBatch` (:meth:`TransitionBatch.transitions`)
+    taken as slices of its stacked array rather than gathered one step at a time."""
+    parts: list[np.ndarray] = []
+    batch, lo, hi = None, 0, 0
+    for tr in transitions:
+        row = getattr(tr, "_row", None)
+        if row is not None and row[0] is batch and row[1] == hi:
+            hi += 1
+            continue
+        if batch is not None:
+            parts.append(getattr(batch, name)[lo:hi])
+        if row is None:
+            batch = None
+            parts.append(np.asarray(getattr(tr, name), dtype=float)[None])
+        else:
+            batch, lo, hi = row[0], row[1], row[1] + 1
+    if batch is not None:
+        parts.append(getattr(batch, name)[lo:hi])
+    if not parts:
+        return np.zeros((0,))
+    return np.concatenate(parts) if len(parts) > 1 else np.array(parts[0], dtype=float)
 
 
 def blocks_from_dense(F: np.ndarray, Qc: np.ndarray, structure: Structure):

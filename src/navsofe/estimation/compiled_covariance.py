@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from navsofe.estimation.batch_discretize import stack_transitions
 from navsofe.estimation.covariance import CovarianceResult
 from navsofe.estimation.filter_covariance import reset_filter_covariance
 from navsofe.estimation.problem import Prepared, Problem, substeps
@@ -383,7 +384,7 @@ class _Chunk:
         if not self.tables:
             return (np.zeros((K, nc, nc), dtype=dt), np.zeros((K, nc, 0), dtype=dt), np.zeros((K, 0), dtype=np.int64),
                     np.ones((K, nd), dtype=dt))
-        phi_cd = np.array([tr.phi_cd for tr in self.tables], dtype=float).reshape(K, nc, nd)[:, :, p]
+        phi_cd = stack_transitions(self.tables, "phi_cd").reshape(K, nc, nd)[:, :, p]
         nz = np.any(phi_cd != 0, axis=1)  # (K, nd)
         counts = nz.sum(axis=1)
         m = int(counts.max()) if K else 0
@@ -391,10 +392,10 @@ class _Chunk:
         valid = np.arange(m)[None, :] < counts[:, None]
         drv[~valid] = 0
         phi_drv = np.where(valid[:, None, :], np.take_along_axis(phi_cd, drv[:, None, :], axis=2), 0.0).astype(dt)
-        phi_cc = np.array([tr.phi_cc for tr in self.tables], dtype=float).reshape(K, nc, nc).astype(dt)
+        phi_cc = stack_transitions(self.tables, "phi_cc").reshape(K, nc, nc).astype(dt)
         # C order: a fancy index on the last axis gives an F-ordered array, a kernel type the
         # warm-up (navsofe compile) does not make
-        lam = np.ascontiguousarray(np.array([tr.lam for tr in self.tables], dtype=float).reshape(K, nd)[:, p], dtype=dt)
+        lam = np.ascontiguousarray(stack_transitions(self.tables, "lam").reshape(K, nd)[:, p], dtype=dt)
         return phi_cc, phi_drv, drv, lam
 
     def _noise_factors(self, tables) -> list:
@@ -420,9 +421,10 @@ class _Chunk:
         if not pending:
             return out
         nc, p = self.nc, self.dperm
-        qcc = np.array([tr.qd_cc for _k, _key, tr in pending]).reshape(len(pending), nc, nc)
-        qcd = np.array([tr.qd_cd for _k, _key, tr in pending]).reshape(len(pending), nc, len(p))[:, :, p]
-        qdd = np.array([tr.qd_dd for _k, _key, tr in pending]).reshape(len(pending), len(p))[:, p]
+        trs = [tr for _k, _key, tr in pending]
+        qcc = stack_transitions(trs, "qd_cc").reshape(len(pending), nc, nc)
+        qcd = stack_transitions(trs, "qd_cd").reshape(len(pending), nc, len(p))[:, :, p]
+        qdd = stack_transitions(trs, "qd_dd").reshape(len(pending), len(p))[:, p]
         support = np.concatenate([np.diagonal(qcc, axis1=1, axis2=2) > 0, qdd > 0], axis=1)
         groups: dict[bytes, list[int]] = {}
         for j, row in enumerate(support):
@@ -444,9 +446,10 @@ class _Chunk:
                 G, g = ud_factor(Q) if len(idx) > 1 else (x[None] for x in ud_factor(Q[0]))
             else:
                 G, g = np.zeros((len(idx), 0, 0)), np.zeros((len(idx), 0))
+            g = np.clip(g, 0.0, None)
             for j, jj in enumerate(members):
                 k, key, tr = pending[jj]
-                out[k] = (S, G[j], np.clip(g[j], 0.0, None))
+                out[k] = (S, G[j], g[j])
                 if len(self._noise_cache) > 64:
                     self._noise_cache.clear()
                 self._noise_cache[key] = (tr.qd_cc, out[k])  # keep qd_cc alive so its id stays unique
