@@ -256,7 +256,7 @@ class Prepared:
 
         #: the filter's transitions cut from the truth's (a reduced filter without retuning)
         self.shared = RestrictedTransitions.build(problem, self.st, self.sf)
-        planned = problem.discretization == "series" or problem.time_rule == "magnus4"
+        planned = problem.discretization == "series" or problem.time_rule != "midpoint"
         if planned and not (tdyn.time_invariant and fdyn.time_invariant):
             self._plan_time_varying(tdyn, fdyn)
 
