@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from navsofe.estimation import _kernels
-from navsofe.estimation.compiled_joint import sparse_rows
+from navsofe.estimation.compiled_joint import sparse_maps, sparse_rows
 from navsofe.estimation.covariance import _run_covariance, run_covariance
 from navsofe.scenarios.loader import load_scenario
 
@@ -90,3 +90,21 @@ def test_gps_ins_segments_equal_the_event_loop(name, t_end):
     res = run_covariance(p)
     assert res.path == "ud-carried"
     _assert_same(res, _run_covariance(p, path="event-loop"))
+
+
+def test_sparse_maps_of_one_pattern_equal_the_general_form():
+    rng = np.random.default_rng(2)
+    pattern = rng.random((4, 6)) < 0.4
+    maps = [np.where(pattern, rng.normal(size=(4, 6)), 0.0) for _ in range(3)]
+    maps[1][pattern & (rng.random((4, 6)) < 0.3)] = 0.0  # a value of the pattern that is zero
+    fast = sparse_maps(maps)
+    for k, M in enumerate(maps):
+        for (ptr, col, val), A in ((fast[:3], M), (fast[3:], M.T)):
+            back = np.zeros_like(A)
+            for i in range(A.shape[0]):
+                for p in range(ptr[k, i], ptr[k, i + 1]):
+                    back[i, col[k, p]] += val[k, p]
+            np.testing.assert_array_equal(back, A)
+    maps[2][~pattern] = 1.0  # another pattern: the general form
+    general = sparse_maps(maps)
+    assert general[0].shape == (3, 5)

@@ -7,11 +7,12 @@ identity and diagonal rows cost nothing.
 
 * :func:`phi_left`: Phi X; :func:`phi_right_t`: X Phi^T; :func:`phi_sandwich`: Phi P Phi^T
   (plus Qd in block form) of a symmetric P, in place;
-* :func:`map_times_phi` / :func:`phi_times_map`: M Phi_t and Phi_f M for a map M stored as
-  padded sparse rows (``ptr``, ``col``, ``val``);
+* :func:`add_map_noise`: Qd M^T and M Qd M^T for a map M stored as padded sparse rows
+  (``ptr``, ``col``, ``val``) and columns (``cptr``, ``crow``, ``cval``);
 * :func:`joint_step`: one step of [x; e] (docs/engine.md, "combination states"), with
-  D = M1 Phi_t - Phi_f M0 formed from the sparse rows and used on its nonzero rows and
-  columns only (entries below 1e-12 of |M1 Phi_t| + |Phi_f M0| are round-off: zero),
+  D = M1 Phi_t - Phi_f M0 formed row by row on the entries the sparse rows touch, kept
+  sparse and used on its nonzero entries only (entries below 1e-12 of |M1 Phi_t| + |Phi_f M0|
+  are round-off: zero),
 
       Pte+ = Phi_t (Ptt D^T + Pte Phi_f^T) + Qt M1^T
       Pee+ = D Ptt D^T + D Pte Phi_f^T + (.)^T + Phi_f Pee Phi_f^T + M1 Qt M1^T
@@ -168,153 +169,185 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 P[nc + i, nc + i] += qdd[i]
 
     @_jit
-    def map_times_phi(ptr, col, val, phi_cc, phi_drv, drv, lam, out):
-        """out = M Phi for M (nr, n) in sparse rows (row i: col/val[ptr[i]:ptr[i+1]])."""
-        nc = phi_cc.shape[0]
-        m = drv.shape[0] if nc > 0 else 0
-        out[:, :] = 0.0
-        for i in range(ptr.shape[0] - 1):
-            for p in range(ptr[i], ptr[i + 1]):
-                j = col[p]
-                w = val[p]
-                if j < nc:
-                    for b in range(nc):
-                        out[i, b] += w * phi_cc[j, b]
-                    for a in range(m):
-                        out[i, nc + drv[a]] += w * phi_drv[j, a]
-                else:
-                    out[i, j] += w * lam[j - nc]
-
-    @_jit
-    def phi_times_map(phi_cc, phi_drv, drv, lam, ptr, col, val, out):
-        """out = Phi M for Phi (n, n) in block form and M (n, nt) in sparse rows."""
-        nc = phi_cc.shape[0]
-        n = ptr.shape[0] - 1
-        m = drv.shape[0] if nc > 0 else 0
-        out[:, :] = 0.0
-        for i in range(nc):
-            for k in range(nc):
-                w = phi_cc[i, k]
-                if w != 0.0:
-                    for p in range(ptr[k], ptr[k + 1]):
-                        out[i, col[p]] += w * val[p]
-            for a in range(m):
-                w = phi_drv[i, a]
-                if w != 0.0:
-                    k = nc + drv[a]
-                    for p in range(ptr[k], ptr[k + 1]):
-                        out[i, col[p]] += w * val[p]
-        for i in range(nc, n):
-            w = lam[i - nc]
-            for p in range(ptr[i], ptr[i + 1]):
-                out[i, col[p]] += w * val[p]
-
-    @_jit
-    def noise_times_map_t(qcc, qcd, qdd, ptr, col, val, out):
-        """out = Qd M^T (nt, nf) for Qd in block form (qcc, qcd, diag qdd) and M in sparse rows."""
+    def _qt_column(qcc, qcd, qdd, j, out_idx, out_val):
+        """The nonzero entries of column j of Qd (block form); returns their count."""
         nc = qcc.shape[0]
         nd = qdd.shape[0]
-        out[:, :] = 0.0
-        for i in range(ptr.shape[0] - 1):
-            for p in range(ptr[i], ptr[i + 1]):
-                j = col[p]
-                w = val[p]
-                if j < nc:
-                    for a in range(nc):
-                        out[a, i] += w * qcc[a, j]
-                    for b in range(nd):
-                        out[nc + b, i] += w * qcd[j, b]
-                else:
-                    jd = j - nc
-                    for a in range(nc):
-                        out[a, i] += w * qcd[a, jd]
-                    out[j, i] += w * qdd[jd]
+        n = 0
+        if j < nc:
+            for a in range(nc):
+                v = qcc[a, j]
+                if v != 0.0:
+                    out_idx[n] = a
+                    out_val[n] = v
+                    n += 1
+            for b in range(nd):
+                v = qcd[j, b]
+                if v != 0.0:
+                    out_idx[n] = nc + b
+                    out_val[n] = v
+                    n += 1
+        else:
+            jd = j - nc
+            for a in range(nc):
+                v = qcd[a, jd]
+                if v != 0.0:
+                    out_idx[n] = a
+                    out_val[n] = v
+                    n += 1
+            if qdd[jd] != 0.0:
+                out_idx[n] = j
+                out_val[n] = qdd[jd]
+                n += 1
+        return n
 
     @_jit
-    def map_left(ptr, col, val, X, out):
-        """out = M X for M (nr, n) in sparse rows and X (n, k)."""
-        out[:, :] = 0.0
-        k = X.shape[1]
+    def add_map_noise(Pte, Pee, qcc, qcd, qdd, ptr, col, val, cptr, crow, cval, qi, qv):
+        """Pte += Qd M^T and Pee += M Qd M^T for M in sparse rows (ptr, col, val) and columns
+        (cptr, crow, cval); qi, qv (n_t,) are work arrays."""
         for i in range(ptr.shape[0] - 1):
             for p in range(ptr[i], ptr[i + 1]):
                 j = col[p]
                 w = val[p]
-                for b in range(k):
-                    out[i, b] += w * X[j, b]
+                nq = _qt_column(qcc, qcd, qdd, j, qi, qv)
+                for e in range(nq):
+                    jj = qi[e]
+                    x = w * qv[e]
+                    Pte[jj, i] += x
+                    for pp in range(cptr[jj], cptr[jj + 1]):
+                        Pee[i, crow[pp]] += x * cval[pp]
 
     @_jit
     def joint_step(Ptt, Pte, Pee, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd,
-                   fphi_cc, fphi_drv, fdrv, flam, p0, c0, v0, p1, c1, v1, A, B, QtT, TQtT, Z, rows, cols):
-        """One step of the joint covariance (module docstring); A, B (nf, nt), QtT (nt, nf),
-        TQtT, Z (nt, nf), rows (nf,), cols (nt,) are work arrays."""
+                   fphi_cc, fphi_drv, fdrv, flam, p0, c0, v0, p1, c1, v1, cp1, cr1, cv1, work, iwork):
+        """One step of the joint covariance (module docstring). D = M1 Phi_t - Phi_f M0 is
+        formed row by row on the entries the sparse rows touch and kept sparse (``work``
+        (3 n_t + n_f n_t + n_t n_f), ``iwork`` (3 n_t + n_f + 1 + n_f n_t) are work arrays)."""
         nt = Ptt.shape[0]
         nf = Pee.shape[0]
-        map_times_phi(p1, c1, v1, tphi_cc, tphi_drv, tdrv, tlam, A)  # M1 Phi_t
-        phi_times_map(fphi_cc, fphi_drv, fdrv, flam, p0, c0, v0, B)  # Phi_f M0
+        nct = tphi_cc.shape[0]
+        mt = tdrv.shape[0] if nct > 0 else 0
+        ncf = fphi_cc.shape[0]
+        mf = fdrv.shape[0] if ncf > 0 else 0
+        arow = work[:nt]
+        brow = work[nt:2 * nt]
+        qv = work[2 * nt:3 * nt]
+        dval = work[3 * nt:3 * nt + nf * nt]
+        touched = iwork[:nt]
+        mark = iwork[nt:2 * nt]
+        qi = iwork[2 * nt:3 * nt]
+        dptr = iwork[3 * nt:3 * nt + nf + 1]
+        dcol = iwork[3 * nt + nf + 1:3 * nt + nf + 1 + nf * nt]
+        for j in range(nt):
+            arow[j] = 0.0
+            brow[j] = 0.0
+            mark[j] = 0
+        nnz = 0
+        rows = np.empty(nf, dtype=np.int64)
         nr = 0
         for i in range(nf):
-            hit = False
-            for j in range(nt):
-                a = A[i, j]
-                b = B[i, j]
-                dv = a - b
-                if dv != 0.0 and abs(dv) > ROUNDOFF * (abs(a) + abs(b)):
-                    A[i, j] = dv
-                    hit = True
+            dptr[i] = nnz
+            nto = 0
+            for p in range(p1[i], p1[i + 1]):  # row i of M1 Phi_t
+                j = c1[p]
+                w = v1[p]
+                if j < nct:
+                    for b in range(nct):
+                        arow[b] += w * tphi_cc[j, b]
+                        if mark[b] == 0:
+                            mark[b] = 1
+                            touched[nto] = b
+                            nto += 1
+                    for a in range(mt):
+                        b = nct + tdrv[a]
+                        arow[b] += w * tphi_drv[j, a]
+                        if mark[b] == 0:
+                            mark[b] = 1
+                            touched[nto] = b
+                            nto += 1
                 else:
-                    A[i, j] = 0.0
-            if hit:
+                    arow[j] += w * tlam[j - nct]
+                    if mark[j] == 0:
+                        mark[j] = 1
+                        touched[nto] = j
+                        nto += 1
+            if i < ncf:  # row i of Phi_f M0
+                for k in range(ncf + mf):
+                    if k < ncf:
+                        w = fphi_cc[i, k]
+                        kk = k
+                    else:
+                        w = fphi_drv[i, k - ncf]
+                        kk = ncf + fdrv[k - ncf]
+                    if w != 0.0:
+                        for p in range(p0[kk], p0[kk + 1]):
+                            b = c0[p]
+                            brow[b] += w * v0[p]
+                            if mark[b] == 0:
+                                mark[b] = 1
+                                touched[nto] = b
+                                nto += 1
+            else:
+                w = flam[i - ncf]
+                for p in range(p0[i], p0[i + 1]):
+                    b = c0[p]
+                    brow[b] += w * v0[p]
+                    if mark[b] == 0:
+                        mark[b] = 1
+                        touched[nto] = b
+                        nto += 1
+            for e in range(nto):
+                b = touched[e]
+                a = arow[b]
+                c = brow[b]
+                dv = a - c
+                if dv != 0.0 and abs(dv) > ROUNDOFF * (abs(a) + abs(c)):
+                    dcol[nnz] = b
+                    dval[nnz] = dv
+                    nnz += 1
+                arow[b] = 0.0
+                brow[b] = 0.0
+                mark[b] = 0
+            if nnz > dptr[i]:
                 rows[nr] = i
                 nr += 1
-        ncl = 0
-        for j in range(nt):
-            for r in range(nr):
-                if A[rows[r], j] != 0.0:
-                    cols[ncl] = j
-                    ncl += 1
-                    break
-        noise_times_map_t(qcc, qcd, qdd, p1, c1, v1, QtT)  # Qt M1^T
-        map_left(p1, c1, v1, QtT, TQtT)  # M1 Qt M1^T
+        dptr[nf] = nnz
+        Z = np.empty((nt, nf))
         phi_right_t(Pte, fphi_cc, fphi_drv, fdrv, flam, Z)  # Z = Pte Phi_f^T
         phi_sandwich(Pee, fphi_cc, fphi_drv, fdrv, flam, qcc, qcd, qdd, False)
-        for i in range(nf):
-            for j in range(nf):
-                Pee[i, j] += 0.5 * (TQtT[i, j] + TQtT[j, i])
-        if nr > 0 and ncl > 0:
-            Y = np.zeros((nt, nr))  # Ptt D^T on D's rows and columns
-            for i in range(nt):
-                for c in range(ncl):
-                    pc = Ptt[i, cols[c]]
-                    if pc != 0.0:
-                        for r in range(nr):
-                            Y[i, r] += pc * A[rows[r], cols[c]]
+        if nr > 0:
+            Yt = np.zeros((nr, nt))  # (Ptt D^T)^T on D's rows: Ptt symmetric, its rows
             for r in range(nr):
                 i = rows[r]
-                for c in range(ncl):
-                    dv = A[i, cols[c]]
-                    if dv != 0.0:
-                        j0 = cols[c]
-                        for j in range(nf):  # D Pte Phi_f^T and its transpose
-                            x = dv * Z[j0, j]
-                            Pee[i, j] += x
-                            Pee[j, i] += x
-                for s2 in range(r, nr):  # D Ptt D^T
+                for p in range(dptr[i], dptr[i + 1]):
+                    c = dcol[p]
+                    dv = dval[p]
+                    for a in range(nt):
+                        Yt[r, a] += dv * Ptt[c, a]
+                    for j in range(nf):  # D Pte Phi_f^T and its transpose
+                        x = dv * Z[c, j]
+                        Pee[i, j] += x
+                        Pee[j, i] += x
+            for r in range(nr):  # D Ptt D^T, symmetrised
+                i = rows[r]
+                for s2 in range(r, nr):
+                    i2 = rows[s2]
                     acc1 = 0.0
+                    for p in range(dptr[i], dptr[i + 1]):
+                        acc1 += dval[p] * Yt[s2, dcol[p]]
                     acc2 = 0.0
-                    for c in range(ncl):
-                        acc1 += A[i, cols[c]] * Y[cols[c], s2]
-                        acc2 += A[rows[s2], cols[c]] * Y[cols[c], r]
+                    for p in range(dptr[i2], dptr[i2 + 1]):
+                        acc2 += dval[p] * Yt[r, dcol[p]]
                     v = 0.5 * (acc1 + acc2)
-                    Pee[i, rows[s2]] += v
+                    Pee[i, i2] += v
                     if s2 != r:
-                        Pee[rows[s2], i] += v
-            for i in range(nt):
-                for r in range(nr):
-                    Z[i, rows[r]] += Y[i, r]
+                        Pee[i2, i] += v
+            for r in range(nr):
+                i = rows[r]
+                for a in range(nt):
+                    Z[a, i] += Yt[r, a]
         phi_left(tphi_cc, tphi_drv, tdrv, tlam, Z, Pte)
-        for i in range(nt):
-            for j in range(nf):
-                Pte[i, j] += QtT[i, j]
+        add_map_noise(Pte, Pee, qcc, qcd, qdd, p1, c1, v1, cp1, cr1, cv1, qi, qv)  # + Qt M1^T, M1 Qt M1^T
         phi_sandwich(Ptt, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd, True)
 
     @_jit
@@ -369,7 +402,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
     def run_events_joint(Ptt, Pte, Pee, L, d, nc, tr_ptr, t_ids, f_ids, m0_ids, m1_ids,
                          tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd,
                          fphi_cc, fphi_drv, fdrv, flam, ilam, S, G, gq, nS,
-                         mptr, mcol, mval, sc_ptr, H, R, HT, RT, sc_map,
+                         mptr, mcol, mval, mcptr, mcrow, mcval, sc_ptr, H, R, HT, RT, sc_map,
                          out_idx, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true, sc_offset):
         """Events e = 0..E-1: steps tr_ptr[e]:tr_ptr[e+1] (truth table t_ids, filter table
         f_ids, maps m0_ids / m1_ids at the step's ends), then scalar updates sc_ptr[e]:
@@ -380,13 +413,8 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         non-positive innovation variances."""
         nt = Ptt.shape[0]
         nf = Pee.shape[0]
-        A = np.empty((nf, nt))
-        B = np.empty((nf, nt))
-        QtT = np.empty((nt, nf))
-        TQtT = np.empty((nf, nf))
-        Z = np.empty((nt, nf))
-        rows = np.empty(nf, dtype=np.int64)
-        cols = np.empty(nt, dtype=np.int64)
+        work = np.empty(3 * nt + nf * nt)
+        iwork = np.empty(3 * nt + nf + 1 + nf * nt, dtype=np.int64)
         a = np.empty(nf)
         f = np.empty(nf)
         v = np.empty(nf)
@@ -408,7 +436,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 k1 = m1_ids[s]
                 joint_step(Ptt, Pte, Pee, tphi_cc[tt], tphi_drv[tt], tdrv[tt], tlam[tt], qcc[tt], qcd[tt], qdd[tt],
                            fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], mptr[k0], mcol[k0], mval[k0],
-                           mptr[k1], mcol[k1], mval[k1], A, B, QtT, TQtT, Z, rows, cols)
+                           mptr[k1], mcol[k1], mval[k1], mcptr[k1], mcrow[k1], mcval[k1], work, iwork)
                 _ud_time_update(L, d, nc, fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], ilam[ft], S[ft], G[ft],
                                 gq[ft], nS[ft], a)
             for s in range(sc_ptr[e], sc_ptr[e + 1]):

@@ -25,7 +25,7 @@ from navsofe.estimation.covariance import CovarianceResult, _apply_resets
 from navsofe.estimation.problem import Prepared, Problem, substeps
 from navsofe.estimation.whitening import decorrelate_pair
 
-__all__ = ["JointFallbackError", "run_joint", "sparse_rows"]
+__all__ = ["JointFallbackError", "run_joint", "sparse_maps", "sparse_rows"]
 
 #: events per compiled call
 CHUNK_EVENTS = 256
@@ -33,6 +33,41 @@ CHUNK_EVENTS = 256
 
 class JointFallbackError(Exception):
     """The compiled joint path cannot go on (factors out of range): run the event loop."""
+
+
+def sparse_maps(maps: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+    """Maps as padded sparse rows and columns: (ptr, col, val) of :func:`sparse_rows` for the
+    maps and (cptr, crow, cval) for their transposes."""
+    if not maps:
+        z = np.zeros((1, 1), dtype=np.int64)
+        return z, z, np.zeros((1, 1)), z, z, np.zeros((1, 1))
+    first = maps[0]
+    I, J = np.nonzero(first)
+    if len(maps) > 1 and any(np.count_nonzero(M) != np.count_nonzero(M[I, J]) for M in maps[1:]):
+        return sparse_rows(maps) + sparse_rows([M.T for M in maps])  # the patterns differ
+    # one pattern (the maps of one model move their values, not their entries): each map's
+    # values on it, explicit zeros kept (they add nothing)
+    K = len(maps)
+    vals = np.array([M[I, J] for M in maps]).reshape(K, len(I))
+    nf, nt = first.shape
+    ptr = np.zeros(nf + 1, dtype=np.int64)
+    np.cumsum(np.bincount(I, minlength=nf), out=ptr[1:])
+    order = np.lexsort((I, J))
+    cptr = np.zeros(nt + 1, dtype=np.int64)
+    np.cumsum(np.bincount(J, minlength=nt), out=cptr[1:])
+    width = max(len(I), 1)
+
+    def padded(idx, v):
+        c = np.zeros((K, width), dtype=np.int64)
+        x = np.zeros((K, width))
+        c[:, :len(idx)] = idx
+        x[:, :len(idx)] = v
+        return c, x
+
+    col, val = padded(J, vals)
+    crow, cval = padded(I[order], vals[:, order])
+    return (np.broadcast_to(ptr, (K, nf + 1)).copy(), col, val, np.broadcast_to(cptr, (K, nt + 1)).copy(), crow,
+            cval)
 
 
 def sparse_rows(maps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,7 +223,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         if ftab is None:
             raise JointFallbackError("a diagonal transition below 1e-150")
         ttab = tchunk.tables_arrays(ud=False)
-        ptr, col, val = sparse_rows(maps.arrays)
+        mp = sparse_maps(maps.arrays)
         i64 = np.int64
         HT = np.array(sc["HT"], dtype=float).reshape(-1, nt)
         RT = np.array(sc["RT"], dtype=float)
@@ -196,7 +231,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         t_ids = np.array(tchunk.tr_ids, dtype=i64)
         bad["n"] += kernels.run_events_joint(
             Ptt, Pte, Pee, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
-            np.array(steps["m1"], dtype=i64), *ttab, *ftab, ptr, col, val, sc_ptr, H, R, HT, RT,
+            np.array(steps["m1"], dtype=i64), *ttab, *ftab, *mp, sc_ptr, H, R, HT, RT,
             np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
             fchunk.sc_offset)
         if not state.sound():

@@ -342,6 +342,8 @@ class Prepared:
         map before a jump at t)."""
         if self.state_map is None:
             return self.T
+        if before and not self._may_jump(t):
+            before = False  # the map is continuous there: its left limit is its value
         key = (round(float(t), 9), bool(before))
         hit = self._map_cache.get(key)
         if hit is None:
@@ -354,6 +356,16 @@ class Prepared:
                 self._map_cache.clear()
             self._map_cache[key] = hit
         return hit
+
+    def _may_jump(self, t: float) -> bool:
+        """Whether the StateMap may jump at t: at one of its ``jump_times()`` when it declares
+        them (a combination filter: its reset times), else anywhere."""
+        jumps = self.__dict__.get("_jumps")
+        if jumps is None:
+            declare = getattr(self.state_map, "jump_times", None)
+            jumps = self._jumps = (None if not callable(declare)
+                                   else {round(float(x), 9) for x in declare()})
+        return jumps is None or round(float(t), 9) in jumps
 
     def truth_initial(self) -> tuple[np.ndarray, np.ndarray]:
         """Truth initial mean (n_t,) and covariance P0 (n_t, n_t), internal order."""

@@ -95,8 +95,10 @@ class RestrictedTransitions:
         if hit is not None and hit[0] is tr:
             return hit[1]
         dd = self.dropped_d
-        if dd.size and np.any((tr.qd_dd[dd] > 0) & np.any(tr.phi_cd[:, dd] != 0, axis=0)):
-            return None  # a dropped noisy driver: Qd_cc is not the filter's
+        if dd.size:
+            noisy = dd[tr.qd_dd[dd] > 0]
+            if noisy.size and np.any(tr.phi_cd[:, noisy] != 0):
+                return None  # a dropped noisy driver: Qd_cc is not the filter's
         nd = len(self.kept_d)
         kd = self.kept_d
         td = self.truth_d

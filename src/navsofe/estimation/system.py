@@ -406,3 +406,7 @@ class StateMap(ABC):
     def matrix_before(self, t: float) -> np.ndarray:
         """lim M(s) for s ↑ t (n_f, n_t): the map before a jump at t (default :meth:`matrix`)."""
         return self.matrix(t)
+
+    # A map may also declare ``jump_times() -> list of float``, the only times at which
+    # :meth:`matrix_before` can differ from :meth:`matrix` (the engine then asks for the left
+    # limit only there).

@@ -278,6 +278,11 @@ class CombinationMap(StateMap):
     def matrix_before(self, t: float) -> np.ndarray:
         return self.dynamics.matrix(t, before=True)
 
+    def jump_times(self) -> list[float]:
+        """Where M(t) may jump: the filter's reset times (a combination's row changes its
+        truth states' meaning only where they are reset, e.g. a channel changing satellite)."""
+        return list(self.dynamics.reset_times())
+
 
 class CombinationMeasurement(Measurement):
     """A truth measurement seen by a :class:`CombinationFilter`: h_f(x_f, t) = h(E(t) x_f, t),
