@@ -314,41 +314,48 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         dptr[nf] = nnz
         Z = np.empty((nt, nf))
         phi_right_t(Pte, fphi_cc, fphi_drv, fdrv, flam, Z)  # Z = Pte Phi_f^T
-        phi_sandwich(Pee, fphi_cc, fphi_drv, fdrv, flam, qcc, qcd, qdd, False)
-        if nr > 0:
-            Yt = np.zeros((nr, nt))  # (Ptt D^T)^T on D's rows: Ptt symmetric, its rows
-            for r in range(nr):
-                i = rows[r]
-                for p in range(dptr[i], dptr[i + 1]):
-                    c = dcol[p]
-                    dv = dval[p]
-                    for a in range(nt):
-                        Yt[r, a] += dv * Ptt[c, a]
-                    for j in range(nf):  # D Pte Phi_f^T and its transpose
-                        x = dv * Z[c, j]
-                        Pee[i, j] += x
-                        Pee[j, i] += x
-            for r in range(nr):  # D Ptt D^T, symmetrised
-                i = rows[r]
-                for s2 in range(r, nr):
-                    i2 = rows[s2]
-                    acc1 = 0.0
-                    for p in range(dptr[i], dptr[i + 1]):
-                        acc1 += dval[p] * Yt[s2, dcol[p]]
-                    acc2 = 0.0
-                    for p in range(dptr[i2], dptr[i2 + 1]):
-                        acc2 += dval[p] * Yt[r, dcol[p]]
-                    v = 0.5 * (acc1 + acc2)
-                    Pee[i, i2] += v
-                    if s2 != r:
-                        Pee[i2, i] += v
-            for r in range(nr):
-                i = rows[r]
+        Yt = np.zeros((max(nr, 1), nt))  # (Ptt D^T)^T on D's rows (Ptt symmetric: its rows), old Ptt
+        for r in range(nr):
+            i = rows[r]
+            for p in range(dptr[i], dptr[i + 1]):
+                c = dcol[p]
+                dv = dval[p]
                 for a in range(nt):
-                    Z[a, i] += Yt[r, a]
+                    Yt[r, a] += dv * Ptt[c, a]
+        for which in range(2):  # one call site: Phi_f Pee Phi_f^T, then Phi_t Ptt Phi_t^T + Qt
+            if which == 0:
+                phi_sandwich(Pee, fphi_cc, fphi_drv, fdrv, flam, qcc, qcd, qdd, False)
+            else:
+                phi_sandwich(Ptt, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd, True)
+        for r in range(nr):
+            i = rows[r]
+            for p in range(dptr[i], dptr[i + 1]):
+                c = dcol[p]
+                dv = dval[p]
+                for j in range(nf):  # D Pte Phi_f^T and its transpose
+                    x = dv * Z[c, j]
+                    Pee[i, j] += x
+                    Pee[j, i] += x
+        for r in range(nr):  # D Ptt D^T, symmetrised
+            i = rows[r]
+            for s2 in range(r, nr):
+                i2 = rows[s2]
+                acc1 = 0.0
+                for p in range(dptr[i], dptr[i + 1]):
+                    acc1 += dval[p] * Yt[s2, dcol[p]]
+                acc2 = 0.0
+                for p in range(dptr[i2], dptr[i2 + 1]):
+                    acc2 += dval[p] * Yt[r, dcol[p]]
+                v = 0.5 * (acc1 + acc2)
+                Pee[i, i2] += v
+                if s2 != r:
+                    Pee[i2, i] += v
+        for r in range(nr):
+            i = rows[r]
+            for a in range(nt):
+                Z[a, i] += Yt[r, a]
         phi_left(tphi_cc, tphi_drv, tdrv, tlam, Z, Pte)
         add_map_noise(Pte, Pee, qcc, qcd, qdd, p1, c1, v1, cp1, cr1, cv1, qi, qv)  # + Qt M1^T, M1 Qt M1^T
-        phi_sandwich(Ptt, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd, True)
 
     @_jit
     def joint_update(Ptt, Pte, Pee, h, k, ht, rt, ptr, col, val, g, u, w, pg, ph):
