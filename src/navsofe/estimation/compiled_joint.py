@@ -202,15 +202,25 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     fchunk = _Chunk(np.float64, c, q[c:] - c)
     tchunk = _Chunk(np.float64, prep.st.nc, np.arange(nt - prep.st.nc))
     maps = _Maps()
-    kmaps: dict[int, np.ndarray] = {}  # id of an internal-order map -> its rows in kernel order
+    Tk = np.ascontiguousarray(prep.T[q])
+    flat_k = (prep.sf.order[q][:, None] * nt + prep.st.order[None, :]).ravel()
+    kcache: dict[tuple[float, bool], np.ndarray] = {}
 
-    def kernel_map(M: np.ndarray) -> int:
-        Mk = kmaps.get(id(M))
-        if Mk is None or Mk[0] is not M:
-            if len(kmaps) > 64:
-                kmaps.clear()
-            Mk = kmaps[id(M)] = (M, np.ascontiguousarray(M[q]))
-        return maps.add(Mk[1])
+    def kernel_map(t: float, before: bool = False) -> int:
+        """The index in the chunk of M(t) (``before``: its left limit), filter rows in kernel order."""
+        if not varying:
+            return maps.add(Tk)
+        if before and not prep.map_may_jump(t):
+            before = False
+        key = (round(float(t), 9), before)
+        hit = kcache.get(key)
+        if hit is None:
+            m = prep.state_map.matrix_before(t) if before else prep.state_map.matrix(t)
+            hit = np.asarray(m, dtype=float).reshape(-1).take(flat_k).reshape(nf, nt)
+            if len(kcache) > 8:
+                kcache.clear()
+            kcache[key] = hit
+        return maps.add(hit)
 
     steps: dict[str, list] = {"m0": [], "m1": []}
     sc: dict[str, list] = {"HT": [], "RT": [], "map": []}
@@ -258,33 +268,26 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         Pee = np.ascontiguousarray(Pee_i[np.ix_(q, q)])
         state.set(Pf[np.ix_(q, q)])
 
-    T = prep.T
     t = problem.t0
     for ev in prep.events:
         for ts, h in substeps(t, ev.time, prep.step_limit):
             tr_t, tr_f = prep.transitions(ts, h)
             fchunk.add_transition(tr_f)
             tchunk.add_transition(tr_t)
-            if varying:
-                steps["m0"].append(kernel_map(prep.mapping_at(ts)))
-                steps["m1"].append(kernel_map(prep.mapping_at(ts + h, before=True)))
-            else:
-                k = kernel_map(T)
-                steps["m0"].append(k)
-                steps["m1"].append(k)
+            steps["m0"].append(kernel_map(ts))
+            steps["m1"].append(kernel_map(ts + h, before=True))
         t = ev.time
         jump = False
-        if varying and not ev.reset:
+        if varying and not ev.reset and prep.map_may_jump(t):
             jump = not np.array_equal(prep.mapping_at(t, before=True), prep.mapping_at(t))
         if ev.reset or jump:
             fchunk.end_event(-1)
             flush()
             rt, rf = prep.resets(t) if ev.reset else ([], [])
             dense_transform(prep.mapping_at(t), prep.mapping_at(t, before=True), rt, rf)
-        Tcur = prep.mapping_at(t)
         for i, comps in ev.updates:
             Ht, rt_vec, Hs, rs = rows_of(i, t)
-            km = kernel_map(Tcur)
+            km = kernel_map(t)
             for j in range(len(comps)):
                 fchunk.add_scalar(Hs[j], rs[j])
                 sc["HT"].append(Ht[j])

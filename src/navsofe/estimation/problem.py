@@ -342,7 +342,7 @@ class Prepared:
         map before a jump at t)."""
         if self.state_map is None:
             return self.T
-        if before and not self._may_jump(t):
+        if before and not self.map_may_jump(t):
             before = False  # the map is continuous there: its left limit is its value
         key = (round(float(t), 9), bool(before))
         hit = self._map_cache.get(key)
@@ -357,9 +357,9 @@ class Prepared:
             self._map_cache[key] = hit
         return hit
 
-    def _may_jump(self, t: float) -> bool:
-        """Whether the StateMap may jump at t: at one of its ``jump_times()`` when it declares
-        them (a combination filter: its reset times), else anywhere."""
+    def map_may_jump(self, t: float) -> bool:
+        """Whether the StateMap may jump at t [s]: at one of its ``jump_times()`` when it
+        declares them (a combination filter: its reset times), else anywhere."""
         jumps = self.__dict__.get("_jumps")
         if jumps is None:
             declare = getattr(self.state_map, "jump_times", None)
