@@ -50,10 +50,11 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
     _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
     @_jit
-    def phi_left(phi_cc, phi_drv, drv, lam, X, out):
-        """out = Phi X for X (n, k) (out distinct from X)."""
+    def _coupled_rows(phi_cc, phi_drv, drv, X, out):
+        """out[:nc] = Phi_c X = Phi_cc X_c + Phi_drv X[drv], the coupled rows of Phi X for X
+        (n, k) (row-axpy form: the zeros of Phi cost nothing)."""
         nc = phi_cc.shape[0]
-        n, k = X.shape
+        k = X.shape[1]
         m = drv.shape[0] if nc > 0 else 0
         for i in range(nc):
             for j in range(k):
@@ -69,6 +70,13 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                     r = nc + drv[a]
                     for j in range(k):
                         out[i, j] += w * X[r, j]
+
+    @_jit
+    def phi_left(phi_cc, phi_drv, drv, lam, X, out):
+        """out = Phi X for X (n, k) (out distinct from X)."""
+        nc = phi_cc.shape[0]
+        n, k = X.shape
+        _coupled_rows(phi_cc, phi_drv, drv, X, out)
         for i in range(n - nc):
             li = lam[i]
             for j in range(k):
@@ -126,20 +134,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         if nc > 0:
             R = np.empty((nc, n))
             m = drv.shape[0]
-            for i in range(nc):  # R = Phi_c P, the coupled rows
-                for j in range(n):
-                    R[i, j] = 0.0
-                for p in range(nc):
-                    w = phi_cc[i, p]
-                    if w != 0.0:
-                        for j in range(n):
-                            R[i, j] += w * P[p, j]
-                for a in range(m):
-                    w = phi_drv[i, a]
-                    if w != 0.0:
-                        r = nc + drv[a]
-                        for j in range(n):
-                            R[i, j] += w * P[r, j]
+            _coupled_rows(phi_cc, phi_drv, drv, P, R)  # R = Phi_c P
             Rt = np.empty((nc + m, nc))  # R's coupled and driving columns as rows
             for i in range(nc):
                 for p in range(nc):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from navsofe.estimation.compiled_covariance import _Chunk, _State, kernel_order
-from navsofe.estimation.covariance import CovarianceResult, _apply_resets
+from navsofe.estimation.covariance import CovarianceResult, _apply_resets, initial_joint
 from navsofe.estimation.problem import Prepared, Problem, substeps
 from navsofe.estimation.whitening import decorrelate_pair
 
@@ -158,17 +158,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     qinv[q] = np.arange(len(q))
     varying = prep.state_map is not None
 
-    if problem.initial is not None:
-        ini = problem.initial
-        Ptt = prep.st.permute(ini.p_tt)
-        Pte = ini.p_te[np.ix_(prep.st.order, prep.sf.order)]
-        Pee = prep.sf.permute(ini.p_ee)
-        Pf0 = prep.sf.permute(ini.p_filter)
-    else:
-        _, Ptt = prep.truth_initial()
-        Pte = Ptt @ prep.T.T
-        Pee = prep.T @ Ptt @ prep.T.T
-        Pf0 = prep.filter_initial()
+    Ptt, Pte, Pee, Pf0 = initial_joint(problem, prep)
     Ptt = np.ascontiguousarray(Ptt, dtype=float)
     Pte = np.ascontiguousarray(Pte[:, q], dtype=float)
     Pee = np.ascontiguousarray(Pee[np.ix_(q, q)], dtype=float)

@@ -232,6 +232,31 @@ def _run_covariance(problem: Problem, progress=None, *, force_joint: bool = Fals
     return res
 
 
+def initial_joint(problem: Problem, prep: Prepared) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The initial joint covariance in internal orders: (Ptt, Pte, Pee, P_filter).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``initial`` (a restart) when given, else the models' P0 with e0 = T x0
+        (Pte = P0 Tᵀ, Pee = T P0 Tᵀ, T = M(t0) for a StateMap).
+    prep : Prepared
+        ``Prepared(problem)``.
+
+    Returns
+    -------
+    tuple of ndarray
+        Ptt (n_t, n_t), Pte (n_t, n_f), Pee (n_f, n_f), the filter's P0 (n_f, n_f).
+    """
+    if problem.initial is not None:
+        ini = problem.initial
+        return (prep.st.permute(ini.p_tt), ini.p_te[np.ix_(prep.st.order, prep.sf.order)],
+                prep.sf.permute(ini.p_ee), prep.sf.permute(ini.p_filter))
+    T = prep.T
+    _, Ptt = prep.truth_initial()
+    return Ptt, Ptt @ T.T, T @ Ptt @ T.T, prep.filter_initial()
+
+
 def _event_loop(problem: Problem, prep: Prepared, progress, force_joint: bool) -> CovarianceResult:
     """The NumPy event loop: P (and for a mismatched filter the joint [x; e] covariance)
     propagated as matrices, U-D factors formed and re-formed at each update epoch."""
@@ -241,17 +266,7 @@ def _event_loop(problem: Problem, prep: Prepared, progress, force_joint: bool) -
     T = prep.T
     nt, nf = prep.nt, prep.nf
 
-    if problem.initial is not None:
-        ini = problem.initial
-        Ptt = prep.st.permute(ini.p_tt)
-        Pte = ini.p_te[np.ix_(prep.st.order, prep.sf.order)]
-        Pee = prep.sf.permute(ini.p_ee)
-        Pf0 = prep.sf.permute(ini.p_filter)
-    else:
-        _, Ptt = prep.truth_initial()
-        Pte = Ptt @ T.T
-        Pee = T @ Ptt @ T.T
-        Pf0 = prep.filter_initial()
+    Ptt, Pte, Pee, Pf0 = initial_joint(problem, prep)
     filt = FilterCovariance(Pf0, design.update, dtype)
 
     n_out = len(prep.output_times)
