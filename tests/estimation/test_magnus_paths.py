@@ -10,6 +10,7 @@ import pytest
 
 import navsofe
 from navsofe.errors import UserError
+from navsofe.estimation._kernels import HAVE_NUMBA
 from navsofe.estimation.batch_discretize import PlannedDiscretizer
 from navsofe.estimation.covariance import choose_path, run_covariance
 from navsofe.estimation.problem import Prepared
@@ -49,7 +50,7 @@ def test_magnus_qd_is_indefinite_so_ud_runs_the_event_loop(fighter):
     with pytest.raises(UserError, match="ud-carried"):
         choose_path(p, "ud-carried")
     p.time_rule = "midpoint"
-    assert choose_path(p) == "ud-carried"
+    assert choose_path(p) == ("ud-carried" if HAVE_NUMBA else "event-loop")
 
 
 def test_magnus6_converges_at_short_steps(fighter):
@@ -57,10 +58,12 @@ def test_magnus6_converges_at_short_steps(fighter):
     sixth-order rule at 1/4 s and 1/16 s agree to 1e-8 (on the U-D carried kernel, whose noise
     factors dropped the negative part of Qd, they differed by 2.8e-5), and the event loop
     equals the covariance form."""
-    quarter = _run(fighter, "magnus6", 0.25, 100.0)
-    fine = _run(fighter, "magnus6", 0.0625, 100.0, update="joseph")  # the compiled covariance form
-    assert _max_rel(quarter, fine) < 1e-8
-    joseph = _run(fighter, "magnus6", 0.25, 100.0, update="joseph")
+    # without numba (the NumPy event loop, about 1 ms a step) a coarser pair: 1/2 s and 1/4 s
+    dt, fine_dt, tol = (0.25, 0.0625, 1e-8) if HAVE_NUMBA else (0.5, 0.25, 2e-6)
+    quarter = _run(fighter, "magnus6", dt, 100.0)
+    fine = _run(fighter, "magnus6", fine_dt, 100.0, update="joseph")  # the compiled covariance form
+    assert _max_rel(quarter, fine) < tol
+    joseph = _run(fighter, "magnus6", dt, 100.0, update="joseph")
     assert _max_rel(quarter, joseph) < 1e-9
 
 

@@ -22,7 +22,12 @@ Method (docs/engine.md, "Time-varying models"), per step of length h:
    drivers Psi(lambda)(h0) = int_0^h0 e^{A (h0 - s)} e^{lambda s} ds
    = h0 sum_k e_k(lambda h0) (A h0)^k, e_k(z) = sum_j z^j / (k + j + 1)! (scalar weights on the
    same powers of A as Phi_cc).
-   The sums stop at the first m with (2 theta)^m / (m + 1)! <= 2^-56 (below the unit round-off).
+   The sums stop at the first m with (2 theta)^m / (m + 1)! <= 2^-56 (below the unit round-off),
+   or earlier when the rest is bounded below 2^-56 relative to the sum a posteriori:
+   ||X_(m+j)||_1 <= ||X_m||_1 rho^j with rho = theta / (m + 1) for Phi, and for Qd with
+   rho = h0 (||F_S||_1 + ||F_S||_inf) / (m + 1) (||F Y + Y F^T||_1 <= (||F||_1 + ||F||_inf) ||Y||_1
+   for a symmetric Y). Every product is taken in blocks: the noisy drivers' rows of F_S are
+   diagonal, so Phi_S = [[P_cc, P_cn], [0, diag(p_n)]] and Qd_S has a diagonal driver block.
 3. Double s times: Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h), Psi(2h) = (Phi_cc(h) + e^{lambda h} I)
    Psi(h), Phi(2h) = Phi(h)^2.
 4. Undo the balancing, and Phi_cd[:, j] = Psi(l_j) B[:, j] for the noise-free drivers.
@@ -278,22 +283,61 @@ def _psi_coefficient_py(k, z):  # pragma: no cover - compiled
 _psi_coefficient = jit(_psi_coefficient_py)
 
 
+def _norm1_py(Xc, Xn, xn):  # pragma: no cover - compiled
+    """||[[Xc, Xn], [0, diag(xn)]]||_1 (largest column sum)."""
+    c, nn = Xn.shape
+    out = 0.0
+    for j in range(Xc.shape[1]):
+        s = 0.0
+        for i in range(c):
+            s += abs(Xc[i, j])
+        out = max(out, s)
+    for a in range(nn):
+        s = abs(xn[a])
+        for i in range(c):
+            s += abs(Xn[i, a])
+        out = max(out, s)
+    return out
+
+
+def _norm1_sym_py(Yc, Yn, yn):  # pragma: no cover - compiled
+    """||[[Yc, Yn], [Yn^T, diag(yn)]]||_1 (largest column sum)."""
+    c, nn = Yn.shape
+    out = 0.0
+    for j in range(c):
+        s = 0.0
+        for i in range(c):
+            s += abs(Yc[i, j])
+        for a in range(nn):
+            s += abs(Yn[j, a])
+        out = max(out, s)
+    for a in range(nn):
+        s = abs(yn[a])
+        for i in range(c):
+            s += abs(Yn[i, a])
+        out = max(out, s)
+    return out
+
+
+_norm1 = jit(_norm1_py)
+_norm1_sym = jit(_norm1_sym_py)
+
+
 def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd,
                       tol, theta_max, Qcd, qcd_cols):  # pragma: no cover - compiled
     """Steps 1-4 of the module docstring for each of the K steps (outputs filled in place)."""
     K, c = A.shape[0], A.shape[1]
     nd = l.shape[1]
     nn = noisy.shape[0]
-    ns = c + nn
     nq = quiet.shape[0]
-    FS = np.zeros((ns, ns))
-    QS = np.zeros((ns, ns))
-    Ph = np.zeros((ns, ns))
-    Qd = np.zeros((ns, ns))
-    X = np.zeros((ns, ns))
-    Y = np.zeros((ns, ns))
-    W = np.zeros((ns, ns))
-    Z = np.zeros((ns, ns))
+    # the blocks of S = C + the noisy drivers: coupled (c x c), coupled-driver (c x nn) and the
+    # drivers' diagonal (nn), of F_S, Q_S, the Taylor terms and sums of Phi_S and Qd_S
+    cc = np.zeros((8, c, c))
+    Ab, Qb, Xc, Pcc, Yc, Dcc, Wc, Zc = cc[0], cc[1], cc[2], cc[3], cc[4], cc[5], cc[6], cc[7]
+    cn = np.zeros((7, c, nn))
+    Bn, Qn, Xn, Pcn, Yn, Dcn, Wn = cn[0], cn[1], cn[2], cn[3], cn[4], cn[5], cn[6]
+    nv = np.zeros((6, nn))
+    ln, qn, xn, pn, yn, dn = nv[0], nv[1], nv[2], nv[3], nv[4], nv[5]
     sc = np.ones(c)
     sn = np.ones(max(nn, 1))
     lq = np.zeros(nq)
@@ -301,11 +345,14 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
     glam = np.zeros(nq)
     Psi = np.zeros((max(nq, 1), c, c))
     T = np.zeros((c, c))
+    col = np.zeros(c)
+    isc = np.ones(c)
     for k in range(K):
         hk = h[k]
         # --- 1. balance A by powers of two (Parlett & Reinsch) ---
         for i in range(c):
             sc[i] = 1.0
+            isc[i] = 1.0
         for _sweep in range(20):
             done = True
             for i in range(c):
@@ -313,8 +360,11 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 s = 0.0
                 for j in range(c):
                     if j != i:
-                        r += abs(A[k, i, j]) * sc[j] / sc[i]
-                        s += abs(A[k, j, i]) * sc[i] / sc[j]
+                        r += abs(A[k, i, j]) * sc[j]
+                        s += abs(A[k, j, i]) * isc[j]
+                # sc are powers of two: scaling the sums is exact, the same as scaling each term
+                r *= isc[i]
+                s *= sc[i]
                 if r == 0.0 or s == 0.0:
                     continue
                 f = 1.0
@@ -326,6 +376,7 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                     s /= 4.0
                 if f != 1.0:
                     sc[i] *= f
+                    isc[i] = 1.0 / sc[i]
                     done = False
             if done:
                 break
@@ -335,14 +386,14 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
         for j in range(c):
             s = 0.0
             for i in range(c):
-                s += abs(A[k, i, j]) * sc[j] / sc[i]
-            na = max(na, s)
+                s += abs(A[k, i, j]) * isc[i]
+            na = max(na, s * sc[j])
         if na == 0.0:
             na = 1.0
         for a in range(nn):
             s = 0.0
             for i in range(c):
-                s += abs(B[k, i, noisy[a]]) / sc[i]
+                s += abs(B[k, i, noisy[a]]) * isc[i]
             f = 1.0
             if s > 0.0:
                 while s * f > 2.0 * na:
@@ -350,39 +401,49 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 while s * f < 0.5 * na:
                     f *= 2.0
             sn[a] = f
-        # --- F_S, Q_S in balanced coordinates (x' = D^-1 x, D = diag(sc, sn)) ---
-        for i in range(ns):
-            for j in range(ns):
-                FS[i, j] = 0.0
-                QS[i, j] = 0.0
+        # --- the blocks of F_S, Q_S in balanced coordinates (x' = D^-1 x, D = diag(sc, sn)):
+        # F_S = [[Ab, Bn], [0, diag(ln)]], Q_S = [[Qb, Qn], [Qn^T, diag(qn)]] ---
         for i in range(c):
             for j in range(c):
-                FS[i, j] = A[k, i, j] * sc[j] / sc[i]
-                QS[i, j] = Qcc[k, i, j] / (sc[i] * sc[j])
+                Ab[i, j] = A[k, i, j] * sc[j] / sc[i]
+                Qb[i, j] = Qcc[k, i, j] / (sc[i] * sc[j])
             for a in range(nn):
-                FS[i, c + a] = B[k, i, noisy[a]] * sn[a] / sc[i]
-                if qcd_cols[a] >= 0:
-                    v = Qcd[k, i, qcd_cols[a]] / (sc[i] * sn[a])
-                    QS[i, c + a] = v
-                    QS[c + a, i] = v
+                Bn[i, a] = B[k, i, noisy[a]] * sn[a] / sc[i]
+                Qn[i, a] = Qcd[k, i, qcd_cols[a]] / (sc[i] * sn[a]) if qcd_cols[a] >= 0 else 0.0
         for a in range(nn):
-            FS[c + a, c + a] = l[k, noisy[a]]
-            QS[c + a, c + a] = q[k, noisy[a]] / (sn[a] * sn[a])
+            ln[a] = l[k, noisy[a]]
+            qn[a] = q[k, noisy[a]] / (sn[a] * sn[a])
         norm = 0.0
-        for j in range(ns):
+        for j in range(c):
             s = 0.0
-            for i in range(ns):
-                s += abs(FS[i, j])
+            for i in range(c):
+                s += abs(Ab[i, j])
+            norm = max(norm, s)
+        for a in range(nn):
+            s = abs(ln[a])
+            for i in range(c):
+                s += abs(Bn[i, a])
             norm = max(norm, s)
         for a in range(nq):
             lq[a] = l[k, quiet[a]]
             norm = max(norm, abs(lq[a]))
+        ninf = 0.0  # ||F_S||_inf (the drivers' rows: |ln|; the quiet lambdas are in norm)
+        for i in range(c):
+            s = 0.0
+            for j in range(c):
+                s += abs(Ab[i, j])
+            for a in range(nn):
+                s += abs(Bn[i, a])
+            ninf = max(ninf, s)
+        for a in range(nn):
+            ninf = max(ninf, abs(ln[a]))
         theta = norm * hk
         nsq = 0
         while theta > theta_max:
             theta *= 0.5
             nsq += 1
         h0 = hk / 2.0**nsq
+        theta2 = h0 * (norm + ninf)
         m = 1
         bound = 2.0 * theta / 2.0
         while bound > tol and m < 40:
@@ -402,11 +463,18 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 glam[ng] = lq[a]
                 ng += 1
             grp[a] = g
-        # Phi_S: X_0 = I, X_j = (h0/j) F_S X_{j-1}; Psi(lambda) = sum_j psi_j(lambda h0) X_j[C, C]
-        for i in range(ns):
-            for j in range(ns):
-                X[i, j] = 1.0 if i == j else 0.0
-                Ph[i, j] = X[i, j]
+        # Phi_S: X_0 = I, X_j = (h0/j) F_S X_j-1 in blocks [[Xc, Xn], [0, diag(xn)]];
+        # Psi(lambda) = sum_j psi_j(lambda h0) Xc_j
+        for i in range(c):
+            for j in range(c):
+                Xc[i, j] = 1.0 if i == j else 0.0
+                Pcc[i, j] = Xc[i, j]
+            for a in range(nn):
+                Xn[i, a] = 0.0
+                Pcn[i, a] = 0.0
+        for a in range(nn):
+            xn[a] = 1.0
+            pn[a] = 1.0
         for g in range(ng):
             cf = _psi_coefficient(0, glam[g] * h0) * h0
             for i in range(c):
@@ -414,102 +482,157 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                     Psi[g, i, j] = cf if i == j else 0.0
         for it in range(1, m + 1):
             fac = h0 / it
-            for i in range(ns):
-                for j in range(ns):
-                    W[i, j] = 0.0
-            for i in range(ns):
-                for p in range(ns):
-                    fip = FS[i, p]
-                    if fip != 0.0:
-                        for j in range(ns):
-                            W[i, j] += fip * X[p, j]
-            for i in range(ns):
-                for j in range(ns):
-                    X[i, j] = fac * W[i, j]
-                    Ph[i, j] += X[i, j]
+            for i in range(c):
+                for j in range(c):
+                    Wc[i, j] = 0.0
+                for a in range(nn):
+                    Wn[i, a] = Bn[i, a] * xn[a]
+                for p in range(c):
+                    aip = Ab[i, p]
+                    if aip != 0.0:
+                        for j in range(c):
+                            Wc[i, j] += aip * Xc[p, j]
+                        for a in range(nn):
+                            Wn[i, a] += aip * Xn[p, a]
+            for i in range(c):
+                for j in range(c):
+                    v = fac * Wc[i, j]
+                    Xc[i, j] = v
+                    Pcc[i, j] += v
+                for a in range(nn):
+                    v = fac * Wn[i, a]
+                    Xn[i, a] = v
+                    Pcn[i, a] += v
+            for a in range(nn):
+                xn[a] *= fac * ln[a]
+                pn[a] += xn[a]
             for g in range(ng):
                 cf = _psi_coefficient(it, glam[g] * h0) * h0
                 for i in range(c):
                     for j in range(c):
-                        Psi[g, i, j] += cf * X[i, j]
-        # Qd_S: Y_1 = h0 Q_S, Y_j = (h0/j) (F_S Y_{j-1} + Y_{j-1} F_S^T)
-        for i in range(ns):
-            for j in range(ns):
-                Y[i, j] = h0 * QS[i, j]
-                Qd[i, j] = Y[i, j]
+                        Psi[g, i, j] += cf * Xc[i, j]
+            # stop early when the rest of the series is below tol (a posteriori:
+            # ||X_it+j||_1 <= ||X_it||_1 rho^j, rho = theta / (it + 1))
+            rho = theta / (it + 1)
+            if rho < 1.0 and _norm1(Xc, Xn, xn) * rho / (1.0 - rho) <= tol * _norm1(Pcc, Pcn, pn):
+                break
+        # Qd_S: Y_1 = h0 Q_S, Y_j = (h0/j) (F_S Y_j-1 + Y_j-1 F_S^T) in blocks
+        # [[Yc, Yn], [Yn^T, diag(yn)]]: Yc' = M + M^T with M = Ab Yc + Bn Yn^T,
+        # Yn' = Ab Yn + Bn diag(yn) + Yn diag(ln), yn' = 2 ln yn
+        for i in range(c):
+            for j in range(c):
+                Yc[i, j] = h0 * Qb[i, j]
+                Dcc[i, j] = Yc[i, j]
+            for a in range(nn):
+                Yn[i, a] = h0 * Qn[i, a]
+                Dcn[i, a] = Yn[i, a]
+        for a in range(nn):
+            yn[a] = h0 * qn[a]
+            dn[a] = yn[a]
         for it in range(2, m + 1):
             fac = h0 / it
-            for i in range(ns):
-                for j in range(ns):
-                    W[i, j] = 0.0
-            for i in range(ns):
-                for p in range(ns):
-                    fip = FS[i, p]
-                    if fip != 0.0:
-                        for j in range(ns):
-                            W[i, j] += fip * Y[p, j]
-            for i in range(ns):
-                for j in range(i, ns):
-                    v = fac * (W[i, j] + W[j, i])
-                    Y[i, j] = v
-                    Y[j, i] = v
-                    Qd[i, j] += v
+            for i in range(c):
+                for j in range(c):
+                    Wc[i, j] = 0.0
+                for a in range(nn):
+                    Wn[i, a] = Bn[i, a] * yn[a] + Yn[i, a] * ln[a]
+                for p in range(c):
+                    aip = Ab[i, p]
+                    if aip != 0.0:
+                        for j in range(c):
+                            Wc[i, j] += aip * Yc[p, j]
+                        for a in range(nn):
+                            Wn[i, a] += aip * Yn[p, a]
+                for a in range(nn):
+                    bia = Bn[i, a]
+                    if bia != 0.0:
+                        for j in range(c):
+                            Wc[i, j] += bia * Yn[j, a]
+            for i in range(c):
+                for j in range(i, c):
+                    v = fac * (Wc[i, j] + Wc[j, i])
+                    Yc[i, j] = v
+                    Yc[j, i] = v
+                    Dcc[i, j] += v
                     if j != i:
-                        Qd[j, i] += v
-        # --- 3. doubling ---
+                        Dcc[j, i] += v
+                for a in range(nn):
+                    v = fac * Wn[i, a]
+                    Yn[i, a] = v
+                    Dcn[i, a] += v
+            for a in range(nn):
+                yn[a] *= 2.0 * fac * ln[a]
+                dn[a] += yn[a]
+            # a posteriori stop as for Phi: ||F Y + Y F^T||_1 <= (||F||_1 + ||F||_inf) ||Y||_1
+            # for a symmetric Y, so rho = h0 (||F_S||_1 + ||F_S||_inf) / (it + 1)
+            rho = theta2 / (it + 1)
+            if rho < 1.0 and _norm1_sym(Yc, Yn, yn) * rho / (1.0 - rho) <= tol * _norm1_sym(Dcc, Dcn, dn):
+                break
+        # --- 3. doubling: Qd <- Ph Qd Ph^T + Qd, Psi_g <- (Phi_cc + e^{lg hh} I) Psi_g, Ph <- Ph^2 ---
         hh = h0
         for _ in range(nsq):
-            # Qd <- Ph Qd Ph^T + Qd
-            for i in range(ns):
-                for j in range(ns):
-                    W[i, j] = 0.0
-            for i in range(ns):
-                for p in range(ns):
-                    fip = Ph[i, p]
-                    if fip != 0.0:
-                        for j in range(ns):
-                            W[i, j] += fip * Qd[p, j]
-            # Z = Ph W^T (= W Ph^T, symmetric), rows of Ph used sparse
-            for i in range(ns):
-                for j in range(ns):
-                    Y[i, j] = W[j, i]
-                    Z[i, j] = 0.0
-            for i in range(ns):
-                for p in range(ns):
-                    fip = Ph[i, p]
-                    if fip != 0.0:
-                        for j in range(ns):
-                            Z[i, j] += fip * Y[p, j]
-            for i in range(ns):
-                for j in range(i, ns):
-                    v = Qd[i, j] + 0.5 * (Z[i, j] + Z[j, i])
-                    Qd[i, j] = v
-                    Qd[j, i] = v
-            # Psi_g <- (Phi_cc + e^{lg hh} I) Psi_g
+            # W1 = Pcc Dcc + Pcn Dcn^T, W2 = Pcc Dcn + Pcn diag(dn)
+            for i in range(c):
+                for j in range(c):
+                    acc = 0.0
+                    for p in range(c):
+                        acc += Pcc[i, p] * Dcc[p, j]
+                    for a in range(nn):
+                        acc += Pcn[i, a] * Dcn[j, a]
+                    Wc[i, j] = acc
+                for a in range(nn):
+                    acc = Pcn[i, a] * dn[a]
+                    for p in range(c):
+                        acc += Pcc[i, p] * Dcn[p, a]
+                    Wn[i, a] = acc
+            # Dcc += W1 Pcc^T + W2 Pcn^T (symmetric), Dcn += W2 diag(pn), dn += pn^2 dn
+            for i in range(c):
+                for j in range(c):
+                    acc = 0.0
+                    for p in range(c):
+                        acc += Wc[i, p] * Pcc[j, p]
+                    for a in range(nn):
+                        acc += Wn[i, a] * Pcn[j, a]
+                    Zc[i, j] = acc
+            for i in range(c):
+                for j in range(i, c):
+                    v = Dcc[i, j] + 0.5 * (Zc[i, j] + Zc[j, i])
+                    Dcc[i, j] = v
+                    Dcc[j, i] = v
+                for a in range(nn):
+                    Dcn[i, a] += Wn[i, a] * pn[a]
+            for a in range(nn):
+                dn[a] += pn[a] * pn[a] * dn[a]
             for g in range(ng):
                 e = np.exp(glam[g] * hh)
                 for i in range(c):
                     for j in range(c):
                         acc = e * Psi[g, i, j]
                         for p in range(c):
-                            acc += Ph[i, p] * Psi[g, p, j]
+                            acc += Pcc[i, p] * Psi[g, p, j]
                         T[i, j] = acc
                 for i in range(c):
                     for j in range(c):
                         Psi[g, i, j] = T[i, j]
-            # Ph <- Ph^2
-            for i in range(ns):
-                for j in range(ns):
-                    W[i, j] = 0.0
-            for i in range(ns):
-                for p in range(ns):
-                    fip = Ph[i, p]
-                    if fip != 0.0:
-                        for j in range(ns):
-                            W[i, j] += fip * Ph[p, j]
-            for i in range(ns):
-                for j in range(ns):
-                    Ph[i, j] = W[i, j]
+            # Pcn <- Pcc Pcn + Pcn diag(pn), Pcc <- Pcc^2, pn <- pn^2
+            for i in range(c):
+                for a in range(nn):
+                    acc = Pcn[i, a] * pn[a]
+                    for p in range(c):
+                        acc += Pcc[i, p] * Pcn[p, a]
+                    Wn[i, a] = acc
+                for j in range(c):
+                    acc = 0.0
+                    for p in range(c):
+                        acc += Pcc[i, p] * Pcc[p, j]
+                    Wc[i, j] = acc
+            for i in range(c):
+                for j in range(c):
+                    Pcc[i, j] = Wc[i, j]
+                for a in range(nn):
+                    Pcn[i, a] = Wn[i, a]
+            for a in range(nn):
+                pn[a] *= pn[a]
             hh *= 2.0
         # --- 4. undo the balancing; outputs ---
         for j in range(nd):
@@ -521,27 +644,26 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
                 qd_dd[k, j] = q[k, j] * hk * (1.0 + x / 2.0 + x * x / 6.0)
         for i in range(c):
             for j in range(c):
-                phi_cc[k, i, j] = Ph[i, j] * sc[i] / sc[j]
-                v = 0.5 * (Qd[i, j] + Qd[j, i]) * sc[i] * sc[j]
-                qd_cc[k, i, j] = v
-            for j in range(nd):
-                phi_cd[k, i, j] = 0.0
-                qd_cd[k, i, j] = 0.0
-            for a in range(nn):
-                phi_cd[k, i, noisy[a]] = Ph[i, c + a] * sc[i] / sn[a]
-                qd_cd[k, i, noisy[a]] = Qd[i, c + a] * sc[i] * sn[a]
+                phi_cc[k, i, j] = Pcc[i, j] * sc[i] / sc[j]
+                qd_cc[k, i, j] = Dcc[i, j] * sc[i] * sc[j]
+            for a in range(nn):  # phi_cd, qd_cd come zeroed: only the drivers' columns are set
+                phi_cd[k, i, noisy[a]] = Pcn[i, a] * sc[i] / sn[a]
+                qd_cd[k, i, noisy[a]] = Dcn[i, a] * sc[i] * sn[a]
         for a in range(nn):
-            qd_dd[k, noisy[a]] = Qd[c + a, c + a] * sn[a] * sn[a]
+            qd_dd[k, noisy[a]] = dn[a] * sn[a] * sn[a]
         for a in range(nq):
             jj = quiet[a]
             g = grp[a]
             for i in range(c):
-                acc = 0.0
-                for p in range(c):
-                    b = B[k, p, jj]
-                    if b != 0.0:
-                        acc += Psi[g, i, p] * b / sc[p]
-                phi_cd[k, i, jj] = acc * sc[i]
+                col[i] = 0.0
+            for p in range(c):
+                b = B[k, p, jj]
+                if b != 0.0:
+                    b /= sc[p]
+                    for i in range(c):
+                        col[i] += Psi[g, i, p] * b
+            for i in range(c):
+                phi_cd[k, i, jj] = col[i] * sc[i]
 
 
 _series_kernel = jit(_series_kernel_py)
