@@ -317,8 +317,6 @@ def update_chain(Pxx, PEx, PEE, m, Pf, off, A, Hf, rf, rt, res, res_true):  # pr
     nf = Pf.shape[0]
     bad = 0
     uf = np.empty(nf)
-    ux = np.empty(nt)
-    uE = np.empty(nE)
     for q in range(A.shape[0]):
         s = rf[q]
         for i in range(nf):
@@ -341,24 +339,9 @@ def update_chain(Pxx, PEx, PEE, m, Pf, off, A, Hf, rf, rt, res, res_true):  # pr
                 Pf[i, j] = x
                 Pf[j, i] = x
         # u = P a^T over the joint state
-        for i in range(nt):
-            ux[i] = 0.0
-        for i in range(nE):
-            uE[i] = 0.0
-        for j in range(nt):
-            aj = A[q, j]
-            if aj != 0.0:
-                for i in range(nt):
-                    ux[i] += Pxx[i, j] * aj
-                for i in range(nE):
-                    uE[i] += PEx[i, j] * aj
-        for j in range(nE):
-            aj = A[q, nt + j]
-            if aj != 0.0:
-                for i in range(nt):
-                    ux[i] += PEx[j, i] * aj
-                for i in range(nE):
-                    uE[i] += PEE[i, j] * aj
+        UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A[q:q + 1])
+        ux = UxT[0]
+        uE = UE_T[0]
         alpha = rt[q]
         for i in range(nt):
             alpha += A[q, i] * ux[i]
@@ -385,6 +368,33 @@ def update_chain(Pxx, PEx, PEE, m, Pf, off, A, Hf, rf, rt, res, res_true):  # pr
         res[q] = s
         res_true[q] = alpha
     return bad
+
+
+@jit
+def _joint_times_rows(Pxx, PEx, PEE, A):  # pragma: no cover - compiled
+    """(P a^T)^T for the rows a of A over the joint state (sparse a): its x part (q, nt) and its
+    E part (q, nE)."""
+    q = A.shape[0]
+    nt = Pxx.shape[0]
+    nE = PEE.shape[0]
+    ux = np.zeros((q, nt))
+    uE = np.zeros((q, nE))
+    for r in range(q):
+        for j in range(nt):
+            aj = A[r, j]
+            if aj != 0.0:
+                for i in range(nt):
+                    ux[r, i] += Pxx[i, j] * aj
+                for i in range(nE):
+                    uE[r, i] += PEx[i, j] * aj
+        for j in range(nE):
+            aj = A[r, nt + j]
+            if aj != 0.0:
+                for i in range(nt):
+                    ux[r, i] += PEx[j, i] * aj
+                for i in range(nE):
+                    uE[r, i] += PEE[i, j] * aj
+    return ux, uE
 
 
 @jit
@@ -466,18 +476,19 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
             KE[i, j] = K[i, j]
         for i in range(nE - n1):
             KE[n1 + i, j] = -TK[i, j]
-    ax = _block(A, 0, q, 0, nt)
-    aE = _block(A, 0, q, nt, nt + nE)
-    Ux = np.dot(Pxx, ax.T)  # (nt, q)
-    _add(Ux, np.dot(_transpose(PEx), aE.T), 1.0)
-    UE = np.dot(PEx, ax.T)  # (nE, q)
-    _add(UE, np.dot(PEE, aE.T), 1.0)
-    St = np.dot(ax, Ux)
-    _add(St, np.dot(aE, UE), 1.0)
+    UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A)  # (P a^T)^T: x and E parts, (q, nt), (q, nE)
+    St = np.empty((q, q))
     for i in range(q):
+        for j in range(q):
+            x = 0.0
+            for p in range(nt):
+                x += A[i, p] * UxT[j, p]
+            for p in range(nE):
+                x += A[i, nt + p] * UE_T[j, p]
+            St[i, j] = x
         St[i, i] += rt[i]
-    _add(PEx, np.dot(KE, _transpose(Ux)), -1.0)
-    KU = np.dot(KE, _transpose(UE))
+    _add(PEx, np.dot(KE, UxT), -1.0)
+    KU = np.dot(KE, UE_T)
     KS = np.dot(np.dot(KE, St), _transpose(KE))
     for i in range(nE):
         for j in range(i + 1):

@@ -76,6 +76,8 @@ class LinkedMeasurement:
         R, given the first filter's own covariance ``p_first`` (n_1, n_1) at t (model order).
     unit : str
         The measurement's unit.
+    constant : bool
+        Its rows and R never change (they are computed once).
     """
 
     name: str
@@ -84,6 +86,7 @@ class LinkedMeasurement:
     truth_rows: Callable
     filter_rows: Callable
     unit: str = ""
+    constant: bool = False
 
 
 @dataclass
@@ -251,12 +254,14 @@ class _Chain:
     def transitions(self, t: float, h: float):
         """(Transition truth, first, second) over [t, t + h], internal orders."""
         tr_t, tr_1 = self.prep.transitions(t, h)
+        return tr_t, tr_1, self.second_transition(t, h)
+
+    def second_transition(self, t: float, h: float):
+        """The second filter's transition over [t, t + h] (internal order)."""
         if self.planned2 is not None:
-            tr_2 = self.planned2(t, h)
-        else:
-            F2, Q2 = self.d2.matrices(t + 0.5 * h)
-            tr_2 = self.disc2(F2, Q2, h)
-        return tr_t, tr_1, tr_2
+            return self.planned2(t, h)
+        F2, Q2 = self.d2.matrices(t + 0.5 * h)
+        return self.disc2(F2, Q2, h)
 
     def forcing(self, t: float, h: float, phi1: np.ndarray) -> np.ndarray | None:
         """d1 = s(t+h) - Phi_1 s(t) (internal order), or None."""
@@ -311,6 +316,15 @@ class _Chain:
     def second_rows(self, j: int, t: float, p1_internal: np.ndarray):
         """As :meth:`first_rows` for the second filter's measurement j; also (Cx, Cr) whitened."""
         m = self.sec.measurements[j]
+        if m.constant:
+            cache = self.__dict__.setdefault("_rows2", {})
+            hit = cache.get(j)
+            if hit is None:
+                hit = cache[j] = self._second_rows(m, t, p1_internal)
+            return hit
+        return self._second_rows(m, t, p1_internal)
+
+    def _second_rows(self, m: LinkedMeasurement, t: float, p1_internal: np.ndarray):
         Cx, Cr, Rt = m.truth_rows(t)
         inv = self.inv_1
         h2, R2 = m.filter_rows(t, p1_internal[np.ix_(inv, inv)])

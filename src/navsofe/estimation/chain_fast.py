@@ -53,6 +53,78 @@ class _Tables:
         return arrays
 
 
+class _Planned:
+    """Kernel arrays of a time-varying model's steps along the chain's step plan, discretised a
+    window at a time from its vectorised entries (:func:`~navsofe.estimation.batch_discretize.
+    discretize_blocks`, the compiled series: the reference's planned discretiser computes the
+    same steps one :class:`~navsofe.estimation.discretize.Transition` at a time, and the
+    step-by-step Van Loan one where only the driver columns change: equal to round-off)."""
+
+    def __init__(self, dynamics, structure, plan, dense: bool, window: int = 256) -> None:
+        self.dynamics, self.structure, self.dense, self.window = dynamics, structure, dense, window
+        self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
+        self.lo, self.items = 0, None
+
+    def __call__(self, k: int) -> tuple:
+        """The arrays of step k of the plan: truth (phi_cc, phi_drv, drv, lam, qcc, qcd, qdd), or
+        a filter's dense (Phi, Qd) (internal order)."""
+        if self.items is None or not (self.lo <= k < self.lo + len(self.items[0])):
+            self._compute(k)
+        j = k - self.lo
+        if self.dense:
+            return self.items[0][j], self.items[1][j]
+        phi_cc, phi_drv, drv, lam, qcc, qcd, qdd = self.items
+        return phi_cc[j], phi_drv[j], drv, lam[j], qcc[j], qcd[j], qdd[j]
+
+    def _compute(self, k: int) -> None:
+        from navsofe.estimation.batch_discretize import blocks_from_entries, discretize_blocks
+
+        steps = self.plan[k:k + self.window]
+        h = np.ascontiguousarray(steps[:, 1])
+        A, B, lam, Qcc, q = blocks_from_entries(self.dynamics.entries_at(steps[:, 0] + 0.5 * h), self.structure)
+        b = discretize_blocks(A, B, lam, Qcc, q, h)
+        self.lo = k
+        c = self.structure.nc
+        if self.dense:
+            K, n = len(h), self.structure.n
+            Phi = np.zeros((K, n, n))
+            Qd = np.zeros((K, n, n))
+            Phi[:, :c, :c] = b.phi_cc
+            Phi[:, :c, c:] = b.phi_cd
+            d = np.arange(c, n)
+            Phi[:, d, d] = b.lam
+            Qd[:, :c, :c] = b.qd_cc
+            Qd[:, :c, c:] = b.qd_cd
+            Qd[:, c:, :c] = np.swapaxes(b.qd_cd, 1, 2)
+            Qd[:, d, d] = b.qd_dd
+            self.items = (Phi, Qd)
+            return
+        drv = np.flatnonzero(np.any(b.phi_cd != 0, axis=(0, 1))).astype(np.int64)
+        self.items = (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
+                      np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
+                      np.ascontiguousarray(b.qd_dd))
+
+
+def _plans(c):
+    """(truth, first, second) :class:`_Planned` tables along the step plan, None for a model
+    that the step-by-step path serves (time-invariant: one cached transition; or a rule other
+    than the midpoint series, or no numba)."""
+    from navsofe._numba import HAVE_NUMBA
+
+    p1 = c.prep.problem
+    plan = []
+    t = p1.t0
+    for tev, *_ in c.events:
+        plan.extend(substeps(t, tev, c.step_limit))
+        t = tev
+    ok = HAVE_NUMBA and p1.discretization == "series" and p1.time_rule == "midpoint"
+    out = []
+    for dyn, st, dense in ((p1.truth.dynamics, c.prep.st, False), (p1.filter.system.dynamics, c.prep.sf, True),
+                           (c.d2, c.s2, True)):
+        out.append(_Planned(dyn, st, plan, dense) if ok and not dyn.time_invariant and st.nc > 0 else None)
+    return out
+
+
 def _coords(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rows, columns, values) of the nonzero entries of W."""
     r, c = np.nonzero(W)
@@ -117,13 +189,23 @@ def run_fast(c, progress):
     nonpos = 0
     t = p1.t0
     blocks = J.blocks()
+    plan_t, plan_1, plan_2 = _plans(c)
+    fdyn = p1.filter.system.dynamics
+    k = 0
     for tev, ev, upd2 in c.events:
         for ts, h in substeps(t, tev, c.step_limit):
-            tr_t, tr_1, tr_2 = c.transitions(ts, h)
-            phi1, q1 = tab.dense(tr_1)
-            phi2, q2 = tab.dense(tr_2)
+            if plan_t is None:
+                tr_t, tr_1 = c.prep.transitions(ts, h)
+            elif plan_1 is None:
+                tr_1 = c.prep.disc_f(*fdyn.matrices(ts + 0.5 * h), h)
+            if plan_2 is None:
+                tr_2 = c.second_transition(ts, h)
+            tt = plan_t(k) if plan_t is not None else tab.truth(tr_t)
+            phi1, q1 = plan_1(k) if plan_1 is not None else tab.dense(tr_1)
+            phi2, q2 = plan_2(k) if plan_2 is not None else tab.dense(tr_2)
+            k += 1
             d1 = c.forcing(ts, h, phi1) if c.nominal is not None else None
-            kernels.propagate_chain(*blocks, *tab.truth(tr_t), phi1, phi2, J.Tr, *J.maps,
+            kernels.propagate_chain(*blocks, *tt, phi1, phi2, J.Tr, *J.maps,
                                     zero_d1 if d1 is None else np.ascontiguousarray(d1, dtype=float))
             kernels.propagate_filter(J.P1, phi1, q1)
             kernels.propagate_filter(J.P2, phi2, q2)

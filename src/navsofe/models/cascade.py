@@ -35,7 +35,14 @@ import numpy as np
 
 from navsofe import frames
 from navsofe.estimation.chain import LinkedMeasurement
-from navsofe.estimation.system import Dynamics, Measurement, Schedule, State, StateSpace
+from navsofe.estimation.system import (
+    Dynamics,
+    MatrixEntries,
+    Measurement,
+    Schedule,
+    State,
+    StateSpace,
+)
 from navsofe.models.generic import ReducedFilter
 from navsofe.models.gps import INS_LOCAL, NominalTrajectory
 from navsofe.models.gps.geometry import ins_indicated_nominal
@@ -138,6 +145,22 @@ def _rows_pv(H: np.ndarray, ins_idx: np.ndarray, nominal_row: np.ndarray) -> np.
 
 
 _PINV: dict[bytes, np.ndarray] = {}
+#: id(parent) -> (parent, t, its nominal rows at t): the receiver's true and modelled rows of a
+#: measurement come from the same integrated rows at the same time
+_LAST_ROWS: dict[int, tuple] = {}
+
+
+def _parent_rows(parent: Measurement, t: float) -> np.ndarray:
+    """``parent.jacobian(None, t)`` (read-only), computed once for the two receiver rows at t."""
+    hit = _LAST_ROWS.get(id(parent))
+    if hit is not None and hit[0] is parent and hit[1] == t:
+        return hit[2]
+    H = np.array(parent.jacobian(None, t), dtype=float)
+    H.flags.writeable = False
+    if len(_LAST_ROWS) > 64:
+        _LAST_ROWS.clear()
+    _LAST_ROWS[id(parent)] = (parent, t, H)
+    return H
 
 
 class ReceiverTruthMeasurement(Measurement):
@@ -157,7 +180,7 @@ class ReceiverTruthMeasurement(Measurement):
         return self.parent.components(t)
 
     def jacobian(self, x, t):
-        H = np.array(self.parent.jacobian(None, t), dtype=float)
+        H = np.array(_parent_rows(self.parent, t))
         H[..., self.ins_idx] = 0.0
         return H
 
@@ -187,7 +210,7 @@ class ReceiverMeasurement(Measurement):
         return self.parent.components(t)
 
     def jacobian(self, x, t):
-        H = np.atleast_2d(self.parent.jacobian(None, t))
+        H = np.atleast_2d(_parent_rows(self.parent, t))
         out = np.zeros((H.shape[0], 8))
         out[:, 0:6] = _rows_pv(H, self.ins_idx, self.nominal.at(float(t)))
         out[:, 6] = H[:, self.i_bias]
@@ -240,6 +263,16 @@ class AugmentedMarkov(Dynamics):
 
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return self._pad(*self.base.matrices(t))
+
+    def entries_at(self, times: np.ndarray) -> MatrixEntries:
+        """:meth:`matrices` at many times: the base's entries and the Markov diagonals."""
+        be = self.base.entries_at(times)
+        k = len(be.times)
+        i = np.arange(self.nb, self.nb + len(self.lam))
+        return MatrixEntries(be.times, np.concatenate([be.f_rows, i]), np.concatenate([be.f_cols, i]),
+                             np.hstack([be.f_values, np.broadcast_to(self.lam, (k, len(i)))]),
+                             np.concatenate([be.q_rows, i]), np.concatenate([be.q_cols, i]),
+                             np.hstack([be.q_values, np.broadcast_to(-2.0 * self.lam * self.var, (k, len(i)))]))
 
     def initial_covariance(self) -> np.ndarray:
         n = self.nb + len(self.lam)
@@ -412,7 +445,8 @@ def truth_measurement_link(m: Measurement, keep: Sequence[int], n_filter: int) -
         h[:, : len(keep)] = H[:, keep]
         return h, np.atleast_2d(m.noise(t))
 
-    return LinkedMeasurement(m.name, m.schedule, m.components, truth_rows, filter_rows, getattr(m, "unit", ""))
+    return LinkedMeasurement(m.name, m.schedule, m.components, truth_rows, filter_rows, getattr(m, "unit", ""),
+                             constant=bool(getattr(m, "constant", False)))
 
 
 def ins_local_indices(states: StateSpace, prefix: str = "ins") -> np.ndarray:
