@@ -45,6 +45,7 @@ import numpy as np
 
 from navsofe._numba import HAVE_NUMBA, jit
 from navsofe.estimation.discretize import Structure, Transition, discretize
+from navsofe.estimation.kernel_threads import run_split
 
 #: Taylor truncation target (relative, norm-wise): 2^-56, below the double round-off 2^-53
 _TOL = 2.0**-56
@@ -93,8 +94,36 @@ class TransitionBatch:
         K = len(self)
         has_cd = np.any(self.phi_cd.reshape(K, -1) != 0, axis=1).tolist()
         has_qcd = np.any(self.qd_cd.reshape(K, -1) != 0, axis=1).tolist()
-        return [Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i], self.qd_cd[i],
-                           self.qd_dd[i], has_qcd=has_qcd[i], has_cd=has_cd[i]) for i in range(K)]
+        out = [Transition(self.nc, self.phi_cc[i], self.phi_cd[i], self.lam[i], self.qd_cc[i], self.qd_cd[i],
+                          self.qd_dd[i], has_qcd=has_qcd[i], has_cd=has_cd[i]) for i in range(K)]
+        for i, tr in enumerate(out):
+            tr._row = (self, i)  # where its arrays sit: stack_transitions slices instead of copying
+        return out
+
+
+def stack_transitions(transitions, name: str) -> np.ndarray:
+    """``np.array([getattr(tr, name) for tr in transitions])``, the same values, with the runs of
+    consecutive steps of one :class:`TransitionBatch` (:meth:`TransitionBatch.transitions`)
+    taken as slices of its stacked array rather than gathered one step at a time."""
+    parts: list[np.ndarray] = []
+    batch, lo, hi = None, 0, 0
+    for tr in transitions:
+        row = getattr(tr, "_row", None)
+        if row is not None and row[0] is batch and row[1] == hi:
+            hi += 1
+            continue
+        if batch is not None:
+            parts.append(getattr(batch, name)[lo:hi])
+        if row is None:
+            batch = None
+            parts.append(np.asarray(getattr(tr, name), dtype=float)[None])
+        else:
+            batch, lo, hi = row[0], row[1], row[1] + 1
+    if batch is not None:
+        parts.append(getattr(batch, name)[lo:hi])
+    if not parts:
+        return np.zeros((0,))
+    return np.concatenate(parts) if len(parts) > 1 else np.array(parts[0], dtype=float)
 
 
 def blocks_from_dense(F: np.ndarray, Qc: np.ndarray, structure: Structure):
@@ -217,12 +246,21 @@ def discretize_blocks(A, B, l, Qcc, q, h, method: str = "series", F=None, Qc=Non
         qcd_cols = noisy.copy()
     out = TransitionBatch(c, np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)),
                           np.empty((K, c, c)), np.zeros((K, c, nd)), np.empty((K, nd)))
-    _series_kernel(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float),
-                   np.ascontiguousarray(l, dtype=float), np.ascontiguousarray(Qcc, dtype=float),
-                   np.ascontiguousarray(q, dtype=float), np.array(h, dtype=float),
-                   noisy, quiet, out.phi_cc, out.phi_cd, out.lam, out.qd_cc, out.qd_cd, out.qd_dd,
-                   _TOL, _THETA, np.ascontiguousarray(Qcd), qcd_cols)
+    stacked = (np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float),
+               np.ascontiguousarray(l, dtype=float), np.ascontiguousarray(Qcc, dtype=float),
+               np.ascontiguousarray(q, dtype=float), np.array(h, dtype=float), np.ascontiguousarray(Qcd))
+    outputs = (out.phi_cc, out.phi_cd, out.lam, out.qd_cc, out.qd_cd, out.qd_dd)
+    # the steps are independent: contiguous chunks of them in threads (the same numbers)
+    run_split(_series_kernel, K, stacked, (noisy, quiet, qcd_cols), outputs, _series_args)
     return out
+
+
+def _series_args(stacked, shared, outputs) -> tuple:
+    """:func:`_series_kernel_py`'s argument list from the step-stacked inputs, the shared
+    driver indices and the outputs (:func:`~navsofe.estimation.kernel_threads.run_split`)."""
+    A, B, l, Qcc, q, h, Qcd = stacked
+    noisy, quiet, qcd_cols = shared
+    return (A, B, l, Qcc, q, h, noisy, quiet, *outputs, _TOL, _THETA, Qcd, qcd_cols)
 
 
 def _psi_coefficient_py(k, z):  # pragma: no cover - compiled
