@@ -187,29 +187,6 @@ class ReducedFilter(Dynamics):
             qv = np.concatenate([qv, np.broadcast_to(self.q_add[ex], (qv.shape[0], len(ex)))], axis=1)
         return MatrixEntries(e.times, pos[e.f_rows[fs]], pos[e.f_cols[fs]], np.asarray(e.f_values)[:, fs], qr, qc, qv)
 
-    def entries_at(self, times: np.ndarray) -> MatrixEntries:
-        """:meth:`matrices` at many times from the parent's entries (the same values)."""
-        pe = self.parent.entries_at(times)
-        pos = np.full(len(self.parent.states), -1)
-        pos[self.keep] = np.arange(len(self.keep))
-        fr, fc = pos[pe.f_rows], pos[pe.f_cols]
-        fs = (fr >= 0) & (fc >= 0)
-        qr, qc = pos[pe.q_rows], pos[pe.q_cols]
-        qs = (qr >= 0) & (qc >= 0)
-        qr, qc = qr[qs], qc[qs]
-        qv = pe.q_values[:, qs] * self._qmul[qr, qc]
-        add = np.flatnonzero(self.q_add)
-        on_diag = {int(i): j for j, i in enumerate(qr) if qr[j] == qc[j]}
-        new = [int(i) for i in add if int(i) not in on_diag]
-        for i in add:
-            if int(i) in on_diag:
-                qv[:, on_diag[int(i)]] += self.q_add[i]
-        if new:
-            qr = np.concatenate([qr, new])
-            qc = np.concatenate([qc, new])
-            qv = np.hstack([qv, np.broadcast_to(self.q_add[new], (qv.shape[0], len(new)))])
-        return MatrixEntries(pe.times, fr[fs], fc[fs], pe.f_values[:, fs], qr, qc, qv)
-
     def trajectory_sensitivity(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
         """The parent's dF/de_k restricted to the kept states (the errors of states the filter
         does not carry do not move its trajectory)."""
