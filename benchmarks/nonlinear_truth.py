@@ -13,7 +13,9 @@ reads ``ekf_inside=<fraction> nominal_inside=<fraction> runs=<n> nonlinear_cost=
 (the NEES fractions against the nonlinear truth; the cost ratio of the EKF's runs).
 
 Run: ``.venv/bin/python benchmarks/nonlinear_truth.py [--runs 100] [--pos-nmi 1] [--az-deg 1]``;
-``--no-attitude`` for MSOFE's trajectory dependence alone (position and velocity).
+``--no-attitude`` for MSOFE's trajectory dependence alone (position and velocity);
+``--scenario gps-ins-static --shipped-p0`` for another LN-93 scenario with its own P0
+(``--t-end`` to shorten it).
 """
 
 from __future__ import annotations
@@ -48,18 +50,26 @@ def main() -> None:
     ap.add_argument("--az-deg", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=9)
     ap.add_argument("--no-attitude", action="store_true", help="LN-93 attitude_terms off")
+    ap.add_argument("--scenario", default="ln93-alignment")
+    ap.add_argument("--shipped-p0", action="store_true", help="keep the scenario's P0")
+    ap.add_argument("--t-end", type=float, default=None, help="shorten the scenario [s]")
     args = ap.parse_args()
     import navsofe
 
     out, cost = {}, {}
     for truth in ("linear", "nonlinear"):
         for lin in ("estimate", "nominal"):
-            sc = navsofe.load_scenario("ln93-alignment")
+            sc = navsofe.load_scenario(args.scenario)
+            if args.t_end is not None:
+                sc.t_end = args.t_end
             sc.truth_dynamics = truth
-            dyn = sc.truth.dynamics  # the matched filter shares it
-            dyn.attitude_terms = truth == "nonlinear" and not args.no_attitude
-            dyn._P0[0, 0] = dyn._P0[1, 1] = (args.pos_nmi * 1852.0 / 6.378137e6) ** 2
-            dyn._P0[5, 5] = np.deg2rad(args.az_deg) ** 2
+            for dyn in getattr(sc.truth.dynamics, "parts", [sc.truth.dynamics]):  # the filter shares them
+                if not hasattr(dyn, "attitude_terms"):
+                    continue
+                dyn.attitude_terms = truth == "nonlinear" and not args.no_attitude
+                if not args.shipped_p0:
+                    dyn._P0[0, 0] = dyn._P0[1, 1] = (args.pos_nmi * 1852.0 / 6.378137e6) ** 2
+                    dyn._P0[5, 5] = np.deg2rad(args.az_deg) ** 2
             sc.filter.linearization = lin
             t = time.perf_counter()
             mc = navsofe.run(sc, mode="montecarlo", runs=args.runs, seed=args.seed, batch=min(args.runs, 50),
@@ -69,8 +79,8 @@ def main() -> None:
             print(f"truth={truth:9s} filter={lin:8s}: NEES inside {r[0]:.2f} (after 240 s {r[1]:.2f}), "
                   f"end {r[2]:.1f} in [{r[3]:.1f}, {r[4]:.1f}]; NIS inside {r[5]:.2f}; {cost[truth, lin]:.1f} s",
                   flush=True)
-    print(f"case: {args.pos_nmi} nmi, {args.az_deg} deg azimuth, attitude_terms={not args.no_attitude}, "
-          f"{args.runs} runs, seed {args.seed}")
+    case = "shipped P0" if args.shipped_p0 else f"{args.pos_nmi} nmi, {args.az_deg} deg azimuth"
+    print(f"case: {args.scenario}, {case}, attitude_terms={not args.no_attitude}, {args.runs} runs, seed {args.seed}")
     print(f"machine: {platform.machine()} {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
     ratio = cost["nonlinear", "estimate"] / cost["linear", "estimate"]
     print(f"ekf_inside={out['nonlinear', 'estimate'][0]:.2f} nominal_inside={out['nonlinear', 'nominal'][0]:.2f} "
