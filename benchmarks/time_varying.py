@@ -1,14 +1,17 @@
-"""Time-varying models: the compiled many-step discretisation against the step-by-step reference.
+"""Time-varying models: the compiled many-step discretisation against the step-by-step reference,
+and what halving the step changes under each rule in time.
 
-Run: ``python benchmarks/time_varying.py [--mc]``. On ``ln93-fighter`` (the
-93-state LN-93 along the 2-hour fighter-45n flight, F new at every 1 s step) it runs the
-covariance analysis with ``discretization = "series"`` and with ``"expm"`` (the Van Loan
-exponential per step) side by side, prints both run times and the largest relative difference
-over every output (filter sigmas, derived outputs, residual sigmas), then the series run with
-the step halved (0.5 s) against the 1 s run, then the same halving under the fourth- and
-sixth-order Magnus rules (``time_rule``, docs/engine.md). ``--mc`` adds the 100-run Monte
-Carlo. Last line (the default midpoint rule):
-``series=<s> expm=<s> ratio=<expm/series> max_rel=<x> halved_rel=<x>``.
+Run: ``python benchmarks/time_varying.py [--mc]``. On ``ln93-fighter`` (the 93-state LN-93
+along the 2-hour fighter-45n flight, F new at every 1 s step) it runs the covariance analysis
+with ``discretization = "series"`` and with ``"expm"`` (the Van Loan exponential per step)
+side by side, prints both run times and the largest relative difference over every output
+(filter sigmas, derived outputs, residual sigmas); then, for each rule in time (``time_rule``,
+docs/engine.md: the midpoint default, the fourth- and sixth-order Magnus steps and the
+sixth-order step on three sub-steps), the run at 1 s and at 0.5 s, their times and the largest
+relative difference 0.5 s / 1 s with the output and time where it falls. ``--mc`` adds the
+100-run Monte Carlo. Last line: the default rule's numbers, then the accurate rule's:
+``series=<s> expm=<s> ratio=<expm/series> max_rel=<x> halved_rel=<x> accurate=magnus6x3
+accurate_s=<s> accurate_halved_rel=<x>``.
 """
 
 from __future__ import annotations
@@ -31,18 +34,34 @@ def _outputs(res) -> dict[str, np.ndarray]:
     return out
 
 
-def max_rel(a, b) -> float:
-    """Largest |a - b| / |b| over every output (entries where b = 0 must be 0 in a too)."""
-    worst = 0.0
+def worst_rel(a, b) -> tuple[float, str]:
+    """Largest |a - b| / |b| over every output and where it falls ("output at t s"; entries
+    where b = 0 must be 0 in a too)."""
+    worst, where = 0.0, ""
+    xa = _outputs(a)
     for k, y in _outputs(b).items():
-        x = _outputs(a)[k]
+        x = xa[k]
+        if x.shape != y.shape:
+            return float("nan"), f"{k}: shapes differ"
         d = np.abs(x - y)
         nz = y != 0
         if np.any(d[~nz] != 0):
-            return float("inf")
+            return float("inf"), k
         if nz.any():
-            worst = max(worst, float(np.max(d[nz] / np.abs(y[nz]))))
-    return worst
+            r = np.where(nz, d / np.where(nz, np.abs(y), 1.0), 0.0)
+            i = np.unravel_index(int(np.argmax(r)), r.shape)
+            if r[i] > worst:
+                name = k
+                if k == "sigma_filter" and getattr(b, "state_names", None) is not None:
+                    name = str(b.state_names[i[1]])
+                t = b.times[i[0]] if k != "residual_sigma" else float("nan")
+                worst, where = float(r[i]), f"{name} at {t:.0f} s"
+    return worst, where
+
+
+def max_rel(a, b) -> float:
+    """Largest |a - b| / |b| over every output (entries where b = 0 must be 0 in a too)."""
+    return worst_rel(a, b)[0]
 
 
 def covariance(sc, method: str, dt: float | None = None, rule: str = "midpoint"):
@@ -67,20 +86,25 @@ def main() -> None:
     rel = max_rel(fast, ref)
     print(f"ln93-fighter covariance  series {t_fast:7.2f} s  expm {t_ref:7.2f} s  max relative difference {rel:.2e}")
     half, t_half = covariance(sc, "series", dt=0.5)
-    # the outputs at the same times: the 0.5 s run has every 1 s output time
-    rel_half = max_rel(half, fast) if half.sigma_filter.shape == fast.sigma_filter.shape else float("nan")
-    print(f"ln93-fighter step 0.5 s  series {t_half:7.2f} s  max relative difference to 1 s {rel_half:.2e}")
-    for rule in ("magnus4", "magnus6"):
+    rel_half, at_half = worst_rel(half, fast)  # the 0.5 s run has every 1 s output time
+    print(f"ln93-fighter midpoint: 1 s {t_fast:7.2f} s, 0.5 s {t_half:7.2f} s, halving changes "
+          f"{rel_half:.1e} ({at_half})")
+    acc = {}
+    for rule in ("magnus4", "magnus6", "magnus6x3"):
         one, t_one = covariance(sc, "series", rule=rule)
         two, t_two = covariance(sc, "series", dt=0.5, rule=rule)
-        print(f"ln93-fighter {rule}: 1 s {t_one:7.2f} s, 0.5 s {t_two:7.2f} s, max relative difference "
-              f"0.5 s / 1 s {max_rel(two, one):.2e}, 1 s to the midpoint rule {max_rel(one, fast):.2e}")
+        rel_rule, at = worst_rel(two, one)
+        acc[rule] = (t_one, rel_rule)
+        print(f"ln93-fighter {rule}: 1 s {t_one:7.2f} s, 0.5 s {t_two:7.2f} s, halving changes {rel_rule:.1e} "
+              f"({at}); 1 s to the midpoint rule {max_rel(one, fast):.1e}")
     if "--mc" in sys.argv:
         t = time.perf_counter()
         ds = navsofe.run(sc.copy(), mode="montecarlo", runs=100, progress=False)
         print(f"ln93-fighter Monte Carlo 100 runs (series) {time.perf_counter() - t:7.2f} s "
               f"(run_time_s {float(ds.attrs['run_time_s']):.2f})")
-    print(f"series={t_fast:.3f} expm={t_ref:.3f} ratio={t_ref / t_fast:.1f} max_rel={rel:.1e} halved_rel={rel_half:.1e}")
+    t_acc, rel_acc = acc["magnus6x3"]
+    print(f"series={t_fast:.3f} expm={t_ref:.3f} ratio={t_ref / t_fast:.1f} max_rel={rel:.1e} halved_rel={rel_half:.1e} "
+          f"accurate=magnus6x3 accurate_s={t_acc:.3f} accurate_halved_rel={rel_acc:.1e}")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from navsofe.errors import UserError
 from navsofe.estimation._kernels import HAVE_NUMBA
 from navsofe.estimation.batch_discretize import PlannedDiscretizer
 from navsofe.estimation.covariance import choose_path, run_covariance
+from navsofe.estimation.discretize import Discretizer
 from navsofe.estimation.problem import Prepared
 
 
@@ -78,3 +79,34 @@ def test_magnus6_reference_discretisation(fighter):
     assert _max_rel(fast, ref) < 1e-9
     p.time_rule = "midpoint"
     assert _max_rel(run_covariance(p), ref) > 1e-3
+
+
+def test_three_sixth_order_substeps(rng):
+    """``"magnus6x3"``: one step is three ``"magnus6"`` sub-steps composed (Phi_3 Phi_2 Phi_1,
+    Qd = Phi_3 (Phi_2 Qd_1 Phi_2^T + Qd_2) Phi_3^T + Qd_3), on the kernel and on the reference."""
+    from test_magnus import Rotating
+
+    dyn = Rotating(rng)
+    t, h = 0.7, 0.9
+    for method in ("series", "expm"):
+        x3 = PlannedDiscretizer(dyn, dyn.st, Discretizer(dyn.st), [(t, h)], rule="magnus6x3", method=method)(t, h)
+        subs = [(t + i * h / 3, h / 3) for i in range(3)]
+        m6 = PlannedDiscretizer(dyn, dyn.st, Discretizer(dyn.st), subs, rule="magnus6", method=method)
+        Phi, Qd = np.eye(dyn.st.n), np.zeros((dyn.st.n, dyn.st.n))
+        for s, hs in subs:
+            tr = m6(s, hs)
+            Phi, Qd = tr.phi() @ Phi, tr.phi() @ Qd @ tr.phi().T + tr.qd()
+        assert np.abs(x3.phi() - Phi).max() <= 1e-13 * np.abs(Phi).max()
+        assert np.abs(x3.qd() - Qd).max() <= 1e-13 * np.abs(Qd).max()
+
+
+def test_fighter_step_halving_under_three_substeps(fighter):
+    """Alignment + 160 s of flight (the take-off and the first level-off, where the baro-damped
+    vertical channel's gains move within a step and the midpoint rule's halving changes 1.1e-1):
+    under ``"magnus6x3"`` halving the 1 s step changes every output by less than 1e-6 (8.8e-8
+    measured, at dS4 620 s; the whole flight in benchmarks/time_varying.py)."""
+    one = _run(fighter, "magnus6x3", 1.0, 160.0, update="joseph")
+    half = _run(fighter, "magnus6x3", 0.5, 160.0, update="joseph")
+    assert _max_rel(half, one) < 1e-6
+    for k in one.derived:
+        assert np.max(np.abs(half.derived[k][1] - one.derived[k][1]) / np.abs(one.derived[k][1]).clip(1e-300)) < 1e-6

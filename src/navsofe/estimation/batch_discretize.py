@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from navsofe._numba import HAVE_NUMBA, jit
+from navsofe.estimation.compose import compose_blocks
 from navsofe.estimation.discretize import Structure, Transition, discretize
 from navsofe.estimation.kernel_threads import run_split
 
@@ -708,7 +709,9 @@ def blocks_from_entries(entries, structure: Structure):
 #: Gauss-Legendre nodes of the two-point rule on [0, 1] (Magnus step, :func:`magnus_blocks`)
 GAUSS_NODES = (0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0)
 #: Rules in time for a step of a time-varying model (:attr:`Problem.time_rule`).
-TIME_RULES = ("magnus4", "midpoint", "magnus6")
+TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3")
+#: Rules that split each step into equal sub-steps of a base rule: name -> (base rule, count).
+RULE_SUBSTEPS = {"magnus6x3": ("magnus6", 3)}
 GAUSS3 = (0.5 - np.sqrt(15.0) / 10.0, 0.5, 0.5 + np.sqrt(15.0) / 10.0)
 
 
@@ -804,9 +807,11 @@ class PlannedDiscretizer:
         (start, length) [s] of every step, in order.
     window : int
         Steps discretised per compiled call.
-    rule : {"midpoint", "magnus4", "magnus6"}
+    rule : {"midpoint", "magnus4", "magnus6", "magnus6x3"}
         The model at each step's midpoint, or the fourth- / sixth-order Magnus step from its
-        two / three Gauss points (:func:`magnus_blocks`, :func:`magnus6_blocks`).
+        two / three Gauss points (:func:`magnus_blocks`, :func:`magnus6_blocks`), or three
+        sixth-order sub-steps per step (:data:`RULE_SUBSTEPS`, composed by
+        :func:`~navsofe.estimation.compose.compose_blocks`).
     method : {"series", "expm"}
         The compiled kernel, or the Van Loan reference per step
         (:func:`~navsofe.estimation.discretize.discretize`).
@@ -836,7 +841,8 @@ class PlannedDiscretizer:
         return self.fallback(F, Q, h)
 
     def _single_magnus(self, t: float, h: float):
-        return self._effective(np.array([[t, h]]), "expm")[0]
+        tr = self._effective(np.array([[t, h]]), "expm")[0]
+        return self._single(t, h) if tr is None else tr
 
     def __call__(self, t: float, h: float):
         i = self.index.get((round(t, 9), round(h, 12)))
@@ -854,26 +860,23 @@ class PlannedDiscretizer:
     def _effective(self, steps: np.ndarray, method: str) -> list:
         """Transitions of the steps (K, 2) under the time rule (None: a constant window, left
         to the step-by-step fallback)."""
-        h = np.ascontiguousarray(steps[:, 1])
         K = len(steps)
-        nodes = {"midpoint": (0.5,), "magnus4": GAUSS_NODES, "magnus6": GAUSS3}[self.rule]
-        tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
-        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
-        if np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1]):
-            return [None] * K
-        at = [(A[j * K:(j + 1) * K], B[j * K:(j + 1) * K], l[j * K:(j + 1) * K], Qcc[j * K:(j + 1) * K],
-               q[j * K:(j + 1) * K]) for j in range(len(nodes))]
-        Qcd = None
-        if self.rule == "magnus4":
-            A, B, l, Qcc, Qcd, q = magnus_blocks(at[0], at[1], h)
-        elif self.rule == "magnus6":
-            Z = np.zeros((K,) + B.shape[1:])
-            A, B, l, Qcc, Qcd, q = magnus6_blocks([(a, b, lj, qc, Z, qj) for a, b, lj, qc, qj in at], h)
-        if method == "expm" or not HAVE_NUMBA:
-            F, Qc = dense_from_blocks(A, B, l, Qcc, np.zeros(B.shape) if Qcd is None else Qcd, q,
-                                      self.structure)
-            return [discretize(F[j], Qc[j], float(h[j]), self.structure) for j in range(K)]
-        batch = discretize_blocks(A, B, l, Qcc, q, h, Qcd=Qcd)
+        rule, sub = RULE_SUBSTEPS.get(self.rule, (self.rule, 1))
+        if sub > 1:  # each step as ``sub`` equal sub-steps of the base rule, composed
+            hs = steps[:, 1] / sub
+            subs = np.stack([np.column_stack([steps[:, 0] + i * hs, hs]) for i in range(sub)], axis=1)
+            parts = self._effective_batch(subs.reshape(-1, 2), method, rule)
+            if parts is None:
+                return [None] * K
+            arrs = [a.reshape((K, sub) + a.shape[1:]) for a in _batch_arrays(parts)]
+            acc = tuple(a[:, 0] for a in arrs)
+            for i in range(1, sub):
+                acc = compose_blocks(acc, tuple(a[:, i] for a in arrs))
+            batch = TransitionBatch(parts.nc, *(np.ascontiguousarray(a) for a in acc))
+        else:
+            batch = self._effective_batch(steps, method, rule)
+            if batch is None:
+                return [None] * K
         items = batch.transitions()
 
         def noise_roots() -> None:
@@ -882,6 +885,35 @@ class PlannedDiscretizer:
         for tr in items:
             tr._sqrt_source = noise_roots
         return items
+
+    def _effective_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
+        """:class:`TransitionBatch` of the steps (K, 2) under the un-sub-stepped ``rule`` (None:
+        the model is constant over them)."""
+        h = np.ascontiguousarray(steps[:, 1])
+        K = len(steps)
+        nodes = {"midpoint": (0.5,), "magnus4": GAUSS_NODES, "magnus6": GAUSS3}[rule]
+        tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
+        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
+        if np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1]):
+            return None
+        at = [(A[j * K:(j + 1) * K], B[j * K:(j + 1) * K], l[j * K:(j + 1) * K], Qcc[j * K:(j + 1) * K],
+               q[j * K:(j + 1) * K]) for j in range(len(nodes))]
+        Qcd = None
+        if rule == "magnus4":
+            A, B, l, Qcc, Qcd, q = magnus_blocks(at[0], at[1], h)
+        elif rule == "magnus6":
+            Z = np.zeros((K,) + B.shape[1:])
+            A, B, l, Qcc, Qcd, q = magnus6_blocks([(a, b, lj, qc, Z, qj) for a, b, lj, qc, qj in at], h)
+        if method == "expm" or not HAVE_NUMBA:
+            F, Qc = dense_from_blocks(A, B, l, Qcc, np.zeros(B.shape) if Qcd is None else Qcd, q,
+                                      self.structure)
+            return discretize_blocks(A, B, l, Qcc, q, h, method="expm", F=F, Qc=Qc, structure=self.structure)
+        return discretize_blocks(A, B, l, Qcc, q, h, Qcd=Qcd)
+
+
+def _batch_arrays(b: TransitionBatch) -> tuple:
+    """(phi_cc, phi_cd, lam, qd_cc, qd_cd, qd_dd) of a batch (:func:`compose_blocks` order)."""
+    return b.phi_cc, b.phi_cd, b.lam, b.qd_cc, b.qd_cd, b.qd_dd
 
 
 def noise_sqrt_batch(batch: TransitionBatch, transitions) -> None:

@@ -19,7 +19,7 @@ FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
 #: How time-varying models are discretised (:attr:`Problem.discretization`).
 DISCRETIZATIONS = ("series", "expm")
 #: The rule in time of a time-varying model's step (:attr:`Problem.time_rule`).
-TIME_RULES = ("magnus4", "midpoint", "magnus6")
+TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3")
 
 
 @dataclass
@@ -148,7 +148,9 @@ class Problem:
     #: How a time-varying model is sampled over a step (docs/engine.md, "Time-varying
     #: models"): ``"midpoint"``, F and Qc at the step's midpoint (global error h^2);
     #: ``"magnus4"`` / ``"magnus6"``, the fourth- / sixth-order Magnus step from two / three
-    #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`).
+    #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`);
+    #: ``"magnus6x3"``, each step as three sixth-order Magnus sub-steps (3^6 = 729 times less
+    #: error, three times the work; :mod:`~navsofe.estimation.compose`).
     time_rule: str = "midpoint"
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
