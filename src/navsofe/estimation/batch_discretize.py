@@ -414,17 +414,7 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
         for a in range(nn):
             ln[a] = l[k, noisy[a]]
             qn[a] = q[k, noisy[a]] / (sn[a] * sn[a])
-        norm = 0.0
-        for j in range(c):
-            s = 0.0
-            for i in range(c):
-                s += abs(Ab[i, j])
-            norm = max(norm, s)
-        for a in range(nn):
-            s = abs(ln[a])
-            for i in range(c):
-                s += abs(Bn[i, a])
-            norm = max(norm, s)
+        norm = _norm1(Ab, Bn, ln)  # ||F_S||_1
         for a in range(nq):
             lq[a] = l[k, quiet[a]]
             norm = max(norm, abs(lq[a]))
