@@ -102,7 +102,9 @@ def test_large_initial_errors_ekf_consistent_where_linearised_filter_is_not():
     minute (max 429 after the first updates: its covariance is first order in the estimation
     error, and before the tilts converge the errors' own products, ~4e-5 rad, are not in it).
     NIS of both inside at 94% (the velocity residuals do not show it: the filters absorb the
-    mismatch in the unobservable split of tilt and accelerometer bias)."""
+    mismatch in the unobservable split of tilt and accelerometer bias). Seeds 1-3 give the
+    same picture: EKF inside at 79-90 % (95-100 % after 240 s), linearised at 0.4 % (the
+    initial instant; 0 after 240 s, 189-1930 at the end)."""
     res = {}
     for lin in ("estimate", "nominal"):
         sc = _alignment(True)
