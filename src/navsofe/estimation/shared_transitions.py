@@ -46,6 +46,8 @@ class RestrictedTransitions:
         d_model = filt.order[c:]
         self.kept_d = d_model < nk  # filter D states that are truth states
         self.truth_d = truth.inverse[keep[d_model[self.kept_d]]] - c  # their truth D positions
+        self.kept_pos = np.flatnonzero(self.kept_d)
+        self.extra_pos = np.flatnonzero(~self.kept_d)
         extra = d_model[~self.kept_d] - nk
         self.rate = np.asarray(rate, dtype=float)[extra]
         self.q = np.asarray(q, dtype=float)[extra]
@@ -94,36 +96,36 @@ class RestrictedTransitions:
         hit = self._cache.get(key)
         if hit is not None and hit[0] is tr:
             return hit[1]
-        dd = self.dropped_d
-        if dd.size:
-            noisy = dd[tr.qd_dd[dd] > 0]
-            if noisy.size and np.any(tr.phi_cd[:, noisy] != 0):
-                return None  # a dropped noisy driver: Qd_cc is not the filter's
-        nd = len(self.kept_d)
-        kd = self.kept_d
-        td = self.truth_d
-        phi_cd = np.zeros((self.nc, nd))
-        phi_cd[:, kd] = tr.phi_cd[:, td]
         h = float(round(h, 12))
         # the same truth noise (and lambdas) give the same filter arrays, so that what is cached
         # on their identity (the U-D noise factors of the compiled loops) is found again
         src = (tr.qd_cc, tr.qd_cd, tr.qd_dd, tr.lam, h)
         last = self._last_noise
         if last is not None and all(a is b for a, b in zip(last[0], src, strict=True)):
-            lam, qd_cd, qd_dd = last[1]
+            lam, qd_cd, qd_dd, has_qcd, noisy = last[1]
         else:
-            qd_cd = np.zeros((self.nc, nd))
+            dd = self.dropped_d
+            noisy = dd[tr.qd_dd[dd] > 0]  # dropped states with noise of their own
+            kd, td = self.kept_pos, self.truth_d
+            qd_cd = np.zeros((self.nc, len(self.kept_d)))
             qd_cd[:, kd] = tr.qd_cd[:, td]
-            lam = np.empty(nd)
-            qd_dd = np.empty(nd)
+            lam = np.empty(len(self.kept_d))
+            qd_dd = np.empty(len(self.kept_d))
             lam[kd] = tr.lam[td]
             qd_dd[kd] = tr.qd_dd[td]
-            if not kd.all():
+            if self.extra_pos.size:
                 lx, qx = self._extra_blocks(h)
-                lam[~kd] = lx
-                qd_dd[~kd] = qx
-            self._last_noise = (src, (lam, qd_cd, qd_dd))
-        out = Transition(self.nc, tr.phi_cc, phi_cd, lam, tr.qd_cc, qd_cd, qd_dd, has_qcd=bool(np.any(qd_cd)))
+                lam[self.extra_pos] = lx
+                qd_dd[self.extra_pos] = qx
+            has_qcd = bool(np.any(qd_cd))
+            self._last_noise = (src, (lam, qd_cd, qd_dd, has_qcd, noisy))
+        if noisy.size and tr.has_cd and np.any(tr.phi_cd[:, noisy] != 0):
+            return None  # a dropped noisy driver: Qd_cc is not the filter's
+        phi_cd = np.zeros((self.nc, len(self.kept_d)))
+        if tr.has_cd:
+            phi_cd[:, self.kept_pos] = tr.phi_cd[:, self.truth_d]
+        out = Transition(self.nc, tr.phi_cc, phi_cd, lam, tr.qd_cc, qd_cd, qd_dd, has_qcd=has_qcd,
+                         has_cd=tr.has_cd and bool(np.any(phi_cd)))
         if len(self._cache) > 4:
             self._cache.clear()
         self._cache[key] = (tr, out)

@@ -122,8 +122,11 @@ class CombinationFilter(Dynamics):
 
     def matrix(self, t: float, before: bool = False) -> np.ndarray:
         """M(t) (n_f, n_t): unit rows of the kept states over the combination rows."""
-        M = np.zeros((len(self.states), self.n_truth))
-        M[np.arange(self.nk), self.keep] = 1.0
+        base = self.__dict__.get("_unit_rows")
+        if base is None:
+            base = self._unit_rows = np.zeros((len(self.states), self.n_truth))
+            base[np.arange(self.nk), self.keep] = 1.0
+        M = base.copy()
         M[self.nk:] = self.combination_rows(t, before)
         return M
 
