@@ -34,11 +34,10 @@ CASES = [
     ("gps-ins-fighter-reduced-nocode", "covariance", 1, "flight"),
     ("gps-ins-fighter-reduced-los", "covariance", 1, "flight"),
     ("gps-ins-fighter-compact", "covariance", 1, "flight"),
-    # the two-filter cascade (issue 11 §2): under 2x gps-ins-static / -fighter
-    ("gps-ins-cascaded-static", "covariance", 1, "static"),
-    ("gps-ins-cascaded-static-markov", "covariance", 1, "static"),
-    ("gps-ins-cascaded-fighter", "covariance", 1, "flight"),
-    ("gps-ins-cascaded-fighter-markov", "covariance", 1, "flight"),
+    # the two-filter cascade (issue 11 §2): under 2x gps-ins-static / -fighter, every variant
+    *[(f"gps-ins-cascaded-{traj}{variant}", "covariance", 1, kind)
+      for traj, kind in (("static", "static"), ("fighter", "flight"))
+      for variant in ("", "-1s", "-60s", "-inflated", "-markov", "-outage")],
 ]
 
 

@@ -382,9 +382,9 @@ def _joint_times_rows(Pxx, PEx, PEE, A):  # pragma: no cover - compiled
     for r in range(q):
         for j in range(nt):
             aj = A[r, j]
-            if aj != 0.0:
+            if aj != 0.0:  # Pxx and PEE symmetric: their rows, contiguous, for their columns
                 for i in range(nt):
-                    ux[r, i] += Pxx[i, j] * aj
+                    ux[r, i] += Pxx[j, i] * aj
                 for i in range(nE):
                     uE[r, i] += PEx[i, j] * aj
         for j in range(nE):
@@ -393,7 +393,7 @@ def _joint_times_rows(Pxx, PEx, PEE, A):  # pragma: no cover - compiled
                 for i in range(nt):
                     ux[r, i] += PEx[j, i] * aj
                 for i in range(nE):
-                    uE[r, i] += PEE[i, j] * aj
+                    uE[r, i] += PEE[j, i] * aj
     return ux, uE
 
 

@@ -285,6 +285,14 @@ class AugmentedMarkov(Dynamics):
         f = getattr(self.base, "coupled_states", None)
         return [] if f is None else list(f() if callable(f) else f)
 
+    def reset_times(self) -> list[float]:
+        """The base's (the Markov states are never reset)."""
+        return self.base.reset_times()
+
+    def reset(self, t: float):
+        """The base's resets (its state indices are the same here)."""
+        return self.base.reset(t)
+
     def derived_outputs(self, t: float):
         k = len(self.lam)
         return [(n, u, np.concatenate([np.asarray(r), np.zeros(k)])) for n, u, r in self.base.derived_outputs(t)]
