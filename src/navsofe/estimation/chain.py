@@ -374,6 +374,11 @@ def _whiten(Ht, Hf, Rt, Rf):
     returns the rows and the true and filter noise variances of the scalars."""
     Rf = np.atleast_2d(np.asarray(Rf, float))
     Rt = np.atleast_2d(np.asarray(Rt, float))
+    m = Ht.shape[0]
+    if Rf.shape == Rt.shape == (m, m):  # both diagonal (the common case): nothing to do
+        df, dt = np.diagonal(Rf), np.diagonal(Rt)
+        if np.count_nonzero(Rf) == np.count_nonzero(df) and np.count_nonzero(Rt) == np.count_nonzero(dt):
+            return Ht, Hf, dt.copy(), df.copy()
     if Rt.shape == (1, 1) and Ht.shape[0] > 1:
         Rt = Rt[0, 0] * np.eye(Ht.shape[0])
     if Rf.shape == (1, 1) and Hf.shape[0] > 1:
