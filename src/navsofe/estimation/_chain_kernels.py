@@ -25,15 +25,70 @@ gain K = [0; KE] (KE = [k1; -Tr k1] for the first filter, [0; k2] for the second
 the E rows: u = P a^T, alpha = a u + r_t, PEx -= KE u_x^T, PEE -= KE u_E^T + u_E KE^T -
 alpha KE KE^T, m_E -= KE (a m). The filters' own covariances take scalar Joseph updates.
 
-Each function works with array operations on NumPy arrays, so that without numba
-(``NAVSOFE_NO_NUMBA``) the same code runs as plain NumPy.
+The products with Phi_t in block form, the sparse rows of W_x and W_s and Qd W_x^T are the
+primitives of the mismatched filter's joint covariance (:mod:`navsofe.estimation._joint_kernels`);
+without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
+as plain Python/NumPy (slow, the same numbers: CI's no-numba leg runs them on a small chain).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from navsofe._numba import jit
+from navsofe._numba import HAVE_NUMBA, jit
+
+if HAVE_NUMBA:  # the block-form primitives of the mismatched filter's joint covariance
+    from navsofe.estimation._joint_kernels import (
+        map_left,
+        noise_times_map_t,
+        phi_left,
+        phi_right_t,
+        phi_sandwich,
+    )
+else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
+
+    def phi_left(phi_cc, phi_drv, drv, lam, X, out):
+        """out = Phi X (see :mod:`navsofe.estimation._joint_kernels`)."""
+        nc = phi_cc.shape[0]
+        out[:nc] = phi_cc @ X[:nc] + phi_drv @ X[nc + drv]
+        out[nc:] = lam[:, None] * X[nc:]
+
+    def phi_right_t(X, phi_cc, phi_drv, drv, lam, out):
+        """out = X Phi^T."""
+        nc = phi_cc.shape[0]
+        out[:, :nc] = X[:, :nc] @ phi_cc.T + X[:, nc + drv] @ phi_drv.T
+        out[:, nc:] = X[:, nc:] * lam
+
+    def phi_sandwich(P, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
+        """P <- Phi P Phi^T + Qd (block form), in place."""
+        nc = phi_cc.shape[0]
+        R = phi_cc @ P[:nc] + phi_drv @ P[nc + drv]
+        cc = R[:, :nc] @ phi_cc.T + R[:, nc + drv] @ phi_drv.T
+        cd = R[:, nc:] * lam + (qcd if noise else 0.0)
+        P[:nc, :nc] = 0.5 * (cc + cc.T) + (qcc if noise else 0.0)
+        P[:nc, nc:] = cd
+        P[nc:, :nc] = cd.T
+        P[nc:, nc:] *= np.outer(lam, lam)
+        if noise:
+            P[nc:, nc:] += np.diag(qdd)
+
+    def map_left(ptr, col, val, X, out):
+        """out = M X for M in sparse rows."""
+        out[:, :] = 0.0
+        for i in range(ptr.shape[0] - 1):
+            for p in range(ptr[i], ptr[i + 1]):
+                out[i] += val[p] * X[col[p]]
+
+    def noise_times_map_t(qcc, qcd, qdd, ptr, col, val, out):
+        """out = Qd M^T for Qd in block form and M in sparse rows."""
+        nc = qcc.shape[0]
+        Q = np.zeros((nc + len(qdd), nc + len(qdd)))
+        Q[:nc, :nc], Q[:nc, nc:], Q[nc:, :nc] = qcc, qcd, qcd.T
+        Q[nc:, nc:] = np.diag(qdd)
+        out[:, :] = 0.0
+        for i in range(ptr.shape[0] - 1):
+            for p in range(ptr[i], ptr[i + 1]):
+                out[:, i] += val[p] * Q[:, col[p]]
 
 __all__ = ["propagate_chain", "propagate_filter", "update_chain", "update_first"]
 
@@ -47,30 +102,6 @@ def _add(A, B, f):  # pragma: no cover - compiled
 
 
 @jit
-def _rows(r, c, v, M, k):  # pragma: no cover - compiled
-    """W M for a sparse W (k rows) given as coordinates (r, c, v)."""
-    n = M.shape[1]
-    out = np.zeros((k, n))
-    for a in range(r.shape[0]):
-        ra, ca, va = r[a], c[a], v[a]
-        for j in range(n):
-            out[ra, j] += va * M[ca, j]
-    return out
-
-
-@jit
-def _cols(r, c, v, M, k):  # pragma: no cover - compiled
-    """M W^T for a sparse W (k rows) given as coordinates (r, c, v)."""
-    n = M.shape[0]
-    out = np.zeros((n, k))
-    for a in range(r.shape[0]):
-        ra, ca, va = r[a], c[a], v[a]
-        for i in range(n):
-            out[i, ra] += va * M[i, ca]
-    return out
-
-
-@jit
 def _transpose(M):  # pragma: no cover - compiled
     """M^T as a new (contiguous) array."""
     out = np.empty((M.shape[1], M.shape[0]))
@@ -81,74 +112,12 @@ def _transpose(M):  # pragma: no cover - compiled
 
 
 @jit
-def _gather_cols(M, off, idx):  # pragma: no cover - compiled
-    """M[:, off + idx] as a new array."""
-    out = np.empty((M.shape[0], idx.shape[0]))
-    for i in range(M.shape[0]):
-        for a in range(idx.shape[0]):
-            out[i, a] = M[i, off + idx[a]]
-    return out
-
-
-@jit
 def _block(M, r0, r1, c0, c1):  # pragma: no cover - compiled
     """M[r0:r1, c0:c1] as a new (contiguous) array."""
     out = np.empty((r1 - r0, c1 - c0))
     for i in range(r1 - r0):
         for j in range(c1 - c0):
             out[i, j] = M[r0 + i, c0 + j]
-    return out
-
-
-@jit
-def _right_phi(M, phi_cc, phi_drv, drv, lam):  # pragma: no cover - compiled
-    """M Phi_t^T for M (k, nt)."""
-    k, nt = M.shape
-    nc = phi_cc.shape[0]
-    out = np.empty((k, nt))
-    oc = np.dot(_block(M, 0, k, 0, nc), phi_cc.T)
-    if drv.shape[0] > 0:
-        _add(oc, np.dot(_gather_cols(M, nc, drv), phi_drv.T), 1.0)
-    for i in range(k):
-        for j in range(nc):
-            out[i, j] = oc[i, j]
-        for j in range(nc, nt):
-            out[i, j] = M[i, j] * lam[j - nc]
-    return out
-
-
-@jit
-def _left_phi_coupled(P, phi_cc, phi_drv, drv):  # pragma: no cover - compiled
-    """The coupled rows of Phi_t P: Phi_cc P[:nc] + Phi_cd[:, drv] P[nc + drv]."""
-    nc = phi_cc.shape[0]
-    n = P.shape[1]
-    Yc = np.dot(phi_cc, _block(P, 0, nc, 0, n))
-    k = drv.shape[0]
-    if k > 0:
-        R = np.empty((k, n))
-        for a in range(k):
-            for j in range(n):
-                R[a, j] = P[nc + drv[a], j]
-        _add(Yc, np.dot(phi_drv, R), 1.0)
-    return Yc
-
-
-@jit
-def _phi_rows(r, c, v, Yc, P, lam, k):  # pragma: no cover - compiled
-    """W (Phi_t P) from the coupled rows Yc = (Phi_t P)[:nc] and, for a diagonal state j,
-    (Phi_t P)[j] = lam_j P[j]."""
-    nc = Yc.shape[0]
-    n = P.shape[1]
-    out = np.zeros((k, n))
-    for a in range(r.shape[0]):
-        ra, j = r[a], c[a]
-        if j < nc:
-            for i in range(n):
-                out[ra, i] += v[a] * Yc[j, i]
-        else:
-            f = v[a] * lam[j - nc]
-            for i in range(n):
-                out[ra, i] += f * P[j, i]
     return out
 
 
@@ -179,8 +148,16 @@ def _apply_h(M, N, phi1, phi2, Tr):  # pragma: no cover - compiled
 
 
 @jit
+def _sparse_left(ptr, col, val, X, k):  # pragma: no cover - compiled
+    """M X (k rows) for M in sparse rows."""
+    out = np.empty((k, X.shape[1]))
+    map_left(ptr, col, val, X, out)
+    return out
+
+
+@jit
 def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, phi1, phi2, Tr,
-                    wx_r, wx_c, wx_v, ws_r, ws_c, ws_v, d1):  # pragma: no cover - compiled
+                    wx_ptr, wx_col, wx_val, ws_ptr, ws_col, ws_val, d1):  # pragma: no cover - compiled
     """One step of the joint covariance and mean, in place (module docstring).
 
     Parameters
@@ -195,61 +172,38 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
         The truth's Qd blocks (nc, nc), (nc, nd), diagonal (nd,).
     phi1, phi2, Tr : ndarray
         The filters' Phi (n1, n1), (n2, n2) (internal orders) and Tr (n2, n1).
-    wx_r, wx_c, wx_v, ws_r, ws_c, ws_v : ndarray
-        W_x and W_s as coordinates (row, column, value).
+    wx_ptr, wx_col, wx_val, ws_ptr, ws_col, ws_val : ndarray
+        W_x and W_s in sparse rows (row i: columns and values ``[ptr[i]:ptr[i + 1]]``).
     d1 : ndarray, shape (n1,)
         The first filter's nominal forcing (zeros when none): e1 += d1, e2 -= Tr d1.
     """
-    nc = phi_cc.shape[0]
     nt = Pxx.shape[0]
     nE = PEE.shape[0]
     n1 = phi1.shape[0]
-    Yc = _left_phi_coupled(Pxx, phi_cc, phi_drv, drv)  # coupled rows of Phi_t Pxx
-    X = _apply_h(PEx, _rows(ws_r, ws_c, ws_v, Pxx, nE), phi1, phi2, Tr)
-    _add(X, _phi_rows(wx_r, wx_c, wx_v, Yc, Pxx, lam, nE), 1.0)
-    U = _right_phi(PEx, phi_cc, phi_drv, drv, lam)  # PEx Phi_t^T
-    V = _apply_h(PEE, _rows(ws_r, ws_c, ws_v, _transpose(PEx), nE), phi1, phi2, Tr)
-    _add(V, _rows(wx_r, wx_c, wx_v, _transpose(U), nE), 1.0)
+    Y = np.empty((nt, nt))
+    phi_left(phi_cc, phi_drv, drv, lam, Pxx, Y)  # Phi_t Pxx
+    X = _apply_h(PEx, _sparse_left(ws_ptr, ws_col, ws_val, Pxx, nE), phi1, phi2, Tr)
+    _add(X, _sparse_left(wx_ptr, wx_col, wx_val, Y, nE), 1.0)
+    U = np.empty((nE, nt))
+    phi_right_t(PEx, phi_cc, phi_drv, drv, lam, U)  # PEx Phi_t^T
+    V = _apply_h(PEE, _sparse_left(ws_ptr, ws_col, ws_val, _transpose(PEx), nE), phi1, phi2, Tr)
+    _add(V, _sparse_left(wx_ptr, wx_col, wx_val, _transpose(U), nE), 1.0)
     # PEx+ = X Phi_t^T + W_x Qd
-    Xp = _right_phi(X, phi_cc, phi_drv, drv, lam)
+    phi_right_t(X, phi_cc, phi_drv, drv, lam, PEx)
+    QW = np.empty((nt, nE))
+    noise_times_map_t(qcc, qcd, qdd, wx_ptr, wx_col, wx_val, QW)  # Qd W_x^T
     for i in range(nE):
         for j in range(nt):
-            PEx[i, j] = Xp[i, j]
-    for a in range(wx_r.shape[0]):
-        ra, j, va = wx_r[a], wx_c[a], wx_v[a]
-        if j < nc:
-            for i in range(nc):
-                PEx[ra, i] += va * qcc[j, i]
-            for i in range(nt - nc):
-                PEx[ra, nc + i] += va * qcd[j, i]
-        else:
-            for i in range(nc):
-                PEx[ra, i] += va * qcd[i, j - nc]
-            PEx[ra, j] += va * qdd[j - nc]
+            PEx[i, j] += QW[j, i]
     # PEE+ = PEx+ W_x^T + h(V^T, W_s X^T)^T
-    R = _apply_h(_transpose(V), _rows(ws_r, ws_c, ws_v, _transpose(X), nE), phi1, phi2, Tr)
-    N = _cols(wx_r, wx_c, wx_v, PEx, nE)
+    R = _apply_h(_transpose(V), _sparse_left(ws_ptr, ws_col, ws_val, _transpose(X), nE), phi1, phi2, Tr)
+    N = _sparse_left(wx_ptr, wx_col, wx_val, _transpose(PEx), nE)  # (PEx+ W_x^T)^T
     for i in range(nE):
         for j in range(i + 1):
-            x = 0.5 * (N[i, j] + R[j, i] + N[j, i] + R[i, j])
+            x = 0.5 * (N[j, i] + R[j, i] + N[i, j] + R[i, j])
             PEE[i, j] = x
             PEE[j, i] = x
-    # Pxx+ = Phi_t Pxx Phi_t^T + Qd
-    Ncc = _right_phi(Yc, phi_cc, phi_drv, drv, lam)  # (nc, nt): [Phi P Phi^T]_cc and _cd
-    for i in range(nc):
-        for j in range(i + 1):
-            x = 0.5 * (Ncc[i, j] + Ncc[j, i]) + qcc[i, j]
-            Pxx[i, j] = x
-            Pxx[j, i] = x
-        for j in range(nc, nt):
-            x = Ncc[i, j] + qcd[i, j - nc]
-            Pxx[i, j] = x
-            Pxx[j, i] = x
-    for i in range(nc, nt):
-        li = lam[i - nc]
-        for j in range(nc, nt):
-            Pxx[i, j] *= li * lam[j - nc]
-        Pxx[i, i] += qdd[i - nc]
+    phi_sandwich(Pxx, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)  # Pxx+ = Phi_t Pxx Phi_t^T + Qd
     # mean
     mx = np.empty((nt, 1))
     mE = np.empty((nE, 1))
@@ -257,14 +211,13 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
         mx[i, 0] = m[i]
     for i in range(nE):
         mE[i, 0] = m[nt + i]
-    yc = _left_phi_coupled(mx, phi_cc, phi_drv, drv)
-    for i in range(nc):
-        m[i] = yc[i, 0]
-    for i in range(nc, nt):
-        m[i] = lam[i - nc] * mx[i, 0]
-    new = _apply_h(mE, _rows(ws_r, ws_c, ws_v, mx, nE), phi1, phi2, Tr)
-    _add(new, _phi_rows(wx_r, wx_c, wx_v, yc, mx, lam, nE), 1.0)
+    y = np.empty((nt, 1))
+    phi_left(phi_cc, phi_drv, drv, lam, mx, y)
+    new = _apply_h(mE, _sparse_left(ws_ptr, ws_col, ws_val, mx, nE), phi1, phi2, Tr)
+    _add(new, _sparse_left(wx_ptr, wx_col, wx_val, y, nE), 1.0)
     td = np.dot(Tr, d1)
+    for i in range(nt):
+        m[i] = y[i, 0]
     for i in range(nE):
         m[nt + i] = new[i, 0]
     for i in range(n1):

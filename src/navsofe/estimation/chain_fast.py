@@ -125,10 +125,11 @@ def _plans(c):
     return out
 
 
-def _coords(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rows, columns, values) of the nonzero entries of W."""
+def _sparse_rows(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """W in sparse rows: (ptr, col, val), row i holding col/val[ptr[i]:ptr[i + 1]]."""
     r, c = np.nonzero(W)
-    return r.astype(np.int64), c.astype(np.int64), np.ascontiguousarray(W[r, c], dtype=float)
+    ptr = np.searchsorted(r, np.arange(W.shape[0] + 1)).astype(np.int64)
+    return ptr, c.astype(np.int64), np.ascontiguousarray(W[r, c], dtype=float)
 
 
 class _Joint:
@@ -147,7 +148,7 @@ class _Joint:
         self.P1 = np.ascontiguousarray(P1, dtype=float)
         self.P2 = np.ascontiguousarray(P2, dtype=float)
         self.Tr = np.ascontiguousarray(c.Tr, dtype=float)
-        self.maps = (*_coords(np.vstack([c.T1, c.Tx])), *_coords(np.vstack([c.T1, c.S])))
+        self.maps = (*_sparse_rows(np.vstack([c.T1, c.Tx])), *_sparse_rows(np.vstack([c.T1, c.S])))
 
     def blocks(self) -> tuple:
         return self.Pxx, self.PEx, self.PEE, self.m
