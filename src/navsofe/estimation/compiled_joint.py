@@ -21,11 +21,11 @@ from __future__ import annotations
 import numpy as np
 
 from navsofe.estimation.compiled_covariance import _Chunk, _State, kernel_order
-from navsofe.estimation.covariance import CovarianceResult, _apply_resets
+from navsofe.estimation.covariance import CovarianceResult, _apply_resets, initial_joint
 from navsofe.estimation.problem import Prepared, Problem, substeps
 from navsofe.estimation.whitening import decorrelate_pair
 
-__all__ = ["JointFallbackError", "run_joint", "sparse_rows"]
+__all__ = ["JointFallbackError", "run_joint", "sparse_maps", "sparse_rows"]
 
 #: events per compiled call
 CHUNK_EVENTS = 256
@@ -33,6 +33,41 @@ CHUNK_EVENTS = 256
 
 class JointFallbackError(Exception):
     """The compiled joint path cannot go on (factors out of range): run the event loop."""
+
+
+def sparse_maps(maps: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+    """Maps as padded sparse rows and columns: (ptr, col, val) of :func:`sparse_rows` for the
+    maps and (cptr, crow, cval) for their transposes."""
+    if not maps:
+        z = np.zeros((1, 1), dtype=np.int64)
+        return z, z, np.zeros((1, 1)), z, z, np.zeros((1, 1))
+    first = maps[0]
+    I, J = np.nonzero(first)
+    if len(maps) > 1 and any(np.count_nonzero(M) != np.count_nonzero(M[I, J]) for M in maps[1:]):
+        return sparse_rows(maps) + sparse_rows([M.T for M in maps])  # the patterns differ
+    # one pattern (the maps of one model move their values, not their entries): each map's
+    # values on it, explicit zeros kept (they add nothing)
+    K = len(maps)
+    vals = np.array([M[I, J] for M in maps]).reshape(K, len(I))
+    nf, nt = first.shape
+    ptr = np.zeros(nf + 1, dtype=np.int64)
+    np.cumsum(np.bincount(I, minlength=nf), out=ptr[1:])
+    order = np.lexsort((I, J))
+    cptr = np.zeros(nt + 1, dtype=np.int64)
+    np.cumsum(np.bincount(J, minlength=nt), out=cptr[1:])
+    width = max(len(I), 1)
+
+    def padded(idx, v):
+        c = np.zeros((K, width), dtype=np.int64)
+        x = np.zeros((K, width))
+        c[:, :len(idx)] = idx
+        x[:, :len(idx)] = v
+        return c, x
+
+    col, val = padded(J, vals)
+    crow, cval = padded(I[order], vals[:, order])
+    return (np.broadcast_to(ptr, (K, nf + 1)).copy(), col, val, np.broadcast_to(cptr, (K, nt + 1)).copy(), crow,
+            cval)
 
 
 def sparse_rows(maps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -123,17 +158,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     qinv[q] = np.arange(len(q))
     varying = prep.state_map is not None
 
-    if problem.initial is not None:
-        ini = problem.initial
-        Ptt = prep.st.permute(ini.p_tt)
-        Pte = ini.p_te[np.ix_(prep.st.order, prep.sf.order)]
-        Pee = prep.sf.permute(ini.p_ee)
-        Pf0 = prep.sf.permute(ini.p_filter)
-    else:
-        _, Ptt = prep.truth_initial()
-        Pte = Ptt @ prep.T.T
-        Pee = prep.T @ Ptt @ prep.T.T
-        Pf0 = prep.filter_initial()
+    Ptt, Pte, Pee, Pf0 = initial_joint(problem, prep)
     Ptt = np.ascontiguousarray(Ptt, dtype=float)
     Pte = np.ascontiguousarray(Pte[:, q], dtype=float)
     Pee = np.ascontiguousarray(Pee[np.ix_(q, q)], dtype=float)
@@ -167,15 +192,25 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     fchunk = _Chunk(np.float64, c, q[c:] - c)
     tchunk = _Chunk(np.float64, prep.st.nc, np.arange(nt - prep.st.nc))
     maps = _Maps()
-    kmaps: dict[int, np.ndarray] = {}  # id of an internal-order map -> its rows in kernel order
+    Tk = np.ascontiguousarray(prep.T[q])
+    flat_k = (prep.sf.order[q][:, None] * nt + prep.st.order[None, :]).ravel()
+    kcache: dict[tuple[float, bool], np.ndarray] = {}
 
-    def kernel_map(M: np.ndarray) -> int:
-        Mk = kmaps.get(id(M))
-        if Mk is None or Mk[0] is not M:
-            if len(kmaps) > 64:
-                kmaps.clear()
-            Mk = kmaps[id(M)] = (M, np.ascontiguousarray(M[q]))
-        return maps.add(Mk[1])
+    def kernel_map(t: float, before: bool = False) -> int:
+        """The index in the chunk of M(t) (``before``: its left limit), filter rows in kernel order."""
+        if not varying:
+            return maps.add(Tk)
+        if before and not prep.map_may_jump(t):
+            before = False
+        key = (round(float(t), 9), before)
+        hit = kcache.get(key)
+        if hit is None:
+            m = prep.state_map.matrix_before(t) if before else prep.state_map.matrix(t)
+            hit = np.asarray(m, dtype=float).reshape(-1).take(flat_k).reshape(nf, nt)
+            if len(kcache) > 8:
+                kcache.clear()
+            kcache[key] = hit
+        return maps.add(hit)
 
     steps: dict[str, list] = {"m0": [], "m1": []}
     sc: dict[str, list] = {"HT": [], "RT": [], "map": []}
@@ -188,7 +223,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         if ftab is None:
             raise JointFallbackError("a diagonal transition below 1e-150")
         ttab = tchunk.tables_arrays(ud=False)
-        ptr, col, val = sparse_rows(maps.arrays)
+        mp = sparse_maps(maps.arrays)
         i64 = np.int64
         HT = np.array(sc["HT"], dtype=float).reshape(-1, nt)
         RT = np.array(sc["RT"], dtype=float)
@@ -196,7 +231,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         t_ids = np.array(tchunk.tr_ids, dtype=i64)
         bad["n"] += kernels.run_events_joint(
             Ptt, Pte, Pee, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
-            np.array(steps["m1"], dtype=i64), *ttab, *ftab, ptr, col, val, sc_ptr, H, R, HT, RT,
+            np.array(steps["m1"], dtype=i64), *ttab, *ftab, *mp, sc_ptr, H, R, HT, RT,
             np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
             fchunk.sc_offset)
         if not state.sound():
@@ -223,33 +258,26 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         Pee = np.ascontiguousarray(Pee_i[np.ix_(q, q)])
         state.set(Pf[np.ix_(q, q)])
 
-    T = prep.T
     t = problem.t0
     for ev in prep.events:
         for ts, h in substeps(t, ev.time, prep.step_limit):
             tr_t, tr_f = prep.transitions(ts, h)
             fchunk.add_transition(tr_f)
             tchunk.add_transition(tr_t)
-            if varying:
-                steps["m0"].append(kernel_map(prep.mapping_at(ts)))
-                steps["m1"].append(kernel_map(prep.mapping_at(ts + h, before=True)))
-            else:
-                k = kernel_map(T)
-                steps["m0"].append(k)
-                steps["m1"].append(k)
+            steps["m0"].append(kernel_map(ts))
+            steps["m1"].append(kernel_map(ts + h, before=True))
         t = ev.time
         jump = False
-        if varying and not ev.reset:
+        if varying and not ev.reset and prep.map_may_jump(t):
             jump = not np.array_equal(prep.mapping_at(t, before=True), prep.mapping_at(t))
         if ev.reset or jump:
             fchunk.end_event(-1)
             flush()
             rt, rf = prep.resets(t) if ev.reset else ([], [])
             dense_transform(prep.mapping_at(t), prep.mapping_at(t, before=True), rt, rf)
-        Tcur = prep.mapping_at(t)
         for i, comps in ev.updates:
             Ht, rt_vec, Hs, rs = rows_of(i, t)
-            km = kernel_map(Tcur)
+            km = kernel_map(t)
             for j in range(len(comps)):
                 fchunk.add_scalar(Hs[j], rs[j])
                 sc["HT"].append(Ht[j])

@@ -19,7 +19,7 @@ FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
 #: How time-varying models are discretised (:attr:`Problem.discretization`).
 DISCRETIZATIONS = ("series", "expm")
 #: The rule in time of a time-varying model's step (:attr:`Problem.time_rule`).
-TIME_RULES = ("magnus4", "midpoint", "magnus6")
+TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3")
 
 
 @dataclass
@@ -148,7 +148,9 @@ class Problem:
     #: How a time-varying model is sampled over a step (docs/engine.md, "Time-varying
     #: models"): ``"midpoint"``, F and Qc at the step's midpoint (global error h^2);
     #: ``"magnus4"`` / ``"magnus6"``, the fourth- / sixth-order Magnus step from two / three
-    #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`).
+    #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`);
+    #: ``"magnus6x3"``, each step as three sixth-order Magnus sub-steps (3^6 = 729 times less
+    #: error, three times the work; :mod:`~navsofe.estimation.compose`).
     time_rule: str = "midpoint"
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
@@ -342,6 +344,8 @@ class Prepared:
         map before a jump at t)."""
         if self.state_map is None:
             return self.T
+        if before and not self.map_may_jump(t):
+            before = False  # the map is continuous there: its left limit is its value
         key = (round(float(t), 9), bool(before))
         hit = self._map_cache.get(key)
         if hit is None:
@@ -354,6 +358,16 @@ class Prepared:
                 self._map_cache.clear()
             self._map_cache[key] = hit
         return hit
+
+    def map_may_jump(self, t: float) -> bool:
+        """Whether the StateMap may jump at t [s]: at one of its ``jump_times()`` when it
+        declares them (a combination filter: its reset times), else anywhere."""
+        jumps = self.__dict__.get("_jumps")
+        if jumps is None:
+            declare = getattr(self.state_map, "jump_times", None)
+            jumps = self._jumps = (None if not callable(declare)
+                                   else {round(float(x), 9) for x in declare()})
+        return jumps is None or round(float(t), 9) in jumps
 
     def truth_initial(self) -> tuple[np.ndarray, np.ndarray]:
         """Truth initial mean (n_t,) and covariance P0 (n_t, n_t), internal order."""
