@@ -25,9 +25,9 @@ gain K = [0; KE] (KE = [k1; -Tr k1] for the first filter, [0; k2] for the second
 the E rows: u = P a^T, alpha = a u + r_t, PEx -= KE u_x^T, PEE -= KE u_E^T + u_E KE^T -
 alpha KE KE^T, m_E -= KE (a m). The filters' own covariances take scalar Joseph updates.
 
-The products with Phi_t in block form, the sparse rows of W_x and W_s and Qd W_x^T are the
-primitives of the mismatched filter's joint covariance (:mod:`navsofe.estimation._joint_kernels`);
-without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
+The products with Phi_t in block form are the primitives of the mismatched filter's joint
+covariance (:mod:`navsofe.estimation._joint_kernels`: ``phi_left``, ``phi_right_t``,
+``phi_sandwich``); without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
 as plain Python/NumPy (slow, the same numbers: CI's no-numba leg runs them on a small chain).
 """
 
@@ -38,13 +38,7 @@ import numpy as np
 from navsofe._numba import HAVE_NUMBA, jit
 
 if HAVE_NUMBA:  # the block-form primitives of the mismatched filter's joint covariance
-    from navsofe.estimation._joint_kernels import (
-        map_left,
-        noise_times_map_t,
-        phi_left,
-        phi_right_t,
-        phi_sandwich,
-    )
+    from navsofe.estimation._joint_kernels import phi_left, phi_right_t, phi_sandwich
 else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
 
     def phi_left(phi_cc, phi_drv, drv, lam, X, out):
@@ -72,25 +66,40 @@ else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
         if noise:
             P[nc:, nc:] += np.diag(qdd)
 
-    def map_left(ptr, col, val, X, out):
-        """out = M X for M in sparse rows."""
-        out[:, :] = 0.0
-        for i in range(ptr.shape[0] - 1):
-            for p in range(ptr[i], ptr[i + 1]):
-                out[i] += val[p] * X[col[p]]
 
-    def noise_times_map_t(qcc, qcd, qdd, ptr, col, val, out):
-        """out = Qd M^T for Qd in block form and M in sparse rows."""
-        nc = qcc.shape[0]
-        Q = np.zeros((nc + len(qdd), nc + len(qdd)))
-        Q[:nc, :nc], Q[:nc, nc:], Q[nc:, :nc] = qcc, qcd, qcd.T
-        Q[nc:, nc:] = np.diag(qdd)
-        out[:, :] = 0.0
-        for i in range(ptr.shape[0] - 1):
-            for p in range(ptr[i], ptr[i + 1]):
-                out[:, i] += val[p] * Q[:, col[p]]
+@jit
+def map_left(ptr, col, val, X, out):  # pragma: no cover - compiled
+    """out = M X for M (nr, n) in sparse rows (row i: col/val[ptr[i]:ptr[i + 1]]) and X (n, k)."""
+    k = X.shape[1]
+    for i in range(ptr.shape[0] - 1):
+        for j in range(k):
+            out[i, j] = 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            c, w = col[p], val[p]
+            for j in range(k):
+                out[i, j] += w * X[c, j]
 
-__all__ = ["propagate_chain", "propagate_filter", "update_chain", "update_first"]
+
+@jit
+def noise_times_map_t(qcc, qcd, qdd, ptr, col, val, out):  # pragma: no cover - compiled
+    """out = Qd M^T (n, nr) for Qd in block form (qcc, qcd, diag qdd) and M in sparse rows."""
+    nc = qcc.shape[0]
+    nd = qdd.shape[0]
+    for a in range(nc + nd):
+        for i in range(ptr.shape[0] - 1):
+            out[a, i] = 0.0
+    for i in range(ptr.shape[0] - 1):
+        for p in range(ptr[i], ptr[i + 1]):
+            j, w = col[p], val[p]
+            if j < nc:
+                for a in range(nc):
+                    out[a, i] += w * qcc[a, j]
+                for b in range(nd):
+                    out[nc + b, i] += w * qcd[j, b]
+            else:
+                for a in range(nc):
+                    out[a, i] += w * qcd[a, j - nc]
+                out[j, i] += w * qdd[j - nc]
 
 
 @jit
