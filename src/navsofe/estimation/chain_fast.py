@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from navsofe.estimation import _chain_kernels as kernels
+from navsofe.estimation.chain import _JointCovariance
 from navsofe.estimation.problem import substeps
 
 __all__ = ["run_fast"]
@@ -153,14 +154,8 @@ class _Joint:
     def blocks(self) -> tuple:
         return self.Pxx, self.PEx, self.PEE, self.m
 
-    def reset(self, idx, cov) -> None:
-        """Truth states idx drawn anew: their rows and columns zero, their covariance ``cov``."""
-        idx = np.asarray(idx)
-        self.Pxx[idx, :] = 0.0
-        self.Pxx[:, idx] = 0.0
-        self.Pxx[np.ix_(idx, idx)] = cov
-        self.PEx[:, idx] = 0.0
-        self.m[idx] = 0.0
+    #: truth states drawn anew (a satellite change): the reference's, in place on the same blocks
+    reset = _JointCovariance.reset
 
 
 def run_fast(c, progress):
