@@ -52,12 +52,13 @@ def test_identity_combinations_reproduce_the_three_state_design():
     np.testing.assert_allclose(comb.sigma_filter, const.sigma_filter, rtol=1e-12, atol=0)
     order = [ref.state_names.index(n) for n in comb.state_names]
     np.testing.assert_allclose(comb.sigma_filter, ref.sigma_filter[:, order], rtol=1e-6, atol=1e-12)
-    # the true sigma through the joint [x; e] update, P_ee - k c^T - c k^T + alpha k k^T, keeps
-    # 4e-4 of the 9e14 ft^2 clock variance's digits at the first pseudorange epoch (the loss of
-    # the covariance form, docs/engine.md; the identical-path comparison above is to 1e-12)
-    np.testing.assert_allclose(comb.sigma_true, ref.sigma_true[:, order], rtol=1e-3, atol=1e-12)
+    # the compiled joint path carries the initial condition's part as a factor W (P_ic = W W^T):
+    # 2e-13 here; the event loop's joint [x; e] update, P_ee - k c^T - c k^T + alpha k k^T, keeps
+    # 4e-4 of the 9e14 ft^2 clock variance's digits at the first pseudorange epoch (docs/engine.md)
+    rtol = 1e-9 if comb.path == "ud-carried" else 1e-3
+    np.testing.assert_allclose(comb.sigma_true, ref.sigma_true[:, order], rtol=rtol, atol=1e-12)
     for name, (_u, st, _sf) in ref.derived.items():
-        np.testing.assert_allclose(comb.derived[name][1], st, rtol=1e-3)
+        np.testing.assert_allclose(comb.derived[name][1], st, rtol=rtol)
 
 
 def test_los_map_geometry_and_its_jump_at_a_channel_change():

@@ -213,7 +213,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         Pee[i, crow[pp]] += x * cval[pp]
 
     @_jit
-    def joint_step(Ptt, Pte, Pee, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd,
+    def joint_step(Ptt, Pte, Pee, Wx, We, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd,
                    fphi_cc, fphi_drv, fdrv, flam, p0, c0, v0, p1, c1, v1, cp1, cr1, cv1, work, iwork):
         """One step of the joint covariance (module docstring). D = M1 Phi_t - Phi_f M0 is
         formed row by row on the entries the sparse rows touch and kept sparse (``work``
@@ -350,12 +350,29 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             for a in range(nt):
                 Z[a, i] += Yt[r, a]
         phi_left(tphi_cc, tphi_drv, tdrv, tlam, Z, Pte)
+        # the initial-condition factor: W_e+ = D W_x + Phi_f W_e, W_x+ = Phi_t W_x
+        r0 = Wx.shape[1]
+        if r0 > 0:
+            Wn = np.empty((nf, r0))
+            phi_left(fphi_cc, fphi_drv, fdrv, flam, We, Wn)
+            for r in range(nr):
+                i = rows[r]
+                for p in range(dptr[i], dptr[i + 1]):
+                    c = dcol[p]
+                    dv = dval[p]
+                    for b in range(r0):
+                        Wn[i, b] += dv * Wx[c, b]
+            We[:, :] = Wn
+            Wxn = np.empty((nt, r0))
+            phi_left(tphi_cc, tphi_drv, tdrv, tlam, Wx, Wxn)
+            Wx[:, :] = Wxn
         add_map_noise(Pte, Pee, qcc, qcd, qdd, p1, c1, v1, cp1, cr1, cv1, qi, qv)  # + Qt M1^T, M1 Qt M1^T
 
     @_jit
-    def joint_update(Ptt, Pte, Pee, h, k, ht, rt, ptr, col, val, g, u, w, pg, ph):
-        """The rank-one joint update (module docstring); returns alpha, the true residual
-        variance. g, u, w (nf or nt), pg, ph (nt) are work arrays."""
+    def joint_update(Ptt, Pte, Pee, Wx, We, h, k, ht, rt, ptr, col, val, g, u, w, pg, ph, vw):
+        """The rank-one joint update (module docstring) of the noise part and of the
+        initial-condition factor, W_e+ = W_e - k v, v = h W_e + g W_x; returns the true residual
+        variance alpha + v v^T. g, u, w (nf or nt), pg, ph (nt), vw (rank) are work arrays."""
         nt = Ptt.shape[0]
         nf = Pee.shape[0]
         for j in range(nt):
@@ -383,6 +400,26 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                     w[a] += Pte[j, a] * gj
                 for a in range(nt):
                     pg[a] += Ptt[j, a] * gj  # Ptt symmetric: its row
+        r0 = Wx.shape[1]
+        vw[:] = 0.0
+        for i in range(nf):
+            hi = h[i]
+            if hi != 0.0:
+                for b in range(r0):
+                    vw[b] += hi * We[i, b]
+        for j in range(nt):
+            gj = g[j]
+            if gj != 0.0:
+                for b in range(r0):
+                    vw[b] += gj * Wx[j, b]
+        vv = 0.0
+        for b in range(r0):
+            vv += vw[b] * vw[b]
+        for a in range(nf):
+            ka = k[a]
+            if ka != 0.0:
+                for b in range(r0):
+                    We[a, b] -= ka * vw[b]
         alpha = rt
         for i in range(nf):
             alpha += h[i] * u[i] + 2.0 * h[i] * w[i]
@@ -398,10 +435,10 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             ca = u[a] + w[a]
             for b in range(nf):
                 Pee[a, b] += -ka * (u[b] + w[b]) - ca * k[b] + alpha * ka * k[b]
-        return alpha
+        return alpha + vv
 
     @_jit
-    def run_events_joint(Ptt, Pte, Pee, L, d, nc, tr_ptr, t_ids, f_ids, m0_ids, m1_ids,
+    def run_events_joint(Ptt, Pte, Pee, Wx, We, L, d, nc, tr_ptr, t_ids, f_ids, m0_ids, m1_ids,
                          tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd,
                          fphi_cc, fphi_drv, fdrv, flam, ilam, S, G, gq, nS,
                          mptr, mcol, mval, mcptr, mcrow, mcval, sc_ptr, H, R, HT, RT, sc_map,
@@ -428,6 +465,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         w = np.empty(nf)
         pg = np.empty(nt)
         ph = np.empty(nt)
+        vw = np.empty(max(Wx.shape[1], 1))
         acc = np.empty(nf)
         bad = 0
         for e in range(tr_ptr.shape[0] - 1):
@@ -436,7 +474,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 ft = f_ids[s]
                 k0 = m0_ids[s]
                 k1 = m1_ids[s]
-                joint_step(Ptt, Pte, Pee, tphi_cc[tt], tphi_drv[tt], tdrv[tt], tlam[tt], qcc[tt], qcd[tt], qdd[tt],
+                joint_step(Ptt, Pte, Pee, Wx, We, tphi_cc[tt], tphi_drv[tt], tdrv[tt], tlam[tt], qcc[tt], qcd[tt], qdd[tt],
                            fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], mptr[k0], mcol[k0], mval[k0],
                            mptr[k1], mcol[k1], mval[k1], mcptr[k1], mcrow[k1], mcval[k1], work, iwork)
                 _ud_time_update(L, d, nc, fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], ilam[ft], S[ft], G[ft],
@@ -452,8 +490,8 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 for i in range(nf):
                     kg[i] = b[i] / val
                 km = sc_map[s]
-                alpha = joint_update(Ptt, Pte, Pee, H[s], kg, HT[s], RT[s], mptr[km], mcol[km], mval[km],
-                                     g, u, w, pg, ph)
+                alpha = joint_update(Ptt, Pte, Pee, Wx, We, H[s], kg, HT[s], RT[s], mptr[km], mcol[km], mval[km],
+                                     g, u, w, pg, ph, vw)
                 res_true[sc_offset + s] = np.sqrt(max(alpha, 0.0))
             k = out_idx[e]
             if k >= 0:
@@ -464,9 +502,13 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         x = L[j, i]
                         acc[i] += x * x * dj
                     acc[j] += dj
+                r0 = Wx.shape[1]
                 for i in range(nf):
                     sig_f[k, i] = np.sqrt(max(acc[i], 0.0))
-                    sig_t[k, i] = np.sqrt(max(Pee[i, i], 0.0))
+                    x = Pee[i, i]
+                    for bb in range(r0):
+                        x += We[i, bb] * We[i, bb]
+                    sig_t[k, i] = np.sqrt(max(x, 0.0))
                 for j in range(drows.shape[1]):
                     row = drows[k, j]
                     dsig_f[k, j] = np.sqrt(max(_ud_quadform(L, d, row), 0.0))
@@ -476,5 +518,13 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         if ri != 0.0:
                             for m in range(nf):
                                 q += ri * Pee[i, m] * row[m]
+                    vw[:] = 0.0
+                    for i in range(nf):
+                        ri = row[i]
+                        if ri != 0.0:
+                            for bb in range(r0):
+                                vw[bb] += ri * We[i, bb]
+                    for bb in range(r0):
+                        q += vw[bb] * vw[bb]
                     dsig_t[k, j] = np.sqrt(max(q, 0.0))
         return bad

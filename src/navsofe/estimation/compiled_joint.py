@@ -22,10 +22,11 @@ import numpy as np
 
 from navsofe.estimation.compiled_covariance import _Chunk, _State, kernel_order
 from navsofe.estimation.covariance import CovarianceResult, _apply_resets, initial_joint
+from navsofe.estimation.discretize import _psd_sqrt
 from navsofe.estimation.problem import Prepared, Problem, substeps
 from navsofe.estimation.whitening import decorrelate_pair
 
-__all__ = ["JointFallbackError", "run_joint", "sparse_maps", "sparse_rows"]
+__all__ = ["JointFallbackError", "initial_factor", "run_joint", "sparse_maps", "sparse_rows"]
 
 #: events per compiled call
 CHUNK_EVENTS = 256
@@ -110,6 +111,34 @@ def sparse_rows(maps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndar
     return ptr, col, val
 
 
+def initial_factor(problem: Problem, prep: Prepared) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The initial joint covariance as a factor: W_x (n_t, r), W_e (n_f, r) with
+    [[Ptt, Pte], [Pte^T, Pee]] = [W_x; W_e] [W_x; W_e]^T, and the filter's P0 (internal orders).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``initial`` (a restart: the joint matrix factored) or the models' P0 (W_x = S0,
+        W_e = T S0 with P0 = S0 S0^T, a Cholesky factor on the states with variance).
+    prep : Prepared
+        ``Prepared(problem)``.
+
+    Returns
+    -------
+    tuple of ndarray
+        W_x, W_e, P_filter.
+    """
+    Ptt, Pte, Pee, Pf0 = initial_joint(problem, prep)
+    nt = prep.nt
+    if problem.initial is None:
+        S = _psd_sqrt(Ptt)
+        S = S[:, np.any(S != 0, axis=0)]
+        return np.ascontiguousarray(S), prep.T @ S, Pf0
+    J = _psd_sqrt(np.block([[Ptt, Pte], [Pte.T, Pee]]))
+    J = J[:, np.any(J != 0, axis=0)]
+    return np.ascontiguousarray(J[:nt]), J[nt:], Pf0
+
+
 class _Maps:
     """The distinct maps of one chunk (kept alive, so their ids stay unique)."""
 
@@ -158,10 +187,12 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     qinv[q] = np.arange(len(q))
     varying = prep.state_map is not None
 
-    Ptt, Pte, Pee, Pf0 = initial_joint(problem, prep)
-    Ptt = np.ascontiguousarray(Ptt, dtype=float)
-    Pte = np.ascontiguousarray(Pte[:, q], dtype=float)
-    Pee = np.ascontiguousarray(Pee[np.ix_(q, q)], dtype=float)
+    Wx, We, Pf0 = initial_factor(problem, prep)
+    We = np.ascontiguousarray(We[q])
+    # the noise part of the joint covariance starts from zero (the initial condition is in W)
+    Ptt = np.zeros((nt, nt))
+    Pte = np.zeros((nt, nf))
+    Pee = np.zeros((nf, nf))
     state = _State(np.asarray(Pf0, dtype=float)[np.ix_(q, q)], c, True, np.float64)
 
     n_out = len(prep.output_times)
@@ -230,7 +261,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         tr_ptr, f_ids, sc_ptr, H, R, out = ev
         t_ids = np.array(tchunk.tr_ids, dtype=i64)
         bad["n"] += kernels.run_events_joint(
-            Ptt, Pte, Pee, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
+            Ptt, Pte, Pee, Wx, We, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
             np.array(steps["m1"], dtype=i64), *ttab, *ftab, *mp, sc_ptr, H, R, HT, RT,
             np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
             fchunk.sc_offset)
@@ -248,8 +279,19 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         fchunk.sc_offset = counter["isc"]
 
     def dense_transform(Ta, Tb, rt, rf) -> None:
-        """A reset or a jump of the map at one time, by the event loop's dense transform."""
-        nonlocal Ptt, Pte, Pee
+        """A reset or a jump of the map at one time, by the event loop's dense transform (the
+        fresh covariance of the reset states into the noise part; W by the same J)."""
+        nonlocal Ptt, Pte, Pee, Wx, We
+        A = np.ones(nt)
+        for idx, _cov in rt:
+            A[np.asarray(idx)] = 0.0
+        Af = np.ones(nf)
+        for idx, _cov in rf:
+            Af[np.asarray(idx)] = 0.0
+        Wx_new = A[:, None] * Wx
+        We_i = We[qinv]
+        We = np.ascontiguousarray((Ta @ Wx_new - Af[:, None] * (Tb @ Wx) + Af[:, None] * We_i)[q])
+        Wx = np.ascontiguousarray(Wx_new)
         Pf = state.covariance()[np.ix_(qinv, qinv)]
         Ptt, Pte_i, Pee_i, Pf = _apply_resets(Ptt, Pte[:, qinv], Pee[np.ix_(qinv, qinv)], Pf, Ta, rt, rf, False,
                                               T_before=Tb)
@@ -299,6 +341,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     to_model = qinv[prep.sf.inverse]  # model index -> kernel index
     inv_t = prep.st.inverse
     Pk = state.covariance()
+    Ptt, Pte, Pee = Ptt + Wx @ Wx.T, Pte + Wx @ We.T, Pee + We @ We.T  # the two parts together
     final = {"p_filter": Pk[np.ix_(to_model, to_model)], "p_ee": Pee[np.ix_(to_model, to_model)],
              "p_tt": Ptt[np.ix_(inv_t, inv_t)], "p_te": Pte[np.ix_(inv_t, to_model)]}
     derived = {name: (unit, dsig_t[:, j].copy(), dsig_f[:, j].copy()) for j, (name, unit) in enumerate(names)}
