@@ -192,7 +192,6 @@ class Transition:
         if self._phi_c is None:
             self._phi_c = np.hstack([self.phi_cc, self.phi_cd])
             self._lamlam = np.outer(self.lam, self.lam)
-            self._qd_full = self.qd()
 
     def sandwich(self, P: np.ndarray) -> np.ndarray:
         """Phi P Phi^T for symmetric P (n, n) or a batch (..., n, n), block by block.
@@ -215,7 +214,13 @@ class Transition:
     def propagate_cov(self, P: np.ndarray) -> np.ndarray:
         """Phi P Phi^T + Qd (P symmetric, (n, n) or a batch (..., n, n))."""
         out = self.sandwich(P)
-        out += self._qd_full
+        c = self.nc  # + Qd block by block (the same sums as the dense Qd, without forming it)
+        out[..., :c, :c] += self.qd_cc
+        if self.has_qcd:
+            out[..., :c, c:] += self.qd_cd
+            out[..., c:, :c] += self.qd_cd.T
+        d = np.arange(c, self.n)
+        out[..., d, d] += self.qd_dd
         return out
 
     def astype(self, dtype) -> Transition:
