@@ -4,6 +4,8 @@ Run: ``python benchmarks/scenarios.py [names...]``. Each line: scenario, its tra
 (static, or a flight: time-varying F at every step), mode, runs, the engine's run time (``run_time_s``, after loading) and the load time (model construction,
 trajectory generation). The first Monte Carlo or covariance call in a fresh environment
 also compiles the numba kernel (cached on disk afterwards); a warm-up run is made first.
+Then, for each flight, a line with its time beside its static counterpart's (the same models
+on a static trajectory, ``STATIC_OF`` where the name does not say it) and their ratio.
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ CASES = [
 ]
 
 
+#: the static counterpart of a flight whose name does not say it by "fighter" -> "static"
+STATIC_OF = {"ln93-fighter": "ln93-static-nav"}
+
+
 def main() -> None:
     only = set(sys.argv[1:])
     from navsofe.scenarios.loader import list_scenarios
@@ -48,6 +54,7 @@ def main() -> None:
     known = {n for n, _ in list_scenarios()}
     print(f"# {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}")
     navsofe.run("demo", mode="covariance", progress=False)  # warm-up (numba cache)
+    times: dict[tuple[str, str], float] = {}
     for name, mode, runs, kind in CASES:
         if name not in known or (only and name not in only):
             continue
@@ -55,8 +62,18 @@ def main() -> None:
         sc = navsofe.load_scenario(name)
         t_load = time.perf_counter() - t
         ds = navsofe.run(sc, mode=mode, runs=runs, progress=False)
-        print(f"{name:<18} {kind:<7} {mode:<11} runs={runs:<5} run_time_s={float(ds.attrs['run_time_s']):8.3f} "
+        times[name, mode] = float(ds.attrs["run_time_s"])
+        print(f"{name:<34} {kind:<7} {mode:<11} runs={runs:<5} run_time_s={times[name, mode]:8.3f} "
               f"load_s={t_load:6.2f}")
+    # each flight beside its static counterpart (the same models on a static trajectory)
+    for (name, mode), t_flight in times.items():
+        if "fighter" not in name:
+            continue
+        static = STATIC_OF.get(name, name.replace("fighter", "static"))
+        if (static, mode) in times:
+            t_static = times[static, mode]
+            print(f"# {mode:<11} flight {name} {t_flight:.3f} s beside static {static} {t_static:.3f} s "
+                  f"(x{t_flight / t_static:.1f})")
 
 
 if __name__ == "__main__":
