@@ -26,3 +26,24 @@ def test_reduced_and_augmented_entries_equal_their_matrices():
             F, Q = model.matrices(float(t))
             F2, Q2 = e.dense(i, len(model.states))
             assert np.array_equal(F, F2) and np.array_equal(Q, Q2)
+
+
+def test_nominal_ecef_many_equals_ecef_on_a_flight():
+    """The vectorised nominal (the geometry prefetch and the receiver's forcing use it) gives
+    the bits of the per-time one."""
+    import navsofe
+    from navsofe.scenarios.cascade import build_chain
+
+    rcv = build_chain(navsofe.load_scenario("gps-ins-cascaded-fighter")).first.filter.system.dynamics
+    times = np.array([0.0, 545.5, 1234.0, 3000.25, 7679.0])
+    nom = rcv.nominal
+    nom._ecef_cache.clear()
+    one = [nom.ecef(t) for t in times]  # per time, fresh
+    states = [rcv.nominal_state(t) for t in times]
+    nom._ecef_cache.clear()
+    r, v = nom.ecef_many(times)  # computed anew, vectorised
+    nom._ecef_cache.clear()
+    S = rcv.nominal_states(times)
+    for k in range(len(times)):
+        assert np.array_equal(r[k], one[k][0]) and np.array_equal(v[k], one[k][1])
+        assert np.array_equal(S[k], states[k])

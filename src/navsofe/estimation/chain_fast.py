@@ -106,18 +106,36 @@ class _Planned:
                       np.ascontiguousarray(b.qd_dd))
 
 
-def _plans(c):
+def _step_plan(c) -> list[tuple[float, float]]:
+    """(start, length) [s] of every propagation step of the chain's time line."""
+    plan = []
+    t = c.prep.problem.t0
+    for tev, *_ in c.events:
+        plan.extend(substeps(t, tev, c.step_limit))
+        t = tev
+    return plan
+
+
+def _nominal_forcing(c, plan):
+    """The first filter's nominal at the start and the end of every step ((K, n1) each,
+    internal order) from its vectorised ``nominal_states``, or None (no nominal, or only the
+    per-time ``nominal_state``: :meth:`~navsofe.estimation.chain._Chain.forcing` per step)."""
+    many = getattr(c.prep.problem.filter.system.dynamics, "nominal_states", None)
+    if c.nominal is None or many is None or not plan:
+        return None
+    steps = np.asarray(plan, dtype=float)
+    s0 = np.asarray(many(steps[:, 0]), dtype=float)[:, c.o_1]
+    s1 = np.asarray(many(steps[:, 0] + steps[:, 1]), dtype=float)[:, c.o_1]
+    return s0, s1
+
+
+def _plans(c, plan):
     """(truth, first, second) :class:`_Planned` tables along the step plan, None for a model
     that the step-by-step path serves (time-invariant: one cached transition; or a rule other
     than the midpoint series, or no numba)."""
     from navsofe._numba import HAVE_NUMBA
 
     p1 = c.prep.problem
-    plan = []
-    t = p1.t0
-    for tev, *_ in c.events:
-        plan.extend(substeps(t, tev, c.step_limit))
-        t = tev
     ok = HAVE_NUMBA and p1.discretization == "series" and p1.time_rule == "midpoint"
     out = []
     for dyn, st, dense in ((p1.truth.dynamics, c.prep.st, False), (p1.filter.system.dynamics, c.prep.sf, True),
@@ -185,7 +203,9 @@ def run_fast(c, progress):
     nonpos = 0
     t = p1.t0
     blocks = J.blocks()
-    plan_t, plan_1, plan_2 = _plans(c)
+    plan = _step_plan(c)
+    plan_t, plan_1, plan_2 = _plans(c, plan)
+    nominal = _nominal_forcing(c, plan)
     fdyn = p1.filter.system.dynamics
     k = 0
     for tev, ev, upd2 in c.events:
@@ -199,8 +219,12 @@ def run_fast(c, progress):
             tt = plan_t(k) if plan_t is not None else tab.truth(tr_t)
             phi1, q1 = plan_1(k) if plan_1 is not None else tab.dense(tr_1)
             phi2, q2 = plan_2(k) if plan_2 is not None else tab.dense(tr_2)
+            if nominal is not None:  # d1 = s(t + h) - Phi_1 s(t), as _Chain.forcing
+                d1 = nominal[1][k] - phi1 @ nominal[0][k]
+                d1 = d1 if np.any(d1) else None
+            else:
+                d1 = c.forcing(ts, h, phi1) if c.nominal is not None else None
             k += 1
-            d1 = c.forcing(ts, h, phi1) if c.nominal is not None else None
             kernels.propagate_chain(*blocks, *tt, phi1, phi2, J.Tr, *J.maps,
                                     zero_d1 if d1 is None else np.ascontiguousarray(d1, dtype=float))
             kernels.propagate_filter(J.P1, phi1, q1)

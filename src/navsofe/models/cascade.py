@@ -110,6 +110,11 @@ class ReceiverNavDynamics(Dynamics):
         r, v = self.nominal.ecef(float(t))
         return np.concatenate([r, v, [0.0, 0.0]])
 
+    def nominal_states(self, times) -> np.ndarray:
+        """:meth:`nominal_state` at many times (k, 8), the same values."""
+        r, v = self.nominal.ecef_many(times)
+        return np.hstack([r, v, np.zeros((len(r), 2))])
+
     def derived_outputs(self, t: float):
         """East/north/up position [m] and velocity [m/s] errors and the clock bias error [m]."""
         row = self.nominal.at(float(t))

@@ -113,6 +113,20 @@ class NominalTrajectory:
             self._ecef_cache[key] = hit
         return hit
 
+    def ecef_many(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`ecef` at many times at once, (r (k, 3), v (k, 3)) [m, m/s]: the same values
+        (elementwise and stacked 3x3 products), and the rows enter :meth:`ecef`'s cache."""
+        rows = np.array([self.at(float(t)) for t in times]).reshape(-1, 7)
+        r = earth.geodetic_to_ecef(rows[:, 0], rows[:, 1], rows[:, 2])
+        v = (dcm_gps_from_true(rows[:, 0], rows[:, 1], rows[:, 3]) @ rows[:, 4:7, None])[:, :, 0]
+        r.setflags(write=False)
+        v.setflags(write=False)
+        if len(self._ecef_cache) + len(rows) > 4096:
+            self._ecef_cache.clear()
+        for k, row in enumerate(rows[:4096]):
+            self._ecef_cache.setdefault(row.tobytes(), (r[k], v[k]))
+        return r, v
+
     def ecef_grid(self, times: np.ndarray) -> np.ndarray:
         """True receiver positions (nt, 3) in GPS ECEF at ``times``."""
         rows = np.array([self.at(float(t)) for t in times])

@@ -137,8 +137,9 @@ class ChannelMeasurement(Measurement):
         times[0] = t
         sats = np.array([self.gps.channel_satellites(x) for x in times])
         rows = [nom.at(x) for x in times]
-        rv = [nom.ecef(x) for x in times]
-        r = np.array([a for a, _ in rv])
+        r_all, v_all = nom.ecef_many(times)
+        rv = list(zip(r_all, v_all, strict=True))
+        r = np.array(r_all)
         s_all, sd_all = self.gps.satellites_many(np.array(times), sats, r)
         if len(self._geo) > 4096:
             self._geo.clear()
