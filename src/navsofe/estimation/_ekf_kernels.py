@@ -5,7 +5,7 @@ Each run r of a block carries its own filter covariance as U-D factors P_r = U_r
 through the whole run, so nothing is O(n^3) per step:
 
 * :func:`propagate_runs`: per run, Phi_r = Phi0 + sum_k e_rk dPhi_k and Qd_r = Qd0 + sum_k e_rk dQd_k
-  on the coupled rows only (:mod:`navsofe.estimation.ekf`; the runs share the pattern of Phi,
+  on the coupled rows only, the factors with the estimate's Jacobian Phi_r - w J_r(x_hat) (:mod:`navsofe.estimation.ekf`; the runs share the pattern of Phi,
   only the trajectory-dependent entries differ), x_hat_c <- Phi_cc x_hat_c + Phi_cd x_hat_d,
   then the block U-D time update with Agee-Turner rank-one terms for Qd on its support
   (:func:`navsofe.estimation._matched_kernels._ud_time_update`, seed §2.7.2);
@@ -105,15 +105,17 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Mont
                     L[j, i] = 0.0
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
-    def propagate_runs(L, d, X, nc, ek, pccT0, dpccT, pdrvT0, dpdrvT, drv, drv_x, lam, ilam,
+    def propagate_runs(L, d, X, nc, ek, jst, jw, pccT0, dpccT, pdrvT0, dpdrvT, drv, drv_x, lam, ilam,
                        S, Q0, dQ, check, out):  # pragma: no cover
         """One step of every run r: the coupled rows of x_hat (X (B, n) internal order, the
         diagonal states' part is left to the caller) into ``out`` and (L_r, d_r) in place.
         ``ek`` (B, m) are the runs' errors in the trajectory states; Phi_cc^T = pccT0 + sum ek
         dpccT, for the drive columns ``drv`` (kernel order of D, ascending; ``drv_x`` their
         internal indices) Phi_drv^T = pdrvT0 + sum ek dpdrvT, and on the noise support S (kernel
-        order) Qd = Q0 + sum ek dQ. With ``check``, returns max |L| over the runs (inf when a d
-        is not finite), else 0."""
+        order) Qd = Q0 + sum ek dQ. The factors propagate with the Jacobian of the estimate's
+        step, Phi_r - jw J_r: row jst[k] of Phi_cc^T (trajectory state k, a coupled state) less
+        jw dPhi_k x_hat_r (:meth:`navsofe.estimation.ekf.RunTransitions.covariance_transition`).
+        With ``check``, returns max |L| over the runs (inf when a d is not finite), else 0."""
         B = X.shape[0]
         m = ek.shape[1]
         md = drv.shape[0]
@@ -151,6 +153,20 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through the Mont
                     xc[i] += pdrvT[j, i] * x
             for i in range(nc):
                 out[r, i] = xc[i]
+            if jw != 0.0:
+                for k in range(m):
+                    for i in range(nc):
+                        xc[i] = 0.0
+                    for j in range(nc):
+                        x = X[r, j]
+                        for i in range(nc):
+                            xc[i] += dpccT[k, j, i] * x
+                    for j in range(md):
+                        x = X[r, drv_x[j]]
+                        for i in range(nc):
+                            xc[i] += dpdrvT[k, j, i] * x
+                    for i in range(nc):
+                        pccT[jst[k], i] -= jw * xc[i]
             for i in range(ns):
                 for j in range(i, ns):
                     acc = Q0[i, j]

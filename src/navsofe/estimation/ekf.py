@@ -321,8 +321,14 @@ class RunTransitions:
         The runs' estimation errors e = T x - x_hat (internal order) at the step's start.
     """
 
+    #: Weight w of the trajectory term -w J(x_hat) in the covariance's transition
+    #: (:meth:`covariance_transition`): 1 for estimates propagated as Phi(e) x_hat (the linear
+    #: truth), 1/2 for Phi(e + x_hat/2) x_hat (the nonlinear truth's midpoint rule).
+    jacobian_weight = 1.0
+
     def __init__(self, base: Transition, deriv: TransitionDerivative | None, E: np.ndarray | None,
-                 _arrays: tuple | None = None) -> None:
+                 _arrays: tuple | None = None, jacobian_weight: float = 1.0) -> None:
+        self.jacobian_weight = jacobian_weight
         self.nc = base.nc
         self.lam = base.lam
         self.qd_dd = base.qd_dd
@@ -352,6 +358,7 @@ class RunTransitions:
         out = RunTransitions.__new__(RunTransitions)
         out.base, out.deriv = self.base, self.deriv
         out.nc = self.nc
+        out.jacobian_weight = self.jacobian_weight
         out.lam = np.asarray(self.lam, dtype=dtype)
         out.qd_dd = np.asarray(self.qd_dd, dtype=dtype)
         out.phi_cc, out.phi_cd, out.qd_cc, out.qd_cd = (
@@ -364,6 +371,35 @@ class RunTransitions:
         out = np.empty_like(X)
         out[:, :c] = np.einsum("bij,bj->bi", self.phi_cc, X[:, :c]) + np.einsum("bij,bj->bi", self.phi_cd, X[:, c:])
         out[:, c:] = X[:, c:] * self.lam
+        return out
+
+    def trajectory_columns(self, Xh: np.ndarray) -> np.ndarray:
+        """J(x_hat) (B, m, nc): J[r, k] = dPhi_k x_hat_r on the coupled rows, the column of
+        trajectory state k in d(Phi(e) x_hat)/de at fixed x_hat."""
+        d, c = self.deriv, self.nc
+        xh = np.asarray(Xh, dtype=float)
+        return np.einsum("kij,bj->bki", d.phi_cc, xh[:, :c]) + np.einsum("kij,bj->bki", d.phi_cd, xh[:, c:])
+
+    def covariance_transition(self, Xh: np.ndarray) -> RunTransitions:
+        """The transition of the runs' covariances: the Jacobian of the estimate's propagation.
+
+        The truth is x+ = Phi(true) x and the filter's trajectory is indicated - x_hat with the
+        indicated true + x, so the estimate x_hat+ = Phi(e + s x_hat) x_hat (e = x - x_hat; s = 0,
+        or 1/2 for the nonlinear truth's midpoint rule) is a function of x_hat through the
+        trajectory too, and the error obeys e+ = (Phi(e + s x_hat) - (1 - s) J(x_hat)) e to first
+        order in e, J(x_hat)'s column k being dPhi_k x_hat. Without the -J term the covariance
+        misses a coupling of the size of the estimate: on a moving LN-93 (ln93-fighter) the
+        transport rate's dependence on the velocity error drives the wander-angle error
+        dtheta_z by dPhi_V x_hat_theta, which the covariance, carrying dtheta_z with almost
+        zero variance, does not hold (docs/engine.md)."""
+        w = self.jacobian_weight
+        if self.deriv is None or w == 0.0 or len(self.deriv.states) == 0:
+            return self
+        J = self.trajectory_columns(Xh)
+        phi_cc = np.array(self.phi_cc, copy=True)
+        phi_cc[:, :, self.deriv.states] -= (w * np.swapaxes(J, 1, 2)).astype(phi_cc.dtype)
+        out = RunTransitions(self.base, self.deriv, None, (phi_cc, self.phi_cd, self.qd_cc, self.qd_cd), w)
+        out.nc, out.lam, out.qd_dd = self.nc, self.lam, self.qd_dd
         return out
 
     def propagate_cov(self, P: np.ndarray) -> np.ndarray:

@@ -99,15 +99,18 @@ class CarriedRunFilters:
 
     # -- the filter interface ------------------------------------------------------------
     def propagate(self, trf, Xh: np.ndarray) -> np.ndarray:
-        """x_hat+ = Phi_r x_hat and the factors of Phi_r P_r Phi_r^T + Qd_r for every run."""
+        """x_hat+ = Phi_r x_hat and the factors of Phi_r' P_r Phi_r'^T + Qd_r for every run, Phi_r' the
+        estimate step's Jacobian (:meth:`~navsofe.estimation.ekf.RunTransitions.covariance_transition`)."""
         if self.fallback is not None:
             return self.fallback.propagate(trf, Xh)
         from navsofe.estimation import _ekf_kernels as kernels
 
         if isinstance(trf, RunTransitions) and "ek" in trf.__dict__:
-            base, deriv, ek = trf.base, trf.deriv, trf.ek
+            base, deriv, ek, jw = trf.base, trf.deriv, trf.ek, float(trf.jacobian_weight)
+            jst = np.ascontiguousarray(deriv.states, dtype=np.int64)
         else:
-            base, deriv, ek = trf, None, np.zeros((Xh.shape[0], 0))
+            base, deriv, ek, jw = trf, None, np.zeros((Xh.shape[0], 0)), 0.0
+            jst = np.zeros(0, dtype=np.int64)
         tables = self._tables_for(base, deriv)
         if tables is None:
             self._hand_over("a diagonal state's exp(lambda dt) below 1e-150")
@@ -118,7 +121,7 @@ class CarriedRunFilters:
         # exceeds 1e3, else every CHECK_EVERY steps (from below 1e46 they stay below 1e94)
         self._steps += 1
         check = self._steps % CHECK_EVERY == 0 or tables[7].max(initial=1.0) > 1e3
-        big = kernels.propagate_runs(self.L, self.d, Xh, self.c, ek, *tables, check, out)
+        big = kernels.propagate_runs(self.L, self.d, Xh, self.c, ek, jst, jw, *tables, check, out)
         out[:, self.c:] = Xh[:, self.c:] * base.lam
         if not big <= HANDOVER_LIMIT:
             self._hand_over("factors out of range")

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.errors import UserError
-from navsofe.estimation.ekf import relinearization
+from navsofe.estimation.ekf import RunTransitions, relinearization
 from navsofe.estimation.ekf_ud import CarriedRunFilters, carried_applies
 from navsofe.estimation.faults import ZeroStream
 from navsofe.estimation.filter_covariance import (
@@ -312,7 +312,8 @@ class _RunFilters:
         self._U = self._d = None
 
     def propagate(self, trf, Xh):
-        self.P = trf.propagate_cov(self.P)
+        cov = trf.covariance_transition(Xh) if isinstance(trf, RunTransitions) else trf
+        self.P = cov.propagate_cov(self.P)
         return trf.propagate_states(Xh)
 
     def reset(self, rf) -> None:
