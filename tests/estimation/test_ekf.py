@@ -135,7 +135,7 @@ def test_ln93_phi_at_large_errors_against_exact_van_loan():
 
 def test_monte_carlo_ekf_equals_linearised_filter_when_weakly_nonlinear():
     """LN-93 alignment (4 min), the shipped static P0, 6 runs: the EKF's F and Phi move by
-    ~1e-6 relative; the ensemble statistics agree with the linearised filter's to that order
+    ~1e-6 relative (its covariance's transition by ~1e-5, the trajectory term J(x_hat)); the ensemble statistics agree with the linearised filter's to that order
     (the error spread to the position drift it accumulates, below)."""
     sc = navsofe.load_scenario("ln93-alignment")
     sc.t_end = 240.0
@@ -150,11 +150,14 @@ def test_monte_carlo_ekf_equals_linearised_filter_when_weakly_nonlinear():
     ea, eb = a["error_std"].values, b["error_std"].values
     d_err = np.max(np.abs(ea - eb)[:, live] / np.abs(eb)[:, live].max(axis=0))
     d_nees = np.max(np.abs(a["nees_mean"].values - b["nees_mean"].values) / b["nees_mean"].values)
-    # measured: sigmas 1.7e-6, NEES 9e-4, error spread 4.5e-3 (the longitude-angle error
+    # measured: sigmas 4.3e-5, NEES 1.1e-5, error spread 4.4e-3 (the longitude-angle error
     # dtheta_y: the EKF converts velocity to position with the radius at its own altitude,
     # e_h ~ 14 m off after 240 s without baro, so x_hat_theta drifts by e_h/a per unit of
-    # x_theta; linear in dF/de_h, checked by halving it)
-    assert d_sig < 1e-5 and d_err < 1e-2 and d_nees < 5e-3, (d_sig, d_err, d_nees)
+    # x_theta; linear in dF/de_h, checked by halving it). The sigmas of dtheta_x, dtheta_y
+    # carry that coupling too: the covariance propagates with the estimate step's Jacobian
+    # Phi(e) - J(x_hat), J's altitude column dPhi_h x_hat ~ x_hat_V dt / a^2 (before it did
+    # not: sigmas 1.7e-6 and NEES 9e-4 from the linearised filter's)
+    assert d_sig < 1e-4 and d_err < 1e-2 and d_nees < 1e-4, (d_sig, d_err, d_nees)
     assert d_err > 0  # the EKF did relinearise
 
 

@@ -395,10 +395,17 @@ class RunTransitions:
         w = self.jacobian_weight
         if self.deriv is None or w == 0.0 or len(self.deriv.states) == 0:
             return self
-        J = self.trajectory_columns(Xh)
-        phi_cc = np.array(self.phi_cc, copy=True)
-        phi_cc[:, :, self.deriv.states] -= (w * np.swapaxes(J, 1, 2)).astype(phi_cc.dtype)
-        out = RunTransitions(self.base, self.deriv, None, (phi_cc, self.phi_cd, self.qd_cc, self.qd_cd), w)
+        J = np.swapaxes(w * self.trajectory_columns(Xh), 1, 2)  # (B, nc, m)
+        states, c = self.deriv.states, self.nc
+        inc, ind = states < c, states >= c
+        phi_cc, phi_cd = self.phi_cc, self.phi_cd
+        if np.any(inc):
+            phi_cc = np.array(phi_cc, copy=True)
+            phi_cc[:, :, states[inc]] -= J[:, :, inc].astype(phi_cc.dtype)
+        if np.any(ind):  # a trajectory state among the diagonal ones: its column of Phi_cd
+            phi_cd = np.array(phi_cd, copy=True)
+            phi_cd[:, :, states[ind] - c] -= J[:, :, ind].astype(phi_cd.dtype)
+        out = RunTransitions(self.base, self.deriv, None, (phi_cc, phi_cd, self.qd_cc, self.qd_cd), w)
         out.nc, out.lam, out.qd_dd = self.nc, self.lam, self.qd_dd
         return out
 
@@ -435,6 +442,9 @@ class DynamicsRelinearization:
         self.structure = prep.sf if structure is None else structure
         self._cache: dict = {}
         self._masked: tuple | None = None
+        #: the estimates propagate by the nonlinear truth's midpoint rule, Phi(e + x_hat/2) x_hat
+        #: (set by the Monte Carlo when the truth is nonlinear), else Phi(e) x_hat
+        self.midpoint = False
 
     def derivative(self, t: float, dt: float) -> TransitionDerivative | None:
         """dPhi/de and dQd/de over [t, t + dt] (model evaluated at the midpoint), cached."""
@@ -470,7 +480,10 @@ class DynamicsRelinearization:
         deriv = self.derivative(t, dt)
         if deriv is None:
             return tr_f
-        E = X @ self.prep.mapping_at(t).T - Xh.astype(float)
+        xh = Xh.astype(float)
+        E = X @ self.prep.mapping_at(t).T - xh
+        if self.midpoint:  # x_hat+ = Phi(e + x_hat/2) x_hat; the covariance's Jacobian weight 1/2
+            return RunTransitions(tr_f, deriv, E + 0.5 * xh, jacobian_weight=0.5)
         return RunTransitions(tr_f, deriv, E)
 
 

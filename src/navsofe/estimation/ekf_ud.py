@@ -111,6 +111,9 @@ class CarriedRunFilters:
         else:
             base, deriv, ek, jw = trf, None, np.zeros((Xh.shape[0], 0)), 0.0
             jst = np.zeros(0, dtype=np.int64)
+        if jw != 0.0 and np.any(jst >= self.c):
+            self._hand_over("a trajectory state among the diagonal states (its Jacobian column in Phi_cd)")
+            return self.fallback.propagate(trf, Xh)
         tables = self._tables_for(base, deriv)
         if tables is None:
             self._hand_over("a diagonal state's exp(lambda dt) below 1e-150")

@@ -30,7 +30,7 @@ from navsofe.estimation.filter_covariance import (
     TransitionCast,
     reset_filter_covariance,
 )
-from navsofe.estimation.nonlinear_truth import midpoint_estimates, nonlinear_truth
+from navsofe.estimation.nonlinear_truth import nonlinear_truth
 from navsofe.estimation.problem import FILTER_PATHS, Prepared, Problem, blas_single_thread, substeps
 from navsofe.estimation.reduction import combine_pieces, dyadic_pieces, piece_means, piece_moments
 from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov, ud_update_inplace
@@ -153,6 +153,8 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
     sums = _BlockSums(prep, runs)
     relin = relinearization(prep) if design.linearization == "estimate" else None
     truth_nl = nonlinear_truth(prep)
+    if relin is not None:
+        relin.midpoint = truth_nl is not None
     t = problem.t0
     isc = 0
     for ev in prep.events:
@@ -230,8 +232,7 @@ def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _Noi
         for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
             if f.kind == "state_jump" and ts < f.time <= ts + h:
                 X[:, prep.st.inverse[f.state]] += f.size
-        Xh_next = filt.propagate(filt.cast(tr_f), Xh)
-        Xh = Xh_next if truth_nl is None else midpoint_estimates(tr_f, Xh, Xh_next)
+        Xh = filt.propagate(filt.cast(tr_f), Xh)
     return X, Xh
 
 
