@@ -31,3 +31,19 @@ def test_thread_count_rules(monkeypatch):
     assert kernel_threads.kernel_threads(1000) == 1
     monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", "2")
     assert kernel_threads.kernel_threads(1000) == 2
+
+
+def test_a_forked_child_makes_its_own_pool(rng, monkeypatch):
+    """A Monte Carlo worker forked after the parent used its pool (threads forced by the
+    environment) runs the kernel in its own threads instead of waiting on the parent's."""
+    import multiprocessing
+
+    F0, Q0 = structured_model(rng, n=20, nc=5)
+    st = Structure.detect(F0, Q0)
+    F = np.repeat(F0[None], 64, axis=0)
+    monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", "2")
+    parent = discretize_batch(F, Q0, 0.5, st)
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        child = pool.apply_async(discretize_batch, (F, Q0, 0.5, st)).get(timeout=120)
+    assert np.array_equal(child.qd_cc, parent.qd_cc)

@@ -20,7 +20,9 @@ __all__ = ["MIN_STEPS_PER_THREAD", "kernel_threads", "run_split"]
 
 #: fewest steps a thread is given (below this the stack runs in one call)
 MIN_STEPS_PER_THREAD = 32
-_POOL: dict[int, ThreadPoolExecutor] = {}
+#: thread pools by (process id, size): a forked child inherits the parent's pool object but not
+#: its threads, so it makes its own
+_POOL: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
 
 def kernel_threads(k: int) -> int:
@@ -57,9 +59,10 @@ def run_split(kernel, k: int, stacked: tuple, shared: tuple, outputs: tuple, ord
     if n <= 1:
         kernel(*order(stacked, shared, outputs))
         return
-    pool = _POOL.get(n)
+    key = (os.getpid(), n)
+    pool = _POOL.get(key)
     if pool is None:
-        pool = _POOL[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="navsofe-kernel")
+        pool = _POOL[key] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="navsofe-kernel")
     bounds = [k * i // n for i in range(n + 1)]
     jobs = [pool.submit(kernel, *order(tuple(a[lo:hi] for a in stacked), shared, tuple(o[lo:hi] for o in outputs)))
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
