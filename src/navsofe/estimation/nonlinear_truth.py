@@ -77,17 +77,36 @@ def run_noise(base: Transition, deriv: TransitionDerivative, X: np.ndarray, xi: 
     Q[:, np.arange(c, len(S)), np.arange(c, len(S))] = base.qd_dd[drv]
     act = np.flatnonzero(np.diagonal(base.qd()[np.ix_(S, S)]) > 0)
     w = np.zeros_like(xi)
-    Qa = Q[:, act[:, None], act[None, :]]
-    try:
-        La = np.linalg.cholesky(Qa)
-    except np.linalg.LinAlgError:
-        lam, V = np.linalg.eigh(Qa)
-        La = V * np.sqrt(np.clip(lam, 0.0, None))[:, None, :]
+    La = _scaled_root(Q[:, act[:, None], act[None, :]], np.diagonal(base.qd()[np.ix_(S, S)])[act])
     Sa = S[act]
     w[:, Sa] = np.einsum("bij,bj->bi", La, xi[:, Sa])
     rest = np.setdiff1d(np.arange(c, n), S)
     w[:, rest] = xi[:, rest] * np.sqrt(np.maximum(base.qd_dd[rest - c], 0.0))
     return w
+
+
+def _scaled_root(Qa: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """Square roots L_r (B, a, a) of the runs' Qd_r, factored on the reference's scale.
+
+    With D = diag(q0)^(1/2) (the reference Qd's variances, all positive), C_r = D^-1 Qd_r D^-1
+    is factored by Cholesky; a run whose C_r is not positive definite gets the symmetric
+    eigenvalue root of C_r with its negative eigenvalues set to zero. Qd(x) = Qd0 + sum_k
+    x_k dQd_k is first order in x and not positive semidefinite in general: a state whose
+    reference noise is itself second order in the trajectory (the LN-93's wander-angle error
+    in flight, Qd ~ rho^2) changes sign with a velocity error of a fraction of the speed. An
+    eigenvalue root of the unscaled Qd (variances 1e-36 beside 1e0) would leave each state the
+    round-off of the largest, 1e-16 of it: that drew a wander-angle noise of 3e-9 rad per
+    step where the reference's is 1e-11 (docs/engine.md "A nonlinear truth")."""
+    d = np.sqrt(q0)
+    C = Qa / d[:, None] / d[None, :]
+    L = np.empty_like(C)
+    for r in range(C.shape[0]):
+        try:
+            L[r] = np.linalg.cholesky(C[r])
+        except np.linalg.LinAlgError:
+            lam, V = np.linalg.eigh(0.5 * (C[r] + C[r].T))
+            L[r] = V * np.sqrt(np.clip(lam, 0.0, None))[None, :]
+    return L * d[:, None]
 
 
 class NonlinearTruth:
