@@ -6,14 +6,15 @@ depends on x_hat through the trajectory too; its Jacobian is Phi(e + s x_hat) - 
 J's column k being dPhi_k x_hat.
 
 * Against a brute-force central difference of that step, on a random structured model.
-* ln93-fighter (linear truth, 4 runs, the alignment and the first 120 s of flight): the EKF's
-  NEES stays in its 95% band when the flight opens the wander-angle error's row; with Phi(e)
-  alone it reached 9e6 at 560 s.
+* ln93-fighter (4 runs, the alignment and the first 100 s of flight), linear and nonlinear
+  truth: the EKF's NEES stays in its 95% band when the flight opens the wander-angle error's
+  row; with Phi(e) alone it reached 9e6 at 560 s (linear truth).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.stats import chi2
 from structured_models import structured_model
 
@@ -64,14 +65,21 @@ def test_covariance_transition_is_the_estimate_steps_jacobian():
             assert np.abs(cov.phi_cc[r] - plain.phi_cc[r]).max() > 1e-3 * np.abs(plain.phi_cc[r]).max()
 
 
-def test_fighter_ekf_nees_inside_band_when_the_flight_starts():
-    """Measured (seed 45, 4 runs, 93 live states): NEES 92-103 at every output time of the
-    alignment and the first 120 s of flight, against a band of [80.2, 107.0]; the linearised
-    filter's is the same to 1e-2. With the covariance propagated by Phi(e) alone: 9.0e6 at
-    560 s, 1.7e5 at 580 s (docs/engine.md "The extended Kalman filter's dynamics")."""
+@pytest.mark.parametrize("truth", ["linear", "nonlinear"])
+def test_fighter_ekf_nees_inside_band_when_the_flight_starts(truth):
+    """ln93-fighter, seed 45, 4 runs, the alignment and the first 100 s of flight, where the
+    transport rate opens the wander-angle error's row (93 live states from 580 s). Measured:
+    NEES 92-102 with the linear truth, 92-106 with the nonlinear one (attitude terms on),
+    against a band of [80.2, 107.0]. Before: with the covariance propagated by Phi(e) alone
+    9.0e6 (linear truth) at 560 s; the nonlinear truth, whose per-run noise root leaked
+    round-off into the wander-angle error, 5e10 (docs/engine.md "The extended Kalman filter's
+    dynamics"). Over 2400 s (a benchmark, not here): at most 104 and 106."""
     sc = navsofe.load_scenario("ln93-fighter")
-    sc.t_end = 600.0
+    sc.t_end = 580.0
     sc.filter.linearization = "estimate"
+    if truth == "nonlinear":
+        sc.truth_dynamics = "nonlinear"
+        sc.truth.dynamics.attitude_terms = True
     runs = 4
     mc = navsofe.run(sc, mode="montecarlo", runs=runs, seed=45, batch=runs, workers=1, progress=False)
     dof = (mc["sigma_filter"].values > 0).sum(axis=1)

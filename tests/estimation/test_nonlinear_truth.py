@@ -141,3 +141,23 @@ def test_default_truth_is_linear_and_scenario_key(tmp_path):
     p.write_text(text.replace('dynamics = "nonlinear"', 'dynamics = "curvy"'))
     with pytest.raises(ScenarioError, match="expected 'linear' or 'nonlinear'"):
         navsofe.load_scenario(p)
+
+
+def test_noise_root_keeps_each_state_on_its_own_scale():
+    """The per-run noise root is formed on the reference Qd's scale: a definite run keeps
+    L L^T = Qd to rounding; a run whose first-order Qd(x) lost definiteness in a state with a
+    reference variance of 1e-36 beside 1e0 (the wander-angle error at take-off) gets that
+    state's noise of its own order. In ln93-fighter at 540 s the unscaled eigenvalue root
+    (eigenvalues 3.1 down to round-off, 1e-15) drew up to 4.5e23 times a state's reference
+    variance; this root 481 times at that first step of flight, where Qd(x) itself spans
+    -2670 to 457 times it, and 1.5 times 20 s later (the fighter NEES test covers the run)."""
+    from navsofe.estimation.nonlinear_truth import _scaled_root
+
+    q0 = np.array([1.0, 1e-6, 1e-36])
+    good = np.diag(q0) + 0.3 * np.sqrt(np.outer(q0, q0)) * (1 - np.eye(3))
+    bad = good.copy()
+    bad[2, 2] = -0.5e-36  # the first-order expansion changed the sign of the smallest variance
+    L = _scaled_root(np.stack([good, bad]), q0)
+    np.testing.assert_allclose(L[0] @ L[0].T, good, rtol=1e-12, atol=0.0)
+    var = np.diagonal(L[1] @ L[1].T)
+    assert 0.0 <= var[2] < 2.0 * q0[2] and var[0] == pytest.approx(1.0, rel=0.2), var

@@ -60,8 +60,9 @@ def run_noise(base: Transition, deriv: TransitionDerivative, X: np.ndarray, xi: 
     -------
     ndarray, shape (B, n)
         w_r = L_r xi_r on S (the coupled states and the drivers correlated with them), L_r a
-        square root of Qd_S(x_r) (Cholesky on the states with noise; symmetric eigenvalue
-        square root where a run's Qd lost definiteness), and sqrt(qd_dd) xi elsewhere.
+        square root of Qd_S(x_r) on the states with noise (:func:`_scaled_root`: Cholesky on the
+        reference's scale; the eigenvalue root there, negative eigenvalues zero, where a run's
+        Qd lost definiteness), and sqrt(qd_dd) xi elsewhere.
     """
     c, n = base.nc, base.n
     ek = X[:, deriv.states]
@@ -94,9 +95,11 @@ def _scaled_root(Qa: np.ndarray, q0: np.ndarray) -> np.ndarray:
     x_k dQd_k is first order in x and not positive semidefinite in general: a state whose
     reference noise is itself second order in the trajectory (the LN-93's wander-angle error
     in flight, Qd ~ rho^2) changes sign with a velocity error of a fraction of the speed. An
-    eigenvalue root of the unscaled Qd (variances 1e-36 beside 1e0) would leave each state the
-    round-off of the largest, 1e-16 of it: that drew a wander-angle noise of 3e-9 rad per
-    step where the reference's is 1e-11 (docs/engine.md "A nonlinear truth")."""
+    eigenvalue root of the unscaled Qd (eigenvalues 3.1 down to round-off, 1e-15, beside
+    variances of 1e-36) gave such states the round-off: in ln93-fighter's first flight step up
+    to 4.5e23 times their reference variance (481 times with this root, where Qd(x) itself
+    spans -2670 to 457 times it), a wander-angle noise of 3e-9 rad per step where the
+    reference's is 4e-20 (docs/engine.md "A nonlinear truth")."""
     d = np.sqrt(q0)
     C = Qa / d[:, None] / d[None, :]
     L = np.empty_like(C)
