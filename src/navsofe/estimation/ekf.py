@@ -321,8 +321,14 @@ class RunTransitions:
         The runs' estimation errors e = T x - x_hat (internal order) at the step's start.
     """
 
+    #: Weight w of the trajectory term -w J(x_hat) in the covariance's transition
+    #: (:meth:`covariance_transition`): 1 for estimates propagated as Phi(e) x_hat (the linear
+    #: truth), 1/2 for Phi(e + x_hat/2) x_hat (the nonlinear truth's midpoint rule).
+    jacobian_weight = 1.0
+
     def __init__(self, base: Transition, deriv: TransitionDerivative | None, E: np.ndarray | None,
-                 _arrays: tuple | None = None) -> None:
+                 _arrays: tuple | None = None, jacobian_weight: float = 1.0) -> None:
+        self.jacobian_weight = jacobian_weight
         self.nc = base.nc
         self.lam = base.lam
         self.qd_dd = base.qd_dd
@@ -352,6 +358,7 @@ class RunTransitions:
         out = RunTransitions.__new__(RunTransitions)
         out.base, out.deriv = self.base, self.deriv
         out.nc = self.nc
+        out.jacobian_weight = self.jacobian_weight
         out.lam = np.asarray(self.lam, dtype=dtype)
         out.qd_dd = np.asarray(self.qd_dd, dtype=dtype)
         out.phi_cc, out.phi_cd, out.qd_cc, out.qd_cd = (
@@ -364,6 +371,42 @@ class RunTransitions:
         out = np.empty_like(X)
         out[:, :c] = np.einsum("bij,bj->bi", self.phi_cc, X[:, :c]) + np.einsum("bij,bj->bi", self.phi_cd, X[:, c:])
         out[:, c:] = X[:, c:] * self.lam
+        return out
+
+    def trajectory_columns(self, Xh: np.ndarray) -> np.ndarray:
+        """J(x_hat) (B, m, nc): J[r, k] = dPhi_k x_hat_r on the coupled rows, the column of
+        trajectory state k in d(Phi(e) x_hat)/de at fixed x_hat."""
+        d, c = self.deriv, self.nc
+        xh = np.asarray(Xh, dtype=float)
+        return np.einsum("kij,bj->bki", d.phi_cc, xh[:, :c]) + np.einsum("kij,bj->bki", d.phi_cd, xh[:, c:])
+
+    def covariance_transition(self, Xh: np.ndarray) -> RunTransitions:
+        """The transition of the runs' covariances: the Jacobian of the estimate's propagation.
+
+        The truth is x+ = Phi(true) x and the filter's trajectory is indicated - x_hat with the
+        indicated true + x, so the estimate x_hat+ = Phi(e + s x_hat) x_hat (e = x - x_hat; s = 0,
+        or 1/2 for the nonlinear truth's midpoint rule) is a function of x_hat through the
+        trajectory too, and the error obeys e+ = (Phi(e + s x_hat) - (1 - s) J(x_hat)) e to first
+        order in e, J(x_hat)'s column k being dPhi_k x_hat. Without the -J term the covariance
+        misses a coupling of the size of the estimate: on a moving LN-93 (ln93-fighter) the
+        transport rate's dependence on the velocity error drives the wander-angle error
+        dtheta_z by dPhi_V x_hat_theta, which the covariance, carrying dtheta_z with almost
+        zero variance, does not hold (docs/engine.md)."""
+        w = self.jacobian_weight
+        if self.deriv is None or w == 0.0 or len(self.deriv.states) == 0:
+            return self
+        J = np.swapaxes(w * self.trajectory_columns(Xh), 1, 2)  # (B, nc, m)
+        states, c = self.deriv.states, self.nc
+        inc, ind = states < c, states >= c
+        phi_cc, phi_cd = self.phi_cc, self.phi_cd
+        if np.any(inc):
+            phi_cc = np.array(phi_cc, copy=True)
+            phi_cc[:, :, states[inc]] -= J[:, :, inc].astype(phi_cc.dtype)
+        if np.any(ind):  # a trajectory state among the diagonal ones: its column of Phi_cd
+            phi_cd = np.array(phi_cd, copy=True)
+            phi_cd[:, :, states[ind] - c] -= J[:, :, ind].astype(phi_cd.dtype)
+        out = RunTransitions(self.base, self.deriv, None, (phi_cc, phi_cd, self.qd_cc, self.qd_cd), w)
+        out.nc, out.lam, out.qd_dd = self.nc, self.lam, self.qd_dd
         return out
 
     def propagate_cov(self, P: np.ndarray) -> np.ndarray:
@@ -399,6 +442,9 @@ class DynamicsRelinearization:
         self.structure = prep.sf if structure is None else structure
         self._cache: dict = {}
         self._masked: tuple | None = None
+        #: the estimates propagate by the nonlinear truth's midpoint rule, Phi(e + x_hat/2) x_hat
+        #: (set by the Monte Carlo when the truth is nonlinear), else Phi(e) x_hat
+        self.midpoint = False
 
     def derivative(self, t: float, dt: float) -> TransitionDerivative | None:
         """dPhi/de and dQd/de over [t, t + dt] (model evaluated at the midpoint), cached."""
@@ -434,7 +480,10 @@ class DynamicsRelinearization:
         deriv = self.derivative(t, dt)
         if deriv is None:
             return tr_f
-        E = X @ self.prep.mapping_at(t).T - Xh.astype(float)
+        xh = Xh.astype(float)
+        E = X @ self.prep.mapping_at(t).T - xh
+        if self.midpoint:  # x_hat+ = Phi(e + x_hat/2) x_hat; the covariance's Jacobian weight 1/2
+            return RunTransitions(tr_f, deriv, E + 0.5 * xh, jacobian_weight=0.5)
         return RunTransitions(tr_f, deriv, E)
 
 
