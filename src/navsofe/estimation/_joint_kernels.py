@@ -86,21 +86,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
     def _coupled_rows_t(phi_cc, phi_drv, drv, Xt, top):
         """top (nc, k) = [Phi_cc, Phi_drv] Xt, Xt (nc + m, k) holding the coupled and driving
         columns of a matrix as rows (row-axpy form: the zeros of Phi cost nothing)."""
-        nc = phi_cc.shape[0]
-        m = drv.shape[0]
-        k = Xt.shape[1]
-        top[:, :] = 0.0
-        for i in range(nc):
-            for p in range(nc):
-                w = phi_cc[i, p]
-                if w != 0.0:
-                    for r in range(k):
-                        top[i, r] += w * Xt[p, r]
-            for a in range(m):
-                w = phi_drv[i, a]
-                if w != 0.0:
-                    for r in range(k):
-                        top[i, r] += w * Xt[nc + a, r]
+        _coupled_rows(phi_cc, phi_drv, np.arange(drv.shape[0]), Xt, top)
 
     @_jit
     def phi_right_t(X, phi_cc, phi_drv, drv, lam, out):
