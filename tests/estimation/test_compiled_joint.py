@@ -108,3 +108,17 @@ def test_sparse_maps_of_one_pattern_equal_the_general_form():
     maps[2][~pattern] = 1.0  # another pattern: the general form
     general = sparse_maps(maps)
     assert general[0].shape == (3, 5)
+
+
+@needs_numba
+def test_maps_of_a_fixed_pattern_equal_the_dense_maps(monkeypatch):
+    """M(t) from the state map's values on its pattern, one call per chunk (the default where
+    the map offers it), gives the run of the dense maps built step by step."""
+    from navsofe.estimation import compiled_joint
+
+    p = _segment("gps-ins-fighter-reduced-los", 30.0)
+    fast = run_covariance(p)
+    monkeypatch.setattr(compiled_joint, "_pattern_source", lambda prep, q: None)
+    dense = run_covariance(p)
+    assert fast.path == dense.path == "ud-carried"
+    _assert_same(fast, dense, rtol=1e-12)

@@ -6,6 +6,7 @@ covariance analysis, and the compact design's true/own position sigma."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy import stats
 
 from navsofe.estimation.covariance import run_covariance
@@ -81,6 +82,24 @@ def test_los_map_geometry_and_its_jump_at_a_channel_change():
     assert np.max(np.abs(dr[:, los])) < 1e-3
     assert T_CHANGE in dyn.reset_times()
     assert [ix for ix, _c in dyn.reset(T_CHANGE) if los[1] in ix]  # the LOS state is reset with its channel
+
+
+@pytest.mark.parametrize("name", ["gps-ins-static-reduced-los", "gps-ins-static-compact"])
+def test_los_map_values_at_many_times_equal_the_dense_map(name):
+    """CombinationMap.sparse_values (LosTable.unit_many, one call for a chunk's times) on its
+    pattern rebuilds M(t) of :meth:`CombinationFilter.matrix` time by time: on and off the
+    channel plan's grid, before and after a channel change."""
+    p = _problem(name, 900.0)
+    m = p.filter.mapping
+    I, J = m.sparse_pattern()
+    times = np.array([0.0, 500.0, 500.3, T_CHANGE, T_CHANGE, 880.0, 500.0])
+    before = np.array([False, False, True, True, False, True, False])
+    vals = m.sparse_values(times, before)
+    for t, b, v in zip(times, before, vals, strict=True):
+        M = np.zeros((len(p.filter.system.dynamics.states), len(p.truth.dynamics.states)))
+        M[I, J] = v
+        dense = m.matrix_before(t) if b else m.matrix(t)
+        np.testing.assert_allclose(M, dense, rtol=0, atol=1e-15)
 
 
 def test_los_design_monte_carlo_agrees_with_its_covariance():

@@ -26,7 +26,7 @@ from navsofe.estimation.discretize import _psd_sqrt
 from navsofe.estimation.problem import Prepared, Problem, substeps
 from navsofe.estimation.whitening import decorrelate_pair
 
-__all__ = ["JointFallbackError", "initial_factor", "run_joint", "sparse_maps", "sparse_rows"]
+__all__ = ["JointFallbackError", "initial_factor", "pattern_maps", "run_joint", "sparse_maps", "sparse_rows"]
 
 #: events per compiled call
 CHUNK_EVENTS = 256
@@ -51,6 +51,27 @@ def sparse_maps(maps: list[np.ndarray]) -> tuple[np.ndarray, ...]:
     K = len(maps)
     vals = np.array([M[I, J] for M in maps]).reshape(K, len(I))
     nf, nt = first.shape
+    return pattern_maps(I, J, vals, nf, nt)
+
+
+def pattern_maps(I: np.ndarray, J: np.ndarray, vals: np.ndarray, nf: int, nt: int) -> tuple[np.ndarray, ...]:
+    """K maps of one pattern as the arrays of :func:`sparse_maps`.
+
+    Parameters
+    ----------
+    I, J : ndarray of int
+        Row (filter state) and column (truth state) of each entry, sorted by row, then column.
+    vals : ndarray, shape (K, len(I))
+        Each map's values on the pattern (zeros kept).
+    nf, nt : int
+        Filter and truth dimensions.
+
+    Returns
+    -------
+    tuple of ndarray
+        (ptr, col, val) of the rows and (cptr, crow, cval) of the columns, as :func:`sparse_maps`.
+    """
+    K = len(vals)
     ptr = np.zeros(nf + 1, dtype=np.int64)
     np.cumsum(np.bincount(I, minlength=nf), out=ptr[1:])
     order = np.lexsort((I, J))
@@ -137,6 +158,55 @@ def initial_factor(problem: Problem, prep: Prepared) -> tuple[np.ndarray, np.nda
     J = _psd_sqrt(np.block([[Ptt, Pte], [Pte.T, Pee]]))
     J = J[:, np.any(J != 0, axis=0)]
     return np.ascontiguousarray(J[:nt]), J[nt:], Pf0
+
+
+class _PatternMaps:
+    """The maps M(t) of one chunk from a state map that gives its values on a fixed pattern at
+    many times at once (``sparse_pattern()``, ``sparse_values(times, before)``): the times are
+    collected step by step, the values computed in one call per chunk."""
+
+    def __init__(self, state_map, pattern, sf_order: np.ndarray, st_order: np.ndarray) -> None:
+        I, J = (np.asarray(a, dtype=np.int64) for a in pattern)
+        inv_f = np.empty_like(sf_order)
+        inv_f[sf_order] = np.arange(len(sf_order))
+        inv_t = np.empty_like(st_order)
+        inv_t[st_order] = np.arange(len(st_order))
+        rk, ck = inv_f[I], inv_t[J]  # kernel rows and truth internal columns
+        self.order = np.lexsort((ck, rk))
+        self.I, self.J = rk[self.order], ck[self.order]
+        self.nf, self.nt = len(sf_order), len(st_order)
+        self.state_map = state_map
+        self.reset()
+
+    def reset(self) -> None:
+        self.times: list[float] = []
+        self.before: list[bool] = []
+        self.index: dict[tuple[float, bool], int] = {}
+
+    def add(self, t: float, before: bool) -> int:
+        key = (round(float(t), 9), before)
+        k = self.index.get(key)
+        if k is None:
+            k = self.index[key] = len(self.times)
+            self.times.append(float(t))
+            self.before.append(before)
+        return k
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        if not self.times:
+            return sparse_maps([])
+        vals = np.asarray(self.state_map.sparse_values(np.array(self.times), np.array(self.before)), dtype=float)
+        return pattern_maps(self.I, self.J, vals[:, self.order], self.nf, self.nt)
+
+
+def _pattern_source(prep: Prepared, q: np.ndarray) -> _PatternMaps | None:
+    """The chunked maps of :class:`_PatternMaps` where the state map offers them, else None."""
+    m = prep.state_map
+    declare = getattr(m, "sparse_pattern", None)
+    pattern = declare() if callable(declare) and hasattr(m, "sparse_values") else None
+    if pattern is None:
+        return None
+    return _PatternMaps(m, pattern, prep.sf.order[q], prep.st.order)
 
 
 class _Maps:
@@ -226,6 +296,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     Tk = np.ascontiguousarray(prep.T[q])
     flat_k = (prep.sf.order[q][:, None] * nt + prep.st.order[None, :]).ravel()
     kcache: dict[tuple[float, bool], np.ndarray] = {}
+    pmaps = _pattern_source(prep, q) if varying else None
 
     def kernel_map(t: float, before: bool = False) -> int:
         """The index in the chunk of M(t) (``before``: its left limit), filter rows in kernel order."""
@@ -233,6 +304,8 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
             return maps.add(Tk)
         if before and not prep.map_may_jump(t):
             before = False
+        if pmaps is not None:
+            return pmaps.add(t, before)
         key = (round(float(t), 9), before)
         hit = kcache.get(key)
         if hit is None:
@@ -254,7 +327,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         if ftab is None:
             raise JointFallbackError("a diagonal transition below 1e-150")
         ttab = tchunk.tables_arrays(ud=False)
-        mp = sparse_maps(maps.arrays)
+        mp = sparse_maps(maps.arrays) if pmaps is None else pmaps.arrays()
         i64 = np.int64
         HT = np.array(sc["HT"], dtype=float).reshape(-1, nt)
         RT = np.array(sc["RT"], dtype=float)
@@ -274,6 +347,8 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
             fchunk.reset()
             tchunk.reset()
             maps.reset()
+            if pmaps is not None:
+                pmaps.reset()
             for v in (*steps.values(), *sc.values()):
                 v.clear()
         fchunk.sc_offset = counter["isc"]

@@ -57,6 +57,9 @@ class CombinationState:
     embed : callable or None
         ``embed(t, before)`` -> v (n_t,) with m · v = 1, the truth state the filter takes the
         state to be (None: v = mᵀ/|m|²).
+    rows_many : callable or None
+        ``rows_many(times, before)`` -> m(t)[support] (K, len(support)) at K times at once
+        (``before``: bool per time; None: ``row`` time by time).
     """
 
     state: State
@@ -66,6 +69,7 @@ class CombinationState:
     tau: float | None = None
     var0: float | None = None
     embed: RowFunction | None = None
+    rows_many: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
 
 
 class CombinationFilter(Dynamics):
@@ -129,6 +133,30 @@ class CombinationFilter(Dynamics):
         M = base.copy()
         M[self.nk:] = self.combination_rows(t, before)
         return M
+
+    def map_pattern(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(I, J): the entries of M(t) that may be nonzero (model orders; the kept states' unit
+        entries, then each combination state's support), or None where a support repeats a state."""
+        I = [np.arange(self.nk)] + [np.full(len(c.support), self.nk + j) for j, c in enumerate(self.combos)]
+        J = [np.asarray(self.keep, dtype=int)] + [np.asarray(c.support, dtype=int) for c in self.combos]
+        if any(len(set(map(int, c.support))) != len(c.support) for c in self.combos):
+            return None
+        return np.concatenate(I).astype(np.int64), np.concatenate(J).astype(np.int64)
+
+    def map_values(self, times: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """M(t_k) (or its left limit where ``before[k]``) on :meth:`map_pattern` (K, nnz):
+        1 on the kept states' entries, m_j(t_k)[support_j] on the combination rows."""
+        times = np.asarray(times, dtype=float)
+        before = np.asarray(before, dtype=bool)
+        cols = [np.ones((len(times), self.nk))]
+        for c in self.combos:
+            if c.rows_many is not None:
+                cols.append(np.asarray(c.rows_many(times, before), dtype=float).reshape(len(times), len(c.support)))
+            else:
+                sup = np.asarray(c.support, dtype=int)
+                cols.append(np.array([np.asarray(c.row(float(t), bool(b)), dtype=float)[sup]
+                                      for t, b in zip(times, before, strict=True)]).reshape(len(times), len(sup)))
+        return np.concatenate(cols, axis=1)
 
     def embedding(self, t: float, before: bool = False) -> np.ndarray:
         """E(t) (n_t, n_f) with M(t) E(t) = I: the truth state a filter state is taken to be."""
@@ -280,6 +308,14 @@ class CombinationMap(StateMap):
 
     def matrix_before(self, t: float) -> np.ndarray:
         return self.dynamics.matrix(t, before=True)
+
+    def sparse_pattern(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(I, J) of the entries M(t) may hold (:meth:`CombinationFilter.map_pattern`)."""
+        return self.dynamics.map_pattern()
+
+    def sparse_values(self, times: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """M at many times on :meth:`sparse_pattern` (:meth:`CombinationFilter.map_values`)."""
+        return self.dynamics.map_values(times, before)
 
     def jump_times(self) -> list[float]:
         """Where M(t) may jump: the filter's reset times (a combination's row changes its

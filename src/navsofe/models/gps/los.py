@@ -107,6 +107,29 @@ class LosTable:
             hit = self._cache[key] = los_unit_vectors(gps, t, before)
         return hit
 
+    def unit_many(self, times: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """u_k at K times at once (K, n_channels, 3) [1], as :meth:`unit` time by time (the
+        grid times from the tables in one indexing, the others evaluated); the last call is
+        kept, so that the channels of one chunk share it."""
+        times = np.asarray(times, dtype=float)
+        before = np.asarray(before, dtype=bool)
+        key = (times.tobytes(), before.tobytes())
+        last = self.__dict__.get("_last_many")
+        if last is not None and last[0] == key:
+            return last[1]
+        gps = self.gps
+        x = (times - gps.grid_t0) / gps.grid_dt
+        k = np.rint(x).astype(np.int64)
+        on = (np.abs(x - k) <= 1e-6) & (k >= 0) & (k < len(gps.grid))
+        u = np.empty((len(times), gps.n_channels, 3))
+        for b in (False, True):
+            sel = on & (before == b)
+            u[sel] = self.tables[1 if b else 0][k[sel]]
+        for i in np.flatnonzero(~on):
+            u[i] = self.unit(float(times[i]), bool(before[i]))
+        self._last_many = (key, u)
+        return u
+
 
 def los_combinations(truth_states: StateSpace, gps: GPSErrorDynamics, kind: str = "los",
                      prefix: str = "gps", q: float = 0.0, tau: float | None = None,
@@ -158,7 +181,13 @@ def los_combinations(truth_states: StateSpace, gps: GPSErrorDynamics, kind: str 
                 m[atm] = 1.0
             return m
 
+        def rows_many(times: np.ndarray, before: np.ndarray, k=k, atm=atm) -> np.ndarray:
+            v = table.unit_many(times, before)[:, k, :] @ DCM_GPS_FROM_LITTON  # (K, 3)
+            if atm is None:
+                return v
+            return np.concatenate([-v, np.ones((len(v), 1))], axis=1)
+
         support = list(sat) + ([atm] if atm is not None else [])
         st = State(p + suffix, "m", f"ch{k + 1}", f"channel {k + 1}: {desc}")
-        out.append(CombinationState(st, row, support, q=q, tau=tau))
+        out.append(CombinationState(st, row, support, q=q, tau=tau, rows_many=rows_many))
     return out
