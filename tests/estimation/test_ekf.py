@@ -84,6 +84,40 @@ def test_run_transitions_match_dense_products():
     assert r32.phi_cc.dtype == np.float32 and r32.propagate_cov(P.astype(np.float32)).dtype == np.float32
 
 
+def test_covariance_transition_is_the_estimate_steps_jacobian():
+    """The covariance's transition Phi(e + s x_hat) - (1 - s) J(x_hat) against a brute-force
+    central difference of the estimate's step x_hat+ = Phi(x - x_hat + s x_hat) x_hat at a fixed
+    truth x (s = 0, and 1/2 for the nonlinear truth's midpoint rule); J's columns fall in
+    Phi_cc and in Phi_cd (trajectory states among the diagonal ones)."""
+    F, Q, st, G = _model_with_directions(3)
+    rng = np.random.default_rng(12)
+    base = discretize(F, Q, 1.0, st)
+    der = ekf.transition_derivative(F, Q, 1.0, st, np.array([0, 1, 2]), G)
+    assert np.any(der.states >= st.nc) and np.any(der.states < st.nc)  # columns in Phi_cc and Phi_cd
+    B, n = 2, 40
+    X = rng.standard_normal((B, n))
+    Xh = X + 0.3 * rng.standard_normal((B, n))
+    for s, w in ((0.0, 1.0), (0.5, 0.5)):
+        def step(xh, s=s):  # x_hat+ for every run at the fixed truth X
+            return ekf.RunTransitions(base, der, X - xh + s * xh).propagate_states(xh)
+
+        cov = ekf.RunTransitions(base, der, X - Xh + s * Xh, jacobian_weight=w).covariance_transition(Xh)
+        h = 1e-4
+        for r in range(B):
+            jac = np.empty((n, n))
+            for j in range(n):
+                d = np.zeros((B, n))
+                d[r, j] = h
+                jac[:, j] = (step(Xh + d)[r] - step(Xh - d)[r]) / (2 * h)
+            phi = np.zeros((n, n))
+            c = cov.nc
+            phi[:c, :c], phi[:c, c:] = cov.phi_cc[r], cov.phi_cd[r]
+            phi[c:, c:] = np.diag(cov.lam)
+            np.testing.assert_allclose(phi, jac, rtol=0, atol=1e-9 * np.abs(jac).max())
+            plain = ekf.RunTransitions(base, der, X - Xh + s * Xh)
+            assert np.abs(cov.phi_cc[r] - plain.phi_cc[r]).max() > 1e-3 * np.abs(plain.phi_cc[r]).max()
+
+
 def _large_errors(sc, sigma_pos=1852.0, sigma_az_deg=1.0):
     """1 nmi horizontal position (dtheta_x, dtheta_y) and 1 deg azimuth (dphi_z) initial sigmas."""
     dyn = sc.truth.dynamics

@@ -30,6 +30,13 @@ is not created. Creating it would drive the wander angle error dtheta_z (zero P0
 a filter variance of 1e-32 rad^2 at rest) by rho_hat x_hat with rho_hat ~ e_V / R, and the
 1e-14 rad of estimate it gives would dominate the ensemble NEES by ten orders of magnitude.
 
+The runs' covariances propagate with the Jacobian of the estimate's step, not with Phi(e):
+the filter's trajectory is indicated - x_hat, so x_hat+ = Phi(e + s x_hat) x_hat depends on
+x_hat through the trajectory too, and e+ = (Phi(e + s x_hat) - (1 - s) J(x_hat)) e, J's column
+k = dPhi_k x_hat (:meth:`RunTransitions.covariance_transition`; s = 0 against the linear truth,
+1/2 by the nonlinear truth's midpoint rule). On ln93-fighter without it the NEES reached 9e6
+at take-off (docs/engine.md).
+
 The derivatives are computed once per distinct (F0, Qc, G, dt) and shared by every run (a
 static trajectory computes them once); each run then costs a few multiply-adds on the coupled
 rows. The default truth propagates on the true trajectory; a nonlinear truth on each run's
