@@ -74,8 +74,10 @@ def test_per_run_pieces_match_dense_products():
     E = X - Xh
     rt = ekf.RunTransitions(tr, der, E)
     got = midpoint_estimates(rt, Xh, rt.propagate_states(Xh))
+    mid = ekf.RunTransitions(tr, der, E + 0.5 * Xh).propagate_states(Xh)  # the Monte Carlo's form
     for r in range(3):
         np.testing.assert_allclose(got[r], dense(E[r] + 0.5 * Xh[r]).phi() @ Xh[r], rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(mid[r], got[r], rtol=1e-12, atol=1e-18)
 
 
 def _consistency(sc, runs=8, seed=9):

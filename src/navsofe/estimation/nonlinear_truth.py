@@ -20,7 +20,9 @@ with dPhi_k, dQd_k the derivative tables of the EKF (:mod:`navsofe.estimation.ek
 compiled central differences, on the truth's partition), x_r at the step's start, and one
 square root of Qd(x_r) per run and step (its own standard normals: the run's process-noise
 stream, as the linear truth draws it). The EKF that faces this truth propagates its estimate
-by the same rule (:func:`midpoint_estimates`, docs/engine.md "A nonlinear truth").
+by the same rule (:func:`midpoint_estimates`, docs/engine.md "A nonlinear truth"); the Monte
+Carlo forms its per-run transition at e + x_hat/2, the same sum, and propagates its covariance
+with that step's Jacobian (:meth:`~navsofe.estimation.ekf.RunTransitions.covariance_transition`).
 """
 
 from __future__ import annotations
@@ -150,7 +152,9 @@ def midpoint_estimates(tr_f, Xh_prev: np.ndarray, Xh_next: np.ndarray) -> np.nda
     The filter's trajectory is true + e (INS minus estimate, e = x - x_hat), the INS's is
     true + x; the estimate's exact propagation is f(true + x) - f(true + e) = F(true + e +
     x_hat / 2) x_hat, i.e. Phi(e) x_hat (what the per-run filter computed, ``Xh_next``) plus
-    (1/2) sum_k x_hat_k dPhi_k x_hat on the coupled rows.
+    (1/2) sum_k x_hat_k dPhi_k x_hat on the coupled rows. The Monte Carlo computes the same as
+    Phi(e + x_hat/2) x_hat (:class:`~navsofe.estimation.ekf.DynamicsRelinearization` with
+    ``midpoint``); this is the reference its test compares with.
 
     Parameters
     ----------
