@@ -54,6 +54,12 @@ def main() -> None:
     known = {n for n, _ in list_scenarios()}
     print(f"# {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}")
     navsofe.run("demo", mode="covariance", progress=False)  # warm-up (numba cache)
+    if "gps-ins-static-reduced-los" in known:  # the mismatched filters' joint kernel too: 20 s of a reduced filter
+        from navsofe.estimation.covariance import run_covariance
+
+        short = navsofe.load_scenario("gps-ins-static-reduced-los").problem()
+        short.t_end = short.t0 + 20.0
+        run_covariance(short)
     times: dict[tuple[str, str], float] = {}
     for name, mode, runs, kind in CASES:
         if name not in known or (only and name not in only):

@@ -119,13 +119,15 @@ class RestrictedTransitions:
                 qd_dd[self.extra_pos] = qx
             has_qcd = bool(np.any(qd_cd))
             self._last_noise = (src, (lam, qd_cd, qd_dd, has_qcd, noisy))
-        if noisy.size and tr.has_cd and np.any(tr.phi_cd[:, noisy] != 0):
-            return None  # a dropped noisy driver: Qd_cc is not the filter's
         phi_cd = np.zeros((self.nc, len(self.kept_d)))
+        has_cd = False
         if tr.has_cd:
-            phi_cd[:, self.kept_pos] = tr.phi_cd[:, self.truth_d]
-        out = Transition(self.nc, tr.phi_cc, phi_cd, lam, tr.qd_cc, qd_cd, qd_dd, has_qcd=has_qcd,
-                         has_cd=tr.has_cd and bool(np.any(phi_cd)))
+            src_cd = tr.phi_cd
+            if noisy.size and src_cd[:, noisy].any():
+                return None  # a dropped noisy driver: Qd_cc is not the filter's
+            phi_cd[:, self.kept_pos] = src_cd[:, self.truth_d]
+            has_cd = bool(phi_cd.any())
+        out = Transition(self.nc, tr.phi_cc, phi_cd, lam, tr.qd_cc, qd_cd, qd_dd, has_qcd=has_qcd, has_cd=has_cd)
         if len(self._cache) > 4:
             self._cache.clear()
         self._cache[key] = (tr, out)
