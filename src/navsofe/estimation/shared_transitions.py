@@ -56,6 +56,7 @@ class RestrictedTransitions:
         self._cache: dict[int, tuple] = {}
         self._extra: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._last_noise: tuple | None = None
+        self._batch: tuple | None = None
 
     @staticmethod
     def build(problem, st: Structure, sf: Structure) -> RestrictedTransitions | None:
@@ -97,6 +98,9 @@ class RestrictedTransitions:
         if hit is not None and hit[0] is tr:
             return hit[1]
         h = float(round(h, 12))
+        row = getattr(tr, "_row", None)
+        if row is not None:  # a step of a TransitionBatch: the whole batch cut at once
+            return self._from_batch(tr, row[0], row[1], h)
         # the same truth noise (and lambdas) give the same filter arrays, so that what is cached
         # on their identity (the U-D noise factors of the compiled loops) is found again
         src = (tr.qd_cc, tr.qd_cd, tr.qd_dd, tr.lam, h)
@@ -132,3 +136,50 @@ class RestrictedTransitions:
             self._cache.clear()
         self._cache[key] = (tr, out)
         return out
+
+    def _from_batch(self, tr: Transition, batch, i: int, h: float) -> Transition | None:
+        """Step ``i`` of ``batch`` (its :class:`~navsofe.estimation.batch_discretize.TransitionBatch`),
+        the same arrays as :meth:`__call__` step by step, gathered for every step of the batch
+        on its first call (the extra states' lam and Qd filled per step, from its h)."""
+        last = self._batch
+        if last is None or last[0] is not batch:
+            last = self._batch = (batch, _CutBatch(self, batch))
+        cut = last[1]
+        if cut.bad[i]:
+            return None  # a dropped noisy driver: Qd_cc is not the filter's
+        if self.extra_pos.size:
+            lx, qx = self._extra_blocks(h)
+            cut.lam[i, self.extra_pos] = lx
+            cut.qd_dd[i, self.extra_pos] = qx
+        out = Transition(self.nc, tr.phi_cc, cut.phi_cd[i], cut.lam[i], tr.qd_cc, cut.qd_cd[i], cut.qd_dd[i],
+                         has_qcd=bool(cut.has_qcd[i]), has_cd=bool(cut.has_cd[i]))
+        out._row = (cut, i)  # stack_transitions slices the cut arrays
+        if len(self._cache) > 4:
+            self._cache.clear()
+        self._cache[id(tr)] = (tr, out)
+        return out
+
+
+class _CutBatch:
+    """The filter's arrays of every step of one truth TransitionBatch (:class:`RestrictedTransitions`):
+    phi_cc and qd_cc the truth's, phi_cd, lam, qd_cd, qd_dd on the filter's diagonal states."""
+
+    def __init__(self, rt: RestrictedTransitions, batch) -> None:
+        K = len(batch.lam)
+        nkd = len(rt.kept_d)
+        kd, td, dd = rt.kept_pos, rt.truth_d, rt.dropped_d
+        self.phi_cc, self.qd_cc = batch.phi_cc, batch.qd_cc
+        src_cd = batch.phi_cd.reshape(K, rt.nc, -1)
+        truth_has_cd = np.any(src_cd.reshape(K, -1) != 0, axis=1)
+        noisy = batch.qd_dd[:, dd] > 0  # (K, dropped): dropped states with noise of their own
+        self.bad = truth_has_cd & np.any((src_cd[:, :, dd] != 0) & noisy[:, None, :], axis=(1, 2))
+        self.phi_cd = np.zeros((K, rt.nc, nkd))
+        self.phi_cd[:, :, kd] = src_cd[:, :, td]
+        self.has_cd = truth_has_cd & np.any(self.phi_cd.reshape(K, -1) != 0, axis=1)
+        self.qd_cd = np.zeros((K, rt.nc, nkd))
+        self.qd_cd[:, :, kd] = batch.qd_cd.reshape(K, rt.nc, -1)[:, :, td]
+        self.has_qcd = np.any(self.qd_cd.reshape(K, -1) != 0, axis=1)
+        self.lam = np.empty((K, nkd))
+        self.qd_dd = np.empty((K, nkd))
+        self.lam[:, kd] = batch.lam[:, td]
+        self.qd_dd[:, kd] = batch.qd_dd[:, td]
