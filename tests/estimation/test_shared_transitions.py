@@ -54,15 +54,16 @@ def test_a_batch_cut_at_once_equals_its_steps_cut_one_by_one():
     """The fighter's truth steps come from TransitionBatch: the filter's arrays of the whole
     batch, gathered on its first step, equal those of each step cut on its own (bit for bit),
     flags included, and a stack of them slices the cut arrays."""
-    from navsofe.estimation.batch_discretize import stack_transitions
+    from navsofe.estimation.batch_discretize import TransitionBatch, stack_transitions
     from navsofe.estimation.discretize import Transition
 
     p = load_scenario("gps-ins-fighter-reduced-los").problem()
     p.t0, p.t_end = 1500.0, 1520.0
     prep = Prepared(p)
     plan = prep.step_plan()[:12]
-    truth = [prep.transitions(ts, h)[0] for ts, h in plan]
-    assert all(getattr(tr, "_row", None) is not None for tr in truth)
+    steps = [prep.transitions(ts, h)[0] for ts, h in plan]
+    batch = TransitionBatch(steps[0].nc, *(np.array([getattr(tr, name) for tr in steps]) for name in BLOCKS))
+    truth = batch.transitions()  # as the planned discretiser gives them (also without numba)
     cut = [prep.shared(tr, h) for tr, (_ts, h) in zip(truth, plan, strict=True)]
     for tr, f, (_ts, h) in zip(truth, cut, plan, strict=True):
         alone = Transition(tr.nc, tr.phi_cc, tr.phi_cd, tr.lam, tr.qd_cc, tr.qd_cd, tr.qd_dd)  # no batch row
