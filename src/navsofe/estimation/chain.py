@@ -46,6 +46,10 @@ from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, su
 from navsofe.estimation.system import Dynamics, Schedule
 
 __all__ = [
+    "ChainBlockResult",
+    "combine_chain_blocks",
+    "prepare_chain",
+    "run_chain_block",
     "ChainResult",
     "ChainMonteCarloResult",
     "FilterChain",
@@ -675,8 +679,34 @@ def _covariance(c: _Chain, progress) -> ChainResult:
     return out.result(nonpos)
 
 
+@dataclass
+class ChainBlockResult:
+    """Moments over one block of chain Monte Carlo runs, per aligned dyadic piece of its runs
+    (``pieces`` (k, 2): first run, number of runs; :mod:`navsofe.estimation.reduction`).
+
+    ``e_mean`` / ``e_m2`` (k, n_out, n_2): mean and centred second moment of the second
+    filter's error (internal order); ``d_*`` (k, n_out, n_d2) and ``d1_*`` (k, n_out, n_d1)
+    the same for the derived outputs of the second and first filter. The filters' own sigmas
+    (``sigf``, ``d_sigf``, ``d1_sigf``, (n_out, ...)) are the same in every run (nominal gains).
+    """
+
+    block: int
+    n_runs: int
+    e_mean: np.ndarray
+    e_m2: np.ndarray
+    d_mean: np.ndarray
+    d_m2: np.ndarray
+    d1_mean: np.ndarray
+    d1_m2: np.ndarray
+    sigf: np.ndarray
+    d_sigf: np.ndarray
+    d1_sigf: np.ndarray
+    pieces: np.ndarray
+
+
 def run_chain_montecarlo(chain: FilterChain, runs: int, seed: int = 0, batch: int = 50) -> ChainMonteCarloResult:
-    """Monte Carlo of a filter chain: both filters run in every run, ``batch`` runs at a time.
+    """Monte Carlo of a filter chain: both filters run in every run, ``batch`` runs at a time,
+    in this process (``navsofe.run`` farms the same blocks to workers and checkpoints them).
 
     Parameters
     ----------
@@ -685,9 +715,9 @@ def run_chain_montecarlo(chain: FilterChain, runs: int, seed: int = 0, batch: in
     runs : int
         Number of runs.
     seed : int
-        Seed; block b draws from ``numpy.random.default_rng([seed, b])``.
+        Seed; run r draws from :func:`navsofe.estimation.montecarlo.run_streams` (seed, r) only.
     batch : int
-        Runs propagated together (one block).
+        Runs propagated together (one block); it changes no number of the result.
 
     Returns
     -------
@@ -703,50 +733,131 @@ def run_chain_montecarlo(chain: FilterChain, runs: int, seed: int = 0, batch: in
     if runs < 1 or batch < 1:
         raise ValueError("runs and batch must be positive")
     c = _Chain(chain)
-    acc = None
+    blocks = [run_chain_block(chain, seed, range(a, min(a + batch, runs)), b, c)
+              for b, a in enumerate(range(0, runs, batch))]
+    return combine_chain_blocks(c, blocks)
+
+
+def run_chain_block(chain: FilterChain, seed: int, runs: range, block: int = 0,
+                    prepared: _Chain | None = None) -> ChainBlockResult:
+    """Simulate one block of chain Monte Carlo runs (the executors' block kernel).
+
+    Parameters
+    ----------
+    chain : FilterChain
+        Truth, first and second filter.
+    seed : int
+        The study's seed.
+    runs : range
+        The block's runs (their numbers in the study); run r draws from ``run_streams(seed, r)``
+        (initial state, process noise, measurement noise, resets).
+    block : int
+        The block's number.
+    prepared : _Chain, optional
+        ``prepare_chain(chain)``, to share between blocks.
+
+    Returns
+    -------
+    ChainBlockResult
+        Moments of the block's dyadic pieces of runs.
+    """
+    from navsofe.estimation.montecarlo import run_streams
+
+    c = prepared or _Chain(chain)
+    # a block of one run is simulated twice over (one-row products take other BLAS paths)
+    streams = [run_streams(seed, r) for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
     with blas_single_thread():
-        for b, a0 in enumerate(range(0, runs, batch)):
-            nb = min(batch, runs - a0)
-            rng = np.random.default_rng([int(seed), b])
-            blk = _mc_block(c, nb, rng)
-            acc = blk if acc is None else [x + y for x, y in zip(acc, blk, strict=True)]
-    return _mc_result(c, acc, runs)
+        return _mc_block(c, streams, runs, block)
 
 
-def _mc_block(c: _Chain, B: int, rng):
+def prepare_chain(chain: FilterChain) -> _Chain:
+    """The chain's internal orders, maps, time line and transitions (shared by blocks).
+
+    Parameters
+    ----------
+    chain : FilterChain
+        Truth, first and second filter.
+
+    Returns
+    -------
+    _Chain
+        What :func:`run_chain_block` and :func:`combine_chain_blocks` take.
+    """
+    return _Chain(chain)
+
+
+def _normals(streams, i: int, n: int) -> np.ndarray:
+    """Standard normals (runs, n) from stream i of every run."""
+    return np.stack([s[i].standard_normal(n) for s in streams])
+
+
+def _rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """X M^T, row by row in one fixed order: a run's numbers must not depend on how many runs
+    share its block (BLAS takes other kernels, and other summation orders, for other shapes)."""
+    return (X[:, None, :] * M[None, :, :]).sum(axis=-1)
+
+
+def _draw_noise(tr, xi: np.ndarray) -> np.ndarray:
+    """Process noise (runs, n) from standard normals xi, as ``tr.draw_noise`` but row by row
+    (:func:`_rows`)."""
+    L, S, rest, sd = tr.noise_sqrt()
+    w = np.zeros_like(xi)
+    w[:, S] = _rows(xi[:, S], L)
+    w[:, rest] = xi[:, rest] * sd
+    return w
+
+
+def _propagate_rows(tr, X: np.ndarray) -> np.ndarray:
+    """X Phi^T as ``tr.propagate_states`` (coupled block Phi_cc, Phi_cd, diagonal lam), row by
+    row (:func:`_rows`)."""
+    if not all(hasattr(tr, a) for a in ("nc", "phi_cc", "phi_cd", "lam", "has_cd")):
+        return tr.propagate_states(X)
+    c = tr.nc
+    out = np.empty_like(X)
+    out[:, :c] = _rows(X[:, :c], tr.phi_cc)
+    if tr.has_cd:
+        out[:, :c] += _rows(X[:, c:], tr.phi_cd)
+    out[:, c:] = X[:, c:] * tr.lam[None, :]
+    return out
+
+
+def _mc_block(c: _Chain, streams, runs: range, block: int) -> ChainBlockResult:
+    from navsofe.estimation.montecarlo import _NoisePlan
+    from navsofe.estimation.reduction import dyadic_pieces, piece_moments
+
     pr = c.prep
     p1 = pr.problem
+    B = len(streams)
     nt, n1, n2 = c.nt, c.n1, c.n2
+    pieces = dyadic_pieces(runs.start, runs.stop)
+    lay = [(s - runs.start, n) for s, n in pieces]
+    kp = len(pieces)
     mt, Pt0 = pr.truth_initial()
     L0 = np.linalg.cholesky(Pt0 + 0.0 * np.eye(nt)) if _is_pd(Pt0) else _psd_root(Pt0)
-    x = mt + rng.standard_normal((B, nt)) @ L0.T
+    x = mt + _rows(_normals(streams, 0, nt), L0)
+    noise = _NoisePlan(streams, 0, nt)
     x1 = np.zeros((B, n1))
     x2 = np.zeros((B, n2))
     P1f = pr.filter_initial()
     P2f = c.s2.permute(c.d2.initial_covariance())
     K = len(pr.output_times)
     d2_rows, d1_rows = c.derived(p1.t0)
-    s_e = np.zeros((K, n2))
-    s_e2 = np.zeros((K, n2))
-    s_f = np.zeros((K, n2))
     nd2, nd1 = len(d2_rows), len(d1_rows)
-    s_d = np.zeros((K, nd2))
-    s_d2 = np.zeros((K, nd2))
-    s_df = np.zeros((K, nd2))
-    s_d1 = np.zeros((K, nd1))
-    s_d12 = np.zeros((K, nd1))
-    s_d1f = np.zeros((K, nd1))
+    e_mean, e_m2 = np.zeros((kp, K, n2)), np.zeros((kp, K, n2))
+    d_mean, d_m2 = np.zeros((kp, K, nd2)), np.zeros((kp, K, nd2))
+    d1_mean, d1_m2 = np.zeros((kp, K, nd1)), np.zeros((kp, K, nd1))
+    sigf, d_sigf, d1_sigf = np.zeros((K, n2)), np.zeros((K, nd2)), np.zeros((K, nd1))
     t = p1.t0
     for tev, ev, upd2 in c.events:
         for ts, h in substeps(t, tev, c.step_limit):
             tr_t, tr_1, tr_2 = c.transitions(ts, h)
-            w = tr_t.draw_noise(rng.standard_normal((B, nt)))
-            x = tr_t.propagate_states(x) + w
-            x1 = tr_1.propagate_states(x1)
+            w = _draw_noise(tr_t, noise.next_xi())
+            x = _propagate_rows(tr_t, x) + w
+            x1 = _propagate_rows(tr_1, x1)
             d1 = c.forcing(ts, h, tr_1.phi())
             if d1 is not None:
                 x1 -= d1
-            x2 = tr_2.propagate_states(x2)
+            x2 = _propagate_rows(tr_2, x2)
             P1f = tr_1.propagate_cov(P1f)
             P2f = tr_2.propagate_cov(P2f)
         t = tev
@@ -754,42 +865,40 @@ def _mc_block(c: _Chain, B: int, rng):
             rt, _rf = pr.resets(tev)
             for idx, cov in rt:
                 idx = np.asarray(idx)
-                x[:, idx] = rng.standard_normal((B, len(idx))) @ _psd_root(np.atleast_2d(cov)).T
+                x[:, idx] = _rows(_normals(streams, 3, len(idx)), _psd_root(np.atleast_2d(cov)))
         if ev is not None:
             for i, _comps in ev.updates:
                 Ht, Rt, Hf, Rf = pr.measurement_rows(i, tev)
                 Ht, Hf, rt, rf = _whiten(np.atleast_2d(Ht), np.atleast_2d(Hf), Rt, Rf)
-                z = x @ Ht.T + rng.standard_normal((B, Ht.shape[0])) * np.sqrt(rt)
+                z = _rows(x, Ht) + _normals(streams, 2, Ht.shape[0]) * np.sqrt(rt)
                 P1f, k1 = _batch_gain(P1f, Hf, rf)
                 if k1 is not None:
-                    x1 += (z - x1 @ Hf.T) @ k1.T
+                    x1 += _rows(z - _rows(x1, Hf), k1)
         for j, _comps in upd2:
             _a, h2, rt, rf, Cx, Cr = c.second_rows(j, tev, P1f)
-            z = x @ Cx.T + x1 @ Cr.T + rng.standard_normal((B, h2.shape[0])) * np.sqrt(rt)
+            z = _rows(x, Cx) + _rows(x1, Cr) + _normals(streams, 2, h2.shape[0]) * np.sqrt(rt)
             for q in range(h2.shape[0]):
                 P2f, k2, _s = _joseph(P2f, h2[q], rf[q])
                 if k2 is None:
                     continue
-                x2 += np.outer(z[:, q] - x2 @ h2[q], k2)
+                x2 += np.outer(z[:, q] - _rows(x2, h2[q:q + 1])[:, 0], k2)
         if ev is not None and ev.output is not None:
             k = ev.output
-            e1 = x @ c.T1.T - x1
-            e2 = x @ c.Tx.T + x1 @ c.Tr.T - x2
-            s_e[k] = e2.sum(0)
-            s_e2[k] = (e2 * e2).sum(0)
-            s_f[k] = B * np.diagonal(P2f)
+            e1 = _rows(x, c.T1) - x1
+            e2 = _rows(x, c.Tx) + _rows(x1, c.Tr) - x2
+            e_mean[:, k], e_m2[:, k] = piece_moments(e2, lay)
+            sigf[k] = _sig(np.diagonal(P2f))
             d2_rows, d1_rows = c.derived(tev)
             if nd2:
                 R2 = np.array([r for _n, _u, r in d2_rows])
-                v = e2 @ R2.T
-                s_d[k], s_d2[k] = v.sum(0), (v * v).sum(0)
-                s_df[k] = B * np.einsum("ij,jk,ik->i", R2, P2f, R2)
+                d_mean[:, k], d_m2[:, k] = piece_moments(_rows(e2, R2), lay)
+                d_sigf[k] = _sig(np.einsum("ij,jk,ik->i", R2, P2f, R2))
             if nd1:
                 R1 = np.array([r for _n, _u, r in d1_rows])
-                v = e1 @ R1.T
-                s_d1[k], s_d12[k] = v.sum(0), (v * v).sum(0)
-                s_d1f[k] = B * np.einsum("ij,jk,ik->i", R1, P1f, R1)
-    return [s_e, s_e2, s_f, s_d, s_d2, s_df, s_d1, s_d12, s_d1f]
+                d1_mean[:, k], d1_m2[:, k] = piece_moments(_rows(e1, R1), lay)
+                d1_sigf[k] = _sig(np.einsum("ij,jk,ik->i", R1, P1f, R1))
+    return ChainBlockResult(block, len(runs), e_mean, e_m2, d_mean, d_m2, d1_mean, d1_m2, sigf, d_sigf, d1_sigf,
+                            np.array(pieces, dtype=np.int64).reshape(-1, 2))
 
 
 def _is_pd(P) -> bool:
@@ -807,28 +916,39 @@ def _psd_root(P: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.clip(w, 0.0, None))
 
 
-def _mc_result(c: _Chain, acc, runs: int) -> ChainMonteCarloResult:
-    s_e, s_e2, s_f, s_d, s_d2, s_df, s_d1, s_d12, s_d1f = acc
-    N = float(runs)
+def combine_chain_blocks(c: _Chain, blocks: list[ChainBlockResult]) -> ChainMonteCarloResult:
+    """The study's statistics from all its blocks (any order), reduced along the fixed tree over
+    the run numbers (:func:`navsofe.estimation.reduction.combine_pieces`): the same bit for bit
+    whatever the block size, the workers or where the study resumed.
 
-    def stats(s, s2):
-        mean = s / N
-        var = (s2 - N * mean * mean) / max(N - 1.0, 1.0)
-        return mean, _sig(var)
+    Parameters
+    ----------
+    c : _Chain
+        ``prepare_chain(chain)`` (labels, units, derived rows).
+    blocks : list of ChainBlockResult
+        Every block of the study.
 
+    Returns
+    -------
+    ChainMonteCarloResult
+        Means, standard deviations (ddof = 1) and the filters' own sigmas.
+    """
+    from navsofe.estimation.reduction import combine_pieces
+
+    blocks = sorted(blocks, key=lambda b: b.block)
+    N, q = combine_pieces([(int(s0), int(size), [(b.e_mean[i], b.e_m2[i]), (b.d_mean[i], b.d_m2[i]),
+                                                 (b.d1_mean[i], b.d1_m2[i])])
+                           for b in blocks for i, (s0, size) in enumerate(b.pieces)])
+    den = max(N - 1, 1)
+    (em, e2), (dm, d2), (d1m, d12) = q
+    b0 = blocks[0]
     inv = c.s2.inverse
-    em, es = stats(s_e, s_e2)
     d2_rows, d1_rows = c.derived(c.prep.problem.t0)
-    der, der1 = {}, {}
-    for i, (n, u, _r) in enumerate(d2_rows):
-        mm, ss = stats(s_d[:, i], s_d2[:, i])
-        der[n] = (u, mm, ss, _sig(s_df[:, i] / N))
-    for i, (n, u, _r) in enumerate(d1_rows):
-        mm, ss = stats(s_d1[:, i], s_d12[:, i])
-        der1[n] = (u, mm, ss, _sig(s_d1f[:, i] / N))
+    der = {n: (u, dm[:, i], np.sqrt(d2[:, i] / den), b0.d_sigf[:, i]) for i, (n, u, _r) in enumerate(d2_rows)}
+    der1 = {n: (u, d1m[:, i], np.sqrt(d12[:, i] / den), b0.d1_sigf[:, i]) for i, (n, u, _r) in enumerate(d1_rows)}
     names = c.d2.states
     return ChainMonteCarloResult(
         times=c.prep.output_times, state_names=list(names.names), state_units=list(names.units),
-        state_groups=list(names.groups), n_runs=runs, error_mean=em[:, inv], error_std=es[:, inv],
-        sigma_filter=_sig(s_f / N)[:, inv], derived=der, first_derived=der1,
+        state_groups=list(names.groups), n_runs=N, error_mean=em[:, inv], error_std=np.sqrt(e2 / den)[:, inv],
+        sigma_filter=b0.sigf[:, inv], derived=der, first_derived=der1,
     )

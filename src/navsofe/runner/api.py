@@ -31,6 +31,48 @@ def _progress_enabled(progress: bool | None) -> bool:
     return sys.stderr.isatty()
 
 
+def _run_blocks(sc, problem, kernel: tuple, filt: str, seed: int, runs: int, batch: int, out, resume: bool,
+                scheduler, workers, show: bool, block_type: type | None = None):
+    """Run a Monte Carlo study's blocks of ``batch`` runs on the chosen executor, checkpointed beside
+    ``out``: (every block's result, the checkpoint or None). ``kernel`` is () for a Problem or
+    ((prepare, run),) for another study (a filter chain)."""
+    blocks = [(b, a, min(a + batch, runs)) for b, a in enumerate(range(0, runs, batch))]
+    ck = None
+    finished = {}
+    if out is not None:
+        manifest = {"scenario": sc.name, "source": sc.source, "seed": seed, "runs": runs, "batch": batch,
+                    "scenario_hash": hashlib.sha256(json.dumps(sc.spec, sort_keys=True, default=str)
+                                                    .encode()).hexdigest()[:16],
+                    "filter": filt}
+        ck = Checkpoint(out, manifest, resume, *((block_type,) if block_type is not None else ()))
+        finished = ck.done() if resume else {}
+    todo = [b for b in blocks if b[0] not in finished]
+    if scheduler is not None:
+        it = run_dask(problem, seed, todo, scheduler, *kernel)
+    else:
+        nw = workers if workers is not None else (sc.run.workers or os.cpu_count() or 1)
+        nw = max(1, min(nw, len(todo)))
+        it = run_serial(problem, seed, todo, *kernel) if nw == 1 else run_processes(problem, seed, todo, nw, *kernel)
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=runs, initial=sum(r.n_runs for r in finished.values()), unit="run",
+                   desc=f"{sc.name} Monte Carlo", leave=False)
+    try:
+        for res in it:
+            finished[res.block] = res
+            if ck is not None:
+                ck.save(res)
+            if bar is not None:
+                bar.update(res.n_runs)
+    finally:
+        it.close()  # an interrupt here stops the executor's workers now, not at exit
+    if bar is not None:
+        bar.close()
+    return list(finished.values()), ck
+
+
 def run(
     scenario: str | Path | Scenario,
     mode: str | None = None,
@@ -100,8 +142,16 @@ def run(
     if is_cascade(sc):  # receiver filter -> INS filter (navsofe.runner.cascade)
         from navsofe.runner.cascade import run_cascade
 
-        ds = run_cascade(sc, mode, runs, seed, batch)
-        ck_finish = None
+        held = []
+
+        def farm(chain, kernel, block_type):  # the chain's blocks through the same executors and checkpoints
+            finished, ck = _run_blocks(sc, chain, (kernel,), "filter-chain", seed, runs, batch, out, resume,
+                                       scheduler, workers, show, block_type)
+            held.append(ck)
+            return finished
+
+        ds = run_cascade(sc, mode, runs, seed, batch, farm=farm)
+        ck_finish = held[0] if held else None
     elif mode == "covariance":
         bar = None
         if show:
@@ -121,46 +171,11 @@ def run(
         ds = add_fault_results(covariance_dataset(res, problem.truth.states), problem)
     else:
         prep = Prepared(problem)
-        blocks = [(b, a, min(a + batch, runs)) for b, a in enumerate(range(0, runs, batch))]
-        ck = None
-        finished = {}
-        if out is not None:
-            manifest = {"scenario": sc.name, "source": sc.source, "seed": seed, "runs": runs, "batch": batch,
-                        "scenario_hash": hashlib.sha256(json.dumps(sc.spec, sort_keys=True, default=str)
-                                                        .encode()).hexdigest()[:16],
-                        "filter": f"{problem.filter.update}/{np.dtype(problem.filter.dtype).name}/{problem.filter.linearization}"}
-            ck = Checkpoint(out, manifest, resume)
-            finished = ck.done() if resume else {}
-        todo = [b for b in blocks if b[0] not in finished]
-        if scheduler is not None:
-            it = run_dask(problem, seed, todo, scheduler)
-        else:
-            nw = workers if workers is not None else (sc.run.workers or os.cpu_count() or 1)
-            nw = max(1, min(nw, len(todo)))
-            it = run_serial(problem, seed, todo) if nw == 1 else run_processes(problem, seed, todo, nw)
-        bar = None
-        if show:
-            from tqdm import tqdm
-
-            bar = tqdm(total=runs, initial=sum(r.n_runs for r in finished.values()), unit="run",
-                       desc=f"{sc.name} Monte Carlo", leave=False)
-        try:
-            for res in it:
-                finished[res.block] = res
-                if ck is not None:
-                    ck.save(res)
-                if bar is not None:
-                    bar.update(res.n_runs)
-        finally:
-            it.close()  # an interrupt here stops the executor's workers now, not at exit
-        if bar is not None:
-            bar.close()
-        mc = combine_blocks(prep, list(finished.values()))
+        filt = f"{problem.filter.update}/{np.dtype(problem.filter.dtype).name}/{problem.filter.linearization}"
+        finished, ck_finish = _run_blocks(sc, problem, (), filt, seed, runs, batch, out, resume, scheduler,
+                                          workers, show)
+        mc = combine_blocks(prep, finished)
         ds = add_fault_results(montecarlo_dataset(mc), problem, mc)
-        if ck is not None:
-            ck_finish = ck
-        else:
-            ck_finish = None
 
     elapsed = time.perf_counter() - t_start
     from navsofe import __version__

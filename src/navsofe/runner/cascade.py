@@ -16,7 +16,14 @@ import numpy as np
 import xarray as xr
 
 from navsofe.errors import ScenarioError, UserError
-from navsofe.estimation.chain import run_chain_covariance, run_chain_montecarlo
+from navsofe.estimation.chain import (
+    ChainBlockResult,
+    combine_chain_blocks,
+    prepare_chain,
+    run_chain_block,
+    run_chain_covariance,
+    run_chain_montecarlo,
+)
 from navsofe.io.results import STATE_UNITS_NOTE, covariance_dataset
 from navsofe.scenarios.cascade import build_chain
 
@@ -85,7 +92,7 @@ def cascade_montecarlo_dataset(res) -> xr.Dataset:
     return ds
 
 
-def run_cascade(sc, mode: str, runs: int, seed: int, batch: int, progress=None) -> xr.Dataset:
+def run_cascade(sc, mode: str, runs: int, seed: int, batch: int, progress=None, farm=None) -> xr.Dataset:
     """Covariance analysis or Monte Carlo of a cascade scenario.
 
     Parameters
@@ -95,9 +102,12 @@ def run_cascade(sc, mode: str, runs: int, seed: int, batch: int, progress=None) 
     mode : {"covariance", "montecarlo"}
         What to run.
     runs, seed, batch : int
-        Monte Carlo settings (runs in blocks of ``batch``, one process).
+        Monte Carlo settings (runs in blocks of ``batch``; run r draws from the seed and r only).
     progress : callable, optional
         Called with the time [s] (covariance mode).
+    farm : callable, optional
+        ``farm(chain, (prepare, run), block_type)`` -> every block's result: runs the blocks on
+        the runner's executors with checkpoints (``navsofe.run``); default: in this process.
 
     Returns
     -------
@@ -113,8 +123,11 @@ def run_cascade(sc, mode: str, runs: int, seed: int, batch: int, progress=None) 
     try:
         if mode == "covariance":
             ds = cascade_covariance_dataset(run_chain_covariance(chain, progress=progress))
-        else:
+        elif farm is None:
             ds = cascade_montecarlo_dataset(run_chain_montecarlo(chain, runs=runs, seed=seed, batch=batch))
+        else:
+            blocks = farm(chain, (prepare_chain, run_chain_block), ChainBlockResult)
+            ds = cascade_montecarlo_dataset(combine_chain_blocks(prepare_chain(chain), blocks))
     except ValueError as exc:
         raise ScenarioError(f"{sc.source}: [cascade]: {exc}") from None
     except np.linalg.LinAlgError as exc:

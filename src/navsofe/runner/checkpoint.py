@@ -39,6 +39,9 @@ class Checkpoint:
         What identifies the study (scenario and its hash, seed, runs, blocks, filter).
     resume : bool
         Keep the blocks already saved (else they are removed).
+    block_type : type, optional
+        The dataclass of a block's sums (default ``BlockResult``; a filter chain's
+        :class:`~navsofe.estimation.chain.ChainBlockResult`).
 
     Raises
     ------
@@ -47,8 +50,9 @@ class Checkpoint:
         keys), also when resuming.
     """
 
-    def __init__(self, out: str | Path, manifest: dict, resume: bool) -> None:
+    def __init__(self, out: str | Path, manifest: dict, resume: bool, block_type: type = BlockResult) -> None:
         self.dir = Path(str(out) + ".partial")
+        self.block_type = block_type
         self.manifest = manifest
         self.dir.mkdir(parents=True, exist_ok=True)
         old = self._claim()
@@ -98,7 +102,7 @@ class Checkpoint:
         out = {}
         for p in sorted(self.dir.glob("block_*.npz")):
             try:
-                out[int(p.stem.split("_")[1])] = load_block(p)
+                out[int(p.stem.split("_")[1])] = load_block(p, self.block_type)
             except (OSError, ValueError, KeyError):
                 p.unlink(missing_ok=True)  # a block cut short while being written: run it again
         return out
@@ -131,14 +135,17 @@ def save_block(res: BlockResult, path: Path) -> None:
     np.savez(path, **arrays)
 
 
-def load_block(path: Path) -> BlockResult:
+def load_block(path: Path, block_type: type = BlockResult):
     with np.load(path) as z:
         data = {k: z[k] for k in z.files}
     derived: dict[str, list] = {}
     for k in [k for k in data if k.startswith("derived__")]:
         _, name, i = k.split("__")
         derived.setdefault(name, [None, None, None])[int(i)] = data.pop(k)
-    kw = {f.name: data.get(f.name) for f in fields(BlockResult) if f.name != "derived"}
+    names = [f.name for f in fields(block_type)]
+    kw = {n: data.get(n) for n in names if n != "derived"}
     kw["block"] = int(kw["block"])
     kw["n_runs"] = int(kw["n_runs"])
-    return BlockResult(derived={k: tuple(v) for k, v in derived.items()}, **kw)
+    if "derived" in names:
+        kw["derived"] = {k: tuple(v) for k, v in derived.items()}
+    return block_type(**kw)

@@ -17,6 +17,10 @@ import cloudpickle
 from navsofe.estimation.montecarlo import BlockResult, run_block
 from navsofe.estimation.problem import Prepared, Problem
 
+#: The default block kernel: (prepare, run) with ``run(problem, seed, runs, block, prepared)``.
+#: Another study (a filter chain: :func:`navsofe.estimation.chain.run_chain_block`) passes its own.
+PROBLEM_KERNEL = (Prepared, run_block)
+
 
 def _worker_main(conn, payload: bytes) -> None:
     """A worker process: build the problem once, then run each block the parent sends,
@@ -26,8 +30,8 @@ def _worker_main(conn, payload: bytes) -> None:
     # workers at once), so a worker neither prints a traceback nor finishes its block
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        problem = cloudpickle.loads(payload)
-        prep, failed = Prepared(problem), None
+        problem, (prepare, run) = cloudpickle.loads(payload)
+        prep, failed = prepare(problem), None
     except BaseException as exc:  # reported with the first block
         failed = exc
     while True:
@@ -41,7 +45,7 @@ def _worker_main(conn, payload: bytes) -> None:
         try:
             if failed is not None:
                 raise failed
-            msg = ("ok", run_block(problem, seed, range(start, stop), block, prep))
+            msg = ("ok", run(problem, seed, range(start, stop), block, prep))
         except Exception as exc:
             msg = ("error", exc)
         try:
@@ -50,7 +54,8 @@ def _worker_main(conn, payload: bytes) -> None:
             conn.send(("error", RuntimeError(f"{type(msg[1]).__name__}: {msg[1]}")))
 
 
-def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]]) -> Iterator[BlockResult]:
+def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]],
+               kernel=PROBLEM_KERNEL) -> Iterator[BlockResult]:
     """Run Monte Carlo blocks one after the other in this process.
 
     Parameters
@@ -61,18 +66,22 @@ def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int
         The study's seed.
     blocks : sequence of (int, int, int)
         (block number, first run, end run) of each block.
+    kernel : tuple of (callable, callable), optional
+        ``(prepare, run)`` of a block (default :data:`PROBLEM_KERNEL`).
 
     Yields
     ------
     BlockResult
         Each block's sums, in the order given.
     """
-    prep = Prepared(problem)
+    prepare, run = kernel
+    prep = prepare(problem)
     for b, a, z in blocks:
-        yield run_block(problem, seed, range(a, z), b, prep)
+        yield run(problem, seed, range(a, z), b, prep)
 
 
-def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], workers: int) -> Iterator[BlockResult]:
+def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], workers: int,
+                  kernel=PROBLEM_KERNEL) -> Iterator[BlockResult]:
     """Run Monte Carlo blocks on local worker processes.
 
     Parameters
@@ -85,6 +94,8 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
         (block number, first run, end run) of each block.
     workers : int
         Worker processes (fork on POSIX, spawn elsewhere).
+    kernel : tuple of (callable, callable), optional
+        ``(prepare, run)`` of a block (default :data:`PROBLEM_KERNEL`).
 
     Yields
     ------
@@ -92,7 +103,7 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
         Each block's sums as it finishes (:func:`navsofe.estimation.combine_blocks` merges them
         in block order, so the result does not depend on the order).
     """
-    payload = cloudpickle.dumps(problem)
+    payload = cloudpickle.dumps((problem, kernel))
     # fork (POSIX): workers inherit the imported modules, start fast, and plain scripts
     # without an ``if __name__ == "__main__"`` guard work; spawn elsewhere.
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
@@ -152,11 +163,12 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
 
 
 def _dask_block(payload: bytes, seed: int, block: int, start: int, stop: int) -> BlockResult:
-    problem = cloudpickle.loads(payload)
-    return run_block(problem, seed, range(start, stop), block)
+    problem, (_prepare, run) = cloudpickle.loads(payload)
+    return run(problem, seed, range(start, stop), block, None)
 
 
-def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], scheduler) -> Iterator[BlockResult]:
+def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], scheduler,
+             kernel=PROBLEM_KERNEL) -> Iterator[BlockResult]:
     """Run Monte Carlo blocks on a Dask distributed cluster.
 
     Parameters
@@ -169,6 +181,8 @@ def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]]
         (block number, first run, end run) of each block.
     scheduler : str or distributed.Client
         A scheduler address or a client.
+    kernel : tuple of (callable, callable), optional
+        ``(prepare, run)`` of a block (default :data:`PROBLEM_KERNEL`).
 
     Yields
     ------
@@ -181,7 +195,7 @@ def run_dask(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]]
     own = not isinstance(scheduler, Client)
     client = Client(scheduler) if own else scheduler
     try:
-        payload = client.scatter(cloudpickle.dumps(problem), broadcast=True)
+        payload = client.scatter(cloudpickle.dumps((problem, kernel)), broadcast=True)
         futs = [client.submit(_dask_block, payload, seed, b, a, z, pure=False) for b, a, z in blocks]
         for f in das_completed(futs):
             yield f.result()
