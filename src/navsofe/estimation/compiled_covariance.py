@@ -110,19 +110,12 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     dsig = np.zeros((n_out, len(names)), dtype=dtype)
     drows = np.zeros((n_out, len(names), nf), dtype=dtype)
     res_sig = np.zeros(len(prep.scalars), dtype=dtype)
-    rows_cache: dict[int, tuple] = {}
+    rows = DecorrelatedRows(prep, q, dtype)
 
     def rows_of(i, t):
         """Sequential-scalar filter rows (kernel order) and variances of measurement i at t."""
-        if i in rows_cache:
-            return rows_cache[i]
-        out = prep.measurement_rows(i, t)
-        Ht, Rt, Hf, Rf = out
-        _, _, Hs, rs = decorrelate_pair(Ht, Rt, Hf, Rf, prep.pairs[i][0].name)
-        res = (np.asarray(Hs, dtype=dtype)[:, q], np.asarray(rs, dtype=dtype))
-        if prep._rows_cache.get(i) is out:  # a constant measurement
-            rows_cache[i] = res
-        return res
+        _, _, Hs, rs = rows(i, t)
+        return Hs, rs
 
     chunk = _Chunk(dtype, c, q[c:] - c)
     counter = {"isc": 0}
@@ -218,6 +211,32 @@ def run_matched(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         nonpositive_innovations=int(bad["n"]),
     )
 
+
+
+class DecorrelatedRows:
+    """The decorrelated measurement rows of a prepared problem, cached for constant measurements.
+
+    ``rows(i, t)`` gives (Ht, rt, Hs, rs): the truth rows (internal order) and variances and the
+    filter's sequential-scalar rows (in the kernel's state order ``q``) and variances of
+    measurement i at t, after :func:`~navsofe.estimation.whitening.decorrelate_pair`.
+    """
+
+    def __init__(self, prep: Prepared, q: np.ndarray, dtype) -> None:
+        self.prep, self.q, self.dtype = prep, q, dtype
+        self.cache: dict[int, tuple] = {}
+
+    def __call__(self, i: int, t: float) -> tuple:
+        if i in self.cache:
+            return self.cache[i]
+        prep = self.prep
+        out = prep.measurement_rows(i, t)
+        Ht, Rt, Hf, Rf = out
+        Ht, rt, Hs, rs = decorrelate_pair(Ht, Rt, Hf, Rf, prep.pairs[i][0].name)
+        res = (np.asarray(Ht, dtype=float), np.asarray(rt, dtype=float),
+               np.asarray(Hs, dtype=self.dtype)[:, self.q], np.asarray(rs, dtype=self.dtype))
+        if prep._rows_cache.get(i) is out:  # a constant measurement
+            self.cache[i] = res
+        return res
 
 class _State:
     """The filter covariance in kernel order: U-D factors (L = U^T, d) or blocks (P_cc, P_cd, P_dd).

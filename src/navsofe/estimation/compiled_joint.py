@@ -20,11 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from navsofe.estimation.compiled_covariance import _Chunk, _State, kernel_order
+from navsofe.estimation.compiled_covariance import DecorrelatedRows, _Chunk, _State, kernel_order
 from navsofe.estimation.covariance import CovarianceResult, _apply_resets, initial_joint
 from navsofe.estimation.discretize import _psd_sqrt
 from navsofe.estimation.problem import Prepared, Problem, substeps
-from navsofe.estimation.whitening import decorrelate_pair
 
 __all__ = ["JointFallbackError", "initial_factor", "pattern_maps", "run_joint", "sparse_maps", "sparse_rows"]
 
@@ -275,20 +274,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     n_sc = len(prep.scalars)
     res_sig = np.zeros(n_sc)
     res_true = np.zeros(n_sc)
-    rows_cache: dict[int, tuple] = {}
-
-    def rows_of(i, t):
-        """Decorrelated truth rows (internal order) and filter rows (kernel order) of measurement i at t."""
-        if i in rows_cache:
-            return rows_cache[i]
-        out = prep.measurement_rows(i, t)
-        Ht, Rt, Hf, Rf = out
-        Ht, rt, Hf, rf = decorrelate_pair(Ht, Rt, Hf, Rf, prep.pairs[i][0].name)
-        res = (np.asarray(Ht, dtype=float), np.asarray(rt, dtype=float), np.asarray(Hf, dtype=float)[:, q],
-               np.asarray(rf, dtype=float))
-        if prep._rows_cache.get(i) is out:  # a constant measurement
-            rows_cache[i] = res
-        return res
+    rows_of = DecorrelatedRows(prep, q, np.float64)  # truth rows (internal order), filter rows (kernel order)
 
     fchunk = _Chunk(np.float64, c, q[c:] - c)
     tchunk = _Chunk(np.float64, prep.st.nc, np.arange(nt - prep.st.nc))
