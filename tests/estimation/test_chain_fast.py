@@ -91,6 +91,21 @@ def test_outage_and_satellite_change_equal_the_reference():
     assert any(truth.reset(t) for t in truth.reset_times() if 0 < t <= 900), "no satellite change in the run"
     ref, fast = _compare(chain)
     assert ("compiled" in fast.form) == HAVE_NUMBA and "compiled" not in ref.form
+    _rows_table_equals_first_rows(chain)
+
+
+def _rows_table_equals_first_rows(chain):
+    """The first filter's rows of all epochs at once (vectorised over time) equal
+    ``_Chain.first_rows`` epoch by epoch."""
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import _first_rows_table
+
+    c = _Chain(chain)
+    table = _first_rows_table(c)
+    assert len(table) == sum(len(ev.updates) for _t, ev, _u in c.events if ev is not None)
+    for (i, t), rows in table.items():
+        for a, b in zip(rows, c.first_rows(i, t), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(b))))
 
 
 def test_unknown_path_is_refused():

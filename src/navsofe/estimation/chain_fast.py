@@ -144,6 +144,65 @@ def _plans(c, plan):
     return out
 
 
+def _first_rows_table(c) -> dict:
+    """(i, t) -> (a, h1, r_t, r_f) of every first-filter update of the time line, as
+    :meth:`~navsofe.estimation.chain._Chain.first_rows`, with the rows of all epochs of a
+    measurement from one vectorised call where its truth and filter models have
+    ``jacobians_at(times)`` (the receiver's rows: every channel at every epoch at once; the
+    per-time ``jacobian`` otherwise) and the joint rows a = [H_t - h1 T1, h1, 0] formed for all
+    epochs together."""
+    from navsofe.estimation.chain import _whiten
+    from navsofe.estimation.problem import _constant
+
+    pr = c.prep
+    times: dict[int, list[float]] = {}
+    for tev, ev, _upd2 in c.events:
+        for i, _comps in (ev.updates if ev is not None else ()):
+            times.setdefault(i, []).append(tev)
+    table: dict = {}
+    for i, ts in times.items():
+        mt, mf = pr.pairs[i]
+        if _constant(mt) and _constant(mf):
+            continue  # one cached row set (first_rows)
+        Ht = _rows_at(mt, ts)
+        Hf = _rows_at(mf, ts)
+        counts = [len(np.atleast_2d(h)) for h in Ht]
+        Ht = np.concatenate([np.atleast_2d(h) for h in Ht])[:, pr.st.order]
+        Hf = np.concatenate([np.atleast_2d(h) for h in Hf])[:, pr.sf.order]
+        dt, df = _diagonal_noise(mt, ts), _diagonal_noise(mf, ts)
+        if dt is not None and df is not None:  # diagonal R (the receiver's channels): no whitening
+            rt, rf = np.concatenate(dt), np.concatenate(df)
+        else:
+            rt, rf = np.empty(len(Ht)), np.empty(len(Ht))
+            lo = 0
+            for t, m in zip(ts, counts, strict=True):
+                Rt, Rf = np.atleast_2d(mt.noise(t)), np.atleast_2d(mf.noise(t))
+                sl = slice(lo, lo + m)
+                Ht[sl], Hf[sl], rt[sl], rf[sl] = _whiten(Ht[sl], Hf[sl], Rt, Rf)
+                lo += m
+        a = np.zeros((len(Ht), c.n))
+        a[:, :c.nt] = Ht - Hf @ c.T1
+        a[:, c.nt:c.nt + c.n1] = Hf
+        Hf = np.ascontiguousarray(Hf)
+        lo = 0
+        for t, m in zip(ts, counts, strict=True):
+            table[i, t] = (a[lo:lo + m], Hf[lo:lo + m], rt[lo:lo + m], rf[lo:lo + m])
+            lo += m
+    return table
+
+
+def _rows_at(m, times) -> list:
+    """A measurement's nominal rows at many times (model order): ``jacobians_at`` where it has it."""
+    many = getattr(m, "jacobians_at", None)
+    return many(times) if many is not None else [m.jacobian(None, t) for t in times]
+
+
+def _diagonal_noise(m, times) -> list | None:
+    """``diagonal_noise_at(times)`` of a measurement whose R is diagonal, else None."""
+    f = getattr(m, "diagonal_noise_at", None)
+    return None if f is None else f(times)
+
+
 def _sparse_rows(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """W in sparse rows: (ptr, col, val), row i holding col/val[ptr[i]:ptr[i + 1]]."""
     r, c = np.nonzero(W)
@@ -207,6 +266,7 @@ def run_fast(c, progress):
     plan_t, plan_1, plan_2 = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
     fdyn = p1.filter.system.dynamics
+    rows1 = _first_rows_table(c)
     k = 0
     for tev, ev, upd2 in c.events:
         for ts, h in substeps(t, tev, c.step_limit):
@@ -235,7 +295,8 @@ def run_fast(c, progress):
                 J.reset(idx, cov)
         if ev is not None:
             for i, _comps in ev.updates:
-                a, hf, rt, rf = c.first_rows(i, tev)
+                hit = rows1.get((i, tev))
+                a, hf, rt, rf = hit if hit is not None else c.first_rows(i, tev)
                 nonpos += kernels.update_first(*blocks, J.P1, J.Tr, a, _c(hf), _c(rf), _c(rt))
         for j, comps in upd2:
             a, hf, rt, rf, _cx, _cr = c.second_rows(j, tev, J.P1)

@@ -45,7 +45,7 @@ from navsofe.estimation.system import (
 )
 from navsofe.models.generic import ReducedFilter
 from navsofe.models.gps import INS_LOCAL, NominalTrajectory
-from navsofe.models.gps.geometry import ins_indicated_nominal
+from navsofe.models.gps.geometry import ins_indicated_nominal, ins_indicated_nominal_many
 
 __all__ = [
     "AugmentedMarkov",
@@ -168,6 +168,13 @@ def _parent_rows(parent: Measurement, t: float) -> np.ndarray:
     return H
 
 
+def _padded_parent_rows(parent: Measurement, times):
+    """The parent's nominal rows of every channel at ``times`` (``padded_jacobians``), or None
+    where it has no such batch."""
+    f = getattr(parent, "padded_jacobians", None)
+    return None if f is None else f(times)
+
+
 class ReceiverTruthMeasurement(Measurement):
     """The true pseudorange/delta-range residual of a receiver without INS: the integrated
     measurement's truth row with its INS columns zeroed (the receiver's own position error is
@@ -188,6 +195,22 @@ class ReceiverTruthMeasurement(Measurement):
         H = np.array(_parent_rows(self.parent, t))
         H[..., self.ins_idx] = 0.0
         return H
+
+    def jacobians_at(self, times) -> list[np.ndarray]:
+        """:meth:`jacobian` at many times (the parent's rows of all of them at once where it
+        has them: :meth:`~navsofe.models.gps.measurements.ChannelMeasurement.jacobians_at`)."""
+        padded = _padded_parent_rows(self.parent, times)
+        if padded is None:
+            return [self.jacobian(None, t) for t in times]
+        H, active = padded
+        H = H.copy()
+        H[..., self.ins_idx] = 0.0
+        return [H[k, ch] for k, ch in enumerate(active)]
+
+    def diagonal_noise_at(self, times) -> list[np.ndarray] | None:
+        """The parent's noise diagonals at many times (None where it has none)."""
+        f = getattr(self.parent, "diagonal_noise_at", None)
+        return None if f is None else f(times)
 
     def h(self, x, t):
         return np.asarray(x) @ self.jacobian(None, t).T
@@ -221,6 +244,29 @@ class ReceiverMeasurement(Measurement):
         out[:, 6] = H[:, self.i_bias]
         out[:, 7] = H[:, self.i_drift]
         return out
+
+    def jacobians_at(self, times) -> list[np.ndarray]:
+        """:meth:`jacobian` at many times: the parent's rows at once and the pseudo-inverses of
+        the INS Jacobians [J_r; J_v] (K, 6, 7) in one batched call (the same values to round-off)."""
+        padded = _padded_parent_rows(self.parent, times)
+        if padded is None:
+            return [self.jacobian(None, t) for t in times]
+        H, active = padded
+        rows = np.array([self.nominal.at(float(t)) for t in times]).reshape(-1, 7)
+        _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
+        pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))  # (K, 7, 6)
+        out = np.zeros(H.shape[:2] + (8,))
+        out[..., 0:6] = H[..., self.ins_idx] @ pinv
+        out[..., 6] = H[..., self.i_bias]
+        out[..., 7] = H[..., self.i_drift]
+        return [out[k, ch] for k, ch in enumerate(active)]
+
+    def diagonal_noise_at(self, times) -> list[np.ndarray] | None:
+        """:meth:`noise`'s diagonals at many times (None where the parent has none)."""
+        f = getattr(self.parent, "diagonal_noise_at", None)
+        if f is None:
+            return None
+        return [np.full(len(d), self._R) for d in f(times)] if self._R is not None else f(times)
 
     def h(self, x, t):
         return np.asarray(x) @ self.jacobian(None, t).T

@@ -185,22 +185,23 @@ def ins_indicated(nominal_row: np.ndarray, xi: np.ndarray | None, jacobian: bool
     A = angle_map(lat, alpha)
     xi = np.zeros(7) if xi is None else np.asarray(xi, dtype=float)
     dq = xi[..., 0:3] @ A.T  # (δΦ, δλ, δα)
-    lat_c = lat + dq[..., 0]
-    lon_c = lon + dq[..., 1]
-    alpha_c = alpha + dq[..., 2]
-    h_c = alt + xi[..., 6]
+    return _indicated(lat + dq[..., 0], lon + dq[..., 1], alt + xi[..., 6], alpha + dq[..., 2],
+                      vel[0] + xi[..., 3], vel[1] + xi[..., 4], vel[2] + xi[..., 5], A, jacobian)
+
+
+def _indicated(lat_c, lon_c, h_c, alpha_c, vx, vy, vz, A, jacobian: bool):
+    """r, v (and J_r, J_v) at the indicated (Φ_c, λ_c, h_c, α_c) and true-frame velocity
+    (vx, vy, vz) (arrays of one shape), with the angle map A (3, 3) or (..., 3, 3):
+    :func:`ins_indicated`'s equations."""
     r = earth.geodetic_to_ecef(lat_c, lon_c, h_c)
     east, north, up, sp, cp = _enu_axes(lat_c, lon_c)
     ca, sa = np.cos(alpha_c), np.sin(alpha_c)
-    vx = vel[0] + xi[..., 3]
-    vy = vel[1] + xi[..., 4]
-    vz = vel[2] + xi[..., 5]
     ve = ca * vx - sa * vy
     vn = sa * vx + ca * vy
     v = ve[..., None] * east + vn[..., None] * north + vz[..., None] * up
     if not jacobian:
         return r, v
-    shape = xi.shape[:-1]
+    shape = np.shape(lat_c)
     m_r = earth.meridian_radius(lat_c) + h_c
     n_r = earth.transverse_radius(lat_c) + h_c
     dr_dq = np.stack([m_r[..., None] * north, (n_r * cp)[..., None] * east, np.zeros_like(up)], axis=-1)
@@ -216,6 +217,30 @@ def ins_indicated(nominal_row: np.ndarray, xi: np.ndarray | None, jacobian: bool
     y_t = -sa[..., None] * east + ca[..., None] * north
     J_v[..., :, 3:6] = np.stack([x_t, y_t, up + 0.0 * x_t], axis=-1)
     return r, v, J_r, J_v
+
+
+def ins_indicated_nominal_many(rows: np.ndarray) -> tuple:
+    """:func:`ins_indicated` at zero INS error with the Jacobians for K nominal rows at once.
+
+    Parameters
+    ----------
+    rows : numpy.ndarray, shape (K, 7)
+        (lat, lon [rad], alt [m], alpha [rad], Vx, Vy, Vz [m/s]) per time.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        r (K, 3) [m], v (K, 3) [m/s], J_r (K, 3, 7), J_v (K, 3, 7): the same values as
+        :func:`ins_indicated_nominal` row by row (to round-off).
+    """
+    rows = np.asarray(rows, dtype=float).reshape(-1, 7)
+    lat, lon, alt, alpha = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3]
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    sec, tl = 1.0 / np.cos(lat), np.tan(lat)
+    z = np.zeros_like(lat)
+    A = np.stack([np.stack([-ca, sa, z], axis=-1), np.stack([sa * sec, ca * sec, z], axis=-1),
+                  np.stack([-sa * tl, -ca * tl, z + 1.0], axis=-1)], axis=-2)  # angle_map per row
+    return _indicated(lat, lon, alt, alpha, rows[:, 4], rows[:, 5], rows[:, 6], A, True)
 
 
 _NOMINAL_CACHE: dict[bytes, tuple] = {}

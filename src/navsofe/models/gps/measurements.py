@@ -49,7 +49,7 @@ from navsofe.gnss.geometry import elevation_azimuth
 from navsofe.models.base import LinearMeasurement
 
 from . import parameters as par
-from .geometry import INS_LOCAL, ins_indicated, ins_indicated_nominal
+from .geometry import INS_LOCAL, ins_indicated, ins_indicated_nominal, ins_indicated_nominal_many
 from .model import GPSErrorDynamics
 
 
@@ -110,6 +110,8 @@ class ChannelMeasurement(Measurement):
     # -- geometry at one time, cached --
     #: schedule epochs whose geometry is computed together on a cache miss
     PREFETCH = 256
+    #: epochs whose geometry is kept (a run's epochs are visited by its time line, then by the rows)
+    GEOMETRY_CACHE = 16384
 
     def geometry(self, t: float) -> tuple:
         """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t."""
@@ -141,7 +143,7 @@ class ChannelMeasurement(Measurement):
         rv = list(zip(r_all, v_all, strict=True))
         r = np.array(r_all)
         s_all, sd_all = self.gps.satellites_many(np.array(times), sats, r)
-        if len(self._geo) > 4096:
+        if len(self._geo) > self.GEOMETRY_CACHE:
             self._geo.clear()
         for k, x in enumerate(times):
             ch = np.nonzero(sats[k] >= 0)[0]
@@ -235,7 +237,7 @@ class ChannelMeasurement(Measurement):
         return H
 
     def noise(self, t: float) -> np.ndarray:
-        return self._R * np.eye(len(self.geometry(t)[0]))
+        return self.noise_variance() * np.eye(len(self.geometry(t)[0]))
 
     def _sat_error(self, x: np.ndarray, ch: np.ndarray) -> np.ndarray:
         """δs in GPS ECEF (..., m, 3) from the Litton-frame satellite states."""
@@ -247,6 +249,89 @@ class ChannelMeasurement(Measurement):
             return None, np.zeros(self.n), ()
         x = np.asarray(x, dtype=float)
         return x, x, x.shape[:-1]
+
+
+    # -- rows: the geometric columns (per subclass) and the fixed ones --
+    def _geometric_rows(self, s, sd, r_ins, v_ins, J_r, J_v, ds, t):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _fixed_columns(self, H: np.ndarray, ch: np.ndarray, t: float) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _assemble(self, H_ins: np.ndarray, hs: np.ndarray, ch: np.ndarray, shape: tuple, t: float) -> np.ndarray:
+        """H (shape + (m, n)) from the INS and satellite-state columns and the fixed ones."""
+        m = len(ch)
+        H = np.zeros(shape + (m, self.n))
+        H[..., self.ins_idx] = H_ins
+        rows = np.arange(m)
+        for a in range(3):
+            H[..., rows, self.i_sat[ch, a]] = hs[..., a]
+        self._fixed_columns(H, ch, t)
+        return H
+
+    #: whether :meth:`jacobians_at` evaluates its times together
+    batch_rows = True
+
+    def jacobians_at(self, times) -> list[np.ndarray]:
+        """``jacobian(None, t)`` at many times (a list of (m_t, n)), vectorised over time where
+        :attr:`batch_rows` (every channel's row at every time, the idle ones dropped), else
+        time by time; the same values to round-off.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        list of numpy.ndarray
+            The nominal rows of the active channels at each time.
+        """
+        padded = self.padded_jacobians(times)
+        if padded is None:
+            return [self.jacobian(None, t) for t in times]
+        H, active = padded
+        return [H[k, ch] for k, ch in enumerate(active)]
+
+    def noise_variance(self) -> float:
+        """The variance of each channel's scalar [m^2]: ``noise(t)`` is it times the identity."""
+        return self._R
+
+    def diagonal_noise_at(self, times) -> list[np.ndarray]:
+        """The diagonal of ``noise(t)`` at many times (a list of (m_t,)) [m^2]."""
+        padded = self.padded_jacobians(times)
+        active = padded[1] if padded is not None else [self.geometry(t)[0] for t in times]
+        var = self.noise_variance()
+        return [np.full(len(ch), var) for ch in active]
+
+    def padded_jacobians(self, times) -> tuple[np.ndarray, list[np.ndarray]] | None:
+        """Nominal rows of every channel at every time, (H (K, n_channels, n), the active
+        channels at each time), or None where :attr:`batch_rows` is False. The last call is
+        kept (the receiver's true and modelled rows share it)."""
+        if not self.batch_rows:
+            return None
+        times = [float(t) for t in times]
+        key = np.asarray(times).tobytes()
+        last = self.__dict__.get("_last_padded")
+        if last is not None and last[0] == key:
+            return last[1]
+        nch, K = self.gps.n_channels, len(times)
+        s, sd = np.zeros((K, nch, 3)), np.zeros((K, nch, 3))
+        rows = np.empty((K, 7))
+        active = []
+        for k, t in enumerate(times):
+            ch, row, _r, _v, sk, sdk = self.geometry(t)
+            s[k, ch], sd[k, ch], rows[k] = sk, sdk, row
+            active.append(ch)
+        r_ins, v_ins, J_r, J_v = ins_indicated_nominal_many(rows)
+        idle = np.ones((K, nch), dtype=bool)
+        for k, ch in enumerate(active):
+            idle[k, ch] = False
+        s[idle] = (2.0 * r_ins[:, None, :] + 1.0).repeat(nch, axis=1)[idle]  # any finite direction (dropped)
+        H_ins, hs = self._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, 0.0, None)
+        out = (self._assemble(H_ins, hs, np.arange(nch), (K,), times[0] if K else 0.0), active)
+        self._last_padded = (key, out)
+        return out
 
 
 class Pseudorange(ChannelMeasurement):
@@ -271,31 +356,41 @@ class Pseudorange(ChannelMeasurement):
         return z
 
     def _jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
-        ch, row, _r, _v, s, _sd = self.geometry(t)
+        ch, row, r, v, s, sd = self.geometry(t)
         _, xx, shape = self._prepare(x)
         if x is None:
-            r_ins, _, J_r, _ = ins_indicated_nominal(row)
+            r_ins, v_ins, J_r, J_v = ins_indicated_nominal(row)
         else:
-            r_ins, _, J_r, _ = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
-        d = s + self._sat_error(xx, ch) - r_ins[..., None, :]
+            r_ins, v_ins, J_r, J_v = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
+        H_ins, hs = self._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, self._sat_error(xx, ch), t)
+        return self._assemble(H_ins, hs, ch, shape, t)
+
+    def _geometric_rows(self, s, sd, r_ins, v_ins, J_r, J_v, ds, t):
+        """(INS columns (..., m, 7), satellite-state columns (..., m, 3)): +u^T J_r and
+        -u^T C_l^g with u the unit vector from r_ins to s + δs (leading axes broadcast: runs
+        of one time, or times)."""
+        d = s + ds - r_ins[..., None, :]
         u = d / np.linalg.norm(d, axis=-1, keepdims=True)  # (..., m, 3)
-        m = len(ch)
-        H = np.zeros(shape + (m, self.n))
-        H[..., self.ins_idx] = u @ J_r
-        hs = -np.einsum("...mi,ij->...mj", u, DCM_GPS_FROM_LITTON)
-        rows = np.arange(m)
-        for a in range(3):
-            H[..., rows, self.i_sat[ch, a]] = hs[..., a]
+        return u @ J_r, -np.einsum("...mi,ij->...mj", u, DCM_GPS_FROM_LITTON)
+
+    @property
+    def batch_rows(self) -> bool:
+        """Rows of many times at once without elevation-mapped states (their factors are per time)."""
+        return not self.i_mapped
+
+    def _fixed_columns(self, H: np.ndarray, ch: np.ndarray, t: float) -> None:
+        """The rows' unit columns (clock bias, atmosphere, code loop, channel bias, SA) and the
+        elevation-mapped ones at t."""
+        rows = np.arange(len(ch))
         H[..., self.i_bias] = 1.0
         if self.i_atm is not None:
             H[..., rows, self.i_atm[ch]] = 1.0
         H[..., rows, self.i_code[ch]] = 1.0
         if self.i_svb is not None:
             H[..., rows, self.i_svb[ch]] = 1.0
-        self._mapped_columns(H, t, ch)
         if self.i_sa is not None:
             H[..., rows, self.i_sa[ch]] = 1.0
-        return H
+        self._mapped_columns(H, t, ch)
 
 
 class DeltaRange(ChannelMeasurement):
@@ -317,10 +412,9 @@ class DeltaRange(ChannelMeasurement):
         #: white-FM clock phase noise over the count interval, c^2 h0 T / 2 [m^2] (0: the seed's clock)
         self.clock_noise = self.gps.clock_white_fm_variance(self.interval)
 
-    def noise(self, t: float) -> np.ndarray:
-        if not self.clock_noise:
-            return super().noise(t)
-        return (self._R + self.clock_noise) * np.eye(len(self.geometry(t)[0]))
+    def noise_variance(self) -> float:
+        """R plus the white-FM clock phase noise over the count [m^2]."""
+        return self._R + self.clock_noise if self.clock_noise else self._R
 
     def _rate_terms(self, x: np.ndarray, ch: np.ndarray) -> np.ndarray | float:
         """T (Σ flicker + sa_rate_k): the clock's flicker frequency and the SA rate over the count."""
@@ -383,39 +477,46 @@ class DeltaRange(ChannelMeasurement):
     def _jacobian(self, x: np.ndarray | None, t: float) -> np.ndarray:
         ch, row, r, v, s, sd = self.geometry(t)
         _, xx, shape = self._prepare(x)
-        T = self.interval
         if x is None:
             r_ins, v_ins, J_r, J_v = ins_indicated_nominal(row)
         else:
             r_ins, v_ins, J_r, J_v = ins_indicated(row, xx[..., self.ins_idx], jacobian=True)
-        ds = self._sat_error(xx, ch)
+        H_ins, hs = self._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, self._sat_error(xx, ch), t)
+        return self._assemble(H_ins, hs, ch, shape, t)
+
+    @property
+    def batch_rows(self) -> bool:
+        """The rows of many times at once (:meth:`jacobians_at`): the rate model (the difference
+        model's geometry at t - T is evaluated time by time)."""
+        return self.model == "rate"
+
+    def _geometric_rows(self, s, sd, r_ins, v_ins, J_r, J_v, ds, t):
+        """(INS columns (..., m, 7), satellite-state columns (..., m, 3)) of the rate or the
+        difference model (module docstring; leading axes broadcast)."""
+        T = self.interval
         d1 = s + ds - r_ins[..., None, :]
         rho1 = np.linalg.norm(d1, axis=-1, keepdims=True)
         u1 = d1 / rho1
-        m = len(ch)
-        H = np.zeros(shape + (m, self.n))
         if self.model == "rate":
             g = sd - v_ins[..., None, :]  # relative velocity (..., m, 3)
             # ∂(u·g)/∂d = (I − u uᵀ) g / ρ
             w = (g - np.sum(u1 * g, axis=-1, keepdims=True) * u1) / rho1
-            H[..., self.ins_idx] = T * (w @ J_r + u1 @ J_v)
-            hs = -T * np.einsum("...mi,ij->...mj", w, DCM_GPS_FROM_LITTON)
-        else:
-            r0, s0 = self._previous(t)
-            r_prev = r0 + (r_ins - r) - T * (v_ins - v)
-            d2 = s0 + ds - r_prev[..., None, :]
-            u2 = d2 / np.linalg.norm(d2, axis=-1, keepdims=True)
-            H[..., self.ins_idx] = u1 @ J_r - u2 @ (J_r - T * J_v)
-            hs = -np.einsum("...mi,ij->...mj", u1 - u2, DCM_GPS_FROM_LITTON)
-        rows = np.arange(m)
-        for a in range(3):
-            H[..., rows, self.i_sat[ch, a]] = hs[..., a]
+            return T * (w @ J_r + u1 @ J_v), -T * np.einsum("...mi,ij->...mj", w, DCM_GPS_FROM_LITTON)
+        _ch, _row, r, v, _s, _sd = self.geometry(t)
+        r0, s0 = self._previous(t)
+        r_prev = r0 + (r_ins - r) - T * (v_ins - v)
+        d2 = s0 + ds - r_prev[..., None, :]
+        u2 = d2 / np.linalg.norm(d2, axis=-1, keepdims=True)
+        return u1 @ J_r - u2 @ (J_r - T * J_v), -np.einsum("...mi,ij->...mj", u1 - u2, DCM_GPS_FROM_LITTON)
+
+    def _fixed_columns(self, H: np.ndarray, ch: np.ndarray, t: float) -> None:
+        """The rows' constant columns: T on the clock drift, the flicker states and the SA rate."""
+        T = self.interval
         H[..., self.i_drift] = T
         if self.i_flicker.size:
             H[..., self.i_flicker] = T
         if self.i_sa_rate is not None:
-            H[..., rows, self.i_sa_rate[ch]] = T
-        return H
+            H[..., np.arange(len(ch)), self.i_sa_rate[ch]] = T
 
 
 def _norm_difference(a: np.ndarray, b: np.ndarray, a_minus_b: np.ndarray) -> np.ndarray:
