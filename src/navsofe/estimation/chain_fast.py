@@ -19,7 +19,7 @@ from navsofe.estimation import _chain_kernels as kernels
 from navsofe.estimation.chain import _JointCovariance
 from navsofe.estimation.problem import substeps
 
-__all__ = ["run_fast"]
+__all__ = ["run_fast", "run_stepwise"]
 
 class _Tables:
     """Kernel arrays of each transition, kept while the same Transition object recurs."""
@@ -235,9 +235,87 @@ class _Joint:
     reset = _JointCovariance.reset
 
 
-def run_fast(c, progress):
+class _Window:
+    """Steps gathered for one compiled call (:func:`~navsofe.estimation._chain_kernels.run_steps`):
+    their stacked tables and the first filter's update groups after each of them."""
+
+    def __init__(self, c, J, size: int) -> None:
+        self.c, self.J, self.size = c, J, size
+        self.zero_d1 = np.zeros(c.n1)
+        self.clear()
+
+    def clear(self) -> None:
+        self.tt: list = []
+        self.f: list = []
+        self.per_step: list[int] = []
+        self.groups: list = []
+
+    def add(self, tt, phi1, q1, phi2, q2, d1) -> int:
+        """Append a step; returns the number of groups not yet applied (a flush first when full or
+        when the truth's driver columns change)."""
+        bad = 0
+        if self.tt and (len(self.tt) >= self.size or not _same_drv(self.tt[-1][2], tt[2])):
+            bad = self.flush()
+        self.tt.append(tt)
+        self.f.append((phi1, q1, phi2, q2, self.zero_d1 if d1 is None else d1))
+        self.per_step.append(0)
+        return bad
+
+    def attach(self, rows: list) -> None:
+        """The first filter's update groups [(a, h1, r_t, r_f)] after the last step added."""
+        self.groups.extend(rows)
+        self.per_step[-1] += len(rows)
+
+    def flush(self) -> int:
+        """Run the gathered steps and updates; returns the count of groups not applied."""
+        if not self.tt:
+            return 0
+        c, J = self.c, self.J
+        truth = [np.stack([t[i] for t in self.tt]) for i in (0, 1, 3, 4, 5, 6)]
+        f = [np.stack([x[i] for x in self.f]).astype(float, copy=False) for i in range(5)]
+        step_groups = np.concatenate([[0], np.cumsum(self.per_step)]).astype(np.int64)
+        if self.groups:
+            g_rows = np.concatenate([[0], np.cumsum([len(g[0]) for g in self.groups])]).astype(np.int64)
+            A, H, rt, rf = (np.concatenate([g[i] for g in self.groups]) for i in range(4))
+        else:
+            g_rows = np.zeros(1, np.int64)
+            A, H, rt, rf = np.zeros((0, c.n)), np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
+        bad = kernels.run_steps(*J.blocks(), J.P1, J.P2, J.Tr, *J.maps, truth[0], truth[1], self.tt[0][2], *truth[2:],
+                                *f, step_groups, g_rows, _c(A), _c(H), _c(rf), _c(rt))
+        self.clear()
+        return bad
+
+
+def _same_drv(a: np.ndarray, b: np.ndarray) -> bool:
+    return a is b or (a.shape == b.shape and np.array_equal(a, b))
+
+
+def _step_tables(c, plans, tab, nominal, k: int, ts: float, h: float) -> tuple:
+    """The kernel arrays of step k over [ts, ts + h]: truth tables, (Phi_1, Qd_1), (Phi_2, Qd_2)
+    and the first filter's nominal forcing d1 = s(t + h) - Phi_1 s(t) (None: zero)."""
+    plan_t, plan_1, plan_2 = plans
+    if plan_t is None:
+        tr_t, tr_1 = c.prep.transitions(ts, h)
+    elif plan_1 is None:
+        fdyn = c.prep.problem.filter.system.dynamics
+        tr_1 = c.prep.disc_f(*fdyn.matrices(ts + 0.5 * h), h)
+    tt = plan_t(k) if plan_t is not None else tab.truth(tr_t)
+    phi1, q1 = plan_1(k) if plan_1 is not None else tab.dense(tr_1)
+    phi2, q2 = plan_2(k) if plan_2 is not None else tab.dense(c.second_transition(ts, h))
+    if nominal is not None:  # as _Chain.forcing
+        d1 = nominal[1][k] - phi1 @ nominal[0][k]
+        d1 = d1 if np.any(d1) else None
+    else:
+        d1 = c.forcing(ts, h, phi1) if c.nominal is not None else None
+    return tt, phi1, q1, phi2, q2, None if d1 is None else np.ascontiguousarray(d1, dtype=float)
+
+
+def run_fast(c, progress, window: int = 64):
     """Covariance analysis of a prepared chain (:class:`navsofe.estimation.chain._Chain`) on
-    compiled steps (module docstring).
+    compiled steps (module docstring), driven a window at a time: the steps between the events
+    that need Python (a truth reset, a second-filter update, an output) and the first filter's
+    updates among them in one compiled call
+    (:func:`~navsofe.estimation._chain_kernels.run_steps`).
 
     Parameters
     ----------
@@ -245,12 +323,24 @@ def run_fast(c, progress):
         The chain's internal orders, maps and time line.
     progress : callable or None
         Called with the current time [s].
+    window : int
+        Most steps in one compiled call (1: one call per step, as :func:`run_stepwise`).
 
     Returns
     -------
     ChainResult
-        The same outputs as the reference path (to round-off).
+        The same outputs as the reference path (to round-off) and as :func:`run_stepwise`.
     """
+    return _run(c, progress, window)
+
+
+def run_stepwise(c, progress):
+    """:func:`run_fast` with one compiled call per step and per update (the earlier driver; the
+    same numbers to round-off)."""
+    return _run(c, progress, 0)
+
+
+def _run(c, progress, window: int):
     from navsofe.estimation.chain import _Outputs
 
     pr = c.prep
@@ -258,46 +348,41 @@ def run_fast(c, progress):
     J = _Joint(c)
     out = _Outputs(c)
     tab = _Tables()
-    zero_d1 = np.zeros(c.n1)
     nonpos = 0
     t = p1.t0
     blocks = J.blocks()
     plan = _step_plan(c)
-    plan_t, plan_1, plan_2 = _plans(c, plan)
+    plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
-    fdyn = p1.filter.system.dynamics
     rows1 = _first_rows_table(c)
+    win = _Window(c, J, window) if window > 0 else None
+    zero_d1 = np.zeros(c.n1)
     k = 0
     for tev, ev, upd2 in c.events:
+        stepped = False
         for ts, h in substeps(t, tev, c.step_limit):
-            if plan_t is None:
-                tr_t, tr_1 = c.prep.transitions(ts, h)
-            elif plan_1 is None:
-                tr_1 = c.prep.disc_f(*fdyn.matrices(ts + 0.5 * h), h)
-            if plan_2 is None:
-                tr_2 = c.second_transition(ts, h)
-            tt = plan_t(k) if plan_t is not None else tab.truth(tr_t)
-            phi1, q1 = plan_1(k) if plan_1 is not None else tab.dense(tr_1)
-            phi2, q2 = plan_2(k) if plan_2 is not None else tab.dense(tr_2)
-            if nominal is not None:  # d1 = s(t + h) - Phi_1 s(t), as _Chain.forcing
-                d1 = nominal[1][k] - phi1 @ nominal[0][k]
-                d1 = d1 if np.any(d1) else None
-            else:
-                d1 = c.forcing(ts, h, phi1) if c.nominal is not None else None
+            tt, phi1, q1, phi2, q2, d1 = _step_tables(c, plans, tab, nominal, k, ts, h)
             k += 1
-            kernels.propagate_chain(*blocks, *tt, phi1, phi2, J.Tr, *J.maps,
-                                    zero_d1 if d1 is None else np.ascontiguousarray(d1, dtype=float))
+            stepped = True
+            if win is not None:
+                nonpos += win.add(tt, phi1, q1, phi2, q2, d1)
+                continue
+            kernels.propagate_chain(*blocks, *tt, phi1, phi2, J.Tr, *J.maps, zero_d1 if d1 is None else d1)
             kernels.propagate_filter(J.P1, phi1, q1)
             kernels.propagate_filter(J.P2, phi2, q2)
         t = tev
+        first = [] if ev is None else [rows1.get((i, tev)) or c.first_rows(i, tev) for i, _comps in ev.updates]
+        python = bool(upd2) or (ev is not None and (ev.reset or ev.output is not None)) or not stepped
+        if win is not None:
+            if not python:
+                win.attach([(a, _c(hf), _c(rt), _c(rf)) for a, hf, rt, rf in first])
+                continue
+            nonpos += win.flush()
         if ev is not None and ev.reset:
             for idx, cov in pr.resets(tev)[0]:
                 J.reset(idx, cov)
-        if ev is not None:
-            for i, _comps in ev.updates:
-                hit = rows1.get((i, tev))
-                a, hf, rt, rf = hit if hit is not None else c.first_rows(i, tev)
-                nonpos += kernels.update_first(*blocks, J.P1, J.Tr, a, _c(hf), _c(rf), _c(rt))
+        for a, hf, rt, rf in first:
+            nonpos += kernels.update_first(*blocks, J.P1, J.Tr, a, _c(hf), _c(rf), _c(rt))
         for j, comps in upd2:
             a, hf, rt, rf, _cx, _cr = c.second_rows(j, tev, J.P1)
             res, res_t = np.empty(len(rf)), np.empty(len(rf))
@@ -309,6 +394,8 @@ def run_fast(c, progress):
             out.record(ev.output, tev, J.PEE, J.P1, J.P2, J.m[c.nt:])
         if progress is not None:
             progress(tev)
+    if win is not None:
+        nonpos += win.flush()
     return out.result(nonpos, form="filter chain: joint [x; e1; e2] covariance on compiled structured steps, "
                                     "Joseph-form scalar filter updates")
 

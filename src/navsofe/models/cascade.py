@@ -403,6 +403,9 @@ class ReceiverOutput:
         Fixed sigma per axis [m or m/s].
     n_truth, n_first : int
         State counts of the truth and the receiver filter.
+    schedule : Schedule, optional
+        When the rows are asked (their geometry is then computed many epochs at a time; set by
+        :func:`receiver_output_measurement`).
     """
 
     quantity: str
@@ -415,12 +418,33 @@ class ReceiverOutput:
     sigma: float
     n_truth: int
     n_first: int = 8
+    schedule: Schedule | None = None
+
+    #: epochs whose geometry is computed together on a cache miss (the schedule's next ones)
+    PREFETCH = 512
 
     def _geometry(self, t: float):
-        row = self.nominal.at(float(t))
-        C = frames.dcm_nav_from_gps(row[0], row[1])
-        _r, _v, J_r, J_v = ins_indicated_nominal(row)
-        return C, (J_r if self.quantity == "position" else J_v)
+        """(C_en (3, 3), J (3, 7)) at t: the schedule's next epochs computed together on a miss
+        (:func:`~navsofe.models.gps.geometry.ins_indicated_nominal_many`; the same values)."""
+        t = float(t)
+        cache = self.__dict__.setdefault("_geo", {})
+        hit = cache.get(t)
+        if hit is None:
+            times = [t]
+            sch = self.schedule
+            if sch is not None and sch.times is None and sch.period:
+                ahead = sch.times_in(t, t + sch.period * (self.PREFETCH - 1))
+                times += [float(x) for x in ahead if x > t + 1e-9]
+            rows = np.array([self.nominal.at(x) for x in times])
+            C = frames.dcm_nav_from_gps(rows[:, 0], rows[:, 1])
+            _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
+            J = J_r if self.quantity == "position" else J_v
+            if len(cache) > 4 * self.PREFETCH:
+                cache.clear()
+            for k, x in enumerate(times):
+                cache[x] = (C[k], J[k])
+            hit = cache[t]
+        return hit
 
     def truth_rows(self, t: float):
         """Cx = C_en J (on the truth's INS states), Cr = -C_en (on the receiver's p or v), R_t = 0."""
@@ -435,12 +459,14 @@ class ReceiverOutput:
     def filter_rows(self, t: float, p_first: np.ndarray):
         """The INS filter's rows (C_en J on its LN-93 states, -C_en on its Markov states) and R."""
         C, J = self._geometry(t)
-        pos = {int(k): j for j, k in enumerate(self.keep)}
+        pairs = self.__dict__.get("_pairs")
+        if pairs is None:  # (columns of C J, filter columns) of the INS states the filter keeps
+            pos = {int(k): j for j, k in enumerate(self.keep)}
+            kept = [(col, pos[int(k)]) for col, k in enumerate(self.ins_idx) if int(k) in pos]
+            pairs = self._pairs = (np.array([a for a, _b in kept], int), np.array([b for _a, b in kept], int))
         nk = len(self.keep)
         h = np.zeros((3, nk + self.n_markov))
-        for col, k in enumerate(self.ins_idx):
-            if int(k) in pos:
-                h[:, pos[int(k)]] = (C @ J)[:, col]
+        h[:, pairs[1]] = (C @ J)[:, pairs[0]]
         off = 0 if self.quantity == "position" else 3
         if self.n_markov:
             h[:, nk + off:nk + off + 3] = -C
@@ -471,6 +497,8 @@ def receiver_output_measurement(name: str, out: ReceiverOutput, schedule: Schedu
         For :class:`~navsofe.estimation.chain.SecondFilter`.
     """
     unit = "m" if out.quantity == "position" else "m/s"
+    if out.schedule is None:
+        out.schedule = schedule
     return LinkedMeasurement(name, schedule, lambda t: ["east", "north", "up"], out.truth_rows, out.filter_rows, unit)
 
 

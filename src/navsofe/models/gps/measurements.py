@@ -104,7 +104,8 @@ class ChannelMeasurement(Measurement):
             np.array([states.index(f"{gps_prefix}.ch{k}.bias") for k in range(1, nc + 1)])
             if gps.bias_drift else None
         )
-        self._geo: dict[float, tuple] = {}
+        #: t -> geometry, shared by the channel measurements of one GPS model (it depends on t only)
+        self._geo: dict[float, tuple] = gps.__dict__.setdefault("_channel_geometry", {})
         self._h_nominal: dict[float, np.ndarray] = {}
 
     # -- geometry at one time, cached --
