@@ -33,6 +33,7 @@ from navsofe.estimation.filter_covariance import (
 from navsofe.estimation.nonlinear_truth import nonlinear_truth
 from navsofe.estimation.problem import FILTER_PATHS, Prepared, Problem, blas_single_thread, substeps
 from navsofe.estimation.reduction import combine_pieces, dyadic_pieces, piece_means, piece_moments
+from navsofe.estimation.second_order import SecondOrderTerm, second_order_applies
 from navsofe.estimation.ud import joseph_update, ud_factor, ud_to_cov, ud_update_inplace
 from navsofe.estimation.whitening import decorrelate
 
@@ -142,17 +143,18 @@ def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: P
                for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
     X, Xh, Pf0 = _initial_draws(prep, streams)
     design = problem.filter
-    if design.linearization == "estimate" and carried_applies(design.update, design.dtype):
+    truth_nl = nonlinear_truth(prep)
+    second = second_order_applies(design.second_order, design.linearization, truth_nl is not None)
+    if design.linearization == "estimate" and carried_applies(design.update, design.dtype) and not second:
         filt = CarriedRunFilters(prep, Pf0, len(streams), lambda P: _RunFilters(P, len(streams), "ud", np.float64))
-    elif design.linearization == "estimate":
-        filt = _RunFilters(Pf0, len(streams), design.update, design.dtype)
+    elif design.linearization == "estimate":  # the second-order term: covariance form (second_order.py)
+        filt = _RunFilters(Pf0, len(streams), design.update, design.dtype, SecondOrderTerm() if second else None)
     else:
         filt = _SharedFilter(Pf0, design.update, design.dtype)
     Xh = Xh.astype(design.dtype)
     noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
     sums = _BlockSums(prep, runs)
     relin = relinearization(prep) if design.linearization == "estimate" else None
-    truth_nl = nonlinear_truth(prep)
     if relin is not None:
         relin.midpoint = truth_nl is not None
     t = problem.t0
@@ -302,9 +304,11 @@ def _accepted(r: np.ndarray, sig: np.ndarray, threshold: float | None) -> np.nda
 class _RunFilters:
     """Extended Kalman filters, one covariance per run (``linearization = "estimate"``):
     H relinearised about each run's estimate, the scalar updates Bierman's on per-run U-D
-    factors (formed at each epoch, seed eqs 2.34-2.42) or the Joseph form."""
+    factors (formed at each epoch, seed eqs 2.34-2.42) or the Joseph form. With ``second_order``
+    the propagation adds the accumulated second-order covariance term (:mod:`.second_order`)."""
 
-    def __init__(self, Pf0: np.ndarray, B: int, update: str, dtype) -> None:
+    def __init__(self, Pf0: np.ndarray, B: int, update: str, dtype, second_order=None) -> None:
+        self.second_order = second_order
         nf = Pf0.shape[-1]
         self.P = np.broadcast_to(np.asarray(Pf0, dtype=dtype), (B, nf, nf)).copy()
         self.ud = update == "ud"
@@ -314,16 +318,25 @@ class _RunFilters:
 
     def propagate(self, trf, Xh):
         cov = trf.covariance_transition(Xh) if isinstance(trf, RunTransitions) else trf
-        self.P = cov.propagate_cov(self.P)
+        P = self.P
+        self.P = cov.propagate_cov(P)
+        dq = self.second_order.increment(trf, P) if self.second_order is not None else None
+        if dq is not None:
+            c = dq.shape[1]
+            self.P[:, :c, :c] += dq.astype(self.P.dtype)
         return trf.propagate_states(Xh)
 
     def reset(self, rf) -> None:
         self.P = reset_filter_covariance(self.P, rf)
+        if self.second_order is not None:
+            self.second_order.restart()
 
     def rows(self, mf, Xhm, t: float, H_nominal, order):
         return mf.jacobian(Xhm, t)[..., order] if not mf.linear else H_nominal
 
     def begin_epoch(self) -> None:
+        if self.second_order is not None:
+            self.second_order.restart()
         if self.ud:
             self._U, self._d = ud_factor(self.P)
 

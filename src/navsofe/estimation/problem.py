@@ -58,6 +58,10 @@ class FilterDesign:
         ``"auto"``: the compiled path of ``update`` for a matched filter when numba is
         available and no truth covariance is kept, else the event loop. Monte Carlo filters
         always run the event loop (``"auto"`` or ``"event-loop"``).
+    second_order : {"auto", "on", "off"}
+        Monte Carlo EKF: add the Gaussian second-order filter's covariance of the error's
+        second-order remainder (:mod:`navsofe.estimation.second_order`); ``"auto"``: against
+        the nonlinear truth only. The linearised filter never.
     """
 
     system: System
@@ -67,6 +71,7 @@ class FilterDesign:
     dtype: type = np.float64
     linearization: str = "estimate"
     path: str = "auto"
+    second_order: str = "auto"
 
 
 @dataclass

@@ -25,6 +25,7 @@ from navsofe.estimation.problem import (
     InitialCondition,
     Problem,
 )
+from navsofe.estimation.second_order import SECOND_ORDER
 from navsofe.estimation.system import Dynamics, Schedule, System
 from navsofe.models.base import CompositeDynamics
 from navsofe.models.generic import ReducedFilter, ReducedMeasurement
@@ -42,7 +43,7 @@ TOP_KEYS = {"scenario", "time", "trajectory", "truth", "filter", "measurements",
             "faults", "budget", "cascade"}  # [budget]: navsofe.analysis.budget; [cascade]: scenarios/cascade.py
 SCHEDULE_KEYS = {"name", "type", "period", "times", "start", "stop", "stages", "outages"}
 FILTER_KEYS = {"states", "q_scale", "q_add", "sigma0", "R", "threshold", "update", "precision", "linearization",
-               "path", "model", "models", "options", "satellite_position", "los_q", "los_tau"}
+               "path", "second_order", "model", "models", "options", "satellite_position", "los_q", "los_tau"}
 RUN_KEYS = {"mode", "runs", "seed", "batch", "save_restart", "workers"}
 #: The longest time line a scenario may ask for, in steps (10 h at 1 ms).
 MAX_STEPS = 1e8
@@ -634,6 +635,10 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None, t0: f
     prec = fspec.choice("precision", ("float64", "float32"), "float64")
     lin = fspec.choice("linearization", ("estimate", "nominal"), "estimate")
     path = fspec.choice("path", FILTER_PATHS, "auto")
+    second = fspec.choice("second_order", SECOND_ORDER, "auto")
+    if second == "on" and lin != "estimate":
+        raise fspec.error("second_order", "the second-order term is the extended Kalman filter's "
+                          "(linearization = 'estimate')")
     for mname, k in thr.items():  # residual monitoring is a filter setting, not a model change
         base.measurement(mname).threshold = k
     tuned = bool(len(keep) != n or np.any(q_scale != 1) or np.any(q_add) or p0 or R_over)
@@ -647,7 +652,8 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None, t0: f
         fm = [CombinationMeasurement(m, fd, R_over.get(m.name)) for m in base.measurements]
         _check_p0(ctx, fd.initial_covariance(), "filter: P0")
         return FilterDesign(system=System(fd, fm), mapping=fd.map, matched=False, update=update,
-                            dtype=np.float32 if prec == "float32" else np.float64, linearization=lin, path=path)
+                            dtype=np.float32 if prec == "float32" else np.float64, linearization=lin, path=path,
+                        second_order=second)
     if not tuned:
         system = base
     else:
@@ -657,7 +663,8 @@ def _build_filter(ctx: ConfigSource, fspec: dict, truth: System, own=None, t0: f
         _check_p0(ctx, fd.initial_covariance(), "filter: P0")
     matched = not tuned and own is None
     return FilterDesign(system=system, mapping=T, matched=matched, update=update,
-                        dtype=np.float32 if prec == "float32" else np.float64, linearization=lin, path=path)
+                        dtype=np.float32 if prec == "float32" else np.float64, linearization=lin, path=path,
+                        second_order=second)
 
 
 def _los_states(ctx: ConfigSource, fspec, truth: System, own, keep: list[int]) -> list:

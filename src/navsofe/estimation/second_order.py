@@ -1,0 +1,158 @@
+"""The EKF's second-order covariance term against the nonlinear truth (Gaussian second-order filter).
+
+Against the nonlinear truth (:mod:`navsofe.estimation.nonlinear_truth`) each run's estimation
+error obeys, over one step and exactly for the second-order model,
+
+    e+ = Phi_J e + (1/2) B(e, e),   B(a, b) = sum_k a_k dPhi_k b
+
+(Phi_J the covariance transition of :meth:`~navsofe.estimation.ekf.RunTransitions.covariance_transition`,
+dPhi_k the derivative tables, k over the trajectory states). The first-order EKF propagates
+Phi_J P Phi_J^T and leaves out the covariance of the remainder (1/2) B(e, e). For Gaussian e
+~ N(0, P) (Isserlis' theorem), with D_k the coupled rows of dPhi_k,
+
+    Q2(D, P) = Cov((1/2) B(e, e)) = (1/4) sum_kl [ P_kl D_k P D_l^T + (D_k P)_{:,l} (D_l P)_{:,k}^T ],
+
+the term the Gaussian second-order filter adds to the propagated covariance (Athans,
+Wishner & Bertolini 1968, IEEE TAC 13(5) 504-514; Gelb 1974, *Applied Optimal Estimation*
+§6.1; Maybeck 1982, *Stochastic Models, Estimation and Control* vol. 2 §12.3: for component i
+of the remainder (1/2) tr(H_i P H_j P) with H_i its Hessian).
+
+Between two measurement updates e changes little (the attitude errors that carry the
+LN-93's second-order terms move by omega x dphi dt), so the steps' remainders are almost
+fully correlated: over N steps their sum has N^2 times one step's covariance, not N times.
+The remainders are therefore accumulated as one quadratic form in the error at the last
+update, A_j = Phi0_cc A_{j-1} + D_j (the reference transition's coupled rows), and each step adds
+the increment Q2(A_j, P_u) - Phi0_cc Q2(A_{j-1}, P_u) Phi0_cc^T with P_u the run's covariance
+after the last update: the Gaussian second-order filter applied to the map from one update to
+the next. The accumulation restarts at every update epoch and reset.
+
+The mean (1/2) E[B(e, e)] is not added to the estimate (the truncated second-order filter's
+bias term): the EKF's covariance transition at its own trajectory already carries a coupling of
+the size of e (Phi_J = Phi0 + sum_k e_k dPhi_k to first order), through which the updates
+move the estimate by B(e, e)-sized amounts; adding the bias on top doubled the first minute's
+NEES excess in the LN-93 alignment (docs/engine.md "The EKF's second-order term").
+
+Scenario key ``[filter] second_order``: ``"auto"`` (on for the EKF against the nonlinear
+truth, the only case where the error has a second-order remainder), ``"on"``, ``"off"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["SECOND_ORDER", "SecondOrderTerm", "remainder_covariance", "second_order_applies"]
+
+#: The choices of ``[filter] second_order``.
+SECOND_ORDER = ("auto", "on", "off")
+
+
+def second_order_applies(setting: str, linearization: str, nonlinear_truth: bool) -> bool:
+    """Whether the Monte Carlo EKF adds the second-order covariance term.
+
+    Parameters
+    ----------
+    setting : {"auto", "on", "off"}
+        ``FilterDesign.second_order``.
+    linearization : str
+        ``"estimate"`` (the EKF) or ``"nominal"`` (never: the linearised filter is unchanged).
+    nonlinear_truth : bool
+        The truth's errors propagate on their own trajectories.
+
+    Returns
+    -------
+    bool
+        ``"on"``, or ``"auto"`` with a nonlinear truth, for the EKF.
+    """
+    if linearization != "estimate" or setting == "off":
+        return False
+    return setting == "on" or nonlinear_truth
+
+
+def remainder_covariance(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Q2(D, P) = Cov((1/2) sum_k e_k D_k e) for e ~ N(0, P_r), every run r (module docstring).
+
+    Parameters
+    ----------
+    D : ndarray, shape (m, c, n)
+        The quadratic form's coupled rows, one (c, n) block per trajectory state.
+    states : ndarray of int, shape (m,)
+        Internal indices of the trajectory states (the e_k of D_k).
+    P : ndarray, shape (B, n, n)
+        The runs' covariances (internal order).
+
+    Returns
+    -------
+    ndarray, shape (B, c, c)
+        (1/4) sum_kl [P_kl D_k P D_l^T + (D_k P)_{:,l} (D_l P)_{:,k}^T], evaluated on the
+        directions k and columns where D is nonzero.
+    """
+    B, c = P.shape[0], D.shape[1]
+    act = np.flatnonzero(np.any(D != 0, axis=(1, 2)))
+    out = np.zeros((B, c, c))
+    if len(act) == 0:
+        return out
+    cols = np.flatnonzero(np.any(D[act] != 0, axis=(0, 1)))
+    Da = np.ascontiguousarray(D[act][:, :, cols])  # (a, c, s)
+    a, s = len(act), len(cols)
+    sa = np.asarray(states)[act]
+    Pss = P[:, cols[:, None], cols[None, :]]
+    Psk = P[:, cols[:, None], sa[None, :]]  # (B, s, a)
+    Pkk = P[:, sa[:, None], sa[None, :]]  # (B, a, a)
+    M = np.matmul(Da[None], Pss[:, None])  # (B, a, c, s): D_k P on the columns
+    W = (Pkk @ Da.reshape(a, c * s)).reshape(B, a, c, s)  # sum_l P_kl D_l
+    Mf = M.transpose(0, 2, 1, 3).reshape(B, c, a * s)
+    Wf = W.transpose(0, 2, 1, 3).reshape(B, c, a * s)
+    t1 = Mf @ np.swapaxes(Wf, 1, 2)
+    S = np.matmul(Da[None], Psk[:, None])  # (B, a, c, a): S[b, k, :, l] = (D_k P)_{:, l}
+    S1 = S.transpose(0, 2, 1, 3).reshape(B, c, a * a)  # [k, l]
+    S2 = S.transpose(0, 2, 3, 1).reshape(B, c, a * a)  # [l, k] -> S[b, l, :, k] in slot (k, l)
+    t2 = S1 @ np.swapaxes(S2, 1, 2)
+    Q = 0.25 * (t1 + t2)
+    return 0.5 * (Q + np.swapaxes(Q, 1, 2))
+
+
+class SecondOrderTerm:
+    """The accumulated second-order term of one block of runs (module docstring).
+
+    Call :meth:`increment` at every propagation step with the step's per-run transitions and
+    the runs' covariances at the step's start; :meth:`restart` at every update epoch and
+    reset.
+    """
+
+    def __init__(self) -> None:
+        self.restart()
+
+    def restart(self) -> None:
+        """Start a new accumulation (after an update epoch or a reset)."""
+        self._acc: np.ndarray | None = None
+        self._states: np.ndarray | None = None
+        self._P_u: np.ndarray | None = None
+        self._Q_prev: np.ndarray | None = None
+
+    def increment(self, trf, P: np.ndarray) -> np.ndarray | None:
+        """The covariance (B, c, c) to add to the coupled block after this step, or None.
+
+        Parameters
+        ----------
+        trf : RunTransitions or Transition
+            The step's filter transitions (their ``deriv`` and reference ``base``); a plain
+            Transition (no trajectory dependence) adds nothing.
+        P : ndarray, shape (B, n, n)
+            The runs' covariances at the step's start.
+        """
+        deriv = getattr(trf, "deriv", None)
+        if deriv is None or len(deriv.states) == 0:
+            return None
+        D = np.concatenate([np.asarray(deriv.phi_cc, float), np.asarray(deriv.phi_cd, float)], axis=2)
+        if self._acc is None or self._states is None or not np.array_equal(self._states, deriv.states):
+            self.restart()
+            self._P_u = np.asarray(P, dtype=float).copy()
+            self._states = np.asarray(deriv.states)
+            acc, q_old = D, 0.0
+        else:
+            phi_cc = np.asarray(trf.base.phi_cc, dtype=float)
+            acc = np.einsum("ij,kjn->kin", phi_cc, self._acc) + D
+            q_old = phi_cc @ self._Q_prev @ phi_cc.T
+        Q = remainder_covariance(acc, self._states, self._P_u)
+        self._acc, self._Q_prev = acc, Q
+        return Q - q_old
