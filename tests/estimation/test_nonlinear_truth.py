@@ -5,7 +5,8 @@
   products, and the EKF's midpoint estimate propagation.
 * The issue's case: 1 nmi position and 1 deg azimuth initial errors (shipped 0.5 deg tilts),
   8-minute alignment: against the nonlinear truth the linearised filter's NEES leaves the
-  95% band for good, the EKF's stays inside after the first minute.
+  95% band for good; the EKF with its second-order terms stays inside throughout, the
+  first-order EKF after the first minute.
 * Scenario key ``[truth] dynamics``: default linear (unchanged), bad values and covariance
   mode are one-line errors.
 """
@@ -90,35 +91,40 @@ def _consistency(sc, runs=8, seed=9):
     nis = mc["nis_mean"].values
     lo1, hi1 = chi2.ppf([0.025, 0.975], runs) / runs
     return (np.mean(inside[live]), np.mean(inside[late]), np.mean((nis > lo1) & (nis < hi1)),
-            float(nees[-1]), float(hi[-1]))
+            float(nees[-1]), float(hi[-1]), float(nees[live].max()))
 
 
 def test_large_initial_errors_ekf_consistent_where_linearised_filter_is_not():
     """1 nmi horizontal position and 1 deg azimuth initial errors (the shipped 0.5 deg tilts),
-    the 8-minute LN-93 alignment, 8 runs, against the nonlinear truth (second-order attitude
-    terms on). Measured (seed 9): linearised filter NEES inside its 95% band at 0% of the
-    output times, 675 at the end against a band of [41.5, 55.0] (max 4891): its estimates of
-    the tilts miss the heading error's rotation of the specific force and the transport rate
-    of the INS's own velocity error, which grows to ~40 m/s in the open loop. EKF: inside at
-    87% of the times and at 100% after 240 s (47.2 at the end); outside only in the first
-    minute (max 429 after the first updates: its covariance is first order in the estimation
-    error, and before the tilts converge the errors' own products, ~4e-5 rad, are not in it).
-    NIS of both inside at 94% (the velocity residuals do not show it: the filters absorb the
-    mismatch in the unobservable split of tilt and accelerometer bias). Seeds 1-3 give the
-    same picture: EKF inside at 79-90 % (95-100 % after 240 s), linearised at 0.4 % (the
-    initial instant; 0 after 240 s, 189-1930 at the end)."""
+    the 8-minute LN-93 alignment, 16 runs (seed 3), against the nonlinear truth (second-order
+    attitude terms on). The EKF with its second-order terms (``second_order = "auto"``: the
+    Gaussian second-order filter's bias and covariance, navsofe/estimation/second_order.py):
+    NEES inside its 95 % band at 100 % of the output times (max 48.9, band [43.3, 52.9]),
+    NIS at 96 %. The first-order EKF (``"off"``): inside at 87 %, outside for the first minute
+    (max 421 after the first update; the remainder -B(e, e)/2 of the 0.5 deg tilts times the 1 deg
+    heading through the specific force, in the vertical velocity and tilts, is not in its
+    covariance; docs/engine.md "The EKF's second-order terms"), inside after 240 s. The
+    linearised filter: outside from the first update on (its tilt estimates miss the heading
+    error's rotation of the specific force; 407 at the end, max 6754; NIS 96 %). Other seeds, 16 runs, EKF
+    with the second-order terms: 1.00 (seeds 4 and 9), 0.94 (2), 0.93 (5), 0.73 (1, whose draw
+    starts at the band's upper edge, 42.1 against 42.4 at t = 0, and stays there through the
+    random constants: its first-order EKF 0.69, 0.84 after 240 s); 100 runs: 1.00 (seeds 1
+    and 9; benchmarks/nonlinear_truth.py, docs/benchmarks.md)."""
     res = {}
-    for lin in ("estimate", "nominal"):
+    for lin, so in (("estimate", "auto"), ("estimate", "off"), ("nominal", "auto")):
         sc = _alignment(True)
         dyn = sc.truth.dynamics
         dyn._P0[0, 0] = dyn._P0[1, 1] = (1852.0 / 6.378137e6) ** 2
         dyn._P0[5, 5] = np.deg2rad(1.0) ** 2
         sc.filter.linearization = lin
-        res[lin] = _consistency(sc)
-    f_all, f_late, f_nis, end, hi = res["estimate"]
-    assert f_all >= 0.8 and f_late >= 0.95 and f_nis >= 0.9 and end < hi, res["estimate"]
-    f_all, f_late, f_nis, end, hi = res["nominal"]
-    assert f_all <= 0.05 and f_late == 0.0 and end > 5.0 * hi, res["nominal"]
+        sc.filter.second_order = so
+        res[lin, so] = _consistency(sc, runs=16, seed=3)
+    f_all, f_late, f_nis, end, hi, top = res["estimate", "auto"]
+    assert f_all >= 0.95 and f_nis >= 0.95 and top < hi, res["estimate", "auto"]
+    f_all, f_late, f_nis, end, hi, top = res["estimate", "off"]
+    assert f_all <= 0.9 and f_late >= 0.95 and top > 3.0 * hi, res["estimate", "off"]
+    f_all, f_late, f_nis, end, hi, top = res["nominal", "auto"]
+    assert f_all <= 0.05 and f_late == 0.0 and end > 5.0 * hi, res["nominal", "auto"]
 
 
 def test_default_truth_is_linear_and_scenario_key(tmp_path):

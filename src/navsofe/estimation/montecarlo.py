@@ -305,7 +305,8 @@ class _RunFilters:
     """Extended Kalman filters, one covariance per run (``linearization = "estimate"``):
     H relinearised about each run's estimate, the scalar updates Bierman's on per-run U-D
     factors (formed at each epoch, seed eqs 2.34-2.42) or the Joseph form. With ``second_order``
-    the propagation adds the accumulated second-order covariance term (:mod:`.second_order`)."""
+    the propagation adds the second-order terms, the estimates' bias and the accumulated
+    covariance (:mod:`.second_order`)."""
 
     def __init__(self, Pf0: np.ndarray, B: int, update: str, dtype, second_order=None) -> None:
         self.second_order = second_order
@@ -320,11 +321,15 @@ class _RunFilters:
         cov = trf.covariance_transition(Xh) if isinstance(trf, RunTransitions) else trf
         P = self.P
         self.P = cov.propagate_cov(P)
-        dq = self.second_order.increment(trf, P) if self.second_order is not None else None
-        if dq is not None:
-            c = dq.shape[1]
-            self.P[:, :c, :c] += dq.astype(self.P.dtype)
-        return trf.propagate_states(Xh)
+        terms = self.second_order.increment(trf, P) if self.second_order is not None else None
+        if terms is None:
+            return trf.propagate_states(Xh)
+        b, dq = terms
+        c = dq.shape[1]
+        self.P[:, :c, :c] += dq.astype(self.P.dtype)
+        out = trf.propagate_states(Xh)
+        out[:, :c] += b.astype(out.dtype)
+        return out
 
     def reset(self, rf) -> None:
         self.P = reset_filter_covariance(self.P, rf)

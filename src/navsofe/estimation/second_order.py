@@ -1,21 +1,26 @@
-"""The EKF's second-order covariance term against the nonlinear truth (Gaussian second-order filter).
+"""The EKF's second-order terms against the nonlinear truth (the Gaussian second-order filter).
 
-Against the nonlinear truth (:mod:`navsofe.estimation.nonlinear_truth`) each run's estimation
-error obeys, over one step and exactly for the second-order model,
+Against the nonlinear truth (:mod:`navsofe.estimation.nonlinear_truth`) a run's truth obeys
+x+ = Phi(x/2) x and its EKF x_hat+ = Phi(e + x_hat/2) x_hat (e = x - x_hat), so that, exactly
+for the second-order model, with B(a, b) = sum_k a_k dPhi_k b (dPhi_k the derivative tables, k
+over the trajectory states) and Phi_J = Phi(e + x_hat/2) - J(x_hat)/2 the filter's covariance
+transition (:meth:`~navsofe.estimation.ekf.RunTransitions.covariance_transition`, the Jacobian
+at the filter's own trajectory),
 
-    e+ = Phi_J e + (1/2) B(e, e),   B(a, b) = sum_k a_k dPhi_k b
+    e+ = Phi0 e + B(e, e)/2 + (B(x_hat, e) - B(e, x_hat))/2 = Phi_J e - B(e, e)/2.
 
-(Phi_J the covariance transition of :meth:`~navsofe.estimation.ekf.RunTransitions.covariance_transition`,
-dPhi_k the derivative tables, k over the trajectory states). The first-order EKF propagates
-Phi_J P Phi_J^T and leaves out the covariance of the remainder (1/2) B(e, e). For Gaussian e
-~ N(0, P) (Isserlis' theorem), with D_k the coupled rows of dPhi_k,
+Phi_J is what the filter knows (its trajectory); given its information e ~ N(0, P). The
+first-order EKF keeps Phi_J e and drops the remainder -B(e, e)/2, whose mean and covariance
+for Gaussian e (Isserlis' theorem) are, with D_k the coupled rows of dPhi_k,
 
-    Q2(D, P) = Cov((1/2) B(e, e)) = (1/4) sum_kl [ P_kl D_k P D_l^T + (D_k P)_{:,l} (D_l P)_{:,k}^T ],
+    b(P) = -(1/2) sum_k D_k P[:, k],
+    Q2(D, P) = Cov(B(e, e)/2) = (1/4) sum_kl [ P_kl D_k P D_l^T + (D_k P)[:, l] (D_l P)[:, k]^T ]:
 
-the term the Gaussian second-order filter adds to the propagated covariance (Athans,
-Wishner & Bertolini 1968, IEEE TAC 13(5) 504-514; Gelb 1974, *Applied Optimal Estimation*
-§6.1; Maybeck 1982, *Stochastic Models, Estimation and Control* vol. 2 §12.3: for component i
-of the remainder (1/2) tr(H_i P H_j P) with H_i its Hessian).
+the Gaussian second-order filter's bias correction of the estimate and its added covariance
+(Athans, Wishner & Bertolini 1968, IEEE TAC 13(5) 504-514; Gelb 1974, *Applied Optimal
+Estimation* §6.1; Maybeck 1982, *Stochastic Models, Estimation and Control* vol. 2 §12.3: for
+component i, (1/2) tr(H_i P) and (1/2) tr(H_i P H_j P) with H_i its Hessian). The estimate
+gets x_hat+ += b(P) at every step (P at the step's start).
 
 Between two measurement updates e changes little (the attitude errors that carry the
 LN-93's second-order terms move by omega x dphi dt), so the steps' remainders are almost
@@ -26,21 +31,16 @@ the increment Q2(A_j, P_u) - Phi0_cc Q2(A_{j-1}, P_u) Phi0_cc^T with P_u the run
 after the last update: the Gaussian second-order filter applied to the map from one update to
 the next. The accumulation restarts at every update epoch and reset.
 
-The mean (1/2) E[B(e, e)] is not added to the estimate (the truncated second-order filter's
-bias term): the EKF's covariance transition at its own trajectory already carries a coupling of
-the size of e (Phi_J = Phi0 + sum_k e_k dPhi_k to first order), through which the updates
-move the estimate by B(e, e)-sized amounts; adding the bias on top doubled the first minute's
-NEES excess in the LN-93 alignment (docs/engine.md "The EKF's second-order term").
-
 Scenario key ``[filter] second_order``: ``"auto"`` (on for the EKF against the nonlinear
-truth, the only case where the error has a second-order remainder), ``"on"``, ``"off"``.
+truth, the only case where its error has a second-order remainder: against the linear truth
+e+ = Phi_J e exactly), ``"on"``, ``"off"``. docs/engine.md "The EKF's second-order terms".
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SECOND_ORDER", "SecondOrderTerm", "remainder_covariance", "second_order_applies"]
+__all__ = ["SECOND_ORDER", "SecondOrderTerm", "remainder_bias", "remainder_covariance", "second_order_applies"]
 
 #: The choices of ``[filter] second_order``.
 SECOND_ORDER = ("auto", "on", "off")
@@ -66,6 +66,29 @@ def second_order_applies(setting: str, linearization: str, nonlinear_truth: bool
     if linearization != "estimate" or setting == "off":
         return False
     return setting == "on" or nonlinear_truth
+
+
+def remainder_bias(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """b(P) = E[-(1/2) sum_k e_k D_k e] = -(1/2) sum_k D_k P[:, k] for e ~ N(0, P_r), every run.
+
+    Parameters
+    ----------
+    D : ndarray, shape (m, c, n)
+        The step's quadratic form, coupled rows (module docstring).
+    states : ndarray of int, shape (m,)
+        Internal indices of the trajectory states.
+    P : ndarray, shape (B, n, n)
+        The runs' covariances at the step's start.
+
+    Returns
+    -------
+    ndarray, shape (B, c)
+        The correction added to the runs' propagated estimates (coupled states).
+    """
+    act = np.flatnonzero(np.any(D != 0, axis=(1, 2)))
+    if len(act) == 0:
+        return np.zeros((P.shape[0], D.shape[1]))
+    return -0.5 * np.einsum("kcj,bjk->bc", D[act], P[:, :, np.asarray(states)[act]])
 
 
 def remainder_covariance(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -112,7 +135,8 @@ def remainder_covariance(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np
 
 
 class SecondOrderTerm:
-    """The accumulated second-order term of one block of runs (module docstring).
+    """The second-order terms of one block of runs: the bias and the accumulated covariance
+    (module docstring).
 
     Call :meth:`increment` at every propagation step with the step's per-run transitions and
     the runs' covariances at the step's start; :meth:`restart` at every update epoch and
@@ -129,8 +153,9 @@ class SecondOrderTerm:
         self._P_u: np.ndarray | None = None
         self._Q_prev: np.ndarray | None = None
 
-    def increment(self, trf, P: np.ndarray) -> np.ndarray | None:
-        """The covariance (B, c, c) to add to the coupled block after this step, or None.
+    def increment(self, trf, P: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(b (B, c), dQ (B, c, c)): the correction of the estimates and the covariance to add
+        to the coupled block after this step, or None.
 
         Parameters
         ----------
@@ -155,4 +180,4 @@ class SecondOrderTerm:
             q_old = phi_cc @ self._Q_prev @ phi_cc.T
         Q = remainder_covariance(acc, self._states, self._P_u)
         self._acc, self._Q_prev = acc, Q
-        return Q - q_old
+        return remainder_bias(D, self._states, np.asarray(P, dtype=float)), Q - q_old
