@@ -138,13 +138,13 @@ def _rows_table_equals_first_rows(chain):
     """The first filter's rows of all epochs at once (vectorised over time) equal
     ``_Chain.first_rows`` epoch by epoch."""
     from navsofe.estimation.chain import _Chain
-    from navsofe.estimation.chain_fast import _first_rows_table
+    from navsofe.estimation.chain_fast import _FirstRows
 
     c = _Chain(chain)
-    table = _first_rows_table(c)
-    assert len(table) == sum(len(ev.updates) for _t, ev, _u in c.events if ev is not None)
-    for (i, t), rows in table.items():
-        for a, b in zip(rows, c.first_rows(i, t), strict=True):
+    table = _FirstRows(c)
+    assert len(table.span) == sum(len(ev.updates) for _t, ev, _u in c.events if ev is not None)
+    for i, t in table.span:
+        for a, b in zip(table.rows(i, t), c.first_rows(i, t), strict=True):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(b))))
 
 

@@ -472,12 +472,13 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
 @jit
 def run_steps(Pxx, PEx, PEE, m, P1, P2, Tr, wx_ptr, wx_col, wx_val, ws_ptr, ws_col, ws_val,
               phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, phi1, q1, phi2, q2, d1,
-              step_groups, g_rows, A, H, rf, rt):  # pragma: no cover - compiled
+              step_groups, g_lo, g_hi, AX, HF, RF, RT):  # pragma: no cover - compiled
     """A window of steps in one call: step k (index k of the stacked tables: the truth's
     ``phi_cc[k]`` ... ``qdd[k]``, the filters' ``phi1[k]``, ``q1[k]``, ``phi2[k]``, ``q2[k]``,
     the forcing ``d1[k]``) by :func:`propagate_chain` and :func:`propagate_filter`, then the
-    first filter's vector updates ``step_groups[k]:step_groups[k + 1]`` (group g: rows
-    ``g_rows[g]:g_rows[g + 1]`` of A, H, rf, rt) by :func:`update_first`, in place.
+    first filter's vector updates ``step_groups[k]:step_groups[k + 1]`` by :func:`update_first`,
+    in place. Group g is rows ``g_lo[g]:g_hi[g]`` of the time line's rows: the truth part of
+    a = [AX, HF, 0] and the filter's HF, noise variances RF (filter) and RT (true).
 
     Returns
     -------
@@ -485,12 +486,23 @@ def run_steps(Pxx, PEx, PEE, m, P1, P2, Tr, wx_ptr, wx_col, wx_val, ws_ptr, ws_c
         The number of groups whose H P1 H^T + R was not positive definite (not applied).
     """
     bad = 0
+    nt = Pxx.shape[0]
+    n1 = P1.shape[0]
+    n = nt + PEE.shape[0]
     for k in range(phi_cc.shape[0]):
         propagate_chain(Pxx, PEx, PEE, m, phi_cc[k], phi_drv[k], drv, lam[k], qcc[k], qcd[k], qdd[k],
                         phi1[k], phi2[k], Tr, wx_ptr, wx_col, wx_val, ws_ptr, ws_col, ws_val, d1[k])
         propagate_filter(P1, phi1[k], q1[k])
         propagate_filter(P2, phi2[k], q2[k])
         for g in range(step_groups[k], step_groups[k + 1]):
-            r0, r1 = g_rows[g], g_rows[g + 1]
-            bad += update_first(Pxx, PEx, PEE, m, P1, Tr, A[r0:r1], H[r0:r1], rf[r0:r1], rt[r0:r1])
+            r0, r1 = g_lo[g], g_hi[g]
+            A = np.zeros((r1 - r0, n))
+            H = np.empty((r1 - r0, n1))
+            for i in range(r1 - r0):
+                for j in range(nt):
+                    A[i, j] = AX[r0 + i, j]
+                for j in range(n1):
+                    A[i, nt + j] = HF[r0 + i, j]
+                    H[i, j] = HF[r0 + i, j]
+            bad += update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, RF[r0:r1].copy(), RT[r0:r1].copy())
     return bad

@@ -144,51 +144,79 @@ def _plans(c, plan):
     return out
 
 
-def _first_rows_table(c) -> dict:
-    """(i, t) -> (a, h1, r_t, r_f) of every first-filter update of the time line, as
-    :meth:`~navsofe.estimation.chain._Chain.first_rows`, with the rows of all epochs of a
-    measurement from one vectorised call where its truth and filter models have
-    ``jacobians_at(times)`` (the receiver's rows: every channel at every epoch at once; the
-    per-time ``jacobian`` otherwise) and the joint rows a = [H_t - h1 T1, h1, 0] formed for all
-    epochs together."""
+class _FirstRows:
+    """The first filter's rows at every update of the time line, formed together: the truth part
+    of a = [H_t - h1 T1, h1, 0] (``ax`` (R, n_t)), the filter's rows ``hf`` (R, n_1) and the
+    true and filter noise variances (R,) of all scalars of all epochs, and ``span[i, t]`` the
+    rows of pair i at t (as :meth:`~navsofe.estimation.chain._Chain.first_rows`). The rows of
+    all epochs of a measurement come from one vectorised call where its truth and filter models
+    have ``jacobians_at(times)`` (the receiver's rows: every channel at every epoch at once; the
+    per-time ``jacobian`` otherwise)."""
+
+    def __init__(self, c) -> None:
+        from navsofe.estimation.problem import _constant
+
+        self.c = c
+        pr = c.prep
+        times: dict[int, list[float]] = {}
+        for tev, ev, _upd2 in c.events:
+            for i, _comps in (ev.updates if ev is not None else ()):
+                times.setdefault(i, []).append(tev)
+        parts, self.span = [], {}
+        lo = 0
+        for i, ts in times.items():
+            mt, mf = pr.pairs[i]
+            if _constant(mt) and _constant(mf):  # one row set for every epoch
+                a, hf, rt, rf = c.first_rows(i, ts[0])
+                parts.append((a[:, :c.nt], hf, rt, rf))
+                self.span.update({(i, t): (lo, lo + len(rt)) for t in ts})
+                lo += len(rt)
+                continue
+            ax, hf, rt, rf, counts = _pair_rows(c, mt, mf, ts)
+            parts.append((ax, hf, rt, rf))
+            ends = (lo + np.cumsum(counts)).tolist()
+            self.span.update({(i, t): (a, b) for t, a, b in zip(ts, [lo, *ends[:-1]], ends, strict=True)})
+            lo += len(rt)
+        if parts:
+            self.ax, self.hf, self.rt, self.rf = (np.ascontiguousarray(np.concatenate([p[k] for p in parts]))
+                                                  for k in range(4))
+        else:
+            self.ax, self.hf, self.rt, self.rf = np.zeros((0, c.nt)), np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
+
+    def rows(self, i: int, t: float) -> tuple:
+        """(a (m, n), h1, r_t, r_f) of pair i at t, as ``first_rows``."""
+        r0, r1 = self.span[i, t]
+        c = self.c
+        a = np.zeros((r1 - r0, c.n))
+        a[:, :c.nt] = self.ax[r0:r1]
+        a[:, c.nt:c.nt + c.n1] = self.hf[r0:r1]
+        return a, self.hf[r0:r1], self.rt[r0:r1], self.rf[r0:r1]
+
+
+def _pair_rows(c, mt, mf, ts: list) -> tuple:
+    """(H_t - h1 T1, h1, r_t, r_f, rows per epoch) of a measurement pair at the epochs ts
+    (internal orders, whitened)."""
     from navsofe.estimation.chain import _whiten
-    from navsofe.estimation.problem import _constant
 
     pr = c.prep
-    times: dict[int, list[float]] = {}
-    for tev, ev, _upd2 in c.events:
-        for i, _comps in (ev.updates if ev is not None else ()):
-            times.setdefault(i, []).append(tev)
-    table: dict = {}
-    for i, ts in times.items():
-        mt, mf = pr.pairs[i]
-        if _constant(mt) and _constant(mf):
-            continue  # one cached row set (first_rows)
-        Ht = _rows_at(mt, ts)
-        Hf = _rows_at(mf, ts)
-        counts = [len(np.atleast_2d(h)) for h in Ht]
-        Ht = np.concatenate([np.atleast_2d(h) for h in Ht])[:, pr.st.order]
-        Hf = np.concatenate([np.atleast_2d(h) for h in Hf])[:, pr.sf.order]
-        dt, df = _diagonal_noise(mt, ts), _diagonal_noise(mf, ts)
-        if dt is not None and df is not None:  # diagonal R (the receiver's channels): no whitening
-            rt, rf = np.concatenate(dt), np.concatenate(df)
-        else:
-            rt, rf = np.empty(len(Ht)), np.empty(len(Ht))
-            lo = 0
-            for t, m in zip(ts, counts, strict=True):
-                Rt, Rf = np.atleast_2d(mt.noise(t)), np.atleast_2d(mf.noise(t))
-                sl = slice(lo, lo + m)
-                Ht[sl], Hf[sl], rt[sl], rf[sl] = _whiten(Ht[sl], Hf[sl], Rt, Rf)
-                lo += m
-        a = np.zeros((len(Ht), c.n))
-        a[:, :c.nt] = Ht - Hf @ c.T1
-        a[:, c.nt:c.nt + c.n1] = Hf
-        Hf = np.ascontiguousarray(Hf)
+    Ht = _rows_at(mt, ts)
+    Hf = _rows_at(mf, ts)
+    counts = [len(np.atleast_2d(h)) for h in Ht]
+    Ht = np.concatenate([np.atleast_2d(h) for h in Ht])[:, pr.st.order]
+    Hf = np.concatenate([np.atleast_2d(h) for h in Hf])[:, pr.sf.order]
+    dt, df = _diagonal_noise(mt, ts), _diagonal_noise(mf, ts)
+    if dt is not None and df is not None:  # diagonal R (the receiver's channels): no whitening
+        rt, rf = np.concatenate(dt), np.concatenate(df)
+    else:
+        rt, rf = np.empty(len(Ht)), np.empty(len(Ht))
         lo = 0
         for t, m in zip(ts, counts, strict=True):
-            table[i, t] = (a[lo:lo + m], Hf[lo:lo + m], rt[lo:lo + m], rf[lo:lo + m])
+            Rt, Rf = np.atleast_2d(mt.noise(t)), np.atleast_2d(mf.noise(t))
+            sl = slice(lo, lo + m)
+            Ht[sl], Hf[sl], rt[sl], rf[sl] = _whiten(Ht[sl], Hf[sl], Rt, Rf)
             lo += m
-    return table
+    Ht -= Hf @ c.T1
+    return Ht, Hf, rt, rf, counts
 
 
 def _rows_at(m, times) -> list:
@@ -237,53 +265,75 @@ class _Joint:
 
 class _Window:
     """Steps gathered for one compiled call (:func:`~navsofe.estimation._chain_kernels.run_steps`):
-    their stacked tables and the first filter's update groups after each of them."""
+    their tables (slices of the planned windows' arrays where the truth and the second filter are
+    planned, else stacked) and the first filter's update groups after each of them."""
 
-    def __init__(self, c, J, size: int) -> None:
-        self.c, self.J, self.size = c, J, size
+    def __init__(self, c, J, rows, plans, size: int) -> None:
+        self.c, self.J, self.rows, self.size = c, J, rows, size
+        self.plan_t, _p1, self.plan_2 = plans
+        self.sliced = self.plan_t is not None and self.plan_2 is not None
         self.zero_d1 = np.zeros(c.n1)
         self.clear()
 
     def clear(self) -> None:
+        self.k0 = -1
         self.tt: list = []
         self.f: list = []
         self.per_step: list[int] = []
-        self.groups: list = []
+        self.spans: list = []
 
-    def add(self, tt, phi1, q1, phi2, q2, d1) -> int:
-        """Append a step; returns the number of groups not yet applied (a flush first when full or
-        when the truth's driver columns change)."""
+    def add(self, k: int, tt, phi1, q1, phi2, q2, d1) -> int:
+        """Append step k (after :meth:`before` k); returns the count of groups not applied by a
+        flush that it made (full, or the truth's driver columns changed)."""
         bad = 0
         if self.tt and (len(self.tt) >= self.size or not _same_drv(self.tt[-1][2], tt[2])):
             bad = self.flush()
+        if not self.tt:
+            self.k0 = k
         self.tt.append(tt)
         self.f.append((phi1, q1, phi2, q2, self.zero_d1 if d1 is None else d1))
         self.per_step.append(0)
         return bad
 
-    def attach(self, rows: list) -> None:
-        """The first filter's update groups [(a, h1, r_t, r_f)] after the last step added."""
-        self.groups.extend(rows)
-        self.per_step[-1] += len(rows)
+    def before(self, k: int) -> int:
+        """Flush when step k's tables will come from another planned window than those gathered."""
+        p = self.plan_t
+        if self.sliced and self.tt and p.items is not None and not (p.lo <= k < p.lo + len(p.items[0])):
+            return self.flush()
+        return 0
+
+    def attach(self, keys: list) -> None:
+        """The first filter's update groups (keys (i, t) of the rows) after the last step added."""
+        self.spans.extend(self.rows.span[key] for key in keys)
+        self.per_step[-1] += len(keys)
 
     def flush(self) -> int:
         """Run the gathered steps and updates; returns the count of groups not applied."""
         if not self.tt:
             return 0
-        c, J = self.c, self.J
-        truth = [np.stack([t[i] for t in self.tt]) for i in (0, 1, 3, 4, 5, 6)]
-        f = [np.stack([x[i] for x in self.f]).astype(float, copy=False) for i in range(5)]
-        step_groups = np.concatenate([[0], np.cumsum(self.per_step)]).astype(np.int64)
-        if self.groups:
-            g_rows = np.concatenate([[0], np.cumsum([len(g[0]) for g in self.groups])]).astype(np.int64)
-            A, H, rt, rf = (np.concatenate([g[i] for g in self.groups]) for i in range(4))
+        J, R = self.J, self.rows
+        n = len(self.tt)
+        if self.sliced:  # views of the planned arrays (the same values as the per-step tables)
+            j0 = self.k0 - self.plan_t.lo
+            it = self.plan_t.items
+            truth = [it[i][j0:j0 + n] for i in (0, 1, 3, 4, 5, 6)]
+            j2 = self.k0 - self.plan_2.lo
+            f = [np.stack([x[0] for x in self.f]), np.stack([x[1] for x in self.f]),
+                 self.plan_2.items[0][j2:j2 + n], self.plan_2.items[1][j2:j2 + n], np.stack([x[4] for x in self.f])]
         else:
-            g_rows = np.zeros(1, np.int64)
-            A, H, rt, rf = np.zeros((0, c.n)), np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
-        bad = kernels.run_steps(*J.blocks(), J.P1, J.P2, J.Tr, *J.maps, truth[0], truth[1], self.tt[0][2], *truth[2:],
-                                *f, step_groups, g_rows, _c(A), _c(H), _c(rf), _c(rt))
+            truth = [np.stack([t[i] for t in self.tt]) for i in (0, 1, 3, 4, 5, 6)]
+            f = [np.stack([x[i] for x in self.f]) for i in range(5)]
+        step_groups = np.concatenate([[0], np.cumsum(self.per_step)]).astype(np.int64)
+        g = np.array(self.spans, dtype=np.int64).reshape(-1, 2)
+        bad = kernels.run_steps(*J.blocks(), J.P1, J.P2, J.Tr, *J.maps, _c(truth[0]), _c(truth[1]), self.tt[0][2],
+                                *(_c(x) for x in truth[2:]), *(_c(x) for x in f), step_groups, _i(g[:, 0]), _i(g[:, 1]),
+                                R.ax, R.hf, R.rf, R.rt)
         self.clear()
         return bad
+
+
+def _i(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.int64)
 
 
 def _same_drv(a: np.ndarray, b: np.ndarray) -> bool:
@@ -354,30 +404,34 @@ def _run(c, progress, window: int):
     plan = _step_plan(c)
     plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
-    rows1 = _first_rows_table(c)
-    win = _Window(c, J, window) if window > 0 else None
+    rows1 = _FirstRows(c)
+    win = _Window(c, J, rows1, plans, window) if window > 0 else None
     zero_d1 = np.zeros(c.n1)
     k = 0
     for tev, ev, upd2 in c.events:
         stepped = False
         for ts, h in substeps(t, tev, c.step_limit):
+            if win is not None:
+                nonpos += win.before(k)
             tt, phi1, q1, phi2, q2, d1 = _step_tables(c, plans, tab, nominal, k, ts, h)
-            k += 1
             stepped = True
             if win is not None:
-                nonpos += win.add(tt, phi1, q1, phi2, q2, d1)
+                nonpos += win.add(k, tt, phi1, q1, phi2, q2, d1)
+                k += 1
                 continue
+            k += 1
             kernels.propagate_chain(*blocks, *tt, phi1, phi2, J.Tr, *J.maps, zero_d1 if d1 is None else d1)
             kernels.propagate_filter(J.P1, phi1, q1)
             kernels.propagate_filter(J.P2, phi2, q2)
         t = tev
-        first = [] if ev is None else [rows1.get((i, tev)) or c.first_rows(i, tev) for i, _comps in ev.updates]
+        keys = [] if ev is None else [(i, tev) for i, _comps in ev.updates]
         python = bool(upd2) or (ev is not None and (ev.reset or ev.output is not None)) or not stepped
         if win is not None:
             if not python:
-                win.attach([(a, _c(hf), _c(rt), _c(rf)) for a, hf, rt, rf in first])
+                win.attach(keys)
                 continue
             nonpos += win.flush()
+        first = [rows1.rows(*key) for key in keys]
         if ev is not None and ev.reset:
             for idx, cov in pr.resets(tev)[0]:
                 J.reset(idx, cov)
