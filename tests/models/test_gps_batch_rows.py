@@ -66,9 +66,14 @@ def test_receiver_rows_of_many_epochs_equal_the_rows_epoch_by_epoch():
     for mt, mf in p.active_measurements():
         times = _times(mt, 500.0, 1000.0)  # the fighter moving; a satellite change at 862 s
         _same(mt.parent.jacobians_at(times), [mt.parent._jacobian(None, t) for t in times])
-        for m in (mt, mf):
-            _same(m.jacobians_at(times), [m.jacobian(None, t) for t in times])
+        for m in (mt, mf, mt.parent):
+            single = [m.jacobian(None, t) for t in times]
+            _same(m.jacobians_at(times), single)
             _same(m.diagonal_noise_at(times), [np.diagonal(m.noise(t)) for t in times])
+            rows, counts = m.stacked_jacobians(times)
+            _same([rows], [np.concatenate(single)])
+            assert counts.tolist() == [len(h) for h in single]
+            _same([m.stacked_noise(times)], [np.concatenate([np.diagonal(m.noise(t)) for t in times])])
 
 
 def test_indicated_jacobians_of_many_rows():

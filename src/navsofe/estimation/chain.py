@@ -36,6 +36,7 @@ motion leaves. :func:`run_chain_montecarlo` runs both filters in every run of a 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -416,6 +417,11 @@ def _sig(x):
     return np.sqrt(np.clip(x, 0.0, None))
 
 
+def _sig1(x: float) -> float:
+    """:func:`_sig` of one number (the same value, without an array's overhead)."""
+    return math.sqrt(x) if x > 0.0 else (0.0 if x <= 0.0 else float("nan"))
+
+
 def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") -> ChainResult:
     """Covariance analysis of a filter chain: the joint [x; e1; e2] covariance and mean.
 
@@ -600,13 +606,13 @@ class _Outputs:
         d2, d1 = c.derived(t)
         for name, unit, row in d2:
             e = self.der.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
-            e[1][k] = _sig(row @ Pe2 @ row)
-            e[2][k] = _sig(row @ P2 @ row)
+            e[1][k] = _sig1(row @ Pe2 @ row)
+            e[2][k] = _sig1(row @ P2 @ row)
             e[3][k] = row @ mE[sl2]
         for name, unit, row in d1:
             e = self.der1.setdefault(name, (unit, np.zeros(K), np.zeros(K), np.zeros(K)))
-            e[1][k] = _sig(row @ Pe1 @ row)
-            e[2][k] = _sig(row @ P1 @ row)
+            e[1][k] = _sig1(row @ Pe1 @ row)
+            e[2][k] = _sig1(row @ P1 @ row)
             e[3][k] = row @ mE[:n1]
 
     def result(self, nonpos: int, **kw) -> ChainResult:

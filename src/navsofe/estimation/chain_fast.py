@@ -199,14 +199,20 @@ def _pair_rows(c, mt, mf, ts: list) -> tuple:
     from navsofe.estimation.chain import _whiten
 
     pr = c.prep
-    Ht = _rows_at(mt, ts)
-    Hf = _rows_at(mf, ts)
-    counts = [len(np.atleast_2d(h)) for h in Ht]
-    Ht = np.concatenate([np.atleast_2d(h) for h in Ht])[:, pr.st.order]
-    Hf = np.concatenate([np.atleast_2d(h) for h in Hf])[:, pr.sf.order]
-    dt, df = _diagonal_noise(mt, ts), _diagonal_noise(mf, ts)
+    st, sf = _stacked(mt, ts), _stacked(mf, ts)
+    if st is not None and sf is not None and np.array_equal(st[1], sf[1]):  # all epochs' rows in one array
+        Ht, Hf, counts = st[0][:, pr.st.order], sf[0][:, pr.sf.order], st[1].tolist()
+        dt, df = _stacked_noise(mt, ts), _stacked_noise(mf, ts)
+    else:
+        Ht = _rows_at(mt, ts)
+        Hf = _rows_at(mf, ts)
+        counts = [len(np.atleast_2d(h)) for h in Ht]
+        Ht = np.concatenate([np.atleast_2d(h) for h in Ht])[:, pr.st.order]
+        Hf = np.concatenate([np.atleast_2d(h) for h in Hf])[:, pr.sf.order]
+        dt, df = _diagonal_noise(mt, ts), _diagonal_noise(mf, ts)
+        dt, df = (None if d is None else np.concatenate(d) for d in (dt, df))
     if dt is not None and df is not None:  # diagonal R (the receiver's channels): no whitening
-        rt, rf = np.concatenate(dt), np.concatenate(df)
+        rt, rf = dt.astype(float), df.astype(float)
     else:
         rt, rf = np.empty(len(Ht)), np.empty(len(Ht))
         lo = 0
@@ -223,6 +229,18 @@ def _rows_at(m, times) -> list:
     """A measurement's nominal rows at many times (model order): ``jacobians_at`` where it has it."""
     many = getattr(m, "jacobians_at", None)
     return many(times) if many is not None else [m.jacobian(None, t) for t in times]
+
+
+def _stacked(m, times):
+    """``stacked_jacobians(times)`` (rows (R, n), rows per time) of a measurement, or None."""
+    f = getattr(m, "stacked_jacobians", None)
+    return None if f is None else f(times)
+
+
+def _stacked_noise(m, times):
+    """``stacked_noise(times)`` (R,) of a measurement with diagonal R, or None."""
+    f = getattr(m, "stacked_noise", None)
+    return None if f is None else f(times)
 
 
 def _diagonal_noise(m, times) -> list | None:

@@ -212,6 +212,21 @@ class ReceiverTruthMeasurement(Measurement):
         f = getattr(self.parent, "diagonal_noise_at", None)
         return None if f is None else f(times)
 
+    def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
+        """The rows of :meth:`jacobians_at` stacked (rows (R, n), rows per time), or None."""
+        f = getattr(self.parent, "stacked_jacobians", None)
+        got = None if f is None else f(times)
+        if got is None:
+            return None
+        H = got[0].copy()
+        H[:, self.ins_idx] = 0.0
+        return H, got[1]
+
+    def stacked_noise(self, times) -> np.ndarray | None:
+        """The parent's stacked noise diagonals (None where it has none)."""
+        f = getattr(self.parent, "stacked_noise", None)
+        return None if f is None else f(times)
+
     def h(self, x, t):
         return np.asarray(x) @ self.jacobian(None, t).T
 
@@ -252,6 +267,11 @@ class ReceiverMeasurement(Measurement):
         if padded is None:
             return [self.jacobian(None, t) for t in times]
         H, active = padded
+        return [r[ch] for r, ch in zip(self._padded_rows(H, times), active, strict=True)]
+
+    def _padded_rows(self, H: np.ndarray, times) -> np.ndarray:
+        """(K, n_channels, 8) from the parent's padded rows: [a_p, a_v] by the batched
+        pseudo-inverses of the INS Jacobians, H_b, H_d."""
         rows = np.array([self.nominal.at(float(t)) for t in times]).reshape(-1, 7)
         _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
         pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))  # (K, 7, 6)
@@ -259,7 +279,26 @@ class ReceiverMeasurement(Measurement):
         out[..., 0:6] = H[..., self.ins_idx] @ pinv
         out[..., 6] = H[..., self.i_bias]
         out[..., 7] = H[..., self.i_drift]
-        return [out[k, ch] for k, ch in enumerate(active)]
+        return out
+
+    def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
+        """The rows of :meth:`jacobians_at` stacked (rows (R, 8), rows per time), or None."""
+        padded = _padded_parent_rows(self.parent, times)
+        if padded is None:
+            return None
+        H, active = padded
+        mask = np.zeros(H.shape[:2], dtype=bool)
+        for k, ch in enumerate(active):
+            mask[k, ch] = True
+        return self._padded_rows(H, times)[mask], np.array([len(ch) for ch in active], dtype=np.int64)
+
+    def stacked_noise(self, times) -> np.ndarray | None:
+        """The stacked noise diagonals (None where the parent has none)."""
+        f = getattr(self.parent, "stacked_noise", None)
+        if f is None:
+            return None
+        d = f(times)
+        return np.full(len(d), self._R) if self._R is not None else d
 
     def diagonal_noise_at(self, times) -> list[np.ndarray] | None:
         """:meth:`noise`'s diagonals at many times (None where the parent has none)."""

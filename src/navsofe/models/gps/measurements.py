@@ -298,6 +298,19 @@ class ChannelMeasurement(Measurement):
         """The variance of each channel's scalar [m^2]: ``noise(t)`` is it times the identity."""
         return self._R
 
+    def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
+        """The rows of :meth:`jacobians_at` stacked, (H (R, n), rows per time (K,)), or None where
+        :attr:`batch_rows` is False."""
+        padded = self.padded_jacobians(times)
+        if padded is None:
+            return None
+        H, active = padded
+        return H[_active_mask(H, active)], np.array([len(ch) for ch in active], dtype=np.int64)
+
+    def stacked_noise(self, times) -> np.ndarray:
+        """The diagonals of :meth:`diagonal_noise_at` stacked (R,) [m^2]."""
+        return np.concatenate(self.diagonal_noise_at(times)) if len(times) else np.zeros(0)
+
     def diagonal_noise_at(self, times) -> list[np.ndarray]:
         """The diagonal of ``noise(t)`` at many times (a list of (m_t,)) [m^2]."""
         padded = self.padded_jacobians(times)
@@ -333,6 +346,14 @@ class ChannelMeasurement(Measurement):
         out = (self._assemble(H_ins, hs, np.arange(nch), (K,), times[0] if K else 0.0), active)
         self._last_padded = (key, out)
         return out
+
+
+def _active_mask(H: np.ndarray, active: list[np.ndarray]) -> np.ndarray:
+    """(K, n_channels) True at the active channels of each time (rows of a padded H)."""
+    mask = np.zeros(H.shape[:2], dtype=bool)
+    for k, ch in enumerate(active):
+        mask[k, ch] = True
+    return mask
 
 
 class Pseudorange(ChannelMeasurement):
