@@ -27,7 +27,7 @@ alpha KE KE^T, m_E -= KE (a m). The filters' own covariances take scalar Joseph 
 
 The products with Phi_t in block form are the primitives of the mismatched filter's joint
 covariance (:mod:`navsofe.estimation._joint_kernels`: ``phi_left``, ``phi_right_t``,
-``phi_sandwich``); without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
+``sandwich_from_rows``); without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
 as plain Python/NumPy (slow, the same numbers: CI's no-numba leg runs them on a small chain).
 """
 
@@ -38,7 +38,7 @@ import numpy as np
 from navsofe._numba import HAVE_NUMBA, jit
 
 if HAVE_NUMBA:  # the block-form primitives of the mismatched filter's joint covariance
-    from navsofe.estimation._joint_kernels import phi_left, phi_right_t, phi_sandwich
+    from navsofe.estimation._joint_kernels import phi_left, phi_right_t, sandwich_from_rows
 else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
 
     def phi_left(phi_cc, phi_drv, drv, lam, X, out):
@@ -53,10 +53,9 @@ else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
         out[:, :nc] = X[:, :nc] @ phi_cc.T + X[:, nc + drv] @ phi_drv.T
         out[:, nc:] = X[:, nc:] * lam
 
-    def phi_sandwich(P, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
-        """P <- Phi P Phi^T + Qd (block form), in place."""
+    def sandwich_from_rows(P, R, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
+        """P <- Phi P Phi^T + Qd (block form), in place, given R = Phi_c P (the coupled rows of Phi P)."""
         nc = phi_cc.shape[0]
-        R = phi_cc @ P[:nc] + phi_drv @ P[nc + drv]
         cc = R[:, :nc] @ phi_cc.T + R[:, nc + drv] @ phi_drv.T
         cd = R[:, nc:] * lam + (qcd if noise else 0.0)
         P[:nc, :nc] = 0.5 * (cc + cc.T) + (qcc if noise else 0.0)
@@ -131,8 +130,54 @@ def _block(M, r0, r1, c0, c1):  # pragma: no cover - compiled
 
 
 @jit
+def _any_nonzero(M):  # pragma: no cover - compiled
+    """Whether M (2-D) has a nonzero entry."""
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            if M[i, j] != 0.0:
+                return True
+    return False
+
+
+@jit
+def _coupled_rows(phi):  # pragma: no cover - compiled
+    """c such that rows c: of phi hold only their diagonal entry (a filter's decoupled Markov
+    states, last in its internal order)."""
+    n = phi.shape[0]
+    c = n
+    while c > 0:
+        i = c - 1
+        for j in range(n):
+            if j != i and phi[i, j] != 0.0:
+                return c
+        c -= 1
+    return c
+
+
+@jit
+def _phi_left_rows(phi, D):  # pragma: no cover - compiled
+    """phi D with the rows of phi's decoupled states (:func:`_coupled_rows`) as scalings: the
+    product's zero terms skipped."""
+    c = _coupled_rows(phi)
+    n, k = D.shape
+    out = np.empty((n, k))
+    if c > 0:
+        G = np.dot(_block(phi, 0, c, 0, n), D)
+        for i in range(c):
+            for j in range(k):
+                out[i, j] = G[i, j]
+    for i in range(c, n):
+        f = phi[i, i]
+        for j in range(k):
+            out[i, j] = f * D[i, j]
+    return out
+
+
+@jit
 def _apply_h(M, N, phi1, phi2, Tr):  # pragma: no cover - compiled
-    """A_EE M - B_h N (module docstring) for M, N (n1 + n2, k)."""
+    """A_EE M - B_h N (module docstring) for M, N (n1 + n2, k); the Tr terms skipped when Tr
+    is zero (the second filter does not estimate the first filter's output errors) and Phi_2's
+    decoupled rows applied as scalings."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     D1 = np.empty((n1, k))
@@ -140,12 +185,14 @@ def _apply_h(M, N, phi1, phi2, Tr):  # pragma: no cover - compiled
         for j in range(k):
             D1[i, j] = M[i, j] - N[i, j]
     F1 = np.dot(phi1, D1)
-    D2 = np.dot(Tr, _block(M, 0, n1, 0, k))
+    linked = _any_nonzero(Tr)
+    D2 = np.dot(Tr, _block(M, 0, n1, 0, k)) if linked else np.zeros((nE - n1, k))
     for i in range(nE - n1):
         for j in range(k):
             D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
-    G2 = np.dot(phi2, D2)
-    _add(G2, np.dot(Tr, F1), -1.0)
+    G2 = _phi_left_rows(phi2, D2)
+    if linked:
+        _add(G2, np.dot(Tr, F1), -1.0)
     out = np.empty((nE, k))
     for i in range(n1):
         for j in range(k):
@@ -212,7 +259,8 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
             x = 0.5 * (N[j, i] + R[j, i] + N[i, j] + R[i, j])
             PEE[i, j] = x
             PEE[j, i] = x
-    phi_sandwich(Pxx, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)  # Pxx+ = Phi_t Pxx Phi_t^T + Qd
+    # Pxx+ = Phi_t Pxx Phi_t^T + Qd from Y's coupled rows (Phi_c Pxx, computed once)
+    sandwich_from_rows(Pxx, _block(Y, 0, phi_cc.shape[0], 0, nt), phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)
     # mean
     mx = np.empty((nt, 1))
     mE = np.empty((nE, 1))

@@ -115,12 +115,19 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
     def phi_sandwich(P, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
         """P <- Phi P Phi^T (+ Qd in block form when ``noise``), P symmetric (n, n), in place."""
         nc = phi_cc.shape[0]
+        R = np.empty((nc, P.shape[0]))
+        if nc > 0:
+            _coupled_rows(phi_cc, phi_drv, drv, P, R)  # R = Phi_c P
+        sandwich_from_rows(P, R, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise)
+
+    @_jit
+    def sandwich_from_rows(P, R, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
+        """:func:`phi_sandwich` given R = Phi_c P (nc, n), the coupled rows of Phi P."""
+        nc = phi_cc.shape[0]
         n = P.shape[0]
         nd = n - nc
         if nc > 0:
-            R = np.empty((nc, n))
             m = drv.shape[0]
-            _coupled_rows(phi_cc, phi_drv, drv, P, R)  # R = Phi_c P
             Rt = np.empty((nc + m, nc))  # R's coupled and driving columns as rows
             for i in range(nc):
                 for p in range(nc):
