@@ -88,7 +88,9 @@ def remainder_bias(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np.ndarr
     act = np.flatnonzero(np.any(D != 0, axis=(1, 2)))
     if len(act) == 0:
         return np.zeros((P.shape[0], D.shape[1]))
-    return -0.5 * np.einsum("kcj,bjk->bc", D[act], P[:, :, np.asarray(states)[act]])
+    cols = np.flatnonzero(np.any(D[act] != 0, axis=(0, 1)))
+    Psk = np.take(np.take(P, cols, axis=1), np.asarray(states)[act], axis=2)  # (B, s, a)
+    return -0.5 * np.einsum("kcs,bsk->bc", D[act][:, :, cols], Psk)
 
 
 def remainder_covariance(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -118,10 +120,11 @@ def remainder_covariance(D: np.ndarray, states: np.ndarray, P: np.ndarray) -> np
     Da = np.ascontiguousarray(D[act][:, :, cols])  # (a, c, s)
     a, s = len(act), len(cols)
     sa = np.asarray(states)[act]
-    Pss = P[:, cols[:, None], cols[None, :]]
-    Psk = P[:, cols[:, None], sa[None, :]]  # (B, s, a)
+    Pc = np.take(P, cols, axis=1)
+    Pss = np.take(Pc, cols, axis=2)
+    Psk = np.take(Pc, sa, axis=2)  # (B, s, a)
     Pkk = P[:, sa[:, None], sa[None, :]]  # (B, a, a)
-    M = np.matmul(Da[None], Pss[:, None])  # (B, a, c, s): D_k P on the columns
+    M = np.matmul(Da.reshape(a * c, s), Pss).reshape(B, a, c, s)  # D_k P on the columns
     W = (Pkk @ Da.reshape(a, c * s)).reshape(B, a, c, s)  # sum_l P_kl D_l
     Mf = M.transpose(0, 2, 1, 3).reshape(B, c, a * s)
     Wf = W.transpose(0, 2, 1, 3).reshape(B, c, a * s)
