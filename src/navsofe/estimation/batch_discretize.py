@@ -699,7 +699,7 @@ def blocks_from_entries(entries, structure: Structure):
 #: Gauss-Legendre nodes of the two-point rule on [0, 1] (Magnus step, :func:`magnus_blocks`)
 GAUSS_NODES = (0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0)
 #: Rules in time for a step of a time-varying model (:attr:`Problem.time_rule`).
-TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3")
+TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3", "adaptive")
 #: Rules that split each step into equal sub-steps of a base rule: name -> (base rule, count).
 RULE_SUBSTEPS = {"magnus6x3": ("magnus6", 3)}
 GAUSS3 = (0.5 - np.sqrt(15.0) / 10.0, 0.5, 0.5 + np.sqrt(15.0) / 10.0)
@@ -851,30 +851,34 @@ class PlannedDiscretizer:
         """Transitions of the steps (K, 2) under the time rule (None: a constant window, left
         to the step-by-step fallback)."""
         K = len(steps)
-        rule, sub = RULE_SUBSTEPS.get(self.rule, (self.rule, 1))
-        if sub > 1:  # each step as ``sub`` equal sub-steps of the base rule, composed
-            hs = steps[:, 1] / sub
-            subs = np.stack([np.column_stack([steps[:, 0] + i * hs, hs]) for i in range(sub)], axis=1)
-            parts = self._effective_batch(subs.reshape(-1, 2), method, rule)
-            if parts is None:
-                return [None] * K
-            arrs = [a.reshape((K, sub) + a.shape[1:]) for a in _batch_arrays(parts)]
-            acc = tuple(a[:, 0] for a in arrs)
-            for i in range(1, sub):
-                acc = compose_blocks(acc, tuple(a[:, i] for a in arrs))
-            batch = TransitionBatch(parts.nc, *(np.ascontiguousarray(a) for a in acc))
-        else:
-            batch = self._effective_batch(steps, method, rule)
-            if batch is None:
-                return [None] * K
+        if self.rule == "adaptive":
+            from navsofe.estimation.adaptive_rule import adaptive_items
+
+            return adaptive_items(self, steps, method)
+        batch = self._rule_batch(steps, method, self.rule)
+        if batch is None:
+            return [None] * K
         items = batch.transitions()
-
-        def noise_roots() -> None:
-            noise_sqrt_batch(batch, items)
-
-        for tr in items:
-            tr._sqrt_source = noise_roots
+        attach_noise_roots(batch, items)
         return items
+
+    def _rule_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
+        """:class:`TransitionBatch` of the steps (K, 2) under ``rule``, sub-stepped ones
+        (:data:`RULE_SUBSTEPS`) composed (None: the model is constant over them)."""
+        K = len(steps)
+        rule, sub = RULE_SUBSTEPS.get(rule, (rule, 1))
+        if sub == 1:
+            return self._effective_batch(steps, method, rule)
+        hs = steps[:, 1] / sub  # each step as ``sub`` equal sub-steps of the base rule, composed
+        subs = np.stack([np.column_stack([steps[:, 0] + i * hs, hs]) for i in range(sub)], axis=1)
+        parts = self._effective_batch(subs.reshape(-1, 2), method, rule)
+        if parts is None:
+            return None
+        arrs = [a.reshape((K, sub) + a.shape[1:]) for a in _batch_arrays(parts)]
+        acc = tuple(a[:, 0] for a in arrs)
+        for i in range(1, sub):
+            acc = compose_blocks(acc, tuple(a[:, i] for a in arrs))
+        return TransitionBatch(parts.nc, *(np.ascontiguousarray(a) for a in acc))
 
     def _effective_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
         """:class:`TransitionBatch` of the steps (K, 2) under the un-sub-stepped ``rule`` (None:
@@ -899,6 +903,17 @@ class PlannedDiscretizer:
                                       self.structure)
             return discretize_blocks(A, B, l, Qcc, q, h, method="expm", F=F, Qc=Qc, structure=self.structure)
         return discretize_blocks(A, B, l, Qcc, q, h, Qcd=Qcd)
+
+
+def attach_noise_roots(batch: TransitionBatch, items) -> None:
+    """Let the transitions ``items`` of ``batch`` find their noise roots together on first use
+    (:func:`noise_sqrt_batch`)."""
+
+    def noise_roots() -> None:
+        noise_sqrt_batch(batch, items)
+
+    for tr in items:
+        tr._sqrt_source = noise_roots
 
 
 def _batch_arrays(b: TransitionBatch) -> tuple:

@@ -189,7 +189,7 @@ def _signed_noise(problem: Problem) -> bool:
     its U-D factors, which cannot hold those; P propagated as a matrix (the event loop, the
     covariance form) takes Qd as it is.
     """
-    if problem.time_rule == "midpoint":
+    if problem.time_rule in ("midpoint", "adaptive"):  # "adaptive" projects its Magnus Qd (adaptive_rule)
         return False
     dyns = (problem.truth.dynamics, problem.filter.system.dynamics)
     return not all(d.time_invariant for d in dyns)

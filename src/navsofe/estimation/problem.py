@@ -19,7 +19,7 @@ FILTER_PATHS = ("auto", "ud-carried", "covariance-form", "event-loop")
 #: How time-varying models are discretised (:attr:`Problem.discretization`).
 DISCRETIZATIONS = ("series", "expm")
 #: The rule in time of a time-varying model's step (:attr:`Problem.time_rule`).
-TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3")
+TIME_RULES = ("magnus4", "midpoint", "magnus6", "magnus6x3", "adaptive")
 
 
 @dataclass
