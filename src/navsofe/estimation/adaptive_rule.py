@@ -1,28 +1,36 @@
 """The adaptive rule in time: the midpoint rule where F is still over a step, sub-stepped
 sixth-order Magnus steps where it moves, and a positive semi-definite Qd.
 
-Along a flight most steps see an F that hardly changes (on ``ln93-fighter`` 6,064 of the 7,200
-flight steps: the trend columns C_ij t and slow velocity terms), where the midpoint rule's local
-error is below 1e-11 of P; the rest (climbs and level-offs, where the baro gains k1-k4 move
-between 0 and 1 within a second, and the rolls, where the body-to-true attitude turns) need the
-accurate rule. Per step [t, t + h], with the blocks of F in internal order (A = F_cc,
-B = F_cd) at both ends,
+Along a flight most steps see an F that hardly changes (on ``ln93-fighter`` about 6,000 of the
+7,200 flight steps: the trend columns C_ij t and slow velocity terms), where the midpoint rule's
+local error is below 1.4e-11 of P; the rest (climbs and level-offs, where the baro gains k1-k4
+move between 0 and 1 within a second, and the rolls and pull-ups, where the attitude and the
+specific force turn) need the accurate rule. With the blocks of F in internal order
+(A = F_cc, B = F_cd) at the knots t - h, t, t + h, t + 2h around a step [t, t + h], and the
+scaled norm |X|_w = max_ij |X_ij| w_j / s_i,
 
-    m = max( max_ij |A_ij(t + h) - A_ij(t)| s_j / s_i,  max_ij |B_ij(t + h) - B_ij(t)| sigma_j / s_i ) / h,
+    m_A = |A(t + h) - A(t)|_s / h,            m_B = |B(t + h) - B(t)|_sigma / h,
+    c_X = max(|X(t - h) - 2 X(t) + X(t + h)|, |X(t) - 2 X(t + h) + X(t + 2h)|) / h^2,
 
-s the Parlett-Reinsch balancing of |A| (powers of two; the states' natural scales relative to
-each other; m is a rate [1/s], so a halved step meets the same threshold where F moves
-at the same speed) and sigma_j the driver's size (its initial sigma, or its steady-state sigma
-sqrt(q_j / (2 |lambda_j|)) when P0 leaves it at zero). A step is *moving* when m > MOTION_TOL on
-the B part or m > MOTION_TOL_A on the A part (s and sigma are taken once per plan,
-:func:`motion_scales`); moving steps are three ``"magnus6"`` sub-steps
-composed (``"magnus6x3"``), the others the midpoint rule (the same numbers as ``"midpoint"``).
+s the Parlett-Reinsch balancing of |A| (powers of two: the states' natural scales relative to
+each other) and sigma_j the driver's size (its initial sigma, or its steady-state sigma
+sqrt(q_j / (2 |lambda_j|)) when P0 leaves it at zero), both taken once per plan
+(:func:`motion_scales`). The second differences vanish on entries linear in t (the trend
+columns, which move at every step but which the midpoint rule takes to 1e-11), so a step is
+*moving* when c_A or c_B exceeds CURVE_TOL, or when a steady ramp is fast (m_A > MOTION_TOL_A,
+m_B > MOTION_TOL). Moving steps are three ``"magnus6"`` sub-steps composed (``"magnus6x3"``),
+the others the midpoint rule (``"midpoint"``'s numbers: bit for bit where the window's
+kernel call takes them, to rounding where a still window is left to the step-by-step
+discretiser).
 
 The Magnus Qd is indefinite to within its truncation error (docs/engine.md, "The rule in
-time"). The exact Qd is positive semi-definite, so its nearest such matrix in the
-correlation-scaled Frobenius norm, Qd+ = D V max(Lambda, 0) V^T D (D = diag(Qd)^1/2,
-D^-1 Qd D^-1 = V Lambda V^T, on the states with Qd_ii > 0), is no farther from it than twice
-the Magnus Qd: the projection keeps the rule's order and lets the U-D paths factor Qd.
+time"). Qd = [[Q_cc, Q_cd], [Q_cd^T, diag(d)]] (the drivers' block is diagonal by structure)
+is positive semi-definite exactly when its Schur complement S = Q_cc - Q_cd diag(d)^+ Q_cd^T
+is. The exact S is, so the nearest positive semi-definite matrix to the Magnus S in the
+correlation-scaled Frobenius norm, S+ = D V max(Lambda, floor) V^T D (D = diag(Q_cc)^1/2,
+D^-1 S D^-1 = V Lambda V^T), is no farther from the exact S than twice the Magnus S is:
+Q_cc+ = S+ + Q_cd diag(d)^+ Q_cd^T keeps the rule's order, keeps Q_cd and d, and lets the U-D
+paths factor Qd (the floor, 1e-9, keeps their pivots above the round-off).
 """
 
 from __future__ import annotations
@@ -30,14 +38,18 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import matrix_balance
 
-__all__ = ["MOTION_TOL", "MOTION_TOL_A", "SCALE_SAMPLES", "coupled_scales", "driver_scales", "motion_scales",
-           "step_motion", "moving_steps",
-           "project_psd", "adaptive_items"]
+__all__ = ["CURVE_TOL", "MOTION_TOL", "MOTION_TOL_A", "PSD_FLOOR", "SCALE_SAMPLES", "coupled_scales",
+           "driver_scales", "motion_scales", "step_motion", "moving_steps", "project_psd", "adaptive_items"]
 
-#: Threshold on the B part of the step motion m. On ``ln93-fighter`` (1 s steps) the still steps
-#: reach 8.7e-8 (the trend columns) with a midpoint local error below 1.4e-11 of P, the moving
-#: ones start at 1.6e-7.
-MOTION_TOL = 1.2e-7
+#: Threshold on the second differences c_A, c_B [1/s^2]. On ``ln93-fighter`` (1 s steps, F
+#: linear between the trajectory's 1 Hz samples) the moving steps start at 4.8e-9 and the still
+#: ones stay below 1e-12 (the trend columns C_ij t are linear in t): any threshold from 1e-11
+#: to 3e-9 picks the same 1,168 of the 7,200 flight steps, whose neighbours the midpoint rule
+#: leaves with a local error below 1.4e-11 of P.
+CURVE_TOL = 1e-10
+#: Threshold on the B part of the step motion m_B [1/s] (a steady ramp; the trend columns'
+#: ramp reaches 8.7e-8 on ``ln93-fighter``, its moving steps 1.6e-7 and more).
+MOTION_TOL = 1e-6
 #: Smallest eigenvalue the projection leaves in the correlation-scaled Qd (a singular Qd would
 #: give the U-D factors pivots of the size of the round-off).
 PSD_FLOOR = 1e-9
@@ -82,67 +94,69 @@ def motion_scales(dynamics, structure, plan: np.ndarray) -> tuple[np.ndarray, np
     return coupled_scales(A), driver_scales(p0, lam.min(axis=0), q.max(axis=0))
 
 
-def step_motion(start: tuple, end: tuple, h: np.ndarray, s: np.ndarray, sigma: np.ndarray):
-    """(m_A, m_B) (K,) [1/s] of the module docstring from the blocks (A, B, ...) at the steps'
-    starts and ends."""
-    A0, B0 = start[0], start[1]
-    A1, B1 = end[0], end[1]
+def step_motion(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> tuple:
+    """(m_A, m_B, c_A, c_B) (K,) of the module docstring from the blocks (A, B, ...) at
+    t - h, t, t + h and t + 2h of each step [t, t + h]: the scaled largest change of A and of B
+    over the step [1/s] and their largest second difference, at either end, over h^2 [1/s^2]."""
     K = len(h)
-    dA = np.abs(A1 - A0) * (s[None, None, :] / s[None, :, None])
-    dB = np.abs(B1 - B0) * (sigma[None, None, :] / s[None, :, None])
-    mA = dA.reshape(K, -1).max(axis=1) if dA.size else np.zeros(K)
-    mB = dB.reshape(K, -1).max(axis=1) if dB.size else np.zeros(K)
-    return mA / h, mB / h
+
+    def scaled(X, col):
+        Y = np.abs(X) * (col[None, None, :] / s[None, :, None])
+        return Y.reshape(K, -1).max(axis=1) if Y.size else np.zeros(K)
+
+    out = []
+    for blk, col in ((0, s), (1, sigma)):
+        F0, F1, F2, F3 = (a[blk] for a in at)
+        first = scaled(F2 - F1, col) / h
+        second = np.maximum(scaled(F0 - 2.0 * F1 + F2, col), scaled(F1 - 2.0 * F2 + F3, col)) / (h * h)
+        out.append((first, second))
+    (mA, cA), (mB, cB) = out
+    return mA, mB, cA, cB
 
 
-def moving_steps(start: tuple, end: tuple, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+def moving_steps(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """Boolean (K,): the steps on which F moves (:func:`step_motion` above its thresholds)."""
-    mA, mB = step_motion(start, end, h, s, sigma)
-    return (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
+    mA, mB, cA, cB = step_motion(at, h, s, sigma)
+    return (cA > CURVE_TOL) | (cB > CURVE_TOL) | (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
 
 
 def project_psd(qd_cc: np.ndarray, qd_cd: np.ndarray, qd_dd: np.ndarray) -> None:
-    """Replace each step's Qd (K stacked blocks, internal order) by its nearest positive
-    semi-definite matrix in the correlation-scaled Frobenius norm (module docstring), in place.
+    """Make each step's Qd (K stacked blocks, internal order) positive semi-definite, in place,
+    by the nearest positive semi-definite Schur complement (module docstring).
 
-    Works on S = the coupled states and the diagonal states correlated with them; the other
-    diagonal states keep max(qd_dd, 0). States with a zero variance are left out (their row is
-    zero in a positive semi-definite Qd).
+    Qd = [[Q_cc, Q_cd], [Q_cd^T, diag(d)]] with d >= 0 is positive semi-definite if and only if
+    S = Q_cc - Q_cd diag(d)^+ Q_cd^T is (and Q_cd vanishes where d does); S is replaced by
+    D V max(Lambda, PSD_FLOOR) V^T D (D = diag(Q_cc)^1/2, D^-1 S D^-1 = V Lambda V^T, on the
+    coupled states with Q_cc,ii > 0) where it has an eigenvalue below PSD_FLOOR, and Q_cc by
+    S + Q_cd diag(d)^+ Q_cd^T. Q_cd and d (the diagonal drivers' block, diagonal by structure)
+    are kept; steps already positive definite are left as they are, bit for bit.
     """
-    K, c = qd_cc.shape[0], qd_cc.shape[1]
-    cols = np.flatnonzero(np.any(qd_cd != 0, axis=(0, 1)))
-    m = c + len(cols)
-    Q = np.zeros((K, m, m))
-    Q[:, :c, :c] = qd_cc
-    Q[:, :c, c:] = qd_cd[:, :, cols]
-    Q[:, c:, :c] = np.swapaxes(Q[:, :c, c:], 1, 2)
-    Q[:, np.arange(c, m), np.arange(c, m)] = qd_dd[:, cols]
-    Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
-    d = np.diagonal(Q, axis1=1, axis2=2)
-    active = d > 0
+    K = qd_cc.shape[0]
+    inv = np.where(qd_dd > 0, 1.0 / np.where(qd_dd > 0, qd_dd, 1.0), 0.0)
+    W = qd_cd * inv[:, None, :]
+    G = W @ np.swapaxes(qd_cd, 1, 2)  # Q_cd diag(d)^+ Q_cd^T
+    S = qd_cc - G
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    active = np.diagonal(qd_cc, axis1=1, axis2=2) > 0
     for key in np.unique(active, axis=0):
         sel = np.flatnonzero(np.all(active == key, axis=1))
         a = np.flatnonzero(key)
-        if not len(a):
+        if not len(a) or not K:
             continue
-        sub = Q[sel][:, a[:, None], a[None, :]]
-        sd = np.sqrt(np.diagonal(sub, axis1=1, axis2=2))
-        R = sub / (sd[:, :, None] * sd[:, None, :])
-        w, V = np.linalg.eigh(R)
-        if np.all(w >= PSD_FLOOR):
+        sub = S[sel][:, a[:, None], a[None, :]]
+        sd = np.sqrt(np.diagonal(qd_cc[sel][:, a[:, None], a[None, :]], axis1=1, axis2=2))
+        scale = sd[:, :, None] * sd[:, None, :]
+        w, V = np.linalg.eigh(sub / scale)
+        low = np.flatnonzero(np.any(w < PSD_FLOOR, axis=1))
+        if not len(low):
             continue
-        R = (V * np.maximum(w, PSD_FLOOR)[:, None, :]) @ np.swapaxes(V, 1, 2)
-        sub = R * (sd[:, :, None] * sd[:, None, :])
-        sub = 0.5 * (sub + np.swapaxes(sub, 1, 2))
-        full = Q[sel]
-        full[:, a[:, None], a[None, :]] = sub
-        Q[sel] = full
-    inactive = ~active
-    Q[inactive[:, :, None] | inactive[:, None, :]] = 0.0
-    qd_cc[:] = Q[:, :c, :c]
-    qd_cd[:, :, cols] = Q[:, :c, c:]
-    qd_dd[:, cols] = np.diagonal(Q, axis1=1, axis2=2)[:, c:]
-    np.maximum(qd_dd, 0.0, out=qd_dd)
+        R = (V[low] * np.maximum(w[low], PSD_FLOOR)[:, None, :]) @ np.swapaxes(V[low], 1, 2)
+        fixed = R * scale[low]
+        fixed = 0.5 * (fixed + np.swapaxes(fixed, 1, 2))
+        rows = sel[low]
+        full = S[rows]
+        full[:, a[:, None], a[None, :]] = fixed
+        qd_cc[rows] = full + G[rows]
 
 
 def adaptive_items(planned, steps: np.ndarray, method: str) -> list:
@@ -172,13 +186,14 @@ def adaptive_items(planned, steps: np.ndarray, method: str) -> list:
 
     K = len(steps)
     h = steps[:, 1]
-    ends = blocks_from_entries(planned.dynamics.entries_at(np.concatenate([steps[:, 0], steps[:, 0] + h])),
-                               planned.structure)
-    start, end = tuple(x[:K] for x in ends), tuple(x[K:] for x in ends)
+    times = np.concatenate([steps[:, 0] + j * h for j in (-1, 0, 1, 2)])
+    uniq, back = np.unique(times, return_inverse=True)  # consecutive steps share their knots
+    blocks = blocks_from_entries(planned.dynamics.entries_at(uniq), planned.structure)
+    at = [tuple(x[back[j * K:(j + 1) * K]] for x in blocks) for j in range(4)]
     scales = getattr(planned, "_motion_scales", None)
     if scales is None:
         scales = planned._motion_scales = motion_scales(planned.dynamics, planned.structure, planned.plan)
-    move = moving_steps(start, end, h, *scales)
+    move = moving_steps(at, h, *scales)
     still = planned._rule_batch(steps[~move], method, "midpoint") if not move.all() else None
     if not move.any():
         if still is None:
