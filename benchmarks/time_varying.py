@@ -7,11 +7,15 @@ with ``discretization = "series"`` and with ``"expm"`` (the Van Loan exponential
 side by side, prints both run times and the largest relative difference over every output
 (filter sigmas, derived outputs, residual sigmas); then, for each rule in time (``time_rule``,
 docs/engine.md: the midpoint default, the fourth- and sixth-order Magnus steps and the
-sixth-order step on three sub-steps), the run at 1 s and at 0.5 s, their times and the largest
-relative difference 0.5 s / 1 s with the output and time where it falls. ``--mc`` adds the
-100-run Monte Carlo. Last line: the default rule's numbers, then the accurate rule's:
+sixth-order step on three sub-steps, and the adaptive rule: the midpoint rule on still steps,
+three sixth-order sub-steps where F moves), the run at 1 s and at 0.5 s, their times and the
+largest relative difference 0.5 s / 1 s with the output and time where it falls; for the
+adaptive rule also its kernel against its ``"expm"`` reference and its share of moving steps.
+``--mc`` adds the 100-run Monte Carlo (the scenario's rule, and the adaptive one). Last line:
+the midpoint rule's numbers, then the accurate rule's, then the adaptive rule's:
 ``series=<s> expm=<s> ratio=<expm/series> max_rel=<x> halved_rel=<x> accurate=magnus6x3
-accurate_s=<s> accurate_halved_rel=<x>``.
+accurate_s=<s> accurate_halved_rel=<x> adaptive_s=<s> adaptive_halved_rel=<x>
+adaptive_expm_rel=<x> adaptive_ratio=<adaptive/series>``.
 """
 
 from __future__ import annotations
@@ -64,6 +68,21 @@ def max_rel(a, b) -> float:
     return worst_rel(a, b)[0]
 
 
+def moving_share(sc) -> float:
+    """Share of the 1 s steps the adaptive rule takes as moving (three Magnus sub-steps)."""
+    from navsofe.estimation import adaptive_rule
+    from navsofe.estimation.batch_discretize import blocks_from_entries
+    from navsofe.estimation.problem import Prepared
+
+    p = sc.problem()
+    prep = Prepared(p)
+    plan = np.array(prep.step_plan())
+    dyn = p.truth.dynamics
+    at = [blocks_from_entries(dyn.entries_at(plan[:, 0] + j * plan[:, 1]), prep.st) for j in (-1, 0, 1, 2)]
+    move = adaptive_rule.moving_steps(at, plan[:, 1], *adaptive_rule.motion_scales(dyn, prep.st, plan))
+    return float(move.mean())
+
+
 def covariance(sc, method: str, dt: float | None = None, rule: str = "midpoint"):
     p = sc.problem()
     p.discretization = method
@@ -94,17 +113,30 @@ def main() -> None:
         one, t_one = covariance(sc, "series", rule=rule)
         two, t_two = covariance(sc, "series", dt=0.5, rule=rule)
         rel_rule, at = worst_rel(two, one)
-        acc[rule] = (t_one, rel_rule)
+        acc[rule] = (t_one, rel_rule, one)
         print(f"ln93-fighter {rule}: 1 s {t_one:7.2f} s, 0.5 s {t_two:7.2f} s, halving changes {rel_rule:.1e} "
               f"({at}); 1 s to the midpoint rule {max_rel(one, fast):.1e}")
+    ad, t_ad = covariance(sc, "series", rule="adaptive")
+    ad2, t_ad2 = covariance(sc, "series", dt=0.5, rule="adaptive")
+    ad_ref, t_ad_ref = covariance(sc, "expm", rule="adaptive")
+    rel_ad, at_ad = worst_rel(ad2, ad)
+    rel_ad_ref = max_rel(ad, ad_ref)
+    print(f"ln93-fighter adaptive: 1 s {t_ad:7.2f} s, 0.5 s {t_ad2:7.2f} s, halving changes {rel_ad:.1e} ({at_ad}); "
+          f"expm {t_ad_ref:7.2f} s, series/expm {rel_ad_ref:.1e}; to magnus6x3 {max_rel(ad, acc['magnus6x3'][2]):.1e}; "
+          f"moving steps {moving_share(sc):.1%}")
     if "--mc" in sys.argv:
-        t = time.perf_counter()
-        ds = navsofe.run(sc.copy(), mode="montecarlo", runs=100, progress=False)
-        print(f"ln93-fighter Monte Carlo 100 runs (series) {time.perf_counter() - t:7.2f} s "
-              f"(run_time_s {float(ds.attrs['run_time_s']):.2f})")
-    t_acc, rel_acc = acc["magnus6x3"]
+        for rule in (None, "adaptive"):
+            s2 = sc.copy()
+            if rule is not None:
+                s2.time_rule = rule
+            t = time.perf_counter()
+            ds = navsofe.run(s2, mode="montecarlo", runs=100, progress=False)
+            print(f"ln93-fighter Monte Carlo 100 runs ({s2.time_rule}) {time.perf_counter() - t:7.2f} s "
+                  f"(run_time_s {float(ds.attrs['run_time_s']):.2f})")
+    t_acc, rel_acc = acc["magnus6x3"][:2]
     print(f"series={t_fast:.3f} expm={t_ref:.3f} ratio={t_ref / t_fast:.1f} max_rel={rel:.1e} halved_rel={rel_half:.1e} "
-          f"accurate=magnus6x3 accurate_s={t_acc:.3f} accurate_halved_rel={rel_acc:.1e}")
+          f"accurate=magnus6x3 accurate_s={t_acc:.3f} accurate_halved_rel={rel_acc:.1e} adaptive_s={t_ad:.3f} "
+          f"adaptive_halved_rel={rel_ad:.1e} adaptive_expm_rel={rel_ad_ref:.1e} adaptive_ratio={t_ad / t_fast:.2f}")
 
 
 if __name__ == "__main__":
