@@ -59,6 +59,31 @@ def _compare(chain, rtol_ins=RTOL_INS, rtol_rcv=RTOL_RECEIVER, path="auto"):
     return ref, fast
 
 
+#: the windowed driver against the step-by-step one (the same kernels, the same order of
+#: operations: measured equal to the bit; a margin for BLAS paths)
+RTOL_STEPWISE = 1e-12
+
+
+def _equals_stepwise(chain, fast):
+    """The windowed compiled driver (``fast``, from run_chain_covariance) equals the step-by-step
+    compiled driver (:func:`~navsofe.estimation.chain_fast.run_stepwise`) on every output."""
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import run_stepwise
+    from navsofe.estimation.problem import blas_single_thread
+
+    with blas_single_thread():
+        ref = run_stepwise(_Chain(chain), None)
+    r = RTOL_STEPWISE
+    for k in ("sigma_true", "sigma_filter", "mean", "residual_sigma", "residual_sigma_true"):
+        _close(getattr(ref, k), getattr(fast, k), r, k)
+    for name, (_u, s, f) in ref.derived.items():
+        _close(s, fast.derived[name][1], r, f"sigma_{name}")
+        _close(f, fast.derived[name][2], r, f"sigma_filter_{name}")
+    for name, (_u, s, f, m) in ref.first_derived.items():
+        for i, (x, what) in enumerate(((s, "sigma"), (f, "sigma_filter"), (m, "mean")), start=1):
+            _close(x, fast.first_derived[name][i], r, f"receiver_{what}_{name}")
+
+
 def test_small_chain_equals_the_reference():
     from tests.estimation.test_chain import _chain
 
@@ -76,8 +101,21 @@ def _spec(name, align, nav):
 def test_fighter_cascade_equals_the_reference():
     # the fighter starts moving at about 540 s: 120 s alignment, then 540 s
     spec = _spec("gps-ins-cascaded-fighter", "120 s", "540 s")
-    ref, _fast = _compare(build_chain(build_scenario(spec, source="gps-ins-cascaded-fighter")))
+    chain = build_chain(build_scenario(spec, source="gps-ins-cascaded-fighter"))
+    ref, fast = _compare(chain)
     assert np.max(np.abs(ref.first_derived["east_error"][3])) > 0  # the receiver's motion lag is on
+    if HAVE_NUMBA:
+        _equals_stepwise(chain, fast)
+
+
+def test_static_cascade_windows_equal_the_steps():
+    # INS updates every 10 s: windows of ten receiver epochs between the Python events (without
+    # numba both drivers run as NumPy: the small chain)
+    from tests.estimation.test_chain import _chain
+
+    chain = (build_chain(build_scenario(_spec("gps-ins-cascaded-static", "120 s", "300 s"),
+                                        source="gps-ins-cascaded-static")) if HAVE_NUMBA else _chain())
+    _equals_stepwise(chain, run_chain_covariance(chain, path="compiled"))
 
 
 def test_outage_and_satellite_change_equal_the_reference():
@@ -91,6 +129,23 @@ def test_outage_and_satellite_change_equal_the_reference():
     assert any(truth.reset(t) for t in truth.reset_times() if 0 < t <= 900), "no satellite change in the run"
     ref, fast = _compare(chain)
     assert ("compiled" in fast.form) == HAVE_NUMBA and "compiled" not in ref.form
+    _rows_table_equals_first_rows(chain)
+    if HAVE_NUMBA:
+        _equals_stepwise(chain, fast)
+
+
+def _rows_table_equals_first_rows(chain):
+    """The first filter's rows of all epochs at once (vectorised over time) equal
+    ``_Chain.first_rows`` epoch by epoch."""
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import _first_rows_table
+
+    c = _Chain(chain)
+    table = _first_rows_table(c)
+    assert len(table) == sum(len(ev.updates) for _t, ev, _u in c.events if ev is not None)
+    for (i, t), rows in table.items():
+        for a, b in zip(rows, c.first_rows(i, t), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(b))))
 
 
 def test_unknown_path_is_refused():
