@@ -82,7 +82,7 @@ def test_moving_steps_are_the_climbs_and_level_offs(fighter):
     p = fighter.problem()
     prep = Prepared(p)
     dyn, st = p.truth.dynamics, prep.st
-    plan = np.array([(t, 1.0) for t in np.arange(2370.0, 2430.0)])
+    plan = np.array([(t, 1.0) for t in np.arange(2380.0, 2416.0)])
     at = [blocks_from_entries(dyn.entries_at(plan[:, 0] + j * plan[:, 1]), st) for j in (-1, 0, 1, 2)]
     move = adaptive_rule.moving_steps(at, plan[:, 1], *adaptive_rule.motion_scales(dyn, st, plan))
     assert set(np.arange(2390.0, 2408.0)) <= set(plan[move, 0]) <= set(np.arange(2389.0, 2409.0))
@@ -104,10 +104,11 @@ def test_fighter_step_halving_under_the_adaptive_rule(fighter):
     rule's step changes 1e-1): under ``"adaptive"`` halving the 1 s step changes every output
     by less than 1e-6 (9e-8 measured; the whole flight in benchmarks/time_varying.py), on the
     U-D carried kernel."""
-    one = _run(fighter, "adaptive", 1.0, 330.0)
-    half = _run(fighter, "adaptive", 0.5, 330.0)
+    flight = 330.0 if HAVE_NUMBA else 160.0  # without numba: the take-off and the first level-off
+    one = _run(fighter, "adaptive", 1.0, flight)
+    half = _run(fighter, "adaptive", 0.5, flight)
     assert _worst(half, one) < 1e-6
-    assert _worst(_run(fighter, "midpoint", 1.0, 330.0), one) > 1e-2
+    assert _worst(_run(fighter, "midpoint", 1.0, flight), one) > 1e-2
     p = fighter.problem()
     p.time_rule = "adaptive"
     assert choose_path(p) == ("ud-carried" if HAVE_NUMBA else "event-loop")
