@@ -957,19 +957,24 @@ def noise_sqrt_batch(batch: TransitionBatch, transitions) -> None:
                 transitions[k]._sqrt = (L[j], S, rest, sd)
 
 
-def _bracket(x, y):
-    """[N_x, N_y] of two elements (A, B, l, Qcc, Qcd, q) of the algebra N = [[F, Q], [0, -F^T]]."""
+def _bracket(x, y, noisy=None):
+    """[N_x, N_y] of two elements (A, B, l, Qcc, Qcd, q) of the algebra N = [[F, Q], [0, -F^T]].
+
+    With ``noisy`` (driver indices), Qcd and q hold only those drivers' columns (the others'
+    noise blocks are zero and stay zero under the bracket); B and l hold every driver."""
     A1, B1, l1, Q1, C1, q1 = x
     A2, B2, l2, Q2, C2, q2 = y
     A = A1 @ A2 - A2 @ A1
     B = A1 @ B2 + B1 * l2[:, None, :] - A2 @ B1 - B2 * l1[:, None, :]
+    if noisy is not None:
+        B1, B2, l1, l2 = B1[:, :, noisy], B2[:, :, noisy], l1[:, noisy], l2[:, noisy]
     # F_x Q_y + Q_y F_x^T - F_y Q_x - Q_x F_y^T, blocks (Q_dc = Q_cd^T, Q_dd = diag(q))
     a = A1 @ Q2 + B1 @ np.swapaxes(C2, 1, 2) - A2 @ Q1 - B2 @ np.swapaxes(C1, 1, 2)
     Qcc = a + np.swapaxes(a, 1, 2)
     Qcd = (A1 @ C2 + B1 * q2[:, None, :] + C2 * l1[:, None, :]
            - A2 @ C1 - B2 * q1[:, None, :] - C1 * l2[:, None, :])
     q = 2.0 * (l1 * q2 - l2 * q1)
-    return A, B, np.zeros_like(l1), Qcc, Qcd, q
+    return A, B, np.zeros_like(x[2]), Qcc, Qcd, q
 
 
 def _comb(*terms):
@@ -991,14 +996,23 @@ def magnus6_blocks(nodes, h):
     alpha1 = a2, alpha2 = sqrt(15)/3 (a3 - a1), alpha3 = 10/3 (a3 - 2 a2 + a1),
     C1 = [alpha1, alpha2], C2 = -1/60 [alpha1, 2 alpha3 + C1],
     Omega = alpha1 + alpha3/12 + 1/240 [-20 alpha1 - alpha3 + C1, alpha2 + C2].
-    ``nodes``: three (A, B, l, Qcc, Qcd, q); returns the effective model Omega / h."""
+    ``nodes``: three (A, B, l, Qcc, Qcd, q); returns the effective model Omega / h. The noise
+    blocks are carried on the noisy drivers' columns only (:func:`_bracket`), the same numbers."""
     h = np.asarray(h, dtype=float)
+    noisy = np.flatnonzero(np.any([np.any(x[5] != 0, axis=0) | np.any(x[4] != 0, axis=(0, 1)) for x in nodes],
+                                  axis=0))
+    nodes = [(A, B, l, Q, C[:, :, noisy], q[:, noisy]) for A, B, l, Q, C, q in nodes]
     a1, a2, a3 = (_comb((h, x)) for x in nodes)
     al1 = a2
     al2 = _comb((np.sqrt(15.0) / 3.0, a3), (-np.sqrt(15.0) / 3.0, a1))
     al3 = _comb((10.0 / 3.0, a3), (-20.0 / 3.0, a2), (10.0 / 3.0, a1))
-    C1 = _bracket(al1, al2)
-    C2 = _comb((-1.0 / 60.0, _bracket(al1, _comb((2.0, al3), (1.0, C1)))))
+    C1 = _bracket(al1, al2, noisy)
+    C2 = _comb((-1.0 / 60.0, _bracket(al1, _comb((2.0, al3), (1.0, C1)), noisy)))
     X = _comb((-20.0, al1), (-1.0, al3), (1.0, C1))
-    Om = _comb((1.0, al1), (1.0 / 12.0, al3), (1.0 / 240.0, _bracket(X, _comb((1.0, al2), (1.0, C2)))))
-    return _comb((1.0 / h, Om))
+    Om = _comb((1.0, al1), (1.0 / 12.0, al3), (1.0 / 240.0, _bracket(X, _comb((1.0, al2), (1.0, C2)), noisy)))
+    A, B, l, Q, Cn, qn = _comb((1.0 / h, Om))
+    C = np.zeros(B.shape)
+    C[:, :, noisy] = Cn
+    q = np.zeros(l.shape)
+    q[:, noisy] = qn
+    return A, B, l, Q, C, q
