@@ -72,6 +72,63 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         out[i, j] += w * X[r, j]
 
     @_jit
+    def _not_one(lam):
+        """The indices j with lam[j] != 1 (a random constant's lam is exactly 1: x * 1 = x)."""
+        out = np.empty(lam.shape[0], dtype=np.int64)
+        n = 0
+        for j in range(lam.shape[0]):
+            if lam[j] != 1.0:
+                out[n] = j
+                n += 1
+        return out[:n]
+
+    @_jit
+    def phi_left_inplace(phi_cc, phi_drv, drv, lam, X, top):
+        """X <- Phi X for X (n, k), in place (``top`` (nc, k) a work array): the same numbers
+        as :func:`phi_left`, the rows with lam = 1 left as they are."""
+        nc = phi_cc.shape[0]
+        n, k = X.shape
+        _coupled_rows(phi_cc, phi_drv, drv, X, top)
+        for i in range(n - nc):
+            li = lam[i]
+            if li != 1.0:
+                for j in range(k):
+                    X[nc + i, j] *= li
+        for i in range(nc):
+            for j in range(k):
+                X[i, j] = top[i, j]
+
+    @_jit
+    def phi_right_t_inplace(X, phi_cc, phi_drv, drv, lam):
+        """X <- X Phi^T for X (k, n), in place, row by row: the same numbers as
+        :func:`phi_right_t` (each coupled entry sums the same terms in the same order; a
+        skipped term is 0 * phi), no transposed copies, the columns with lam = 1 untouched."""
+        nc = phi_cc.shape[0]
+        k, n = X.shape
+        m = drv.shape[0] if nc > 0 else 0
+        nu = _not_one(lam)
+        PT = np.empty((nc + m, nc))  # row p: column p of [Phi_cc, Phi_drv]
+        for i in range(nc):
+            for p in range(nc):
+                PT[p, i] = phi_cc[i, p]
+            for a in range(m):
+                PT[nc + a, i] = phi_drv[i, a]
+        c = np.empty(nc)
+        for r in range(k):
+            for i in range(nc):
+                c[i] = 0.0
+            for p in range(nc + m):
+                x = X[r, p] if p < nc else X[r, nc + drv[p - nc]]
+                if x != 0.0:
+                    for i in range(nc):
+                        c[i] += PT[p, i] * x
+            for e in range(nu.shape[0]):
+                j = nu[e]
+                X[r, nc + j] *= lam[j]
+            for i in range(nc):
+                X[r, i] = c[i]
+
+    @_jit
     def phi_left(phi_cc, phi_drv, drv, lam, X, out):
         """out = Phi X for X (n, k) (out distinct from X)."""
         nc = phi_cc.shape[0]
@@ -142,10 +199,16 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         v += qcd[i, j]
                     P[i, nc + j] = v
                     P[nc + j, i] = v
+        nu = _not_one(lam)
         for i in range(nd):
             li = lam[i]
-            for j in range(nd):
-                P[nc + i, nc + j] *= li * lam[j]
+            if li == 1.0:  # li lam_j = lam_j: only the columns with lam_j != 1 change
+                for e in range(nu.shape[0]):
+                    j = nu[e]
+                    P[nc + i, nc + j] *= lam[j]
+            else:
+                for j in range(nd):
+                    P[nc + i, nc + j] *= li * lam[j]
             if noise:
                 P[nc + i, nc + i] += qdd[i]
 
@@ -293,8 +356,8 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 rows[nr] = i
                 nr += 1
         dptr[nf] = nnz
-        Z = np.empty((nt, nf))
-        phi_right_t(Pte, fphi_cc, fphi_drv, fdrv, flam, Z)  # Z = Pte Phi_f^T
+        Z = Pte
+        phi_right_t_inplace(Z, fphi_cc, fphi_drv, fdrv, flam)  # Z = Pte Phi_f^T (old Pte not needed again)
         Yt = np.zeros((max(nr, 1), nt))  # (Ptt D^T)^T on D's rows (Ptt symmetric: its rows), old Ptt
         for r in range(nr):
             i = rows[r]
@@ -335,23 +398,19 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             i = rows[r]
             for a in range(nt):
                 Z[a, i] += Yt[r, a]
-        phi_left(tphi_cc, tphi_drv, tdrv, tlam, Z, Pte)
+        phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Pte, np.empty((nct, nf)))  # Pte = Phi_t Z
         # the initial-condition factor: W_e+ = D W_x + Phi_f W_e, W_x+ = Phi_t W_x
         r0 = Wx.shape[1]
         if r0 > 0:
-            Wn = np.empty((nf, r0))
-            phi_left(fphi_cc, fphi_drv, fdrv, flam, We, Wn)
+            phi_left_inplace(fphi_cc, fphi_drv, fdrv, flam, We, np.empty((ncf, r0)))
             for r in range(nr):
                 i = rows[r]
                 for p in range(dptr[i], dptr[i + 1]):
                     c = dcol[p]
                     dv = dval[p]
                     for b in range(r0):
-                        Wn[i, b] += dv * Wx[c, b]
-            We[:, :] = Wn
-            Wxn = np.empty((nt, r0))
-            phi_left(tphi_cc, tphi_drv, tdrv, tlam, Wx, Wxn)
-            Wx[:, :] = Wxn
+                        We[i, b] += dv * Wx[c, b]
+            phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Wx, np.empty((nct, r0)))
         add_map_noise(Pte, Pee, qcc, qcd, qdd, p1, c1, v1, cp1, cr1, cv1, qi, qv)  # + Qt M1^T, M1 Qt M1^T
 
     @_jit

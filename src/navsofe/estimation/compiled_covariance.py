@@ -372,13 +372,12 @@ class _Chunk:
         K = max(len(self.tables), 1)
         phi_cc, phi_drv, drv, lam = self._phi_tables(K)
         if not ud:
-            qcc = np.zeros((K, nc, nc), dtype=dt)
-            qcd = np.zeros((K, nc, nd), dtype=dt)
-            qdd = np.zeros((K, nd), dtype=dt)
-            for k, tr in enumerate(self.tables):
-                qcc[k] = tr.qd_cc
-                qcd[k] = tr.qd_cd[:, p]
-                qdd[k] = tr.qd_dd[p]
+            if not self.tables:
+                return (phi_cc, phi_drv, drv, lam, np.zeros((K, nc, nc), dtype=dt), np.zeros((K, nc, nd), dtype=dt),
+                        np.zeros((K, nd), dtype=dt))
+            qcc = np.ascontiguousarray(stack_transitions(self.tables, "qd_cc").reshape(K, nc, nc), dtype=dt)
+            qcd = np.ascontiguousarray(stack_transitions(self.tables, "qd_cd").reshape(K, nc, nd)[:, :, p], dtype=dt)
+            qdd = np.ascontiguousarray(stack_transitions(self.tables, "qd_dd").reshape(K, nd)[:, p], dtype=dt)
             return phi_cc, phi_drv, drv, lam, qcc, qcd, qdd
         if nd and np.any(lam < _MIN_LAM):
             return None
@@ -405,12 +404,18 @@ class _Chunk:
                     np.ones((K, nd), dtype=dt))
         phi_cd = stack_transitions(self.tables, "phi_cd").reshape(K, nc, nd)[:, :, p]
         nz = np.any(phi_cd != 0, axis=1)  # (K, nd)
-        counts = nz.sum(axis=1)
-        m = int(counts.max()) if K else 0
-        drv = np.argsort(~nz, axis=1, kind="stable")[:, :m].astype(np.int64)
-        valid = np.arange(m)[None, :] < counts[:, None]
-        drv[~valid] = 0
-        phi_drv = np.where(valid[:, None, :], np.take_along_axis(phi_cd, drv[:, None, :], axis=2), 0.0).astype(dt)
+        if K and np.array_equal(nz.all(axis=0), nz.any(axis=0)):  # one driving set for every table
+            cols = np.flatnonzero(nz[0])
+            drv = np.ascontiguousarray(np.broadcast_to(cols.astype(np.int64), (K, len(cols))))  # C order (a kernel type)
+            phi_drv = np.ascontiguousarray(phi_cd[:, :, cols], dtype=dt)
+        else:
+            counts = nz.sum(axis=1)
+            m = int(counts.max()) if K else 0
+            drv = np.argsort(~nz, axis=1, kind="stable")[:, :m].astype(np.int64)
+            valid = np.arange(m)[None, :] < counts[:, None]
+            drv[~valid] = 0
+            phi_drv = np.where(valid[:, None, :], np.take_along_axis(phi_cd, drv[:, None, :], axis=2),
+                               0.0).astype(dt)
         phi_cc = stack_transitions(self.tables, "phi_cc").reshape(K, nc, nc).astype(dt)
         # C order: a fancy index on the last axis gives an F-ordered array, a kernel type the
         # warm-up (navsofe compile) does not make

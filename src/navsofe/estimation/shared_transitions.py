@@ -82,6 +82,23 @@ class RestrictedTransitions:
         out = RestrictedTransitions(st, sf, keep, rate, q)
         return out if np.all(out.dropped_d >= 0) else None
 
+    def _cut_columns(self, src_cd: np.ndarray) -> np.ndarray:
+        """The filter's Phi_cd from the truth's: its kept D columns, zeros on the extra states
+        (one gather: the truth's columns followed by a zero column the extra states take)."""
+        idx = self.__dict__.get("_gather")
+        if idx is None:
+            idx = np.empty(len(self.kept_d), dtype=np.intp)
+            idx[self.kept_pos] = self.truth_d
+            idx[self.extra_pos] = -1  # the zero column appended below
+            self._gather = idx
+            self._contiguous = not self.extra_pos.size
+        if self._contiguous:
+            return src_cd.take(idx, axis=1)
+        padded = np.empty((src_cd.shape[0], src_cd.shape[1] + 1))
+        padded[:, :-1] = src_cd
+        padded[:, -1] = 0.0
+        return padded.take(idx, axis=1)
+
     def _extra_blocks(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         hit = self._extra.get(h)
         if hit is None:
@@ -103,11 +120,12 @@ class RestrictedTransitions:
             return self._from_batch(tr, row[0], row[1], h)
         # the same truth noise (and lambdas) give the same filter arrays, so that what is cached
         # on their identity (the U-D noise factors of the compiled loops) is found again
-        src = (tr.qd_cc, tr.qd_cd, tr.qd_dd, tr.lam, h)
         last = self._last_noise
-        if last is not None and all(a is b for a, b in zip(last[0], src, strict=True)):
+        if last is not None and (last[0][0] is tr.qd_cc and last[0][1] is tr.qd_cd and last[0][2] is tr.qd_dd
+                                 and last[0][3] is tr.lam and last[0][4] == h):
             lam, qd_cd, qd_dd, has_qcd, noisy = last[1]
         else:
+            src = (tr.qd_cc, tr.qd_cd, tr.qd_dd, tr.lam, h)
             dd = self.dropped_d
             noisy = dd[tr.qd_dd[dd] > 0]  # dropped states with noise of their own
             kd, td = self.kept_pos, self.truth_d
@@ -123,14 +141,15 @@ class RestrictedTransitions:
                 qd_dd[self.extra_pos] = qx
             has_qcd = bool(np.any(qd_cd))
             self._last_noise = (src, (lam, qd_cd, qd_dd, has_qcd, noisy))
-        phi_cd = np.zeros((self.nc, len(self.kept_d)))
         has_cd = False
         if tr.has_cd:
             src_cd = tr.phi_cd
             if noisy.size and src_cd[:, noisy].any():
                 return None  # a dropped noisy driver: Qd_cc is not the filter's
-            phi_cd[:, self.kept_pos] = src_cd[:, self.truth_d]
+            phi_cd = self._cut_columns(src_cd)
             has_cd = bool(phi_cd.any())
+        else:
+            phi_cd = np.zeros((self.nc, len(self.kept_d)))
         out = Transition(self.nc, tr.phi_cc, phi_cd, lam, tr.qd_cc, qd_cd, qd_dd, has_qcd=has_qcd, has_cd=has_cd)
         if len(self._cache) > 4:
             self._cache.clear()
