@@ -406,7 +406,7 @@ class _Chunk:
         nz = np.any(phi_cd != 0, axis=1)  # (K, nd)
         if K and np.array_equal(nz.all(axis=0), nz.any(axis=0)):  # one driving set for every table
             cols = np.flatnonzero(nz[0])
-            drv = np.ascontiguousarray(np.broadcast_to(cols.astype(np.int64), (K, len(cols))))  # C order (a kernel type)
+            drv = np.tile(cols.astype(np.int64), (K, 1))  # writable, C order (the kernel types the warm-up makes)
             phi_drv = np.ascontiguousarray(phi_cd[:, :, cols], dtype=dt)
         else:
             counts = nz.sum(axis=1)
