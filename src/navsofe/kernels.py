@@ -6,9 +6,10 @@ writable (an editable install, a virtual environment), else in numba's user-wide
 (``~/.cache/numba``; ``NUMBA_CACHE_DIR`` overrides both). A cold cache costs tens of seconds
 at the first run; a warm one a fraction of a second. :func:`warm_up` calls every kernel once
 with the argument types navsofe's runs pass -- the estimation engine (covariance analysis in
-float64 U-D and Joseph form and float32 U-D, a mismatched filter's joint covariance, the filter
+float64 and float32 U-D and Joseph form, a mismatched filter's joint covariance, the filter
 chain's compiled steps, the error budget's gain pass and stack, the Monte Carlo EKF on carried
-U-D factors, Bierman's update single, batched and masked, the U-D factorisation, Thornton's
+U-D factors and their covariances (a reset, a hand-over), Bierman's update single, batched and masked
+(float64 and float32), the U-D factorisation, Thornton's
 MWGS), the strapdown mechanisation (free and reference vertical)
 and the recorded-data filter (its compiled forward loop with GNSS fixes, ZUPT/ZARU and NHC, and
 the error dynamics on their own) -- so that later runs only load them. It is run
@@ -138,7 +139,7 @@ def _engine_kernels() -> None:
     H[0, 0] = H[0, 4] = H[1, 1] = H[1, 5] = 1.0
     system = System(LinearTimeInvariant(states, F, Q, np.eye(n)),
                     [LinearMeasurement("m", H, np.eye(2), Schedule(period=2.0))])
-    for dtype, updates in ((np.float64, ("ud", "joseph")), (np.float32, ("ud",))):
+    for dtype, updates in ((np.float64, ("ud", "joseph")), (np.float32, ("ud", "joseph"))):
         for update in updates:
             design = FilterDesign(system, np.eye(n), matched=True, update=update)
             design.dtype = dtype
@@ -172,6 +173,14 @@ def _engine_kernels() -> None:
     hb.flags.writeable = rb.flags.writeable = False
     ud_update_inplace(Ub, db, hb, rb, mask=np.array([True, True]))  # batched, read-only rows and variances
     ud_update_inplace(Ub, db, np.ones((2, 3)), np.ones(2), mask=np.array([True, False]))  # per-member rows
+    Ub32, db32 = Ub.astype(np.float32), db.astype(np.float32)
+    hb32, rb32 = np.ones((2, 3), dtype=np.float32), np.ones(2, dtype=np.float32)
+    hb32.flags.writeable = rb32.flags.writeable = False
+    ud_update_inplace(Ub32, db32, hb32, rb32, mask=np.array([True, True]))  # float32 batch, read-only rows
+    from navsofe.estimation import _ekf_kernels
+
+    _ekf_kernels.covariance_runs(np.ascontiguousarray(np.swapaxes(Ub, 1, 2)), db, np.arange(3),
+                                 np.empty((2, 3, 3)))  # the carried U-D EKF's covariances (a reset, a handover)
     ud_propagate(np.eye(3), np.ones(3), np.eye(3), np.eye(3))  # the MWGS kernel, as ud_propagate calls it
     w = [np.empty(3) for _ in range(3)]
     _kernels.bierman_rows(np.eye(3), np.ones(3), np.ones(3), 1.0, *w, np.empty(3, dtype=np.int64))  # L = U^T stored
