@@ -6,6 +6,8 @@ trajectory generation). The first Monte Carlo or covariance call in a fresh envi
 also compiles the numba kernel (cached on disk afterwards); a warm-up run is made first.
 Then, for each flight, a line with its time beside its static counterpart's (the same models
 on a static trajectory, ``STATIC_OF`` where the name does not say it) and their ratio.
+``--rule RULE`` runs every scenario under that rule in time (``[time] rule``, e.g.
+``adaptive``) instead of its own.
 """
 
 from __future__ import annotations
@@ -48,7 +50,13 @@ STATIC_OF = {"ln93-fighter": "ln93-static-nav"}
 
 
 def main() -> None:
-    only = set(sys.argv[1:])
+    args = sys.argv[1:]
+    rule = None
+    if "--rule" in args:
+        i = args.index("--rule")
+        rule = args[i + 1]
+        del args[i:i + 2]
+    only = set(args)
     from navsofe.scenarios.loader import list_scenarios
 
     known = {n for n, _ in list_scenarios()}
@@ -66,6 +74,8 @@ def main() -> None:
             continue
         t = time.perf_counter()
         sc = navsofe.load_scenario(name)
+        if rule is not None:
+            sc.time_rule = rule
         t_load = time.perf_counter() - t
         ds = navsofe.run(sc, mode=mode, runs=runs, progress=False)
         times[name, mode] = float(ds.attrs["run_time_s"])

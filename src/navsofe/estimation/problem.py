@@ -155,7 +155,9 @@ class Problem:
     #: ``"magnus4"`` / ``"magnus6"``, the fourth- / sixth-order Magnus step from two / three
     #: Gauss points (h^4 / h^6; :func:`~navsofe.estimation.batch_discretize.magnus_blocks`);
     #: ``"magnus6x3"``, each step as three sixth-order Magnus sub-steps (3^6 = 729 times less
-    #: error, three times the work; :mod:`~navsofe.estimation.compose`).
+    #: error, three times the work; :mod:`~navsofe.estimation.compose`); ``"adaptive"``, the
+    #: midpoint rule on the steps where F is still and ``"magnus6x3"`` where it moves, its Qd
+    #: made positive semi-definite (:mod:`~navsofe.estimation.adaptive_rule`).
     time_rule: str = "midpoint"
     #: Faults injected in the truth (:mod:`navsofe.estimation.faults`); the truth's measurements
     #: already carry theirs, the state jumps are applied by the Monte Carlo propagation.
