@@ -26,7 +26,9 @@ def test_fighter_ekf_nees_inside_band_when_the_flight_starts(truth):
     """ln93-fighter, seed 45, 4 runs, the alignment and the first 100 s of flight, where the
     transport rate opens the wander-angle error's row (93 live states from 580 s). Measured:
     NEES 92-102 with the linear truth, 92-106 with the nonlinear one (attitude terms on),
-    against a band of [80.2, 107.0]. Before: with the covariance propagated by Phi(e) alone
+    against a band of [80.2, 107.0]; with the EKF's second-order terms, the default against the
+    nonlinear truth since p-ekf3, 87-104 over the whole 580 s (100.4-104.2 in flight, as
+    without them; without them 118 at 20 s, in the alignment). Before: with the covariance propagated by Phi(e) alone
     9.0e6 (linear truth) at 560 s; the nonlinear truth, whose per-run noise root leaked
     round-off into the wander-angle error, 5e10 (docs/engine.md "The extended Kalman filter's
     dynamics"). Over 2400 s (a benchmark, not here): at most 104 and 106."""
