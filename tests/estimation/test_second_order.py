@@ -89,3 +89,16 @@ def test_setting_and_scenario_key(tmp_path):
     p.write_text(src + '\n[filter]\nlinearization = "nominal"\nsecond_order = "on"\n')
     with pytest.raises(ScenarioError, match="extended Kalman filter"):
         navsofe.load_scenario(p)
+
+
+def test_result_records_the_second_order_terms():
+    """A Monte Carlo result says when the EKF carried its second-order terms
+    (``filter_second_order = "on"``); without them the attribute is absent (results unchanged)."""
+    for so, want in (("auto", "on"), ("off", None)):
+        sc = navsofe.load_scenario("ln93-alignment")
+        sc.t_end = 4.0
+        sc.truth_dynamics = "nonlinear"
+        sc.truth.dynamics.attitude_terms = True
+        sc.filter.second_order = so
+        ds = navsofe.run(sc, mode="montecarlo", runs=2, seed=1, batch=2, workers=1, progress=False)
+        assert ds.attrs.get("filter_second_order") == want

@@ -18,6 +18,7 @@ from navsofe.errors import UserError
 from navsofe.estimation.covariance import run_covariance
 from navsofe.estimation.montecarlo import combine_blocks
 from navsofe.estimation.problem import Prepared
+from navsofe.estimation.second_order import second_order_applies
 from navsofe.io.results import covariance_dataset, montecarlo_dataset, write_results
 from navsofe.runner.checkpoint import Checkpoint
 from navsofe.runner.executors import run_dask, run_processes, run_serial
@@ -196,6 +197,8 @@ def run(
         "filter_path": problem.filter.path,
         "filter_matched": int(problem.filter.matched),
         **({"truth_dynamics": problem.truth_dynamics} if problem.truth_dynamics != "linear" else {}),
+        **({"filter_second_order": "on"} if mode == "montecarlo" and second_order_applies(
+            problem.filter.second_order, problem.filter.linearization, problem.truth_dynamics != "linear") else {}),
         "stages": json.dumps([list(s) for s in sc.stages]),
         "navsofe_version": __version__,
         "run_time_s": round(elapsed, 4),
