@@ -27,7 +27,7 @@ alpha KE KE^T, m_E -= KE (a m). The filters' own covariances take scalar Joseph 
 
 The products with Phi_t in block form are the primitives of the mismatched filter's joint
 covariance (:mod:`navsofe.estimation._joint_kernels`: ``phi_left``, ``phi_right_t``,
-``phi_sandwich``); without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
+``sandwich_from_rows``); without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
 as plain Python/NumPy (slow, the same numbers: CI's no-numba leg runs them on a small chain).
 """
 
@@ -38,7 +38,7 @@ import numpy as np
 from navsofe._numba import HAVE_NUMBA, jit
 
 if HAVE_NUMBA:  # the block-form primitives of the mismatched filter's joint covariance
-    from navsofe.estimation._joint_kernels import phi_left, phi_right_t, phi_sandwich
+    from navsofe.estimation._joint_kernels import phi_left, phi_right_t, sandwich_from_rows
 else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
 
     def phi_left(phi_cc, phi_drv, drv, lam, X, out):
@@ -53,10 +53,9 @@ else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
         out[:, :nc] = X[:, :nc] @ phi_cc.T + X[:, nc + drv] @ phi_drv.T
         out[:, nc:] = X[:, nc:] * lam
 
-    def phi_sandwich(P, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
-        """P <- Phi P Phi^T + Qd (block form), in place."""
+    def sandwich_from_rows(P, R, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
+        """P <- Phi P Phi^T + Qd (block form), in place, given R = Phi_c P (the coupled rows of Phi P)."""
         nc = phi_cc.shape[0]
-        R = phi_cc @ P[:nc] + phi_drv @ P[nc + drv]
         cc = R[:, :nc] @ phi_cc.T + R[:, nc + drv] @ phi_drv.T
         cd = R[:, nc:] * lam + (qcd if noise else 0.0)
         P[:nc, :nc] = 0.5 * (cc + cc.T) + (qcc if noise else 0.0)
@@ -131,8 +130,54 @@ def _block(M, r0, r1, c0, c1):  # pragma: no cover - compiled
 
 
 @jit
+def _any_nonzero(M):  # pragma: no cover - compiled
+    """Whether M (2-D) has a nonzero entry."""
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            if M[i, j] != 0.0:
+                return True
+    return False
+
+
+@jit
+def _coupled_rows(phi):  # pragma: no cover - compiled
+    """c such that rows c: of phi hold only their diagonal entry (a filter's decoupled Markov
+    states, last in its internal order)."""
+    n = phi.shape[0]
+    c = n
+    while c > 0:
+        i = c - 1
+        for j in range(n):
+            if j != i and phi[i, j] != 0.0:
+                return c
+        c -= 1
+    return c
+
+
+@jit
+def _phi_left_rows(phi, D):  # pragma: no cover - compiled
+    """phi D with the rows of phi's decoupled states (:func:`_coupled_rows`) as scalings: the
+    product's zero terms skipped."""
+    c = _coupled_rows(phi)
+    n, k = D.shape
+    out = np.empty((n, k))
+    if c > 0:
+        G = np.dot(_block(phi, 0, c, 0, n), D)
+        for i in range(c):
+            for j in range(k):
+                out[i, j] = G[i, j]
+    for i in range(c, n):
+        f = phi[i, i]
+        for j in range(k):
+            out[i, j] = f * D[i, j]
+    return out
+
+
+@jit
 def _apply_h(M, N, phi1, phi2, Tr):  # pragma: no cover - compiled
-    """A_EE M - B_h N (module docstring) for M, N (n1 + n2, k)."""
+    """A_EE M - B_h N (module docstring) for M, N (n1 + n2, k); the Tr terms skipped when Tr
+    is zero (the second filter does not estimate the first filter's output errors) and Phi_2's
+    decoupled rows applied as scalings."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     D1 = np.empty((n1, k))
@@ -140,12 +185,14 @@ def _apply_h(M, N, phi1, phi2, Tr):  # pragma: no cover - compiled
         for j in range(k):
             D1[i, j] = M[i, j] - N[i, j]
     F1 = np.dot(phi1, D1)
-    D2 = np.dot(Tr, _block(M, 0, n1, 0, k))
+    linked = _any_nonzero(Tr)
+    D2 = np.dot(Tr, _block(M, 0, n1, 0, k)) if linked else np.zeros((nE - n1, k))
     for i in range(nE - n1):
         for j in range(k):
             D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
-    G2 = np.dot(phi2, D2)
-    _add(G2, np.dot(Tr, F1), -1.0)
+    G2 = _phi_left_rows(phi2, D2)
+    if linked:
+        _add(G2, np.dot(Tr, F1), -1.0)
     out = np.empty((nE, k))
     for i in range(n1):
         for j in range(k):
@@ -212,7 +259,8 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
             x = 0.5 * (N[j, i] + R[j, i] + N[i, j] + R[i, j])
             PEE[i, j] = x
             PEE[j, i] = x
-    phi_sandwich(Pxx, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)  # Pxx+ = Phi_t Pxx Phi_t^T + Qd
+    # Pxx+ = Phi_t Pxx Phi_t^T + Qd from Y's coupled rows (Phi_c Pxx, computed once)
+    sandwich_from_rows(Pxx, _block(Y, 0, phi_cc.shape[0], 0, nt), phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)
     # mean
     mx = np.empty((nt, 1))
     mE = np.empty((nE, 1))
@@ -472,12 +520,13 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
 @jit
 def run_steps(Pxx, PEx, PEE, m, P1, P2, Tr, wx_ptr, wx_col, wx_val, ws_ptr, ws_col, ws_val,
               phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, phi1, q1, phi2, q2, d1,
-              step_groups, g_rows, A, H, rf, rt):  # pragma: no cover - compiled
+              step_groups, g_lo, g_hi, AX, HF, RF, RT):  # pragma: no cover - compiled
     """A window of steps in one call: step k (index k of the stacked tables: the truth's
     ``phi_cc[k]`` ... ``qdd[k]``, the filters' ``phi1[k]``, ``q1[k]``, ``phi2[k]``, ``q2[k]``,
     the forcing ``d1[k]``) by :func:`propagate_chain` and :func:`propagate_filter`, then the
-    first filter's vector updates ``step_groups[k]:step_groups[k + 1]`` (group g: rows
-    ``g_rows[g]:g_rows[g + 1]`` of A, H, rf, rt) by :func:`update_first`, in place.
+    first filter's vector updates ``step_groups[k]:step_groups[k + 1]`` by :func:`update_first`,
+    in place. Group g is rows ``g_lo[g]:g_hi[g]`` of the time line's rows: the truth part of
+    a = [AX, HF, 0] and the filter's HF, noise variances RF (filter) and RT (true).
 
     Returns
     -------
@@ -485,12 +534,23 @@ def run_steps(Pxx, PEx, PEE, m, P1, P2, Tr, wx_ptr, wx_col, wx_val, ws_ptr, ws_c
         The number of groups whose H P1 H^T + R was not positive definite (not applied).
     """
     bad = 0
+    nt = Pxx.shape[0]
+    n1 = P1.shape[0]
+    n = nt + PEE.shape[0]
     for k in range(phi_cc.shape[0]):
         propagate_chain(Pxx, PEx, PEE, m, phi_cc[k], phi_drv[k], drv, lam[k], qcc[k], qcd[k], qdd[k],
                         phi1[k], phi2[k], Tr, wx_ptr, wx_col, wx_val, ws_ptr, ws_col, ws_val, d1[k])
         propagate_filter(P1, phi1[k], q1[k])
         propagate_filter(P2, phi2[k], q2[k])
         for g in range(step_groups[k], step_groups[k + 1]):
-            r0, r1 = g_rows[g], g_rows[g + 1]
-            bad += update_first(Pxx, PEx, PEE, m, P1, Tr, A[r0:r1], H[r0:r1], rf[r0:r1], rt[r0:r1])
+            r0, r1 = g_lo[g], g_hi[g]
+            A = np.zeros((r1 - r0, n))
+            H = np.empty((r1 - r0, n1))
+            for i in range(r1 - r0):
+                for j in range(nt):
+                    A[i, j] = AX[r0 + i, j]
+                for j in range(n1):
+                    A[i, nt + j] = HF[r0 + i, j]
+                    H[i, j] = HF[r0 + i, j]
+            bad += update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, RF[r0:r1].copy(), RT[r0:r1].copy())
     return bad
