@@ -182,8 +182,8 @@ class _PatternMaps:
         self.before: list[bool] = []
         self.index: dict[tuple[float, bool], int] = {}
 
-    def add(self, t: float, before: bool) -> int:
-        key = (round(float(t), 9), before)
+    def add(self, t: float, before: bool, rounded: float | None = None) -> int:
+        key = (round(float(t), 9) if rounded is None else rounded, before)
         k = self.index.get(key)
         if k is None:
             k = self.index[key] = len(self.times)
@@ -284,15 +284,21 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     kcache: dict[tuple[float, bool], np.ndarray] = {}
     pmaps = _pattern_source(prep, q) if varying else None
 
+    jumps = None  # the times M may jump at (None: anywhere), Prepared.map_may_jump's set
+    if varying:
+        prep.map_may_jump(problem.t0)
+        jumps = prep.__dict__.get("_jumps")
+
     def kernel_map(t: float, before: bool = False) -> int:
         """The index in the chunk of M(t) (``before``: its left limit), filter rows in kernel order."""
         if not varying:
             return maps.add(Tk)
-        if before and not prep.map_may_jump(t):
+        r = round(float(t), 9)  # one rounding for the jump test and the chunk's key
+        if before and jumps is not None and r not in jumps:
             before = False
         if pmaps is not None:
-            return pmaps.add(t, before)
-        key = (round(float(t), 9), before)
+            return pmaps.add(t, before, r)
+        key = (r, before)
         hit = kcache.get(key)
         if hit is None:
             m = prep.state_map.matrix_before(t) if before else prep.state_map.matrix(t)
