@@ -130,8 +130,24 @@ def test_outage_and_satellite_change_equal_the_reference():
     ref, fast = _compare(chain)
     assert ("compiled" in fast.form) == HAVE_NUMBA and "compiled" not in ref.form
     _rows_table_equals_first_rows(chain)
+    _second_rows_equal_second_rows(chain)
     if HAVE_NUMBA:
         _equals_stepwise(chain, fast)
+
+
+def _second_rows_equal_second_rows(chain):
+    """The INS filter's receiver-output rows of all epochs formed together (R per epoch) equal
+    ``_Chain.second_rows`` epoch by epoch, at the receiver covariance of the run's start."""
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import _SecondRows
+
+    c = _Chain(chain)
+    table = _SecondRows(c)
+    assert table.tab, "no batched second-filter rows"
+    P1 = c.prep.filter_initial()
+    for j, t in list(table.tab)[::7]:
+        for a, b in zip(table.rows(j, t, P1), c.second_rows(j, t, P1)[:4], strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(b))))
 
 
 def _rows_table_equals_first_rows(chain):

@@ -83,6 +83,12 @@ class LinkedMeasurement:
         The measurement's unit.
     constant : bool
         Its rows and R never change (they are computed once).
+    rows_many : callable, optional
+        ``rows_many(times) -> (Cx (K, m, n_t), Cr (K, m, n_1), R_t (K, m, m), h (K, m, n_2))``:
+        the rows of :attr:`truth_rows` and :attr:`filter_rows` at many times at once (model order).
+    filter_noise : callable, optional
+        ``filter_noise(t, p_first) -> R (m, m)``: the R of :attr:`filter_rows` alone. With
+        ``rows_many`` the compiled chain forms the rows of all epochs together and only R per epoch.
     """
 
     name: str
@@ -92,6 +98,8 @@ class LinkedMeasurement:
     filter_rows: Callable
     unit: str = ""
     constant: bool = False
+    rows_many: Callable | None = None
+    filter_noise: Callable | None = None
 
 
 @dataclass

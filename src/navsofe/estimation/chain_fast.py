@@ -193,6 +193,45 @@ class _FirstRows:
         return a, self.hf[r0:r1], self.rt[r0:r1], self.rf[r0:r1]
 
 
+class _SecondRows:
+    """The second filter's rows at its updates: for a measurement with ``rows_many`` and
+    ``filter_noise`` (the INS filter's receiver-output rows) the rows of all its epochs formed
+    together, unwhitened, a0 = [Cx + Cr T1 - h2 S, h2 Tr - Cr, h2]; at each epoch only its R
+    (from the first filter's covariance then) and the whitening (as ``_whiten``); the others
+    by :meth:`~navsofe.estimation.chain._Chain.second_rows`."""
+
+    def __init__(self, c) -> None:
+        self.c = c
+        times: dict[int, list[float]] = {}
+        for tev, _ev, upd2 in c.events:
+            for j, _comps in upd2:
+                times.setdefault(j, []).append(tev)
+        self.tab: dict = {}
+        for j, ts in times.items():
+            m = c.sec.measurements[j]
+            if m.constant or m.rows_many is None or m.filter_noise is None:
+                continue
+            Cx, Cr, Rt, h2 = (np.asarray(x, dtype=float) for x in m.rows_many(ts))
+            Cx, Cr, h2 = Cx[..., c.o_t], Cr[..., c.o_1], h2[..., c.o_2]
+            a0 = np.zeros(h2.shape[:2] + (c.n,))
+            a0[..., :c.nt] = Cx + Cr @ c.T1 - h2 @ c.S
+            a0[..., c.nt:c.nt + c.n1] = h2 @ c.Tr - Cr
+            a0[..., c.nt + c.n1:] = h2
+            for k, t in enumerate(ts):
+                self.tab[j, t] = (a0[k], h2[k], Rt[k], m)
+
+    def rows(self, j: int, t: float, P1: np.ndarray) -> tuple:
+        """(a, h2, r_t, r_f) of measurement j at t given the first filter's covariance P1 (internal order)."""
+        from navsofe.estimation.chain import _whiten
+
+        hit = self.tab.get((j, t))
+        if hit is None:
+            return self.c.second_rows(j, t, P1)[:4]
+        a0, h2, Rt, m = hit
+        inv = self.c.inv_1
+        return _whiten(a0, h2, Rt, m.filter_noise(t, P1[np.ix_(inv, inv)]))
+
+
 def _pair_rows(c, mt, mf, ts: list) -> tuple:
     """(H_t - h1 T1, h1, r_t, r_f, rows per epoch) of a measurement pair at the epochs ts
     (internal orders, whitened)."""
@@ -423,6 +462,7 @@ def _run(c, progress, window: int):
     plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
     rows1 = _FirstRows(c)
+    rows2 = _SecondRows(c)
     win = _Window(c, J, rows1, plans, window) if window > 0 else None
     zero_d1 = np.zeros(c.n1)
     k = 0
@@ -456,7 +496,7 @@ def _run(c, progress, window: int):
         for a, hf, rt, rf in first:
             nonpos += kernels.update_first(*blocks, J.P1, J.Tr, a, _c(hf), _c(rf), _c(rt))
         for j, comps in upd2:
-            a, hf, rt, rf, _cx, _cr = c.second_rows(j, tev, J.P1)
+            a, hf, rt, rf = rows2.rows(j, tev, J.P1)
             res, res_t = np.empty(len(rf)), np.empty(len(rf))
             nonpos += kernels.update_chain(*blocks, J.P2, c.n1, a, _c(hf), _c(rf), _c(rt), res, res_t)
             name = c.sec.measurements[j].name

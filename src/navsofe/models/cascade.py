@@ -485,37 +485,55 @@ class ReceiverOutput:
             hit = cache[t]
         return hit
 
-    def truth_rows(self, t: float):
-        """Cx = C_en J (on the truth's INS states), Cr = -C_en (on the receiver's p or v), R_t = 0."""
-        C, J = self._geometry(t)
-        Cx = np.zeros((3, self.n_truth))
-        Cx[:, self.ins_idx] = C @ J
-        Cr = np.zeros((3, self.n_first))
+    def _rows(self, C: np.ndarray, J: np.ndarray) -> tuple:
+        """(Cx, Cr, h) from the geometry C_en (..., 3, 3), J (..., 3, 7) (one time or stacked)."""
+        CJ = C @ J
+        lead = C.shape[:-2]
         off = 0 if self.quantity == "position" else 3
-        Cr[:, off:off + 3] = -C
-        return Cx, Cr, np.zeros((3, 3))
-
-    def filter_rows(self, t: float, p_first: np.ndarray):
-        """The INS filter's rows (C_en J on its LN-93 states, -C_en on its Markov states) and R."""
-        C, J = self._geometry(t)
+        Cx = np.zeros(lead + (3, self.n_truth))
+        Cx[..., self.ins_idx] = CJ
+        Cr = np.zeros(lead + (3, self.n_first))
+        Cr[..., off:off + 3] = -C
         pairs = self.__dict__.get("_pairs")
         if pairs is None:  # (columns of C J, filter columns) of the INS states the filter keeps
             pos = {int(k): j for j, k in enumerate(self.keep)}
             kept = [(col, pos[int(k)]) for col, k in enumerate(self.ins_idx) if int(k) in pos]
             pairs = self._pairs = (np.array([a for a, _b in kept], int), np.array([b for _a, b in kept], int))
         nk = len(self.keep)
-        h = np.zeros((3, nk + self.n_markov))
-        h[:, pairs[1]] = (C @ J)[:, pairs[0]]
-        off = 0 if self.quantity == "position" else 3
+        h = np.zeros(lead + (3, nk + self.n_markov))
+        h[..., pairs[1]] = CJ[..., pairs[0]]
         if self.n_markov:
-            h[:, nk + off:nk + off + 3] = -C
+            h[..., nk + off:nk + off + 3] = -C
+        return Cx, Cr, h
+
+    def truth_rows(self, t: float):
+        """Cx = C_en J (on the truth's INS states), Cr = -C_en (on the receiver's p or v), R_t = 0."""
+        Cx, Cr, _h = self._rows(*self._geometry(t))
+        return Cx, Cr, np.zeros((3, 3))
+
+    def filter_rows(self, t: float, p_first: np.ndarray):
+        """The INS filter's rows (C_en J on its LN-93 states, -C_en on its Markov states) and R."""
+        return self._rows(*self._geometry(t))[2], self.filter_noise(t, p_first)
+
+    def filter_noise(self, t: float, p_first: np.ndarray) -> np.ndarray:
+        """The INS filter's R (3, 3): ``r_scale`` C_en P_first C_en^T of the receiver's claimed
+        position (velocity) covariance, or sigma^2 I."""
         if self.r_mode == "receiver":
+            C, _J = self._geometry(t)
+            off = 0 if self.quantity == "position" else 3
             blk = p_first[off:off + 3, off:off + 3]
             R = self.r_scale * (C @ blk @ C.T)
-            R = 0.5 * (R + R.T) + 1e-12 * np.eye(3)
-        else:
-            R = self.sigma ** 2 * np.eye(3)
-        return h, R
+            return 0.5 * (R + R.T) + 1e-12 * np.eye(3)
+        return self.sigma ** 2 * np.eye(3)
+
+    def rows_many(self, times) -> tuple:
+        """:meth:`truth_rows` and :meth:`filter_rows`' rows at many times, stacked: (Cx (K, 3, n_t),
+        Cr (K, 3, n_first), R_t (K, 3, 3), h (K, 3, n_filter))."""
+        geo = [self._geometry(t) for t in times]
+        C = np.array([g[0] for g in geo]).reshape(-1, 3, 3)
+        J = np.array([g[1] for g in geo]).reshape(-1, 3, 7)
+        Cx, Cr, h = self._rows(C, J)
+        return Cx, Cr, np.zeros((len(C), 3, 3)), h
 
 
 def receiver_output_measurement(name: str, out: ReceiverOutput, schedule: Schedule) -> LinkedMeasurement:
@@ -538,7 +556,8 @@ def receiver_output_measurement(name: str, out: ReceiverOutput, schedule: Schedu
     unit = "m" if out.quantity == "position" else "m/s"
     if out.schedule is None:
         out.schedule = schedule
-    return LinkedMeasurement(name, schedule, lambda t: ["east", "north", "up"], out.truth_rows, out.filter_rows, unit)
+    return LinkedMeasurement(name, schedule, lambda t: ["east", "north", "up"], out.truth_rows, out.filter_rows, unit,
+                             rows_many=out.rows_many, filter_noise=out.filter_noise)
 
 
 def truth_measurement_link(m: Measurement, keep: Sequence[int], n_filter: int) -> LinkedMeasurement:
