@@ -95,9 +95,10 @@ def motion_scales(dynamics, structure, plan: np.ndarray) -> tuple[np.ndarray, np
 
 
 def step_motion(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> tuple:
-    """(m_A, m_B, c_A, c_B) (K,) of the module docstring from the blocks (A, B, ...) at
-    t - h, t, t + h and t + 2h of each step [t, t + h]: the scaled largest change of A and of B
-    over the step [1/s] and their largest second difference, at either end, over h^2 [1/s^2]."""
+    """(m_A, m_B, c_A, c_B) (K,) of the module docstring from the blocks (A, B, ...) at t - h,
+    t, t + h and t + 2h of each step [t, t + h] (``at``: four tuples starting with A and B): the
+    scaled largest change of A and of B over the step [1/s] and their largest second
+    difference, at either end, over h^2 [1/s^2]."""
     K = len(h)
 
     def scaled(X, col):
@@ -189,7 +190,7 @@ def adaptive_items(planned, steps: np.ndarray, method: str) -> list:
     times = np.concatenate([steps[:, 0] + j * h for j in (-1, 0, 1, 2)])
     uniq, back = np.unique(times, return_inverse=True)  # consecutive steps share their knots
     blocks = blocks_from_entries(planned.dynamics.entries_at(uniq), planned.structure)
-    at = [tuple(x[back[j * K:(j + 1) * K]] for x in blocks) for j in range(4)]
+    at = [tuple(x[back[j * K:(j + 1) * K]] for x in blocks[:2]) for j in range(4)]  # (A, B) at each knot
     scales = getattr(planned, "_motion_scales", None)
     if scales is None:
         scales = planned._motion_scales = motion_scales(planned.dynamics, planned.structure, planned.plan)
