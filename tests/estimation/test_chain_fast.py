@@ -59,31 +59,6 @@ def _compare(chain, rtol_ins=RTOL_INS, rtol_rcv=RTOL_RECEIVER, path="auto"):
     return ref, fast
 
 
-#: the windowed driver against the step-by-step one (the same kernels, the same order of
-#: operations: measured equal to the bit; a margin for BLAS paths)
-RTOL_STEPWISE = 1e-12
-
-
-def _equals_stepwise(chain, fast):
-    """The windowed compiled driver (``fast``, from run_chain_covariance) equals the step-by-step
-    compiled driver (:func:`~navsofe.estimation.chain_fast.run_stepwise`) on every output."""
-    from navsofe.estimation.chain import _Chain
-    from navsofe.estimation.chain_fast import run_stepwise
-    from navsofe.estimation.problem import blas_single_thread
-
-    with blas_single_thread():
-        ref = run_stepwise(_Chain(chain), None)
-    r = RTOL_STEPWISE
-    for k in ("sigma_true", "sigma_filter", "mean", "residual_sigma", "residual_sigma_true"):
-        _close(getattr(ref, k), getattr(fast, k), r, k)
-    for name, (_u, s, f) in ref.derived.items():
-        _close(s, fast.derived[name][1], r, f"sigma_{name}")
-        _close(f, fast.derived[name][2], r, f"sigma_filter_{name}")
-    for name, (_u, s, f, m) in ref.first_derived.items():
-        for i, (x, what) in enumerate(((s, "sigma"), (f, "sigma_filter"), (m, "mean")), start=1):
-            _close(x, fast.first_derived[name][i], r, f"receiver_{what}_{name}")
-
-
 def test_small_chain_equals_the_reference():
     from tests.estimation.test_chain import _chain
 
@@ -102,20 +77,16 @@ def test_fighter_cascade_equals_the_reference():
     # the fighter starts moving at about 540 s: 120 s alignment, then 540 s
     spec = _spec("gps-ins-cascaded-fighter", "120 s", "540 s")
     chain = build_chain(build_scenario(spec, source="gps-ins-cascaded-fighter"))
-    ref, fast = _compare(chain)
+    ref, _fast = _compare(chain)
     assert np.max(np.abs(ref.first_derived["east_error"][3])) > 0  # the receiver's motion lag is on
-    if HAVE_NUMBA:
-        _equals_stepwise(chain, fast)
 
 
-def test_static_cascade_windows_equal_the_steps():
-    # INS updates every 10 s: windows of ten receiver epochs between the Python events (without
-    # numba both drivers run as NumPy: the small chain)
-    from tests.estimation.test_chain import _chain
-
-    chain = (build_chain(build_scenario(_spec("gps-ins-cascaded-static", "120 s", "300 s"),
-                                        source="gps-ins-cascaded-static")) if HAVE_NUMBA else _chain())
-    _equals_stepwise(chain, run_chain_covariance(chain, path="compiled"))
+def test_static_cascade_equals_the_reference():
+    # the naive static design, INS updates every 10 s from 120 s, its rows formed for the whole run
+    chain = build_chain(build_scenario(_spec("gps-ins-cascaded-static", "120 s", "300 s"),
+                                       source="gps-ins-cascaded-static"))
+    _compare(chain)
+    _second_rows_equal_second_rows(chain)
 
 
 def test_outage_and_satellite_change_equal_the_reference():
@@ -131,8 +102,6 @@ def test_outage_and_satellite_change_equal_the_reference():
     assert ("compiled" in fast.form) == HAVE_NUMBA and "compiled" not in ref.form
     _rows_table_equals_first_rows(chain)
     _second_rows_equal_second_rows(chain)
-    if HAVE_NUMBA:
-        _equals_stepwise(chain, fast)
 
 
 def _second_rows_equal_second_rows(chain):

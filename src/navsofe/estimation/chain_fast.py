@@ -19,7 +19,7 @@ from navsofe.estimation import _chain_kernels as kernels
 from navsofe.estimation.chain import _JointCovariance
 from navsofe.estimation.problem import substeps
 
-__all__ = ["run_fast", "run_stepwise"]
+__all__ = ["run_fast"]
 
 class _Tables:
     """Kernel arrays of each transition, kept while the same Transition object recurs."""
@@ -320,83 +320,6 @@ class _Joint:
     reset = _JointCovariance.reset
 
 
-class _Window:
-    """Steps gathered for one compiled call (:func:`~navsofe.estimation._chain_kernels.run_steps`):
-    their tables (slices of the planned windows' arrays where the truth and the second filter are
-    planned, else stacked) and the first filter's update groups after each of them."""
-
-    def __init__(self, c, J, rows, plans, size: int) -> None:
-        self.c, self.J, self.rows, self.size = c, J, rows, size
-        self.plan_t, _p1, self.plan_2 = plans
-        self.sliced = self.plan_t is not None and self.plan_2 is not None
-        self.zero_d1 = np.zeros(c.n1)
-        self.clear()
-
-    def clear(self) -> None:
-        self.k0 = -1
-        self.tt: list = []
-        self.f: list = []
-        self.per_step: list[int] = []
-        self.spans: list = []
-
-    def add(self, k: int, tt, phi1, q1, phi2, q2, d1) -> int:
-        """Append step k (after :meth:`before` k); returns the count of groups not applied by a
-        flush that it made (full, or the truth's driver columns changed)."""
-        bad = 0
-        if self.tt and (len(self.tt) >= self.size or not _same_drv(self.tt[-1][2], tt[2])):
-            bad = self.flush()
-        if not self.tt:
-            self.k0 = k
-        self.tt.append(tt)
-        self.f.append((phi1, q1, phi2, q2, self.zero_d1 if d1 is None else d1))
-        self.per_step.append(0)
-        return bad
-
-    def before(self, k: int) -> int:
-        """Flush when step k's tables will come from another planned window than those gathered."""
-        p = self.plan_t
-        if self.sliced and self.tt and p.items is not None and not (p.lo <= k < p.lo + len(p.items[0])):
-            return self.flush()
-        return 0
-
-    def attach(self, keys: list) -> None:
-        """The first filter's update groups (keys (i, t) of the rows) after the last step added."""
-        self.spans.extend(self.rows.span[key] for key in keys)
-        self.per_step[-1] += len(keys)
-
-    def flush(self) -> int:
-        """Run the gathered steps and updates; returns the count of groups not applied."""
-        if not self.tt:
-            return 0
-        J, R = self.J, self.rows
-        n = len(self.tt)
-        if self.sliced:  # views of the planned arrays (the same values as the per-step tables)
-            j0 = self.k0 - self.plan_t.lo
-            it = self.plan_t.items
-            truth = [it[i][j0:j0 + n] for i in (0, 1, 3, 4, 5, 6)]
-            j2 = self.k0 - self.plan_2.lo
-            f = [np.stack([x[0] for x in self.f]), np.stack([x[1] for x in self.f]),
-                 self.plan_2.items[0][j2:j2 + n], self.plan_2.items[1][j2:j2 + n], np.stack([x[4] for x in self.f])]
-        else:
-            truth = [np.stack([t[i] for t in self.tt]) for i in (0, 1, 3, 4, 5, 6)]
-            f = [np.stack([x[i] for x in self.f]) for i in range(5)]
-        step_groups = np.concatenate([[0], np.cumsum(self.per_step)]).astype(np.int64)
-        g = np.array(self.spans, dtype=np.int64).reshape(-1, 2)
-        bad = kernels.run_steps(*J.blocks(), J.P1, J.P2, J.Tr, *J.maps, _c(truth[0]), _c(truth[1]), self.tt[0][2],
-                                *(_c(x) for x in truth[2:]), *(_c(x) for x in f), step_groups, _i(g[:, 0]), _i(g[:, 1]),
-                                R.ax, R.hf, R.rf, R.rt)
-        self.clear()
-        return bad
-
-
-def _i(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=np.int64)
-
-
-def _same_drv(a: np.ndarray, b: np.ndarray) -> bool:
-    return a is b or (a.shape == b.shape and np.array_equal(a, b))
-
-
 def _step_tables(c, plans, tab, nominal, k: int, ts: float, h: float) -> tuple:
     """The kernel arrays of step k over [ts, ts + h]: truth tables, (Phi_1, Qd_1), (Phi_2, Qd_2)
     and the first filter's nominal forcing d1 = s(t + h) - Phi_1 s(t) (None: zero)."""
@@ -417,12 +340,10 @@ def _step_tables(c, plans, tab, nominal, k: int, ts: float, h: float) -> tuple:
     return tt, phi1, q1, phi2, q2, None if d1 is None else np.ascontiguousarray(d1, dtype=float)
 
 
-def run_fast(c, progress, window: int = 64):
+def run_fast(c, progress):
     """Covariance analysis of a prepared chain (:class:`navsofe.estimation.chain._Chain`) on
-    compiled steps (module docstring), driven a window at a time: the steps between the events
-    that need Python (a truth reset, a second-filter update, an output) and the first filter's
-    updates among them in one compiled call
-    (:func:`~navsofe.estimation._chain_kernels.run_steps`).
+    compiled steps (module docstring), with the rows of both filters formed for the whole time
+    line first (:class:`_FirstRows`, :class:`_SecondRows`).
 
     Parameters
     ----------
@@ -430,70 +351,41 @@ def run_fast(c, progress, window: int = 64):
         The chain's internal orders, maps and time line.
     progress : callable or None
         Called with the current time [s].
-    window : int
-        Most steps in one compiled call (1: one call per step, as :func:`run_stepwise`).
 
     Returns
     -------
     ChainResult
-        The same outputs as the reference path (to round-off) and as :func:`run_stepwise`.
+        The same outputs as the reference path (to round-off).
     """
-    return _run(c, progress, window)
-
-
-def run_stepwise(c, progress):
-    """:func:`run_fast` with one compiled call per step and per update (the earlier driver; the
-    same numbers to round-off)."""
-    return _run(c, progress, 0)
-
-
-def _run(c, progress, window: int):
     from navsofe.estimation.chain import _Outputs
 
     pr = c.prep
-    p1 = pr.problem
     J = _Joint(c)
     out = _Outputs(c)
     tab = _Tables()
     nonpos = 0
-    t = p1.t0
+    t = pr.problem.t0
     blocks = J.blocks()
     plan = _step_plan(c)
     plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
     rows1 = _FirstRows(c)
     rows2 = _SecondRows(c)
-    win = _Window(c, J, rows1, plans, window) if window > 0 else None
     zero_d1 = np.zeros(c.n1)
     k = 0
     for tev, ev, upd2 in c.events:
-        stepped = False
         for ts, h in substeps(t, tev, c.step_limit):
-            if win is not None:
-                nonpos += win.before(k)
             tt, phi1, q1, phi2, q2, d1 = _step_tables(c, plans, tab, nominal, k, ts, h)
-            stepped = True
-            if win is not None:
-                nonpos += win.add(k, tt, phi1, q1, phi2, q2, d1)
-                k += 1
-                continue
             k += 1
             kernels.propagate_chain(*blocks, *tt, phi1, phi2, J.Tr, *J.maps, zero_d1 if d1 is None else d1)
             kernels.propagate_filter(J.P1, phi1, q1)
             kernels.propagate_filter(J.P2, phi2, q2)
         t = tev
-        keys = [] if ev is None else [(i, tev) for i, _comps in ev.updates]
-        python = bool(upd2) or (ev is not None and (ev.reset or ev.output is not None)) or not stepped
-        if win is not None:
-            if not python:
-                win.attach(keys)
-                continue
-            nonpos += win.flush()
-        first = [rows1.rows(*key) for key in keys]
         if ev is not None and ev.reset:
             for idx, cov in pr.resets(tev)[0]:
                 J.reset(idx, cov)
-        for a, hf, rt, rf in first:
+        for i, _comps in (ev.updates if ev is not None else ()):
+            a, hf, rt, rf = rows1.rows(i, tev)
             nonpos += kernels.update_first(*blocks, J.P1, J.Tr, a, _c(hf), _c(rf), _c(rt))
         for j, comps in upd2:
             a, hf, rt, rf = rows2.rows(j, tev, J.P1)
@@ -506,8 +398,6 @@ def _run(c, progress, window: int):
             out.record(ev.output, tev, J.PEE, J.P1, J.P2, J.m[c.nt:])
         if progress is not None:
             progress(tev)
-    if win is not None:
-        nonpos += win.flush()
     return out.result(nonpos, form="filter chain: joint [x; e1; e2] covariance on compiled structured steps, "
                                     "Joseph-form scalar filter updates")
 
