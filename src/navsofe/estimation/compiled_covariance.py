@@ -318,6 +318,8 @@ class _Chunk:
 
     def __init__(self, dtype, nc: int, dperm: np.ndarray) -> None:
         self.dtype, self.nc, self.dperm = dtype, nc, dperm
+        #: the diagonal states already in kernel order (the joint path's truth chunk): no gather
+        self._in_order = bool(np.array_equal(dperm, np.arange(len(dperm))))
         self.sc_offset = 0
         self.t_start = 0.0
         self._noise_cache: dict[tuple, tuple] = {}
@@ -376,8 +378,9 @@ class _Chunk:
                 return (phi_cc, phi_drv, drv, lam, np.zeros((K, nc, nc), dtype=dt), np.zeros((K, nc, nd), dtype=dt),
                         np.zeros((K, nd), dtype=dt))
             qcc = np.ascontiguousarray(stack_transitions(self.tables, "qd_cc").reshape(K, nc, nc), dtype=dt)
-            qcd = np.ascontiguousarray(stack_transitions(self.tables, "qd_cd").reshape(K, nc, nd)[:, :, p], dtype=dt)
-            qdd = np.ascontiguousarray(stack_transitions(self.tables, "qd_dd").reshape(K, nd)[:, p], dtype=dt)
+            qcd = np.ascontiguousarray(self._d_order(stack_transitions(self.tables, "qd_cd").reshape(K, nc, nd)),
+                                       dtype=dt)
+            qdd = np.ascontiguousarray(self._d_order(stack_transitions(self.tables, "qd_dd").reshape(K, nd)), dtype=dt)
             return phi_cc, phi_drv, drv, lam, qcc, qcd, qdd
         if nd and np.any(lam < _MIN_LAM):
             return None
@@ -393,6 +396,10 @@ class _Chunk:
             S[k, :L], G[k, :L, :L], g[k, :L], nS[k] = Sk, Gk, gk, L
         return phi_cc, phi_drv, drv, lam, ilam, S, G, g, nS
 
+    def _d_order(self, a: np.ndarray) -> np.ndarray:
+        """The diagonal-state axis (last) of stacked tables in kernel order."""
+        return a if self._in_order else a[..., self.dperm]
+
     def _phi_tables(self, K: int):
         """(phi_cc (K, nc, nc), phi_drv (K, nc, m), drv (K, m), lam (K, nd)) of the tables:
         drv[k] the kernel-order diagonal states that drive C in table k (increasing, padded
@@ -402,7 +409,7 @@ class _Chunk:
         if not self.tables:
             return (np.zeros((K, nc, nc), dtype=dt), np.zeros((K, nc, 0), dtype=dt), np.zeros((K, 0), dtype=np.int64),
                     np.ones((K, nd), dtype=dt))
-        phi_cd = stack_transitions(self.tables, "phi_cd").reshape(K, nc, nd)[:, :, p]
+        phi_cd = self._d_order(stack_transitions(self.tables, "phi_cd").reshape(K, nc, nd))
         nz = np.any(phi_cd != 0, axis=1)  # (K, nd)
         if K and np.array_equal(nz.all(axis=0), nz.any(axis=0)):  # one driving set for every table
             cols = np.flatnonzero(nz[0])
@@ -419,7 +426,7 @@ class _Chunk:
         phi_cc = stack_transitions(self.tables, "phi_cc").reshape(K, nc, nc).astype(dt)
         # C order: a fancy index on the last axis gives an F-ordered array, a kernel type the
         # warm-up (navsofe compile) does not make
-        lam = np.ascontiguousarray(stack_transitions(self.tables, "lam").reshape(K, nd)[:, p], dtype=dt)
+        lam = np.ascontiguousarray(self._d_order(stack_transitions(self.tables, "lam").reshape(K, nd)), dtype=dt)
         return phi_cc, phi_drv, drv, lam
 
     def _noise_factors(self, tables) -> list:
