@@ -403,6 +403,8 @@ def _whiten(Ht, Hf, Rt, Rf):
         return Ht, Hf, np.diagonal(Rt).copy(), rf
     L = np.linalg.cholesky(Rf)
     Li = np.linalg.inv(L)
+    if not np.any(Rt):  # no true noise (a receiver output): Li Rt Li^T = 0
+        return Li @ Ht, Li @ Hf, np.zeros(Hf.shape[0]), np.ones(Hf.shape[0])
     Rt_w = Li @ Rt @ Li.T
     off = Rt_w - np.diag(np.diagonal(Rt_w))
     if np.max(np.abs(off), initial=0.0) > 1e-9 * max(np.max(np.abs(np.diagonal(Rt_w))), 1e-300):

@@ -168,6 +168,20 @@ def _parent_rows(parent: Measurement, t: float) -> np.ndarray:
     return H
 
 
+def _indicated_pinv(nominal: NominalTrajectory, times) -> np.ndarray:
+    """pinv([J_r; J_v]) (K, 7, 6) of the INS-indicated Jacobians at ``times``, batched; the last
+    call is kept on the trajectory (the pseudorange's and the delta-range's receiver rows share it)."""
+    key = np.asarray(times, dtype=float).tobytes()
+    last = nominal.__dict__.get("_indicated_pinv")
+    if last is not None and last[0] == key:
+        return last[1]
+    rows = np.array([nominal.at(float(t)) for t in times]).reshape(-1, 7)
+    _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
+    pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))
+    nominal._indicated_pinv = (key, pinv)
+    return pinv
+
+
 def _padded_parent_rows(parent: Measurement, times):
     """The parent's nominal rows of every channel at ``times`` (``padded_jacobians``), or None
     where it has no such batch."""
@@ -272,9 +286,7 @@ class ReceiverMeasurement(Measurement):
     def _padded_rows(self, H: np.ndarray, times) -> np.ndarray:
         """(K, n_channels, 8) from the parent's padded rows: [a_p, a_v] by the batched
         pseudo-inverses of the INS Jacobians, H_b, H_d."""
-        rows = np.array([self.nominal.at(float(t)) for t in times]).reshape(-1, 7)
-        _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
-        pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))  # (K, 7, 6)
+        pinv = _indicated_pinv(self.nominal, times)
         out = np.zeros(H.shape[:2] + (8,))
         out[..., 0:6] = H[..., self.ins_idx] @ pinv
         out[..., 6] = H[..., self.i_bias]
