@@ -41,6 +41,8 @@ Monte Carlo engine through :meth:`ChannelMeasurement.quantize`.
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
 
 from navsofe.estimation.system import Measurement, Schedule, StateSpace
@@ -251,13 +253,14 @@ class ChannelMeasurement(Measurement):
         x = np.asarray(x, dtype=float)
         return x, x, x.shape[:-1]
 
-
     # -- rows: the geometric columns (per subclass) and the fixed ones --
-    def _geometric_rows(self, s, sd, r_ins, v_ins, J_r, J_v, ds, t):  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def _geometric_rows(self, s, sd, r_ins, v_ins, J_r, J_v, ds, t):
+        """(H_ins, hs): the rows' INS columns and satellite-state columns from the geometry."""
 
-    def _fixed_columns(self, H: np.ndarray, ch: np.ndarray, t: float) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def _fixed_columns(self, H: np.ndarray, ch: np.ndarray, t: float) -> None:
+        """Fill, in place, the columns that do not depend on the geometry (clock, atmosphere, code loop)."""
 
     def _assemble(self, H_ins: np.ndarray, hs: np.ndarray, ch: np.ndarray, shape: tuple, t: float) -> np.ndarray:
         """H (shape + (m, n)) from the INS and satellite-state columns and the fixed ones."""
