@@ -220,6 +220,15 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 P[nc + i, nc + i] += qdd[i]
 
     @_jit
+    def _touch(b, mark, touched, nto):
+        """Record column b in a sparse row's pattern (touched[:nto]) once; the new count."""
+        if mark[b] == 0:
+            mark[b] = 1
+            touched[nto] = b
+            return nto + 1
+        return nto
+
+    @_jit
     def _qt_column(qcc, qcd, qdd, j, out_idx, out_val):
         """The nonzero entries of column j of Qd (block form); returns their count."""
         nc = qcc.shape[0]
@@ -305,23 +314,14 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 if j < nct:
                     for b in range(nct):
                         arow[b] += w * tphi_cc[j, b]
-                        if mark[b] == 0:
-                            mark[b] = 1
-                            touched[nto] = b
-                            nto += 1
+                        nto = _touch(b, mark, touched, nto)
                     for a in range(mt):
                         b = nct + tdrv[a]
                         arow[b] += w * tphi_drv[j, a]
-                        if mark[b] == 0:
-                            mark[b] = 1
-                            touched[nto] = b
-                            nto += 1
+                        nto = _touch(b, mark, touched, nto)
                 else:
                     arow[j] += w * tlam[j - nct]
-                    if mark[j] == 0:
-                        mark[j] = 1
-                        touched[nto] = j
-                        nto += 1
+                    nto = _touch(j, mark, touched, nto)
             if i < ncf:  # row i of Phi_f M0
                 for k in range(ncf + mf):
                     if k < ncf:
@@ -334,19 +334,13 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         for p in range(p0[kk], p0[kk + 1]):
                             b = c0[p]
                             brow[b] += w * v0[p]
-                            if mark[b] == 0:
-                                mark[b] = 1
-                                touched[nto] = b
-                                nto += 1
+                            nto = _touch(b, mark, touched, nto)
             else:
                 w = flam[i - ncf]
                 for p in range(p0[i], p0[i + 1]):
                     b = c0[p]
                     brow[b] += w * v0[p]
-                    if mark[b] == 0:
-                        mark[b] = 1
-                        touched[nto] = b
-                        nto += 1
+                    nto = _touch(b, mark, touched, nto)
             for e in range(nto):
                 b = touched[e]
                 a = arow[b]
