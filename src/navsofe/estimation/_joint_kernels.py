@@ -23,7 +23,8 @@ identity and diagonal rows cost nothing.
 
       alpha = h Pee h^T + g Ptt g^T + 2 h Pte^T g^T + r_t
       Pte+ = Pte - (Pte h^T + Ptt g^T) k^T
-      Pee+ = Pee - k c^T - c k^T + alpha k k^T,   c = Pee h^T + Pte^T g^T;
+      Pee+ = Pee - k c^T - c k^T + alpha k k^T,   c = Pee h^T + Pte^T g^T
+           = Pee + k z^T + z k^T,   z = alpha k / 2 - c;
 
 * :func:`run_events_joint`: a block of events (propagations, scalar updates on the joint
   covariance and on the filter's U-D factors by Bierman's update, output records) in one call.
@@ -72,6 +73,45 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         out[i, j] += w * X[r, j]
 
     @_jit
+    def _coupled_rows_sparse(phi_cc, phi_drv, drv, X, out):
+        """out[:nc] = Phi_c X as :func:`_coupled_rows`, each entry the same sum in the same order,
+        the zeros of X skipped too (they add nothing): an input row of X that is all zeros costs
+        a scan, one with few nonzeros (under a quarter) is used on them only. The truth's noise
+        part (the rows of its noiseless random constants stay zero), the initial-condition
+        factor W (one entry a row on most states) and the error rows the updates never reach
+        are mostly zeros."""
+        nc = phi_cc.shape[0]
+        k = X.shape[1]
+        m = drv.shape[0] if nc > 0 else 0
+        cnt = np.zeros(nc + m, dtype=np.int64)
+        cols = np.empty((nc + m, k), dtype=np.int64)
+        for p in range(nc + m):
+            r = p if p < nc else nc + drv[p - nc]
+            c = 0
+            for j in range(k):  # branch-free: the column is written, kept where the entry is nonzero
+                cols[p, c] = j
+                c += X[r, j] != 0.0
+            cnt[p] = c
+        for i in range(nc):
+            for j in range(k):
+                out[i, j] = 0.0
+            for p in range(nc + m):
+                c = cnt[p]
+                if c == 0:
+                    continue
+                w = phi_cc[i, p] if p < nc else phi_drv[i, p - nc]
+                if w == 0.0:
+                    continue
+                r = p if p < nc else nc + drv[p - nc]
+                if 4 * c < k:
+                    for e in range(c):
+                        j = cols[p, e]
+                        out[i, j] += w * X[r, j]
+                else:
+                    for j in range(k):
+                        out[i, j] += w * X[r, j]
+
+    @_jit
     def _not_one(lam):
         """The indices j with lam[j] != 1 (a random constant's lam is exactly 1: x * 1 = x)."""
         out = np.empty(lam.shape[0], dtype=np.int64)
@@ -88,7 +128,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         as :func:`phi_left`, the rows with lam = 1 left as they are."""
         nc = phi_cc.shape[0]
         n, k = X.shape
-        _coupled_rows(phi_cc, phi_drv, drv, X, top)
+        _coupled_rows_sparse(phi_cc, phi_drv, drv, X, top)
         for i in range(n - nc):
             li = lam[i]
             if li != 1.0:
@@ -113,13 +153,21 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 PT[p, i] = phi_cc[i, p]
             for a in range(m):
                 PT[nc + a, i] = phi_drv[i, a]
+        idx = np.empty(nc + m, dtype=np.int64)  # the input columns
+        for p in range(nc + m):
+            idx[p] = p if p < nc else nc + drv[p - nc]
         c = np.empty(nc)
         for r in range(k):
             for i in range(nc):
                 c[i] = 0.0
+            live = False  # a row that is zero on the inputs (most of the truth's noise part) adds nothing
             for p in range(nc + m):
-                x = X[r, p] if p < nc else X[r, nc + drv[p - nc]]
-                if x != 0.0:
+                if X[r, idx[p]] != 0.0:
+                    live = True
+                    break
+            if live:  # branch-free: a zero input adds 0 * phi
+                for p in range(nc + m):
+                    x = X[r, idx[p]]
                     for i in range(nc):
                         c[i] += PT[p, i] * x
             for e in range(nu.shape[0]):
@@ -174,7 +222,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         nc = phi_cc.shape[0]
         R = np.empty((nc, P.shape[0]))
         if nc > 0:
-            _coupled_rows(phi_cc, phi_drv, drv, P, R)  # R = Phi_c P
+            _coupled_rows_sparse(phi_cc, phi_drv, drv, P, R)  # R = Phi_c P
         sandwich_from_rows(P, R, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise)
 
     @_jit
@@ -476,11 +524,15 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             if x != 0.0:
                 for b in range(nf):
                     Pte[a, b] -= x * k[b]
+        half = 0.5 * alpha  # Pee - k c^T - c k^T + alpha k k^T = Pee + k z^T + z k^T, z = alpha k / 2 - c
         for a in range(nf):
+            u[a] = half * k[a] - (u[a] + w[a])  # u <- z (u and w are not needed again)
+        for a in range(nf):  # (a, b) and (b, a) are the same two products, summed: Pee stays symmetric
             ka = k[a]
-            ca = u[a] + w[a]
-            for b in range(nf):
-                Pee[a, b] += -ka * (u[b] + w[b]) - ca * k[b] + alpha * ka * k[b]
+            za = u[a]
+            if ka != 0.0 or za != 0.0:  # a row the update does not reach is left as it is
+                for b in range(nf):
+                    Pee[a, b] += ka * u[b] + za * k[b]
         return alpha + vv
 
     @_jit

@@ -179,6 +179,17 @@ class CombinationFilter(Dynamics):
             self._emb[key] = hit
         return hit
 
+    def embed_rows(self, rows: np.ndarray, t: float, before: bool = False) -> np.ndarray:
+        """rows E(t) for rows (..., n_t) on the truth states: the kept states' columns of E are
+        unit vectors, so their part is a gather, rows[..., keep]; the combination columns a
+        product (the same numbers as ``rows @ E`` to round-off)."""
+        rows = np.asarray(rows, dtype=float)
+        E = self.embedding(t, before)
+        kept = rows[..., self.keep]
+        if not self._nc:
+            return kept
+        return np.concatenate([kept, rows @ E[:, self.nk:]], axis=-1)
+
     # -- Dynamics --
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         Fk, Qk = self.base.matrices(t)
@@ -266,8 +277,11 @@ class CombinationFilter(Dynamics):
         return self.parent.reset_times()
 
     def derived_outputs(self, t: float):
-        E = self.embedding(t)
-        return [(name, unit, np.asarray(row) @ E) for name, unit, row in self.parent.derived_outputs(t)]
+        out = self.parent.derived_outputs(t)
+        if not out:
+            return []
+        rows = self.embed_rows(np.array([np.asarray(row, dtype=float) for _n, _u, row in out]), t)
+        return [(name, unit, rows[j]) for j, (name, unit, _row) in enumerate(out)]
 
     def trajectory_sensitivity(self, t: float):
         """The kept states' sensitivities (:meth:`ReducedFilter.trajectory_sensitivity`), zero
@@ -380,9 +394,8 @@ class CombinationMeasurement(Measurement):
         return self.parent.h(np.asarray(x, dtype=float) @ self.dyn.embedding(t).T, t)
 
     def jacobian(self, x, t):
-        E = self.dyn.embedding(t)
-        H = self.parent.jacobian(None if x is None else np.asarray(x, dtype=float) @ E.T, t)
-        return H @ E
+        xt = None if x is None else np.asarray(x, dtype=float) @ self.dyn.embedding(t).T
+        return self.dyn.embed_rows(self.parent.jacobian(xt, t), t)
 
     def noise(self, t: float) -> np.ndarray:
         R = self.parent.noise(t)
