@@ -400,8 +400,6 @@ def prepend_hold(ds, duration: float):
     (zero velocity and attitude rates), and is repeated at the trajectory's own rate; the
     profile's times are shifted by ``duration``. IMU-rate variables are dropped.
     """
-    import xarray as xr
-
     from navsofe.errors import ScenarioError
 
     if duration <= 0:
@@ -416,9 +414,10 @@ def prepend_hold(ds, duration: float):
     n = int(round(duration / dt))
     imu_vars = [v for v in ds.data_vars if "time_imu" in ds[v].dims]
     body = ds.drop_vars(imu_vars + (["time_imu"] if "time_imu" in ds.coords else []))
-    still = xr.concat([body.isel(time=[0])] * n, dim="time").assign_coords(time=np.arange(n) * dt)
-    moved = body.assign_coords(time=body["time"].values + n * dt)
-    out = xr.concat([still, moved], dim="time")
+    # one indexed selection (sample 0 n times, then every sample), not a concatenation of n copies
+    rows = np.concatenate([np.zeros(n, dtype=int), np.arange(len(t))])
+    times = np.concatenate([np.arange(n) * dt, t + n * dt])
+    out = body.isel(time=rows).assign_coords(time=("time", times, body["time"].attrs))
     out.attrs = dict(ds.attrs, prepend_hold_s=n * dt)
     return out
 
