@@ -17,6 +17,7 @@ shared by all runs). Residual monitoring rejects |r| > k sqrt(h P h^T + R) per r
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,8 @@ from navsofe.estimation.whitening import decorrelate
 
 #: Process-noise draws are made in chunks of this many steps (does not change the stream).
 NOISE_CHUNK = 256
+#: Output times whose per-run values a block keeps before reducing them (changes no number).
+OUTPUT_CHUNK = 64
 
 
 @dataclass
@@ -125,50 +128,109 @@ def run_block(problem: Problem, seed: int, runs: range, block: int = 0, prepared
     Seed §2.6 (eqs 2.21–2.43: truth x0 ~ N(0, P0), x+ = Phi x + w, z = h(x) + v; the filter's
     propagation and scalar updates); Maybeck (1979) on Monte Carlo filter evaluation.
     """
+    return run_blocks(problem, seed, [(block, runs)], prepared, noise_free)[0]
+
+
+def run_blocks(problem: Problem, seed: int, blocks: Sequence[tuple[int, range]], prepared: Prepared | None = None,
+               noise_free: bool = False) -> list[BlockResult]:
+    """Simulate several blocks of Monte Carlo runs side by side, step by step.
+
+    Every block keeps its own arrays (so its numbers are those of :func:`run_block` alone, bit
+    for bit), and what does not depend on the runs is computed once per step for all of them:
+    the truth's and the filter's transitions Phi, Qd and the noise square root, and with
+    ``linearization = "nominal"`` the one covariance and gain sequence the runs share (the
+    first block computes it, the others replay its gains) and the eigen-decomposition of that
+    covariance at each output (NEES).
+
+    Parameters
+    ----------
+    problem : Problem
+        As :func:`run_block`.
+    seed : int
+        The study's seed.
+    blocks : sequence of (int, range)
+        (block number, its runs) of each block.
+    prepared : Prepared, optional
+        ``Prepared(problem)``.
+    noise_free : bool
+        As :func:`run_block`.
+
+    Returns
+    -------
+    list of BlockResult
+        One per block, in the order given.
+    """
     path = problem.filter.path
     if path not in ("auto", "event-loop"):
         raise UserError(f"filter path {path!r} is not a Monte Carlo path: Monte Carlo filters run the event "
                         "loop (path 'auto' or 'event-loop')" if path in FILTER_PATHS else
                         f"filter path must be one of {', '.join(map(repr, FILTER_PATHS))}, got {path!r}")
+    if not blocks:
+        return []
     with blas_single_thread():
-        return _run_block(problem, seed, runs, block, prepared, noise_free)
+        return _run_lockstep(problem, seed, blocks, prepared, noise_free)
 
 
-def _run_block(problem: Problem, seed: int, runs: range, block: int, prepared: Prepared | None,
-               noise_free: bool = False) -> BlockResult:
+class _BlockRun:
+    """One block's state in :func:`run_blocks`: its runs' streams, truth and estimates, filters,
+    noise and sums."""
+
+    def __init__(self, prep: Prepared, seed: int, runs: range, block: int, noise_free: bool, shared=None) -> None:
+        problem = prep.problem
+        self.runs, self.block = runs, block
+        # A block of one run is simulated twice over: matrix products of one row take other BLAS
+        # paths (gemv) than those of several (gemm), and a run's numbers must not depend on its block.
+        self.streams = [run_streams(seed, r) if not noise_free else (ZeroStream(),) * 4
+                        for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
+        B = len(self.streams)
+        self.X, Xh, Pf0 = _initial_draws(prep, self.streams)
+        design = problem.filter
+        self.truth_nl = nonlinear_truth(prep)
+        second = second_order_applies(design.second_order, design.linearization, self.truth_nl is not None)
+        if design.linearization == "estimate" and carried_applies(design.update, design.dtype) and not second:
+            self.filt = CarriedRunFilters(prep, Pf0, B, lambda P: _RunFilters(P, B, "ud", np.float64))
+        elif design.linearization == "estimate":  # the second-order term: covariance form (second_order.py)
+            self.filt = _RunFilters(Pf0, B, design.update, design.dtype, SecondOrderTerm() if second else None)
+        elif shared is not None:  # a later block of a group: the first block's gains
+            self.filt = _SharedFollower(shared)
+        else:
+            self.filt = _SharedFilter(Pf0, design.update, design.dtype)
+        self.Xh = Xh.astype(design.dtype)
+        self.noise = _NoisePlan(self.streams, len(prep.scalars), prep.nt)
+        self.sums = _BlockSums(prep, runs)
+        self.relin = relinearization(prep) if design.linearization == "estimate" else None
+        if self.relin is not None:
+            self.relin.midpoint = self.truth_nl is not None
+        self.isc = 0
+
+
+def _run_lockstep(problem: Problem, seed: int, blocks, prepared: Prepared | None, noise_free: bool) -> list[BlockResult]:
     prep = prepared or Prepared(problem)
-    # A block of one run is simulated twice over: matrix products of one row take other BLAS
-    # paths (gemv) than those of several (gemm), and a run's numbers must not depend on its block.
-    streams = [run_streams(seed, r) if not noise_free else (ZeroStream(),) * 4
-               for r in (runs if len(runs) > 1 else [runs[0], runs[0]])]
-    X, Xh, Pf0 = _initial_draws(prep, streams)
-    design = problem.filter
-    truth_nl = nonlinear_truth(prep)
-    second = second_order_applies(design.second_order, design.linearization, truth_nl is not None)
-    if design.linearization == "estimate" and carried_applies(design.update, design.dtype) and not second:
-        filt = CarriedRunFilters(prep, Pf0, len(streams), lambda P: _RunFilters(P, len(streams), "ud", np.float64))
-    elif design.linearization == "estimate":  # the second-order term: covariance form (second_order.py)
-        filt = _RunFilters(Pf0, len(streams), design.update, design.dtype, SecondOrderTerm() if second else None)
-    else:
-        filt = _SharedFilter(Pf0, design.update, design.dtype)
-    Xh = Xh.astype(design.dtype)
-    noise = _NoisePlan(streams, len(prep.scalars), prep.nt)
-    sums = _BlockSums(prep, runs)
-    relin = relinearization(prep) if design.linearization == "estimate" else None
-    if relin is not None:
-        relin.midpoint = truth_nl is not None
+    lead = _BlockRun(prep, seed, blocks[0][1], blocks[0][0], noise_free)
+    shared = lead.filt if isinstance(lead.filt, _SharedFilter) else None
+    group = [lead] + [_BlockRun(prep, seed, runs, b, noise_free, shared) for b, runs in blocks[1:]]
     t = problem.t0
-    isc = 0
     for ev in prep.events:
-        X, Xh = _propagate(prep, t, ev.time, X, Xh, filt, noise, relin, truth_nl)
+        for ts, h in substeps(t, ev.time, prep.step_limit):
+            tr_t, tr_f = prep.transitions(ts, h)
+            cast = None
+            for g in group:
+                if cast is None or g.relin is not None:
+                    cast = _step(prep, ts, h, tr_t, tr_f, g)
+                else:
+                    g.X, g.Xh = _step_states(prep, ts, h, tr_t, cast, g)
         t = ev.time
         if ev.reset:
-            X, Xh = _resets(prep, t, X, Xh, filt, streams)
+            for g in group:
+                g.X, g.Xh = _resets(prep, t, g.X, g.Xh, g.filt, g.streams)
         if ev.updates:
-            Xh, isc = _update_epoch(prep, ev.updates, t, X, Xh, filt, noise, sums, isc)
+            for g in group:
+                g.Xh, g.isc = _update_epoch(prep, ev.updates, t, g.X, g.Xh, g.filt, g.noise, g.sums, g.isc)
         if ev.output is not None:
-            sums.output(prep, ev.output, t, X, Xh, filt)
-    return sums.result(block, len(runs))
+            memo: dict = {}
+            for g in group:
+                g.sums.output(prep, ev.output, t, g.X, g.Xh, g.filt, memo)
+    return [g.sums.result(g.block, len(g.runs)) for g in group]
 
 
 def _initial_draws(prep: Prepared, streams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -215,27 +277,38 @@ class _NoisePlan:
         return xi
 
 
-def _propagate(prep: Prepared, t: float, t_next: float, X, Xh, filt, noise: _NoisePlan, relin=None,
-               truth_nl=None):
-    """Truth x+ = Phi_t x + w (w drawn exactly from Qd), estimates x_hat+ = Phi_f x_hat and
-    the filter covariance from t to t_next, in steps of at most ``prep.step_limit``. With
-    ``relin`` (the EKF, :mod:`navsofe.estimation.ekf`) each run's Phi_f and Qd_f are those of
-    its own trajectory, the reference corrected by its estimation error at the step's start.
-    With ``truth_nl`` (:mod:`navsofe.estimation.nonlinear_truth`) each run's truth propagates
-    on its own trajectory, and the EKF's estimates by the same midpoint rule."""
-    for ts, h in substeps(t, t_next, prep.step_limit):
-        tr_t, tr_f = prep.transitions(ts, h)
-        if relin is not None:
-            tr_f = relin(ts, h, tr_f, X, Xh)
-        if truth_nl is None:
-            X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
-        else:
-            X = truth_nl.step(ts, h, tr_t, X, noise.next_xi())
-        for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
-            if f.kind == "state_jump" and ts < f.time <= ts + h:
-                X[:, prep.st.inverse[f.state]] += f.size
-        Xh = filt.propagate(filt.cast(tr_f), Xh)
-    return X, Xh
+def _truth_step(prep: Prepared, ts: float, h: float, tr_t, X, noise: _NoisePlan, truth_nl=None):
+    """The truth over one step: x+ = Phi_t x + w (w drawn exactly from Qd), or with ``truth_nl``
+    (:mod:`navsofe.estimation.nonlinear_truth`) each run on its own trajectory; then the
+    problem's state jumps that fall in the step."""
+    if truth_nl is None:
+        X = tr_t.propagate_states(X) + tr_t.draw_noise(noise.next_xi())
+    else:
+        X = truth_nl.step(ts, h, tr_t, X, noise.next_xi())
+    for f in prep.problem.faults:  # a state jump in the truth, at the end of its step
+        if f.kind == "state_jump" and ts < f.time <= ts + h:
+            X[:, prep.st.inverse[f.state]] += f.size
+    return X
+
+
+def _step(prep: Prepared, ts: float, h: float, tr_t, tr_f, g: _BlockRun):
+    """One step of a block: truth x+ = Phi_t x + w, estimates x_hat+ = Phi_f x_hat and the
+    filter covariance. With ``g.relin`` (the EKF, :mod:`navsofe.estimation.ekf`) each run's
+    Phi_f and Qd_f are those of its own trajectory, the reference corrected by its estimation
+    error at the step's start; with ``g.truth_nl`` the EKF's estimates follow the same midpoint
+    rule as the truth. Returns the filter's transition as cast (for :func:`_step_states`)."""
+    if g.relin is not None:
+        tr_f = g.relin(ts, h, tr_f, g.X, g.Xh)
+    g.X = _truth_step(prep, ts, h, tr_t, g.X, g.noise, g.truth_nl)
+    cast = g.filt.cast(tr_f)
+    g.Xh = g.filt.propagate(cast, g.Xh)
+    return cast
+
+
+def _step_states(prep: Prepared, ts: float, h: float, tr_t, cast, g: _BlockRun):
+    """:func:`_step` for a block whose filter covariance another block of its group propagated
+    (the shared linearised filter): its truth and estimates only."""
+    return _truth_step(prep, ts, h, tr_t, g.X, g.noise, g.truth_nl), g.filt.propagate(cast, g.Xh)
 
 
 def _resets(prep: Prepared, t: float, X, Xh, filt, streams):
@@ -379,6 +452,7 @@ class _SharedFilter:
     def __init__(self, Pf0: np.ndarray, update: str, dtype) -> None:
         self.cov = FilterCovariance(Pf0, update, dtype)
         self.cast = TransitionCast(dtype)
+        self.gains: list[tuple[np.ndarray, float]] = []  # this epoch's (k, a), for _SharedFollower
 
     def propagate(self, trf, Xh):
         self.cov.P = trf.propagate_cov(self.cov.P)
@@ -392,13 +466,13 @@ class _SharedFilter:
 
     def begin_epoch(self) -> None:
         self.cov.begin_epoch()
+        self.gains = []
 
     def update(self, Xh, hj, rvar: float, r, threshold):
         """One scalar update (one gain for every run); returns (x_hat, sigma, accepted)."""
         k, a = self.cov.update(hj, rvar)
-        sig = np.full(Xh.shape[0], np.sqrt(a))
-        ok = _accepted(r, sig, threshold)
-        return Xh + np.where(ok[:, None], np.asarray(k)[None, :] * r[:, None], 0.0).astype(self.cov.dtype), sig, ok
+        self.gains.append((np.array(k, copy=True), a))
+        return _shared_gain_update(Xh, k, a, r, threshold, self.cov.dtype)
 
     def end_epoch(self) -> None:
         self.cov.end_epoch()
@@ -407,11 +481,57 @@ class _SharedFilter:
         return self.cov.P
 
 
+def _shared_gain_update(Xh, k, a, r, threshold, dtype):
+    """x_hat + k r for the runs whose residual passes monitoring; (x_hat, sigma, accepted)."""
+    sig = np.full(Xh.shape[0], np.sqrt(a))
+    ok = _accepted(r, sig, threshold)
+    return Xh + np.where(ok[:, None], np.asarray(k)[None, :] * r[:, None], 0.0).astype(dtype), sig, ok
+
+
+class _SharedFollower:
+    """A later block of a :func:`run_blocks` group with the linearised filter: the first block's
+    :class:`_SharedFilter` propagates and updates the covariance (it is the same for every run);
+    this block applies the same transitions to its estimates and replays the epoch's gains."""
+
+    def __init__(self, lead: _SharedFilter) -> None:
+        self.lead = lead
+        self.cast = lead.cast
+        self._i = 0
+
+    def propagate(self, trf, Xh):
+        return trf.propagate_states(Xh)
+
+    def reset(self, rf) -> None:  # the first block reset the covariance
+        pass
+
+    def rows(self, mf, Xhm, t: float, H_nominal, order):
+        return H_nominal
+
+    def begin_epoch(self) -> None:
+        self._i = 0
+
+    def update(self, Xh, hj, rvar: float, r, threshold):
+        k, a = self.lead.gains[self._i]
+        self._i += 1
+        return _shared_gain_update(Xh, k, a, r, threshold, self.lead.cov.dtype)
+
+    def end_epoch(self) -> None:
+        pass
+
+    def covariance(self) -> np.ndarray:
+        return self.lead.cov.P
+
+
 class _BlockSums:
     """The block's output statistics, per dyadic piece of its runs: per output time the mean and
     centred second moment of the estimation error e = T x - x_hat, the mean filter sigma and
     NEES; per scalar update the residual's mean and second moment, the mean predicted sigma,
-    NIS and rejections."""
+    NIS and rejections.
+
+    The per-run values are kept (per scalar update for the whole block, per output time for
+    :data:`OUTPUT_CHUNK` outputs at a time) and reduced together: one pass of the pieces' trees
+    over many columns instead of one per quantity and time, the same elementwise operations.
+    """
 
     def __init__(self, prep: Prepared, runs: range) -> None:
         n_out, nf, n_sc = len(prep.output_times), prep.nf, len(prep.scalars)
@@ -423,30 +543,39 @@ class _BlockSums:
         self.err_m2 = np.zeros((k, n_out, nf))
         self.sigf_mean = np.zeros((k, n_out, nf))
         self.nees_mean = np.zeros((k, n_out))
-        self.derived = {n: (np.zeros((k, n_out)), np.zeros((k, n_out)), np.zeros((k, n_out)))
-                        for n, _u, _r in prep.derived_rows(prep.problem.t0)}
+        self.names = [n for n, _u, _r in prep.derived_rows(prep.problem.t0)]
+        self.derived = {n: (np.zeros((k, n_out)), np.zeros((k, n_out)), np.zeros((k, n_out))) for n in self.names}
         self.res_mean = np.zeros((k, n_sc))
         self.res_m2 = np.zeros((k, n_sc))
         self.res_sig = np.zeros((k, n_sc))
         self.nis = np.zeros((k, n_sc))
         self.rejected = np.zeros(n_sc, dtype=np.int64)
+        self._sc: list = []  # (isc, r, sigma, NIS) per scalar, reduced in result()
+        self._out: list = []  # (k, E, sigma or None, NEES, derived values, derived sigmas or None)
+        self._shared_sd: dict[int, np.ndarray] = {}
+        self.prep_inverse = prep.sf.inverse
 
     def scalar(self, isc: int, r, sig, ok) -> None:
-        lay = self.layout
-        self.res_mean[:, isc], self.res_m2[:, isc] = piece_moments(np.asarray(r, float), lay)
-        self.res_sig[:, isc] = piece_means(np.asarray(sig, float), lay)
-        self.nis[:, isc] = piece_means(np.asarray((r / sig) ** 2, float), lay)
+        self._sc.append((isc, np.asarray(r, float), np.asarray(sig, float), np.asarray((r / sig) ** 2, float)))
         self.rejected[isc] = int(np.count_nonzero(~ok[:self.n_runs]))
 
-    def output(self, prep: Prepared, k: int, t: float, X, Xh, filt) -> None:
+    def _reduce_scalars(self) -> None:
+        if not self._sc:
+            return
+        lay = self.layout
+        idx = [q[0] for q in self._sc]
+        self.res_mean[:, idx], self.res_m2[:, idx] = piece_moments(np.stack([q[1] for q in self._sc], axis=1), lay)
+        self.res_sig[:, idx] = piece_means(np.stack([q[2] for q in self._sc], axis=1), lay)
+        self.nis[:, idx] = piece_means(np.stack([q[3] for q in self._sc], axis=1), lay)
+        self._sc = []
+
+    def output(self, prep: Prepared, k: int, t: float, X, Xh, filt, memo: dict | None = None) -> None:
         """Record output time k of the filters ``filt``: their covariance, per run (B, n, n) or
         shared (n, n), or the statistics carried U-D factors give directly
-        (:meth:`navsofe.estimation.ekf_ud.CarriedRunFilters.output_statistics`)."""
-        sf_inv, lay = prep.sf.inverse, self.layout
+        (:meth:`navsofe.estimation.ekf_ud.CarriedRunFilters.output_statistics`). ``memo``: a dict
+        shared by the blocks of a :func:`run_blocks` group at this output (a shared covariance's
+        eigen-decomposition is computed once)."""
         E = X @ prep.mapping_at(t).T - Xh.astype(float)  # e = M(t) x - x_hat (M = T if constant)
-        em, e2 = piece_moments(E, lay)
-        self.err_mean[:, k] = em[:, sf_inv]
-        self.err_m2[:, k] = e2[:, sf_inv]
         rows = prep.derived_rows(t)
         Rm = np.array([row for _n, _u, row in rows], dtype=float).reshape(len(rows), E.shape[1])
         stats = filt.output_statistics(E, Rm) if hasattr(filt, "output_statistics") else None
@@ -454,30 +583,69 @@ class _BlockSums:
             sd, S2, nees = stats
             per_run = True
         else:
-            P = np.asarray(filt.covariance(), dtype=float)
+            raw = filt.covariance()
+            if memo is not None and memo.get("raw") is raw:  # the group's shared covariance, as cast
+                P = memo["cast"]
+            else:
+                P = np.asarray(raw, dtype=float)
+                if memo is not None:
+                    memo.update(raw=raw, cast=P)
             per_run = P.ndim == 3
             sd = np.sqrt(np.clip(np.diagonal(P, axis1=-2, axis2=-1), 0, None))
-            nees = _nees(E, P)
+            nees = _nees(E, P, memo)
             if per_run and rows:  # row^T P_r row of every derived row and run, one batched product
                 S2 = np.sum((P @ Rm.T) * Rm.T, axis=1)
-        self.sigf_mean[:, k] = (piece_means(sd, lay) if per_run else np.broadcast_to(sd, (len(lay), sd.size)))[:, sf_inv]
-        self.nees_mean[:, k] = piece_means(nees, lay)
-        for j, (name, _u, row) in enumerate(rows):
-            dm, d2m = piece_moments(E @ row, lay)
-            self.derived[name][0][:, k] = dm
-            self.derived[name][1][:, k] = d2m
-            if per_run:
-                self.derived[name][2][:, k] = piece_means(np.sqrt(np.clip(S2[:, j], 0, None)), lay)
-            else:
+        dvals = {name: E @ row for name, _u, row in rows}
+        if per_run:
+            dsig = {name: np.sqrt(np.clip(S2[:, j], 0, None)) for j, (name, _u, _r) in enumerate(rows)}
+        else:
+            self._shared_sd[k] = sd
+            for name, _u, row in rows:
                 self.derived[name][2][:, k] = np.sqrt(max(float(row @ P @ row), 0.0))
+            sd = dsig = None
+        self._out.append((k, E, sd, nees, dvals, dsig))
+        if len(self._out) >= OUTPUT_CHUNK:
+            self._reduce_outputs()
+
+    def _reduce_outputs(self) -> None:
+        """The kept outputs' per-run values reduced over the pieces, all at once."""
+        if not self._out:
+            return
+        lay, sf_inv, out = self.layout, self.prep_inverse, self._out
+        ks = [q[0] for q in out]
+        em, e2 = piece_moments(np.stack([q[1] for q in out], axis=1), lay)  # (pieces, m, n_f)
+        self.err_mean[:, ks] = em[:, :, sf_inv]
+        self.err_m2[:, ks] = e2[:, :, sf_inv]
+        self.nees_mean[:, ks] = piece_means(np.stack([q[3] for q in out], axis=1), lay)
+        per_run = [q for q in out if q[2] is not None]
+        if per_run:
+            kr = [q[0] for q in per_run]
+            self.sigf_mean[:, kr] = piece_means(np.stack([q[2] for q in per_run], axis=1), lay)[:, :, sf_inv]
+        for kk, sd in self._shared_sd.items():
+            self.sigf_mean[:, kk] = np.broadcast_to(sd, (len(lay), sd.size))[:, sf_inv]
+        self._shared_sd = {}
+        for name in self.names:
+            have = [q for q in out if name in q[4]]
+            if have:
+                dm, d2 = piece_moments(np.stack([q[4][name] for q in have], axis=1), lay)  # (pieces, m)
+                kd = [q[0] for q in have]
+                self.derived[name][0][:, kd] = dm
+                self.derived[name][1][:, kd] = d2
+            have = [q for q in per_run if name in q[5]]
+            if have:
+                self.derived[name][2][:, [q[0] for q in have]] = piece_means(
+                    np.stack([q[5][name] for q in have], axis=1), lay)
+        self._out = []
 
     def result(self, block: int, n_runs: int) -> BlockResult:
+        self._reduce_scalars()
+        self._reduce_outputs()
         return BlockResult(block, n_runs, self.err_mean, self.err_m2, self.sigf_mean, self.nees_mean,
                            self.derived, self.res_mean, self.res_m2, self.res_sig, self.nis, self.rejected,
                            np.array(self.pieces, dtype=np.int64).reshape(-1, 2))
 
 
-def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
+def _nees(E: np.ndarray, P: np.ndarray, memo: dict | None = None) -> np.ndarray:
     """e^T P^-1 e per run over the states with nonzero variance.
 
     P is scaled to its correlation matrix first (states in rad^2 next to clock states in
@@ -489,10 +657,20 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     solved directly (pseudo-inverse only where singular); a run whose solution gives a negative
     (or NaN) NEES, a covariance that lost positive definiteness in single precision, is
     evaluated on the numerical range of its correlation matrix instead, so NEES >= 0 always.
+    ``memo`` (a dict) keeps a shared covariance's scaling and eigen-decomposition for the next
+    call with the same P (the blocks of a :func:`run_blocks` group at one output).
     """
+    if P.ndim == 2 and memo is not None and memo.get("P") is P:
+        idx, s, V, w, ok = memo["eig"]
+        if idx is None:
+            return np.zeros(E.shape[0])
+        proj = (E[:, idx] / s) @ V[:, ok]
+        return np.einsum("bi,bi->b", proj / w[ok], proj)
     d = np.diagonal(P, axis1=-2, axis2=-1)
     keep = np.any(d > 0, axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d > 0
     if not keep.any():
+        if P.ndim == 2 and memo is not None:
+            memo.update(P=P, eig=(None,) * 5)
         return np.zeros(E.shape[0])
     idx = np.nonzero(keep)[0]
     Pk = P[..., idx[:, None], idx[None, :]]
@@ -503,6 +681,8 @@ def _nees(E: np.ndarray, P: np.ndarray) -> np.ndarray:
     if C.ndim == 2:
         w, V = np.linalg.eigh(0.5 * (C + C.T))
         ok = w > 1e-10 * max(float(w[-1]), 1e-300)
+        if memo is not None:
+            memo.update(P=P, eig=(idx, s, V, w, ok))
         proj = Ek @ V[:, ok]
         return np.einsum("bi,bi->b", proj / w[ok], proj)
     try:

@@ -14,24 +14,56 @@ from collections.abc import Iterator, Sequence
 
 import cloudpickle
 
-from navsofe.estimation.montecarlo import BlockResult, run_block
+from navsofe.estimation.montecarlo import BlockResult, run_block, run_blocks
 from navsofe.estimation.problem import Prepared, Problem
 
 #: The default block kernel: (prepare, run) with ``run(problem, seed, runs, block, prepared)``.
 #: Another study (a filter chain: :func:`navsofe.estimation.chain.run_chain_block`) passes its own.
 PROBLEM_KERNEL = (Prepared, run_block)
 
+#: Consecutive blocks of the default kernel run side by side in one process
+#: (:func:`navsofe.estimation.montecarlo.run_blocks`: the transitions and a shared filter's
+#: covariance computed once per step for all of them) up to this many runs together.
+GROUP_RUNS = 256
+
+
+def block_groups(blocks: Sequence[tuple[int, int, int]], kernel=PROBLEM_KERNEL, parts: int = 1,
+                 max_runs: int = GROUP_RUNS) -> list[list[tuple[int, int, int]]]:
+    """Consecutive blocks grouped to run side by side: at most ``max_runs`` runs and about
+    ``len(blocks) / parts`` blocks a group (``parts``: the worker processes to keep busy); one
+    block a group for another kernel than :data:`PROBLEM_KERNEL`."""
+    blocks = list(blocks)
+    if kernel[1] is not run_block:
+        return [[b] for b in blocks]
+    per = max(1, -(-len(blocks) // max(parts, 1)))
+    groups: list[list[tuple[int, int, int]]] = []
+    for b in blocks:
+        g = groups[-1] if groups else None
+        if g is None or len(g) >= per or sum(z - a for _, a, z in g) + b[2] - b[1] > max_runs:
+            groups.append([b])
+        else:
+            g.append(b)
+    return groups
+
+
+def _run_group(problem: Problem, seed: int, group, kernel, prep) -> list[BlockResult]:
+    """The results of a group of blocks (:func:`block_groups`), in order."""
+    run = kernel[1]
+    if len(group) > 1 and run is run_block:
+        return run_blocks(problem, seed, [(b, range(a, z)) for b, a, z in group], prep)
+    return [run(problem, seed, range(a, z), b, prep) for b, a, z in group]
+
 
 def _worker_main(conn, payload: bytes) -> None:
     """A worker process: build the problem once, then run each block the parent sends,
-    ``(seed, block, start, stop)``, and send back ``("ok", result)`` or ``("error", exception)``;
-    ``None`` (or the parent gone) ends it."""
+    ``(seed, group)`` with group a list of (block, start, stop) (:func:`block_groups`), and send
+    back ``("ok", results)`` or ``("error", exception)``; ``None`` (or the parent gone) ends it."""
     # Ctrl-C reaches the whole process group: the parent alone handles it (it ends the
     # workers at once), so a worker neither prints a traceback nor finishes its block
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        problem, (prepare, run) = cloudpickle.loads(payload)
-        prep, failed = prepare(problem), None
+        problem, kernel = cloudpickle.loads(payload)
+        prep, failed = kernel[0](problem), None
     except BaseException as exc:  # reported with the first block
         failed = exc
     while True:
@@ -41,11 +73,11 @@ def _worker_main(conn, payload: bytes) -> None:
             return
         if task is None:
             return
-        seed, block, start, stop = task
+        seed, group = task
         try:
             if failed is not None:
                 raise failed
-            msg = ("ok", run(problem, seed, range(start, stop), block, prep))
+            msg = ("ok", _run_group(problem, seed, group, kernel, prep))
         except Exception as exc:
             msg = ("error", exc)
         try:
@@ -72,12 +104,12 @@ def run_serial(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int
     Yields
     ------
     BlockResult
-        Each block's sums, in the order given.
+        Each block's sums, in the order given (consecutive blocks run side by side,
+        :func:`block_groups`, and come out together).
     """
-    prepare, run = kernel
-    prep = prepare(problem)
-    for b, a, z in blocks:
-        yield run(problem, seed, range(a, z), b, prep)
+    prep = kernel[0](problem)
+    for group in block_groups(blocks, kernel):
+        yield from _run_group(problem, seed, group, kernel, prep)
 
 
 def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, int]], workers: int,
@@ -111,7 +143,7 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
     # results, so an interrupt (Ctrl-C) or the caller closing it ends the workers at once, and
     # nothing is left to wait for at exit (a pool's manager thread can wait for ever on the
     # half-sent result of a killed worker).
-    todo = list(blocks)[::-1]
+    todo = block_groups(blocks, kernel, workers)[::-1]
     procs: dict = {}  # connection -> process
     busy: set = set()
     try:
@@ -123,7 +155,7 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
             procs[conn] = proc
         for conn in procs:
             if todo:
-                conn.send((seed, *todo.pop()))
+                conn.send((seed, todo.pop()))
                 busy.add(conn)
         while busy:
             sentinels = {procs[c].sentinel: c for c in busy}
@@ -138,9 +170,9 @@ def run_processes(problem: Problem, seed: int, blocks: Sequence[tuple[int, int, 
                 if kind == "error":
                     raise value
                 if todo:
-                    conn.send((seed, *todo.pop()))
+                    conn.send((seed, todo.pop()))
                     busy.add(conn)
-                yield value
+                yield from value
             for s_ in ready:
                 conn = sentinels.get(s_)
                 if conn is not None and conn in busy and not conn.poll():
