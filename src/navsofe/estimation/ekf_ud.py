@@ -28,6 +28,7 @@ from navsofe.estimation._ekf_kernels import HAVE_NUMBA
 from navsofe.estimation.compiled_covariance import _MIN_LAM, kernel_order
 from navsofe.estimation.ekf import RunTransitions
 from navsofe.estimation.filter_covariance import TransitionCast, reset_filter_covariance
+from navsofe.estimation.kernel_threads import run_split
 from navsofe.estimation.ud import ud_factor
 
 __all__ = ["CarriedRunFilters", "carried_applies", "CARRIED", "HANDOVER_LIMIT", "CHECK_EVERY"]
@@ -124,7 +125,13 @@ class CarriedRunFilters:
         # exceeds 1e3, else every CHECK_EVERY steps (from below 1e46 they stay below 1e94)
         self._steps += 1
         check = self._steps % CHECK_EVERY == 0 or tables[7].max(initial=1.0) > 1e3
-        big = kernels.propagate_runs(self.L, self.d, Xh, self.c, ek, jst, jw, *tables, check, out)
+        bigs = np.zeros(Xh.shape[0])  # each thread's max |L| in the first entry of its runs
+
+        def step(L, d, X, e, o, big):
+            big[0] = kernels.propagate_runs(L, d, X, self.c, e, jst, jw, *tables, check, o)
+
+        run_split(step, Xh.shape[0], (self.L, self.d, Xh, ek), (), (out, bigs), _chunk_args)
+        big = bigs.max(initial=0.0)
         out[:, self.c:] = Xh[:, self.c:] * base.lam
         if not big <= HANDOVER_LIMIT:
             self._hand_over("factors out of range")
@@ -158,8 +165,14 @@ class CarriedRunFilters:
         sig = np.empty(B)
         ok = np.empty(B, dtype=np.bool_)
         res = np.ascontiguousarray(r, dtype=float)
-        kernels.update_runs(self.L, self.d, H, float(rvar), res, 0.0 if threshold is None else float(threshold),
-                            threshold is not None, gains, sig, ok)
+        gate, thr = threshold is not None, 0.0 if threshold is None else float(threshold)
+        per_run_h = H.shape[0] > 1
+
+        def update(L, d, res_, *rest):
+            h = rest[0] if per_run_h else H
+            kernels.update_runs(L, d, h, float(rvar), res_, thr, gate, *rest[per_run_h:])
+
+        run_split(update, B, (self.L, self.d, res, *((H,) if per_run_h else ())), (), (gains, sig, ok), _chunk_args)
         return Xh + gains[:, self.qinv] * res[:, None], sig, ok
 
     def output_statistics(self, E: np.ndarray, R: np.ndarray):
@@ -175,8 +188,12 @@ class CarriedRunFilters:
         sd = np.empty((B, n))
         s2 = np.empty((B, len(R)))
         nees = np.empty(B)
-        kernels.output_runs(self.L, self.d, np.ascontiguousarray(E[:, self.q]),
-                            np.ascontiguousarray(R[:, self.q], dtype=float), sd, s2, nees)
+        Rq = np.ascontiguousarray(R[:, self.q], dtype=float)
+
+        def output(L, d, Eq, *outs):
+            kernels.output_runs(L, d, Eq, Rq, *outs)
+
+        run_split(output, B, (self.L, self.d, np.ascontiguousarray(E[:, self.q])), (), (sd, s2, nees), _chunk_args)
         return sd[:, self.qinv], s2, nees
 
     def covariance(self) -> np.ndarray:
@@ -271,3 +288,10 @@ def _kernel_tables(base, dtab: tuple, c: int, p: np.ndarray):
     f = np.ascontiguousarray
     return (f(np.asarray(base.phi_cc, dtype=float).T), f(np.swapaxes(dcc, 1, 2)), f(phi_cd[:, drv].T),
             f(np.swapaxes(dcd[:, :, drv], 1, 2)), drv, (c + p[drv]).astype(np.int64), lam, 1.0 / lam, S, Q0, f(dQ))
+
+
+def _chunk_args(stacked: tuple, shared: tuple, outputs: tuple) -> tuple:
+    """The per-run kernels' argument list for :func:`~navsofe.estimation.kernel_threads.run_split`:
+    a chunk of the runs' inputs, then its outputs (the runs are independent, so the numbers are
+    those of one call whatever the split)."""
+    return (*stacked, *outputs)
