@@ -79,3 +79,22 @@ def test_ekf_kernels_split_over_threads_give_the_numbers_of_one_call(monkeypatch
     two = navsofe.run(sc, **kw)
     for v in one.data_vars:
         np.testing.assert_array_equal(one[v].values, two[v].values, err_msg=v)
+
+
+def test_default_workers_one_process_for_a_time_varying_study_in_one_group(monkeypatch):
+    from types import SimpleNamespace
+
+    from navsofe.runner import executors
+
+    monkeypatch.setattr(executors.os, "cpu_count", lambda: 2)
+
+    def problem(invariant):
+        dyn = SimpleNamespace(time_invariant=invariant)
+        return SimpleNamespace(truth=SimpleNamespace(dynamics=dyn), filter=SimpleNamespace(system=SimpleNamespace(dynamics=dyn)))
+
+    two = [(0, 0, 50), (1, 50, 100)]
+    many = [(b, 50 * b, 50 * b + 50) for b in range(8)]  # 400 runs: two groups
+    assert executors.default_workers(problem(False), two) == 1
+    assert executors.default_workers(problem(True), two) == 2
+    assert executors.default_workers(problem(False), many) == 2
+    assert executors.default_workers(problem(False), two, (Prepared, lambda *a: None)) == 2

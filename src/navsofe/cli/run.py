@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=int, help="Monte Carlo runs")
     p.add_argument("--seed", type=int, help="random seed of the study")
     p.add_argument("--batch", type=int, help="runs per block (vectorised together; the checkpoint unit)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: CPUs)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: CPUs; one for a time-varying "
+                   "study of at most 256 runs, its blocks side by side)")
     p.add_argument("--out", type=Path, help="output netCDF file (default: <scenario>-<mode>.nc)")
     p.add_argument("--scheduler", help="Dask distributed scheduler address, e.g. tcp://host:8786")
     p.add_argument("--resume", action="store_true", help="continue an interrupted Monte Carlo study")

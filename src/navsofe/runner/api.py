@@ -21,7 +21,7 @@ from navsofe.estimation.problem import Prepared
 from navsofe.estimation.second_order import second_order_applies
 from navsofe.io.results import covariance_dataset, montecarlo_dataset, write_results
 from navsofe.runner.checkpoint import Checkpoint
-from navsofe.runner.executors import run_dask, run_processes, run_serial
+from navsofe.runner.executors import default_workers, run_dask, run_processes, run_serial
 from navsofe.runner.fault_report import add_fault_results
 from navsofe.scenarios.loader import Scenario, load_scenario
 
@@ -51,7 +51,7 @@ def _run_blocks(sc, problem, kernel: tuple, filt: str, seed: int, runs: int, bat
     if scheduler is not None:
         it = run_dask(problem, seed, todo, scheduler, *kernel)
     else:
-        nw = workers if workers is not None else (sc.run.workers or os.cpu_count() or 1)
+        nw = workers if workers is not None else (sc.run.workers or default_workers(problem, todo, *kernel))
         nw = max(1, min(nw, len(todo)))
         it = run_serial(problem, seed, todo, *kernel) if nw == 1 else run_processes(problem, seed, todo, nw, *kernel)
     bar = None
@@ -106,7 +106,9 @@ def run(
     resume : bool
         Continue an interrupted Monte Carlo study from its checkpoints.
     workers : int, optional
-        Local worker processes (default the number of CPUs, 1 for a single block).
+        Local worker processes (default: the scenario's ``[run] workers``, else the number of
+        CPUs, one for a single block or a time-varying study whose blocks run side by side in
+        one process, :func:`navsofe.runner.executors.default_workers`).
     batch : int, optional
         Runs per block (the block size changes no number of the result).
     progress : bool, optional

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import multiprocessing.connection as mp_connection
+import os
 import signal
 from collections.abc import Iterator, Sequence
 
@@ -44,6 +45,23 @@ def block_groups(blocks: Sequence[tuple[int, int, int]], kernel=PROBLEM_KERNEL, 
         else:
             g.append(b)
     return groups
+
+
+def default_workers(problem: Problem, blocks: Sequence[tuple[int, int, int]], kernel=PROBLEM_KERNEL) -> int:
+    """Local worker processes when the caller and the scenario name none.
+
+    One when the study's blocks make one group (:func:`block_groups`) and the truth's or the
+    filter's dynamics vary in time: the per-step work the runs share (the discretisation of
+    Phi and Qd, the linearised filter's covariance and gains) is then most of the study, and
+    every worker process would repeat it (``ln93-fighter``, 100 runs in two blocks on two
+    cores: one process 5.4-5.8 CPU s, two workers 8.6-9.0 CPU s; docs/benchmarks.md). Else the
+    CPUs.
+    """
+    cpus = os.cpu_count() or 1
+    dyn = (problem.truth.dynamics, problem.filter.system.dynamics) if kernel is PROBLEM_KERNEL else ()
+    if dyn and len(block_groups(blocks, kernel)) <= 1 and not all(d.time_invariant for d in dyn):
+        return 1
+    return cpus
 
 
 def _run_group(problem: Problem, seed: int, group, kernel, prep) -> list[BlockResult]:
