@@ -44,6 +44,7 @@ _PACKAGE = Path(__file__).resolve().parent
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
                   "estimation/_budget_kernels.py", "estimation/_ekf_kernels.py",
                   "estimation/_joint_kernels.py", "estimation/_chain_kernels.py", "estimation/batch_discretize.py",
+                  "estimation/_magnus_kernels.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 
 #: A background warm-up younger than this is taken to be still running [s].
@@ -166,6 +167,10 @@ def _engine_kernels() -> None:
 
     Z = np.zeros((1, 2, 2))  # the time-varying models' many-step discretisation
     discretize_blocks(Z, np.ones((1, 2, 1)), -np.ones((1, 1)), Z + np.eye(2), np.ones((1, 1)), np.ones(1))
+    from navsofe.estimation._magnus_kernels import magnus6_effective
+
+    node = (Z, np.ones((1, 2, 1)), -np.ones((1, 1)), Z + np.eye(2), np.ones((1, 1)))
+    magnus6_effective([node] * 3, np.ones(1), np.zeros(1, dtype=np.int64))  # the Magnus steps' effective model
     Ub, db = np.tile(np.eye(3), (2, 1, 1)), np.ones((2, 3))
     ud_update_inplace(Ub, db, np.ones(3), 1.0, mask=np.array([True, False]))  # batched, masked
     ud_update_inplace(Ub, db, np.ones(3), 1.0)  # batched

@@ -990,17 +990,23 @@ def _comb(*terms):
     return tuple(out)
 
 
-def magnus6_blocks(nodes, h):
+def magnus6_blocks(nodes, h, compiled: bool = True):
     """Sixth-order Magnus step from three Gauss points (Blanes, Casas & Ros 2000):
     a_i = h N(t + c_i h), c = 1/2 - sqrt(15)/10, 1/2, 1/2 + sqrt(15)/10;
     alpha1 = a2, alpha2 = sqrt(15)/3 (a3 - a1), alpha3 = 10/3 (a3 - 2 a2 + a1),
     C1 = [alpha1, alpha2], C2 = -1/60 [alpha1, 2 alpha3 + C1],
     Omega = alpha1 + alpha3/12 + 1/240 [-20 alpha1 - alpha3 + C1, alpha2 + C2].
     ``nodes``: three (A, B, l, Qcc, Qcd, q); returns the effective model Omega / h. The noise
-    blocks are carried on the noisy drivers' columns only (:func:`_bracket`), the same numbers."""
+    blocks are carried on the noisy drivers' columns only (:func:`_bracket`), the same numbers.
+    With numba and nodes without a C-D noise block (a model's own), ``compiled`` takes the
+    compiled form (:mod:`._magnus_kernels`, the same formulas, to rounding)."""
     h = np.asarray(h, dtype=float)
     noisy = np.flatnonzero(np.any([np.any(x[5] != 0, axis=0) | np.any(x[4] != 0, axis=(0, 1)) for x in nodes],
                                   axis=0))
+    if compiled and HAVE_NUMBA and not any(np.any(x[4]) for x in nodes):
+        from navsofe.estimation._magnus_kernels import magnus6_effective
+
+        return magnus6_effective([(A, B, l, Q, q) for A, B, l, Q, _C, q in nodes], h, noisy)
     nodes = [(A, B, l, Q, C[:, :, noisy], q[:, noisy]) for A, B, l, Q, C, q in nodes]
     a1, a2, a3 = (_comb((h, x)) for x in nodes)
     al1 = a2
