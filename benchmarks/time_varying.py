@@ -71,15 +71,13 @@ def max_rel(a, b) -> float:
 def moving_share(sc) -> float:
     """Share of the 1 s steps the adaptive rule takes as moving (three Magnus sub-steps)."""
     from navsofe.estimation import adaptive_rule
-    from navsofe.estimation.batch_discretize import blocks_from_entries
     from navsofe.estimation.problem import Prepared
 
     p = sc.problem()
     prep = Prepared(p)
     plan = np.array(prep.step_plan())
     dyn = p.truth.dynamics
-    at = [blocks_from_entries(dyn.entries_at(plan[:, 0] + j * plan[:, 1]), prep.st) for j in (-1, 0, 1, 2)]
-    move = adaptive_rule.moving_steps(at, plan[:, 1], *adaptive_rule.motion_scales(dyn, prep.st, plan))
+    move, _mid = adaptive_rule.moving_mask(dyn, prep.st, plan, adaptive_rule.motion_scales(dyn, prep.st, plan))
     return float(move.mean())
 
 

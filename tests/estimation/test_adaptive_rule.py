@@ -8,7 +8,7 @@ import pytest
 import navsofe
 from navsofe.estimation import adaptive_rule
 from navsofe.estimation._kernels import HAVE_NUMBA
-from navsofe.estimation.batch_discretize import PlannedDiscretizer, blocks_from_entries
+from navsofe.estimation.batch_discretize import PlannedDiscretizer
 from navsofe.estimation.covariance import choose_path, run_covariance
 from navsofe.estimation.problem import Prepared
 
@@ -83,8 +83,7 @@ def test_moving_steps_are_the_climbs_and_level_offs(fighter):
     prep = Prepared(p)
     dyn, st = p.truth.dynamics, prep.st
     plan = np.array([(t, 1.0) for t in np.arange(2380.0, 2416.0)])
-    at = [blocks_from_entries(dyn.entries_at(plan[:, 0] + j * plan[:, 1]), st) for j in (-1, 0, 1, 2)]
-    move = adaptive_rule.moving_steps(at, plan[:, 1], *adaptive_rule.motion_scales(dyn, st, plan))
+    move, _mid = adaptive_rule.moving_mask(dyn, st, plan, adaptive_rule.motion_scales(dyn, st, plan))
     assert set(np.arange(2390.0, 2408.0)) <= set(plan[move, 0]) <= set(np.arange(2389.0, 2409.0))
     ad, mid, x3 = (PlannedDiscretizer(dyn, st, prep.disc_t, plan, rule=r) for r in ("adaptive", "midpoint", "magnus6x3"))
     for (t, h), moving in zip(plan.tolist(), move.tolist(), strict=True):

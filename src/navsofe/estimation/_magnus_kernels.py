@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from navsofe._numba import jit
+from navsofe.estimation.kernel_threads import run_split
 
 __all__ = ["magnus6_effective"]
 
@@ -67,51 +68,48 @@ def _lin_py(WA, WB, Wl, WQ, WC, Wq, dst, w1, i1, w2, i2, w3, i3):  # pragma: no 
 
 
 def _bracket_py(WA, WB, Wl, WQ, WC, Wq, dst, x, y, noisy, acc):  # pragma: no cover - compiled
-    """Element dst = [N_x, N_y] (module docstring); ``acc`` (c, c) is scratch."""
+    """Element dst = [N_x, N_y] (module docstring); ``acc`` (c, c) is scratch. The products
+    run over the rows of A_x and A_y skipping their zeros (A = F_cc is sparse)."""
     c, nd = WB.shape[1], WB.shape[2]
     nn = WC.shape[2]
     for i in range(c):
         for j in range(c):
-            s = 0.0
-            for p in range(c):
-                s += WA[x, i, p] * WA[y, p, j]
-            t = 0.0
-            for p in range(c):
-                t += WA[y, i, p] * WA[x, p, j]
-            WA[dst, i, j] = s - t
+            WA[dst, i, j] = 0.0
+            acc[i, j] = 0.0
         for j in range(nd):
-            s = 0.0
-            for p in range(c):
-                s += WA[x, i, p] * WB[y, p, j]
-            t = 0.0
-            for p in range(c):
-                t += WA[y, i, p] * WB[x, p, j]
-            WB[dst, i, j] = s + WB[x, i, j] * Wl[y, j] - t - WB[y, i, j] * Wl[x, j]
-        # a = A_x Q_y + B_x C_y^T - A_y Q_x - B_y C_x^T (noisy columns of B)
-        for j in range(c):
-            s = 0.0
-            for p in range(c):
-                s += WA[x, i, p] * WQ[y, p, j]
-            u = 0.0
-            for a in range(nn):
-                u += WB[x, i, noisy[a]] * WC[y, j, a]
-            t = 0.0
-            for p in range(c):
-                t += WA[y, i, p] * WQ[x, p, j]
-            r = 0.0
-            for a in range(nn):
-                r += WB[y, i, noisy[a]] * WC[x, j, a]
-            acc[i, j] = s + u - t - r
+            WB[dst, i, j] = WB[x, i, j] * Wl[y, j] - WB[y, i, j] * Wl[x, j]
         for a in range(nn):
-            s = 0.0
-            for p in range(c):
-                s += WA[x, i, p] * WC[y, p, a]
-            t = 0.0
-            for p in range(c):
-                t += WA[y, i, p] * WC[x, p, a]
             g = noisy[a]
-            WC[dst, i, a] = (s + WB[x, i, g] * Wq[y, a] + WC[y, i, a] * Wl[x, g]
-                             - t - WB[y, i, g] * Wq[x, a] - WC[x, i, a] * Wl[y, g])
+            WC[dst, i, a] = (WB[x, i, g] * Wq[y, a] + WC[y, i, a] * Wl[x, g]
+                             - WB[y, i, g] * Wq[x, a] - WC[x, i, a] * Wl[y, g])
+        # A_x (A_y, B_y, Q_y, C_y) - A_y (A_x, B_x, Q_x, C_x), row i
+        for p in range(c):
+            u = WA[x, i, p]
+            v = WA[y, i, p]
+            if u != 0.0:
+                for j in range(c):
+                    WA[dst, i, j] += u * WA[y, p, j]
+                    acc[i, j] += u * WQ[y, p, j]
+                for j in range(nd):
+                    WB[dst, i, j] += u * WB[y, p, j]
+                for a in range(nn):
+                    WC[dst, i, a] += u * WC[y, p, a]
+            if v != 0.0:
+                for j in range(c):
+                    WA[dst, i, j] -= v * WA[x, p, j]
+                    acc[i, j] -= v * WQ[x, p, j]
+                for j in range(nd):
+                    WB[dst, i, j] -= v * WB[x, p, j]
+                for a in range(nn):
+                    WC[dst, i, a] -= v * WC[x, p, a]
+        # + B_x C_y^T - B_y C_x^T (noisy columns of B)
+        for a in range(nn):
+            g = noisy[a]
+            u = WB[x, i, g]
+            v = WB[y, i, g]
+            if u != 0.0 or v != 0.0:
+                for j in range(c):
+                    acc[i, j] += u * WC[y, j, a] - v * WC[x, j, a]
     for i in range(c):
         for j in range(c):
             WQ[dst, i, j] = acc[i, j] + acc[j, i]
@@ -213,5 +211,7 @@ def magnus6_effective(nodes, h: np.ndarray, noisy: np.ndarray) -> tuple:
     K, c, nd = B.shape[0], B.shape[2], B.shape[3]
     out = (np.empty((K, c, c)), np.empty((K, c, nd)), np.empty((K, nd)), np.empty((K, c, c)),
            np.empty((K, c, nd)), np.empty((K, nd)))
-    _magnus6_kernel(A, B, l, Q, q, np.ascontiguousarray(h, dtype=float), np.asarray(noisy, dtype=np.int64), *out)
+    stacked = (A, B, l, Q, q, np.ascontiguousarray(h, dtype=float))
+    run_split(_magnus6_kernel, K, stacked, (np.asarray(noisy, dtype=np.int64),), out,
+              lambda st, sh, o: (*st, *sh, *o))  # the steps are independent: chunks in threads
     return out

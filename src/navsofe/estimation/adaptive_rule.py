@@ -39,7 +39,8 @@ import numpy as np
 from scipy.linalg import matrix_balance
 
 __all__ = ["CURVE_TOL", "MOTION_TOL", "MOTION_TOL_A", "PSD_FLOOR", "SCALE_SAMPLES", "coupled_scales",
-           "driver_scales", "motion_scales", "step_motion", "moving_steps", "project_psd", "adaptive_items"]
+           "driver_scales", "motion_scales", "motion_times", "step_motion", "moving_steps", "moving_mask",
+           "project_psd", "adaptive_items"]
 
 #: Threshold on the second differences c_A, c_B [1/s^2]. On ``ln93-fighter`` (1 s steps, F
 #: linear between the trajectory's 1 Hz samples) the moving steps start at 4.8e-9 and the still
@@ -94,6 +95,16 @@ def motion_scales(dynamics, structure, plan: np.ndarray) -> tuple[np.ndarray, np
     return coupled_scales(A), driver_scales(p0, lam.min(axis=0), q.max(axis=0))
 
 
+def motion_times(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The knots t - h, t, t + h, t + 2h of the steps [t, t + h] (K, 2) at which the motion
+    test evaluates the model: the unique times (u,) (consecutive steps share their knots) and
+    the indices (4, K) of each step's four knots in them."""
+    K = len(steps)
+    h = steps[:, 1]
+    uniq, back = np.unique(np.concatenate([steps[:, 0] + j * h for j in (-1, 0, 1, 2)]), return_inverse=True)
+    return uniq, back.reshape(4, K)
+
+
 def step_motion(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> tuple:
     """(m_A, m_B, c_A, c_B) (K,) of the module docstring from the blocks (A, B, ...) at t - h,
     t, t + h and t + 2h of each step [t, t + h] (``at``: four tuples starting with A and B): the
@@ -119,6 +130,19 @@ def moving_steps(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> n
     """Boolean (K,): the steps on which F moves (:func:`step_motion` above its thresholds)."""
     mA, mB, cA, cB = step_motion(at, h, s, sigma)
     return (cA > CURVE_TOL) | (cB > CURVE_TOL) | (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
+
+
+def moving_mask(dynamics, structure, steps: np.ndarray, scales: tuple) -> tuple[np.ndarray, tuple]:
+    """The moving steps (K,) among ``steps`` (K, 2) of a model (its ``entries_at`` called once,
+    at :func:`motion_times`; ``scales``: :func:`motion_scales`), and the still steps' model:
+    the mean of the blocks (A, B, l, Qcc, q) at each step's two ends (module docstring)."""
+    from navsofe.estimation.batch_discretize import blocks_from_entries
+
+    uniq, back = motion_times(steps)
+    blocks = blocks_from_entries(dynamics.entries_at(uniq), structure)
+    at = [tuple(x[back[j]] for x in blocks[:2]) for j in range(4)]
+    ends = tuple(0.5 * (x[back[1]] + x[back[2]]) for x in blocks)
+    return moving_steps(at, steps[:, 1], *scales), ends
 
 
 def project_psd(qd_cc: np.ndarray, qd_cd: np.ndarray, qd_dd: np.ndarray) -> None:
@@ -179,23 +203,16 @@ def adaptive_items(planned, steps: np.ndarray, method: str) -> list:
     list
         K :class:`~navsofe.estimation.discretize.Transition` or None.
     """
-    from navsofe.estimation.batch_discretize import (
-        TransitionBatch,
-        attach_noise_roots,
-        blocks_from_entries,
-    )
+    from navsofe.estimation.batch_discretize import TransitionBatch, attach_noise_roots
 
     K = len(steps)
-    h = steps[:, 1]
-    times = np.concatenate([steps[:, 0] + j * h for j in (-1, 0, 1, 2)])
-    uniq, back = np.unique(times, return_inverse=True)  # consecutive steps share their knots
-    blocks = blocks_from_entries(planned.dynamics.entries_at(uniq), planned.structure)
-    at = [tuple(x[back[j * K:(j + 1) * K]] for x in blocks[:2]) for j in range(4)]  # (A, B) at each knot
     scales = getattr(planned, "_motion_scales", None)
     if scales is None:
         scales = planned._motion_scales = motion_scales(planned.dynamics, planned.structure, planned.plan)
-    move = moving_steps(at, h, *scales)
-    still = planned._rule_batch(steps[~move], method, "midpoint") if not move.all() else None
+    move, ends = moving_mask(planned.dynamics, planned.structure, steps, scales)
+    still = None
+    if not move.all():  # the still steps: the mean of the model at their ends, already evaluated
+        still = planned._rule_batch(steps[~move], method, "midpoint", tuple(x[~move] for x in ends))
     if not move.any():
         if still is None:
             return [None] * K

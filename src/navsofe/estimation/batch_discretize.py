@@ -660,6 +660,12 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
 _series_kernel = jit(_series_kernel_py)
 
 
+def midpoint_times(steps: np.ndarray) -> np.ndarray:
+    """The midpoints t + h/2 of the steps (K, 2) (start, length) [s], as the midpoint rule
+    evaluates the model."""
+    return steps[:, 0] + 0.5 * np.ascontiguousarray(steps[:, 1])
+
+
 def blocks_from_entries(entries, structure: Structure):
     """(A, B, l, Qcc, q) (see :func:`discretize_blocks`) of
     :class:`~navsofe.estimation.system.MatrixEntries` in internal order.
@@ -862,13 +868,15 @@ class PlannedDiscretizer:
         attach_noise_roots(batch, items)
         return items
 
-    def _rule_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
+    def _rule_batch(self, steps: np.ndarray, method: str, rule: str,
+                    blocks: tuple | None = None) -> TransitionBatch | None:
         """:class:`TransitionBatch` of the steps (K, 2) under ``rule``, sub-stepped ones
-        (:data:`RULE_SUBSTEPS`) composed (None: the model is constant over them)."""
+        (:data:`RULE_SUBSTEPS`) composed (None: the model is constant over them); ``blocks``
+        as in :meth:`_effective_batch` (a rule without sub-steps)."""
         K = len(steps)
         rule, sub = RULE_SUBSTEPS.get(rule, (rule, 1))
         if sub == 1:
-            return self._effective_batch(steps, method, rule)
+            return self._effective_batch(steps, method, rule, blocks)
         hs = steps[:, 1] / sub  # each step as ``sub`` equal sub-steps of the base rule, composed
         subs = np.stack([np.column_stack([steps[:, 0] + i * hs, hs]) for i in range(sub)], axis=1)
         parts = self._effective_batch(subs.reshape(-1, 2), method, rule)
@@ -880,14 +888,18 @@ class PlannedDiscretizer:
             acc = compose_blocks(acc, tuple(a[:, i] for a in arrs))
         return TransitionBatch(parts.nc, *(np.ascontiguousarray(a) for a in acc))
 
-    def _effective_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
+    def _effective_batch(self, steps: np.ndarray, method: str, rule: str,
+                         blocks: tuple | None = None) -> TransitionBatch | None:
         """:class:`TransitionBatch` of the steps (K, 2) under the un-sub-stepped ``rule`` (None:
-        the model is constant over them)."""
+        the model is constant over them); ``blocks``: the model's (A, B, l, Qcc, q) at the
+        rule's nodes when the caller has them (:func:`midpoint_times` order)."""
         h = np.ascontiguousarray(steps[:, 1])
         K = len(steps)
         nodes = {"midpoint": (0.5,), "magnus4": GAUSS_NODES, "magnus6": GAUSS3}[rule]
-        tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
-        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
+        if blocks is None:
+            tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
+            blocks = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
+        A, B, l, Qcc, q = blocks
         if np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1]):
             return None
         at = [(A[j * K:(j + 1) * K], B[j * K:(j + 1) * K], l[j * K:(j + 1) * K], Qcc[j * K:(j + 1) * K],

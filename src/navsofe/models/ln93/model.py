@@ -353,12 +353,18 @@ class LN93Dynamics(Dynamics):
         """F and Qc at many times (vectorised :meth:`matrices`, the same values)."""
         times = np.asarray(times, dtype=float)
         v = self.terms_many(times)
-        F = _fill_f(v.T, times)  # (93, 93, k)
+        F = _fill_f(v.T, times, rows=_TAIL[0])  # (23, 93, k): the rows with off-diagonal or varying entries
         rows, cols = np.nonzero(np.any(F != 0, axis=2))
+        tail = _tail_diagonal()
+        vals = F[rows, cols].T
+        if np.any(tail != 0):  # the quantisation states' constant diagonal (F55), in row order after them
+            keep = _TAIL[tail != 0]
+            rows, cols = np.concatenate([rows, keep]), np.concatenate([cols, keep])
+            vals = np.concatenate([vals, np.broadcast_to(tail[tail != 0], (len(times), len(keep)))], axis=1)
         q = np.repeat(self._q[None, :], len(times), axis=0)
         q[:, 19:22] = 2.0 * v[:, _BDG, None] * par.SIGMA_DG**2
         qi = np.flatnonzero(np.any(q != 0, axis=0))
-        return MatrixEntries(times, rows, cols, F[rows, cols].T, qi, qi, q[:, qi])
+        return MatrixEntries(times, rows, cols, vals, qi, qi, q[:, qi])
 
     def initial_covariance(self) -> np.ndarray:
         return self._P0.copy()
@@ -442,12 +448,22 @@ class LN93Dynamics(Dynamics):
         ]
 
 
-def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
+#: the quantisation states whose rows of F hold only a constant diagonal (F55, Table C.8)
+_TAIL = np.arange(69, 75)
+
+
+def _tail_diagonal() -> np.ndarray:
+    """F_ii of the states :data:`_TAIL` (Table C.8)."""
+    return np.array([-par.BETA_NABLA_Q] * 3 + [-par.BETA_B_Q] * 3)
+
+
+def _fill_f(v: np.ndarray, t: float, rows: int = N_STATES) -> np.ndarray:
     """F (93, 93) from one row of the term table (Appendix C, resolved; 0-based indices).
 
-    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k).
+    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k). ``rows``
+    (at most the first of :data:`_TAIL`, or all 93) gives only the first rows of F.
     """
-    F = np.zeros((N_STATES, N_STATES) + v.shape[1:])
+    F = np.zeros((rows, N_STATES) + v.shape[1:])
     C = v[_C].reshape((3, 3) + v.shape[1:])
     w = v[_W]
     ab = v[_AB]
@@ -503,7 +519,7 @@ def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
         F[13 + i, 13 + i] = -par.BETA_B_C
         F[16 + i, 16 + i] = -par.BETA_NABLA_C
         F[19 + i, 19 + i] = -v[_BDG]
-        F[69 + i, 69 + i] = -par.BETA_NABLA_Q
-        F[72 + i, 72 + i] = -par.BETA_B_Q
     F[22, 22] = -par.BETA_H_C
+    if rows > _TAIL[-1]:
+        F[_TAIL, _TAIL] = _tail_diagonal()[:, None] if F.ndim == 3 else _tail_diagonal()
     return F
