@@ -140,9 +140,24 @@ def moving_mask(dynamics, structure, steps: np.ndarray, scales: tuple) -> tuple[
 
     uniq, back = motion_times(steps)
     blocks = blocks_from_entries(dynamics.entries_at(uniq), structure)
-    at = [tuple(x[back[j]] for x in blocks[:2]) for j in range(4)]
     ends = tuple(0.5 * (x[back[1]] + x[back[2]]) for x in blocks)
-    return moving_steps(at, steps[:, 1], *scales), ends
+    h = steps[:, 1]
+    if not (np.all(back[0] == back[1] - 1) and np.all(back[2] == back[1] + 1) and np.all(back[3] == back[1] + 2)):
+        at = [tuple(x[back[j]] for x in blocks[:2]) for j in range(4)]
+        return moving_steps(at, h, *scales), ends
+    # each step's knots are consecutive times: the differences of neighbouring times, once each
+    s, sigma = scales
+    parts = []
+    for X, col in ((blocks[0], s), (blocks[1], sigma)):
+        w = col[None, None, :] / s[None, :, None]
+        d1 = np.abs(np.diff(X, axis=0)) * w
+        d2 = np.abs(X[:-2] - 2.0 * X[1:-1] + X[2:]) * w
+        d1 = d1.reshape(len(d1), -1).max(axis=1) if X[0].size else np.zeros(len(d1))
+        d2 = d2.reshape(len(d2), -1).max(axis=1) if X[0].size else np.zeros(len(d2))
+        parts.append((d1[back[1]] / h, np.maximum(d2[back[1] - 1], d2[back[2] - 1]) / (h * h)))
+    (mA, cA), (mB, cB) = parts
+    move = (cA > CURVE_TOL) | (cB > CURVE_TOL) | (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
+    return move, ends
 
 
 def project_psd(qd_cc: np.ndarray, qd_cd: np.ndarray, qd_dd: np.ndarray) -> None:

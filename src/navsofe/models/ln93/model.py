@@ -353,14 +353,12 @@ class LN93Dynamics(Dynamics):
         """F and Qc at many times (vectorised :meth:`matrices`, the same values)."""
         times = np.asarray(times, dtype=float)
         v = self.terms_many(times)
-        F = _fill_f(v.T, times, rows=_TAIL[0])  # (23, 93, k): the rows with off-diagonal or varying entries
+        F = _fill_f(v.T, times, rows=_NAV_ROWS)  # (13, 93, k): the rows with off-diagonal entries
         rows, cols = np.nonzero(np.any(F != 0, axis=2))
-        tail = _tail_diagonal()
-        vals = F[rows, cols].T
-        if np.any(tail != 0):  # the quantisation states' constant diagonal (F55), in row order after them
-            keep = _TAIL[tail != 0]
-            rows, cols = np.concatenate([rows, keep]), np.concatenate([cols, keep])
-            vals = np.concatenate([vals, np.broadcast_to(tail[tail != 0], (len(times), len(keep)))], axis=1)
+        diag = _diagonal(v.T)  # (16, k): the other rows' diagonal, in row order after them
+        keep = np.any(diag != 0, axis=1)
+        vals = np.concatenate([F[rows, cols].T, diag[keep].T], axis=1)
+        rows, cols = np.concatenate([rows, _DIAG[keep]]), np.concatenate([cols, _DIAG[keep]])
         q = np.repeat(self._q[None, :], len(times), axis=0)
         q[:, 19:22] = 2.0 * v[:, _BDG, None] * par.SIGMA_DG**2
         qi = np.flatnonzero(np.any(q != 0, axis=0))
@@ -448,20 +446,28 @@ class LN93Dynamics(Dynamics):
         ]
 
 
-#: the quantisation states whose rows of F hold only a constant diagonal (F55, Table C.8)
-_TAIL = np.arange(69, 75)
+#: the rows of F with entries off the diagonal (the navigation states, F11-F16)
+_NAV_ROWS = 13
+#: the other states whose rows of F hold a diagonal entry (F22, Table C.7; F55, Table C.8)
+_DIAG = np.concatenate([np.arange(13, 23), np.arange(69, 75)])
 
 
-def _tail_diagonal() -> np.ndarray:
-    """F_ii of the states :data:`_TAIL` (Table C.8)."""
-    return np.array([-par.BETA_NABLA_Q] * 3 + [-par.BETA_B_Q] * 3)
+def _diagonal(v: np.ndarray) -> np.ndarray:
+    """F_ii of the states :data:`_DIAG` (16,) from one row of the term table, or (16, k) from
+    ``v`` (36, k): the Markov drifts and biases, beta_dg (a term), the baro bias and the
+    quantisation states."""
+    bdg = v[_BDG]
+    one = np.ones_like(bdg)
+    return np.stack([-par.BETA_B_C * one] * 3 + [-par.BETA_NABLA_C * one] * 3 + [-bdg] * 3
+                    + [-par.BETA_H_C * one] + [-par.BETA_NABLA_Q * one] * 3 + [-par.BETA_B_Q * one] * 3)
 
 
 def _fill_f(v: np.ndarray, t: float, rows: int = N_STATES) -> np.ndarray:
     """F (93, 93) from one row of the term table (Appendix C, resolved; 0-based indices).
 
-    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k). ``rows``
-    (at most the first of :data:`_TAIL`, or all 93) gives only the first rows of F.
+    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k). ``rows`` =
+    :data:`_NAV_ROWS` gives only the navigation rows (13, 93[, k]) (the others are diagonal:
+    :func:`_diagonal`).
     """
     F = np.zeros((rows, N_STATES) + v.shape[1:])
     C = v[_C].reshape((3, 3) + v.shape[1:])
@@ -514,12 +520,6 @@ def _fill_f(v: np.ndarray, t: float, rows: int = N_STATES) -> np.ndarray:
     F[6, 19] = F[7, 20] = F[8, 21] = 1.0  # δg (true frame)
     F[8, 22], F[9, 22], F[11, 22] = k2, k1, -k3  # δh_c
     F[12, 22] = k4 * par.BETA_H_C  # k4/600 (erratum p. 21)
-    # F22 (Table C.7) and F55 (Table C.8)
-    for i in range(3):
-        F[13 + i, 13 + i] = -par.BETA_B_C
-        F[16 + i, 16 + i] = -par.BETA_NABLA_C
-        F[19 + i, 19 + i] = -v[_BDG]
-    F[22, 22] = -par.BETA_H_C
-    if rows > _TAIL[-1]:
-        F[_TAIL, _TAIL] = _tail_diagonal()[:, None] if F.ndim == 3 else _tail_diagonal()
+    if rows == N_STATES:  # F22 (Table C.7) and F55 (Table C.8)
+        F[_DIAG, _DIAG] = _diagonal(v)
     return F
