@@ -51,7 +51,7 @@ import numpy as np
 from navsofe._numba import HAVE_NUMBA, jit
 from navsofe.estimation.compose import compose_blocks
 from navsofe.estimation.discretize import Structure, Transition, discretize
-from navsofe.estimation.kernel_threads import run_split
+from navsofe.estimation.kernel_threads import prefetch_pool, run_split
 
 #: Taylor truncation target (relative, norm-wise): 2^-56, below the double round-off 2^-53
 _TOL = 2.0**-56
@@ -831,6 +831,7 @@ class PlannedDiscretizer:
         self.window = int(window)
         self._lo = 0
         self._items: list = []
+        self._ahead: tuple | None = None  # (first step, future) of the window being prefetched
 
     def _single(self, t: float, h: float):
         F, Q = self.dynamics.matrices(t + 0.5 * h)
@@ -850,8 +851,21 @@ class PlannedDiscretizer:
         return self._single(t, h) if tr is None else tr
 
     def _compute(self, i: int) -> None:
-        self._lo = i
-        self._items = self._effective(self.plan[i:i + self.window], self.method)
+        """The window of steps from i; the next one is started in the background
+        (:func:`~navsofe.estimation.kernel_threads.prefetch_pool`) for a model whose
+        ``entries_at`` touches no state (``Dynamics.pure_entries``): the same numbers, the
+        kernels and NumPy work of window i + 1 overlapping the engine's use of window i."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] == i:
+            items = ahead[1].result()
+        else:
+            items = self._effective(self.plan[i:i + self.window], self.method)
+        self._lo, self._items = i, items
+        j = i + len(items)
+        if j < len(self.plan) and getattr(self.dynamics, "pure_entries", False):
+            pool = prefetch_pool()
+            if pool is not None:
+                self._ahead = (j, pool.submit(self._effective, self.plan[j:j + self.window], self.method))
 
     def _effective(self, steps: np.ndarray, method: str) -> list:
         """Transitions of the steps (K, 2) under the time rule (None: a constant window, left

@@ -16,11 +16,11 @@ import multiprocessing
 import os
 from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["MIN_STEPS_PER_THREAD", "kernel_threads", "run_split"]
+__all__ = ["MIN_STEPS_PER_THREAD", "kernel_threads", "prefetch_pool", "run_split"]
 
 #: fewest steps a thread is given (below this the stack runs in one call)
 MIN_STEPS_PER_THREAD = 32
-#: thread pools by (process id, size): a forked child inherits the parent's pool object but not
+#: thread pools by (process id, size; size 0: the prefetch thread): a forked child inherits the parent's pool object but not
 #: its threads, so it makes its own
 _POOL: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
@@ -39,6 +39,21 @@ def kernel_threads(k: int) -> int:
     else:
         n = min(os.cpu_count() or 1, 4)
     return max(1, min(n, k // MIN_STEPS_PER_THREAD))
+
+
+def prefetch_pool() -> ThreadPoolExecutor | None:
+    """One background thread (per process) in which a time-varying model's next window of
+    steps is discretised while the engine propagates the current one
+    (:class:`~navsofe.estimation.batch_discretize.PlannedDiscretizer`); None where the kernels
+    get no threads (:func:`kernel_threads`: a worker process, one core, or
+    ``NAVSOFE_KERNEL_THREADS=1``)."""
+    if kernel_threads(1 << 30) <= 1:
+        return None
+    key = (os.getpid(), 0)
+    pool = _POOL.get(key)
+    if pool is None:
+        pool = _POOL[key] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="navsofe-prefetch")
+    return pool
 
 
 def run_split(kernel, k: int, stacked: tuple, shared: tuple, outputs: tuple, order) -> None:

@@ -178,7 +178,9 @@ class Dynamics(ABC):
     and Qc = G Q G^T in the states' units squared per second) and :meth:`initial_covariance`
     (P0). ``time_invariant = True`` lets the engine discretise once and reuse Phi and Qd. A
     model may declare states coupled before F shows it with a ``coupled_states()`` method, and
-    give F and Qc at many times at once with :meth:`entries_at` (vectorised).
+    give F and Qc at many times at once with :meth:`entries_at` (vectorised);
+    ``pure_entries = True`` says that it touches no state (no cache of :meth:`matrices`), so
+    that the engine may call it in a background thread.
 
     References
     ----------
@@ -187,6 +189,7 @@ class Dynamics(ABC):
 
     states: StateSpace
     time_invariant: bool = False
+    pure_entries: bool = False
 
     @abstractmethod
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:

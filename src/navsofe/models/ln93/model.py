@@ -349,6 +349,10 @@ class LN93Dynamics(Dynamics):
         out[times >= self.t[-1]] = self.terms[-1]
         return out
 
+    #: :meth:`entries_at` reads only the term table (no cache :meth:`matrices` writes), so the
+    #: engine may call it in a background thread (``Dynamics.pure_entries``)
+    pure_entries = True
+
     def entries_at(self, times: np.ndarray) -> MatrixEntries:
         """F and Qc at many times (vectorised :meth:`matrices`, the same values)."""
         times = np.asarray(times, dtype=float)
