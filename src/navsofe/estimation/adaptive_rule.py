@@ -133,18 +133,21 @@ def moving_steps(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> n
 
 
 def moving_mask(dynamics, structure, steps: np.ndarray, scales: tuple) -> tuple[np.ndarray, tuple]:
-    """The moving steps (K,) among ``steps`` (K, 2) of a model (its ``entries_at`` called once,
-    at :func:`motion_times`; ``scales``: :func:`motion_scales`), and the still steps' model:
-    the mean of the blocks (A, B, l, Qcc, q) at each step's two ends (module docstring)."""
-    from navsofe.estimation.batch_discretize import blocks_from_entries
+    """The moving steps (K,) among ``steps`` (K, 2) of a model (``scales``:
+    :func:`motion_scales`), and its blocks (A, B, l, Qcc, q) at the steps' midpoints (the still
+    steps' midpoint rule): one ``entries_at`` call for the knots (:func:`motion_times`) and the
+    midpoints."""
+    from navsofe.estimation.batch_discretize import blocks_from_entries, midpoint_times
 
     uniq, back = motion_times(steps)
-    blocks = blocks_from_entries(dynamics.entries_at(uniq), structure)
-    ends = tuple(0.5 * (x[back[1]] + x[back[2]]) for x in blocks)
+    U = len(uniq)
+    both = blocks_from_entries(dynamics.entries_at(np.concatenate([uniq, midpoint_times(steps)])), structure)
+    blocks = tuple(x[:U] for x in both)
+    mids = tuple(x[U:] for x in both)
     h = steps[:, 1]
     if not (np.all(back[0] == back[1] - 1) and np.all(back[2] == back[1] + 1) and np.all(back[3] == back[1] + 2)):
         at = [tuple(x[back[j]] for x in blocks[:2]) for j in range(4)]
-        return moving_steps(at, h, *scales), ends
+        return moving_steps(at, h, *scales), mids
     # each step's knots are consecutive times: the differences of neighbouring times, once each
     s, sigma = scales
     parts = []
@@ -157,7 +160,7 @@ def moving_mask(dynamics, structure, steps: np.ndarray, scales: tuple) -> tuple[
         parts.append((d1[back[1]] / h, np.maximum(d2[back[1] - 1], d2[back[2] - 1]) / (h * h)))
     (mA, cA), (mB, cB) = parts
     move = (cA > CURVE_TOL) | (cB > CURVE_TOL) | (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
-    return move, ends
+    return move, mids
 
 
 def project_psd(qd_cc: np.ndarray, qd_cd: np.ndarray, qd_dd: np.ndarray) -> None:
@@ -224,10 +227,10 @@ def adaptive_items(planned, steps: np.ndarray, method: str) -> list:
     scales = getattr(planned, "_motion_scales", None)
     if scales is None:
         scales = planned._motion_scales = motion_scales(planned.dynamics, planned.structure, planned.plan)
-    move, ends = moving_mask(planned.dynamics, planned.structure, steps, scales)
+    move, mids = moving_mask(planned.dynamics, planned.structure, steps, scales)
     still = None
-    if not move.all():  # the still steps: the mean of the model at their ends, already evaluated
-        still = planned._rule_batch(steps[~move], method, "midpoint", tuple(x[~move] for x in ends))
+    if not move.all():  # the midpoint rule on the still steps, their model already evaluated
+        still = planned._rule_batch(steps[~move], method, "midpoint", tuple(x[~move] for x in mids))
     if not move.any():
         if still is None:
             return [None] * K
