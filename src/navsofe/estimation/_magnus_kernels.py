@@ -32,159 +32,129 @@ __all__ = ["magnus6_effective"]
 _A1, _A2, _A3, _AL2, _AL3, _C1, _T, _C2, _X, _Y, _OM = range(11)
 
 
-def _lin_py(WA, WB, Wl, WQ, WC, Wq, dst, w1, i1, w2, i2, w3, i3):  # pragma: no cover - compiled
-    """Element dst = w1 x_i1 + w2 x_i2 (+ w3 x_i3 when i3 >= 0), summed in that order."""
-    c, nd = WB.shape[1], WB.shape[2]
-    nn = WC.shape[2]
-    for i in range(c):
-        for j in range(c):
-            v = w1 * WA[i1, i, j] + w2 * WA[i2, i, j]
-            u = w1 * WQ[i1, i, j] + w2 * WQ[i2, i, j]
-            if i3 >= 0:
-                v += w3 * WA[i3, i, j]
-                u += w3 * WQ[i3, i, j]
-            WA[dst, i, j] = v
-            WQ[dst, i, j] = u
-        for j in range(nd):
-            v = w1 * WB[i1, i, j] + w2 * WB[i2, i, j]
-            if i3 >= 0:
-                v += w3 * WB[i3, i, j]
-            WB[dst, i, j] = v
-        for j in range(nn):
-            v = w1 * WC[i1, i, j] + w2 * WC[i2, i, j]
-            if i3 >= 0:
-                v += w3 * WC[i3, i, j]
-            WC[dst, i, j] = v
-    for j in range(nd):
-        v = w1 * Wl[i1, j] + w2 * Wl[i2, j]
+def _lin_py(W, dst, w1, i1, w2, i2, w3, i3):  # pragma: no cover - compiled
+    """Element dst = w1 x_i1 + w2 x_i2 (+ w3 x_i3 when i3 >= 0), summed in that order (the
+    elements are the rows of W, flat: :func:`_layout`)."""
+    for j in range(W.shape[1]):
+        v = w1 * W[i1, j] + w2 * W[i2, j]
         if i3 >= 0:
-            v += w3 * Wl[i3, j]
-        Wl[dst, j] = v
-    for j in range(nn):
-        v = w1 * Wq[i1, j] + w2 * Wq[i2, j]
-        if i3 >= 0:
-            v += w3 * Wq[i3, j]
-        Wq[dst, j] = v
+            v += w3 * W[i3, j]
+        W[dst, j] = v
 
 
-def _bracket_py(WA, WB, Wl, WQ, WC, Wq, dst, x, y, noisy, acc):  # pragma: no cover - compiled
-    """Element dst = [N_x, N_y] (module docstring); ``acc`` (c, c) is scratch. The products
-    run over the rows of A_x and A_y skipping their zeros (A = F_cc is sparse)."""
-    c, nd = WB.shape[1], WB.shape[2]
-    nn = WC.shape[2]
+def _bracket_py(W, dst, x, y, c, nd, noisy, acc):  # pragma: no cover - compiled
+    """Element dst = [N_x, N_y] (module docstring) of the flat rows of W (:func:`_layout`);
+    ``acc`` (c, c) is scratch. The products run over the rows of A_x and A_y skipping their
+    zeros (A = F_cc is sparse)."""
+    nn = noisy.shape[0]
+    oB = c * c
+    ol = oB + c * nd
+    oQ = ol + nd
+    oC = oQ + c * c
+    oq = oC + c * nn
+    Ax, Ay, Ad = W[x, 0:oB].reshape((c, c)), W[y, 0:oB].reshape((c, c)), W[dst, 0:oB].reshape((c, c))
+    Bx, By, Bd = W[x, oB:ol].reshape((c, nd)), W[y, oB:ol].reshape((c, nd)), W[dst, oB:ol].reshape((c, nd))
+    lx, ly, ld = W[x, ol:oQ], W[y, ol:oQ], W[dst, ol:oQ]
+    Qx, Qy, Qd = W[x, oQ:oC].reshape((c, c)), W[y, oQ:oC].reshape((c, c)), W[dst, oQ:oC].reshape((c, c))
+    Cx, Cy, Cd = W[x, oC:oq].reshape((c, nn)), W[y, oC:oq].reshape((c, nn)), W[dst, oC:oq].reshape((c, nn))
+    qx, qy, qd = W[x, oq:oq + nn], W[y, oq:oq + nn], W[dst, oq:oq + nn]
     for i in range(c):
         for j in range(c):
-            WA[dst, i, j] = 0.0
+            Ad[i, j] = 0.0
             acc[i, j] = 0.0
         for j in range(nd):
-            WB[dst, i, j] = WB[x, i, j] * Wl[y, j] - WB[y, i, j] * Wl[x, j]
+            Bd[i, j] = Bx[i, j] * ly[j] - By[i, j] * lx[j]
         for a in range(nn):
             g = noisy[a]
-            WC[dst, i, a] = (WB[x, i, g] * Wq[y, a] + WC[y, i, a] * Wl[x, g]
-                             - WB[y, i, g] * Wq[x, a] - WC[x, i, a] * Wl[y, g])
+            Cd[i, a] = Bx[i, g] * qy[a] + Cy[i, a] * lx[g] - By[i, g] * qx[a] - Cx[i, a] * ly[g]
         # A_x (A_y, B_y, Q_y, C_y) - A_y (A_x, B_x, Q_x, C_x), row i
         for p in range(c):
-            u = WA[x, i, p]
-            v = WA[y, i, p]
+            u = Ax[i, p]
+            v = Ay[i, p]
             if u != 0.0:
                 for j in range(c):
-                    WA[dst, i, j] += u * WA[y, p, j]
-                    acc[i, j] += u * WQ[y, p, j]
+                    Ad[i, j] += u * Ay[p, j]
+                    acc[i, j] += u * Qy[p, j]
                 for j in range(nd):
-                    WB[dst, i, j] += u * WB[y, p, j]
+                    Bd[i, j] += u * By[p, j]
                 for a in range(nn):
-                    WC[dst, i, a] += u * WC[y, p, a]
+                    Cd[i, a] += u * Cy[p, a]
             if v != 0.0:
                 for j in range(c):
-                    WA[dst, i, j] -= v * WA[x, p, j]
-                    acc[i, j] -= v * WQ[x, p, j]
+                    Ad[i, j] -= v * Ax[p, j]
+                    acc[i, j] -= v * Qx[p, j]
                 for j in range(nd):
-                    WB[dst, i, j] -= v * WB[x, p, j]
+                    Bd[i, j] -= v * Bx[p, j]
                 for a in range(nn):
-                    WC[dst, i, a] -= v * WC[x, p, a]
+                    Cd[i, a] -= v * Cx[p, a]
         # + B_x C_y^T - B_y C_x^T (noisy columns of B)
         for a in range(nn):
-            g = noisy[a]
-            u = WB[x, i, g]
-            v = WB[y, i, g]
+            u = Bx[i, noisy[a]]
+            v = By[i, noisy[a]]
             if u != 0.0 or v != 0.0:
                 for j in range(c):
-                    acc[i, j] += u * WC[y, j, a] - v * WC[x, j, a]
+                    acc[i, j] += u * Cy[j, a] - v * Cx[j, a]
     for i in range(c):
         for j in range(c):
-            WQ[dst, i, j] = acc[i, j] + acc[j, i]
+            Qd[i, j] = acc[i, j] + acc[j, i]
     for j in range(nd):
-        Wl[dst, j] = 0.0
+        ld[j] = 0.0
     for a in range(nn):
         g = noisy[a]
-        Wq[dst, a] = 2.0 * (Wl[x, g] * Wq[y, a] - Wl[y, g] * Wq[x, a])
+        qd[a] = 2.0 * (lx[g] * qy[a] - ly[g] * qx[a])
 
 
 _lin = jit(_lin_py)
 _bracket = jit(_bracket_py)
 
 
-def _magnus6_kernel_py(A, B, l, Q, q, h, noisy, oA, oB, ol, oQ, oC, oq):  # pragma: no cover - compiled
-    """Omega / h of each step (module docstring): nodes stacked on axis 1 of the inputs
-    (A (K, 3, c, c), B (K, 3, c, nd), l (K, 3, nd), Q (K, 3, c, c), q (K, 3, nd)); outputs
-    (K, ...) with C and q on every driver (zero off the noisy ones)."""
-    K, c, nd = B.shape[0], B.shape[2], B.shape[3]
-    nn = noisy.shape[0]
-    ne = 11
-    WA = np.zeros((ne, c, c))
-    WB = np.zeros((ne, c, nd))
-    Wl = np.zeros((ne, nd))
-    WQ = np.zeros((ne, c, c))
-    WC = np.zeros((ne, c, nn))
-    Wq = np.zeros((ne, nn))
+def _magnus6_kernel_py(X, h, c, nd, noisy, ops, wts, out):  # pragma: no cover - compiled
+    """Omega / h (K, L) of each step (module docstring) from the nodes X (K, 3, L), every
+    element flat (:func:`_layout`)."""
+    K, L = X.shape[0], X.shape[2]
+    W = np.zeros((11, L))
     acc = np.zeros((c, c))
-    r15 = np.sqrt(15.0) / 3.0
     for k in range(K):
         hk = h[k]
-        for n in range(3):  # a_n = h N(t + c_n h); the nodes' Qc_cd is zero
-            for i in range(c):
-                for j in range(c):
-                    WA[n, i, j] = hk * A[k, n, i, j]
-                    WQ[n, i, j] = hk * Q[k, n, i, j]
-                for j in range(nd):
-                    WB[n, i, j] = hk * B[k, n, i, j]
-                for a in range(nn):
-                    WC[n, i, a] = 0.0
-            for j in range(nd):
-                Wl[n, j] = hk * l[k, n, j]
-            for a in range(nn):
-                Wq[n, a] = hk * q[k, n, noisy[a]]
-        # alpha1 = a2; alpha2, alpha3; C1 = [alpha1, alpha2]
-        _lin(WA, WB, Wl, WQ, WC, Wq, _AL2, r15, _A3, -r15, _A1, 0.0, -1)
-        _lin(WA, WB, Wl, WQ, WC, Wq, _AL3, 10.0 / 3.0, _A3, -20.0 / 3.0, _A2, 10.0 / 3.0, _A1)
-        _bracket(WA, WB, Wl, WQ, WC, Wq, _C1, _A2, _AL2, noisy, acc)
-        # C2 = -1/60 [alpha1, 2 alpha3 + C1]
-        _lin(WA, WB, Wl, WQ, WC, Wq, _T, 2.0, _AL3, 1.0, _C1, 0.0, -1)
-        _bracket(WA, WB, Wl, WQ, WC, Wq, _C2, _A2, _T, noisy, acc)
-        _lin(WA, WB, Wl, WQ, WC, Wq, _C2, -1.0 / 60.0, _C2, 0.0, _C2, 0.0, -1)
-        # X = -20 alpha1 - alpha3 + C1, Y = alpha2 + C2; Omega = alpha1 + alpha3/12 + [X, Y]/240
-        _lin(WA, WB, Wl, WQ, WC, Wq, _X, -20.0, _A2, -1.0, _AL3, 1.0, _C1)
-        _lin(WA, WB, Wl, WQ, WC, Wq, _Y, 1.0, _AL2, 1.0, _C2, 0.0, -1)
-        _bracket(WA, WB, Wl, WQ, WC, Wq, _T, _X, _Y, noisy, acc)
-        _lin(WA, WB, Wl, WQ, WC, Wq, _OM, 1.0, _A2, 1.0 / 12.0, _AL3, 1.0 / 240.0, _T)
+        for n in range(3):  # a_n = h N(t + c_n h)
+            for j in range(L):
+                W[n, j] = hk * X[k, n, j]
+        for o in range(ops.shape[0]):  # the program (_PROGRAM): one call site of each helper
+            if ops[o, 0] == 0:
+                _lin(W, ops[o, 1], wts[o, 0], ops[o, 2], wts[o, 1], ops[o, 3], wts[o, 2], ops[o, 4])
+            else:
+                _bracket(W, ops[o, 1], ops[o, 2], ops[o, 3], c, nd, noisy, acc)
         w = 1.0 / hk
-        for i in range(c):
-            for j in range(c):
-                oA[k, i, j] = w * WA[_OM, i, j]
-                oQ[k, i, j] = w * WQ[_OM, i, j]
-            for j in range(nd):
-                oB[k, i, j] = w * WB[_OM, i, j]
-                oC[k, i, j] = 0.0
-            for a in range(nn):
-                oC[k, i, noisy[a]] = w * WC[_OM, i, a]
-        for j in range(nd):
-            ol[k, j] = w * Wl[_OM, j]
-            oq[k, j] = 0.0
-        for a in range(nn):
-            oq[k, noisy[a]] = w * Wq[_OM, a]
+        for j in range(L):
+            out[k, j] = w * W[_OM, j]
 
 
 _magnus6_kernel = jit(_magnus6_kernel_py)
+
+_R15 = np.sqrt(15.0) / 3.0
+#: Omega from a1, a2, a3 as a list of operations (kind, dst, i1, i2, i3; weights): kind 0 the
+#: combination w1 x_i1 + w2 x_i2 (+ w3 x_i3 when i3 >= 0), kind 1 the commutator [x_i1, x_i2]
+#: (module docstring; one call site of each helper keeps the compiled kernel small)
+_PROGRAM = (
+    (0, _AL2, _A3, _A1, -1, _R15, -_R15, 0.0),  # alpha2 = sqrt(15)/3 (a3 - a1)
+    (0, _AL3, _A3, _A2, _A1, 10.0 / 3.0, -20.0 / 3.0, 10.0 / 3.0),  # alpha3 = 10/3 (a3 - 2 a2 + a1)
+    (1, _C1, _A2, _AL2, -1, 0.0, 0.0, 0.0),  # C1 = [alpha1, alpha2], alpha1 = a2
+    (0, _T, _AL3, _C1, -1, 2.0, 1.0, 0.0),  # 2 alpha3 + C1
+    (1, _C2, _A2, _T, -1, 0.0, 0.0, 0.0),
+    (0, _C2, _C2, _C2, -1, -1.0 / 60.0, 0.0, 0.0),  # C2 = -1/60 [alpha1, 2 alpha3 + C1]
+    (0, _X, _A2, _AL3, _C1, -20.0, -1.0, 1.0),  # X = -20 alpha1 - alpha3 + C1
+    (0, _Y, _AL2, _C2, -1, 1.0, 1.0, 0.0),  # Y = alpha2 + C2
+    (1, _T, _X, _Y, -1, 0.0, 0.0, 0.0),
+    (0, _OM, _A2, _AL3, _T, 1.0, 1.0 / 12.0, 1.0 / 240.0),  # Omega = alpha1 + alpha3/12 + [X, Y]/240
+)
+_OPS = np.array([p[:5] for p in _PROGRAM], dtype=np.int64)
+_WTS = np.array([p[5:] for p in _PROGRAM], dtype=float)
+
+
+def _layout(c: int, nd: int, nn: int) -> np.ndarray:
+    """Offsets of A (c, c), B (c, nd), l (nd), Q (c, c), C (c, nn), q (nn) in a flat element,
+    and its length."""
+    return np.cumsum([0, c * c, c * nd, nd, c * c, c * nn, nn])
 
 
 def magnus6_effective(nodes, h: np.ndarray, noisy: np.ndarray) -> tuple:
@@ -207,11 +177,22 @@ def magnus6_effective(nodes, h: np.ndarray, noisy: np.ndarray) -> tuple:
         (A, B, l, Qcc, Qcd, q) of the effective model, as
         :func:`~navsofe.estimation.batch_discretize.magnus6_blocks` gives them.
     """
-    A, B, l, Q, q = (np.ascontiguousarray(np.stack(x, axis=1)) for x in zip(*nodes, strict=True))
-    K, c, nd = B.shape[0], B.shape[2], B.shape[3]
-    out = (np.empty((K, c, c)), np.empty((K, c, nd)), np.empty((K, nd)), np.empty((K, c, c)),
-           np.empty((K, c, nd)), np.empty((K, nd)))
-    stacked = (A, B, l, Q, q, np.ascontiguousarray(h, dtype=float))
-    run_split(_magnus6_kernel, K, stacked, (np.asarray(noisy, dtype=np.int64),), out,
-              lambda st, sh, o: (*st, *sh, *o))  # the steps are independent: chunks in threads
-    return out
+    noisy = np.asarray(noisy, dtype=np.int64)
+    K, c, nd = nodes[0][1].shape
+    nn = len(noisy)
+    o = _layout(c, nd, nn)
+    X = np.zeros((K, 3, o[-1]))
+    for n, (A, B, l, Q, q) in enumerate(nodes):  # the nodes' C-D noise block is zero
+        for i, part in enumerate((A, B, l, Q)):
+            X[:, n, o[i]:o[i + 1]] = part.reshape(K, -1)
+        X[:, n, o[5]:] = q[:, noisy]
+    out = np.empty((K, o[-1]))
+    run_split(_magnus6_kernel, K, (X, np.ascontiguousarray(h, dtype=float)), (c, nd, noisy, _OPS, _WTS), (out,),
+              lambda st, sh, ou: (*st, *sh, *ou))  # the steps are independent: chunks in threads
+    shapes = ((c, c), (c, nd), (nd,), (c, c))
+    A, B, l, Q = (out[:, o[i]:o[i + 1]].reshape((K,) + shapes[i]) for i in range(4))
+    C = np.zeros((K, c, nd))
+    C[:, :, noisy] = out[:, o[4]:o[5]].reshape(K, c, nn)
+    q = np.zeros((K, nd))
+    q[:, noisy] = out[:, o[5]:]
+    return A, B, l, Q, C, q
