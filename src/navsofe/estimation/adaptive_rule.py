@@ -39,7 +39,8 @@ import numpy as np
 from scipy.linalg import matrix_balance
 
 __all__ = ["CURVE_TOL", "MOTION_TOL", "MOTION_TOL_A", "PSD_FLOOR", "SCALE_SAMPLES", "coupled_scales",
-           "driver_scales", "motion_scales", "step_motion", "moving_steps", "project_psd", "adaptive_items"]
+           "driver_scales", "motion_scales", "motion_times", "step_motion", "moving_steps", "moving_mask",
+           "project_psd", "adaptive_items"]
 
 #: Threshold on the second differences c_A, c_B [1/s^2]. On ``ln93-fighter`` (1 s steps, F
 #: linear between the trajectory's 1 Hz samples) the moving steps start at 4.8e-9 and the still
@@ -94,6 +95,16 @@ def motion_scales(dynamics, structure, plan: np.ndarray) -> tuple[np.ndarray, np
     return coupled_scales(A), driver_scales(p0, lam.min(axis=0), q.max(axis=0))
 
 
+def motion_times(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The knots t - h, t, t + h, t + 2h of the steps [t, t + h] (K, 2) at which the motion
+    test evaluates the model: the unique times (u,) (consecutive steps share their knots) and
+    the indices (4, K) of each step's four knots in them."""
+    K = len(steps)
+    h = steps[:, 1]
+    uniq, back = np.unique(np.concatenate([steps[:, 0] + j * h for j in (-1, 0, 1, 2)]), return_inverse=True)
+    return uniq, back.reshape(4, K)
+
+
 def step_motion(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> tuple:
     """(m_A, m_B, c_A, c_B) (K,) of the module docstring from the blocks (A, B, ...) at t - h,
     t, t + h and t + 2h of each step [t, t + h] (``at``: four tuples starting with A and B): the
@@ -119,6 +130,37 @@ def moving_steps(at: list, h: np.ndarray, s: np.ndarray, sigma: np.ndarray) -> n
     """Boolean (K,): the steps on which F moves (:func:`step_motion` above its thresholds)."""
     mA, mB, cA, cB = step_motion(at, h, s, sigma)
     return (cA > CURVE_TOL) | (cB > CURVE_TOL) | (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
+
+
+def moving_mask(dynamics, structure, steps: np.ndarray, scales: tuple) -> tuple[np.ndarray, tuple]:
+    """The moving steps (K,) among ``steps`` (K, 2) of a model (``scales``:
+    :func:`motion_scales`), and its blocks (A, B, l, Qcc, q) at the steps' midpoints (the still
+    steps' midpoint rule): one ``entries_at`` call for the knots (:func:`motion_times`) and the
+    midpoints."""
+    from navsofe.estimation.batch_discretize import blocks_from_entries, midpoint_times
+
+    uniq, back = motion_times(steps)
+    U = len(uniq)
+    both = blocks_from_entries(dynamics.entries_at(np.concatenate([uniq, midpoint_times(steps)])), structure)
+    blocks = tuple(x[:U] for x in both)
+    mids = tuple(x[U:] for x in both)
+    h = steps[:, 1]
+    if not (np.all(back[0] == back[1] - 1) and np.all(back[2] == back[1] + 1) and np.all(back[3] == back[1] + 2)):
+        at = [tuple(x[back[j]] for x in blocks[:2]) for j in range(4)]
+        return moving_steps(at, h, *scales), mids
+    # each step's knots are consecutive times: the differences of neighbouring times, once each
+    s, sigma = scales
+    parts = []
+    for X, col in ((blocks[0], s), (blocks[1], sigma)):
+        w = col[None, None, :] / s[None, :, None]
+        d1 = np.abs(np.diff(X, axis=0)) * w
+        d2 = np.abs(X[:-2] - 2.0 * X[1:-1] + X[2:]) * w
+        d1 = d1.reshape(len(d1), -1).max(axis=1) if X[0].size else np.zeros(len(d1))
+        d2 = d2.reshape(len(d2), -1).max(axis=1) if X[0].size else np.zeros(len(d2))
+        parts.append((d1[back[1]] / h, np.maximum(d2[back[1] - 1], d2[back[2] - 1]) / (h * h)))
+    (mA, cA), (mB, cB) = parts
+    move = (cA > CURVE_TOL) | (cB > CURVE_TOL) | (mA > MOTION_TOL_A) | (mB > MOTION_TOL)
+    return move, mids
 
 
 def project_psd(qd_cc: np.ndarray, qd_cd: np.ndarray, qd_dd: np.ndarray) -> None:
@@ -179,23 +221,16 @@ def adaptive_items(planned, steps: np.ndarray, method: str) -> list:
     list
         K :class:`~navsofe.estimation.discretize.Transition` or None.
     """
-    from navsofe.estimation.batch_discretize import (
-        TransitionBatch,
-        attach_noise_roots,
-        blocks_from_entries,
-    )
+    from navsofe.estimation.batch_discretize import TransitionBatch, attach_noise_roots
 
     K = len(steps)
-    h = steps[:, 1]
-    times = np.concatenate([steps[:, 0] + j * h for j in (-1, 0, 1, 2)])
-    uniq, back = np.unique(times, return_inverse=True)  # consecutive steps share their knots
-    blocks = blocks_from_entries(planned.dynamics.entries_at(uniq), planned.structure)
-    at = [tuple(x[back[j * K:(j + 1) * K]] for x in blocks[:2]) for j in range(4)]  # (A, B) at each knot
     scales = getattr(planned, "_motion_scales", None)
     if scales is None:
         scales = planned._motion_scales = motion_scales(planned.dynamics, planned.structure, planned.plan)
-    move = moving_steps(at, h, *scales)
-    still = planned._rule_batch(steps[~move], method, "midpoint") if not move.all() else None
+    move, mids = moving_mask(planned.dynamics, planned.structure, steps, scales)
+    still = None
+    if not move.all():  # the midpoint rule on the still steps, their model already evaluated
+        still = planned._rule_batch(steps[~move], method, "midpoint", tuple(x[~move] for x in mids))
     if not move.any():
         if still is None:
             return [None] * K

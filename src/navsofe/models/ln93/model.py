@@ -349,16 +349,24 @@ class LN93Dynamics(Dynamics):
         out[times >= self.t[-1]] = self.terms[-1]
         return out
 
+    #: :meth:`entries_at` reads only the term table (no cache :meth:`matrices` writes), so the
+    #: engine may call it in a background thread (``Dynamics.pure_entries``)
+    pure_entries = True
+
     def entries_at(self, times: np.ndarray) -> MatrixEntries:
         """F and Qc at many times (vectorised :meth:`matrices`, the same values)."""
         times = np.asarray(times, dtype=float)
         v = self.terms_many(times)
-        F = _fill_f(v.T, times)  # (93, 93, k)
+        F = _fill_f(v.T, times, rows=_NAV_ROWS)  # (13, 93, k): the rows with off-diagonal entries
         rows, cols = np.nonzero(np.any(F != 0, axis=2))
+        diag = _diagonal(v.T)  # (16, k): the other rows' diagonal, in row order after them
+        keep = np.any(diag != 0, axis=1)
+        vals = np.concatenate([F[rows, cols].T, diag[keep].T], axis=1)
+        rows, cols = np.concatenate([rows, _DIAG[keep]]), np.concatenate([cols, _DIAG[keep]])
         q = np.repeat(self._q[None, :], len(times), axis=0)
         q[:, 19:22] = 2.0 * v[:, _BDG, None] * par.SIGMA_DG**2
         qi = np.flatnonzero(np.any(q != 0, axis=0))
-        return MatrixEntries(times, rows, cols, F[rows, cols].T, qi, qi, q[:, qi])
+        return MatrixEntries(times, rows, cols, vals, qi, qi, q[:, qi])
 
     def initial_covariance(self) -> np.ndarray:
         return self._P0.copy()
@@ -442,12 +450,30 @@ class LN93Dynamics(Dynamics):
         ]
 
 
-def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
+#: the rows of F with entries off the diagonal (the navigation states, F11-F16)
+_NAV_ROWS = 13
+#: the other states whose rows of F hold a diagonal entry (F22, Table C.7; F55, Table C.8)
+_DIAG = np.concatenate([np.arange(13, 23), np.arange(69, 75)])
+
+
+def _diagonal(v: np.ndarray) -> np.ndarray:
+    """F_ii of the states :data:`_DIAG` (16,) from one row of the term table, or (16, k) from
+    ``v`` (36, k): the Markov drifts and biases, beta_dg (a term), the baro bias and the
+    quantisation states."""
+    bdg = v[_BDG]
+    one = np.ones_like(bdg)
+    return np.stack([-par.BETA_B_C * one] * 3 + [-par.BETA_NABLA_C * one] * 3 + [-bdg] * 3
+                    + [-par.BETA_H_C * one] + [-par.BETA_NABLA_Q * one] * 3 + [-par.BETA_B_Q * one] * 3)
+
+
+def _fill_f(v: np.ndarray, t: float, rows: int = N_STATES) -> np.ndarray:
     """F (93, 93) from one row of the term table (Appendix C, resolved; 0-based indices).
 
-    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k).
+    Also for many times at once: ``v`` (36, k) and ``t`` (k,) give F (93, 93, k). ``rows`` =
+    :data:`_NAV_ROWS` gives only the navigation rows (13, 93[, k]) (the others are diagonal:
+    :func:`_diagonal`).
     """
-    F = np.zeros((N_STATES, N_STATES) + v.shape[1:])
+    F = np.zeros((rows, N_STATES) + v.shape[1:])
     C = v[_C].reshape((3, 3) + v.shape[1:])
     w = v[_W]
     ab = v[_AB]
@@ -498,12 +524,6 @@ def _fill_f(v: np.ndarray, t: float) -> np.ndarray:
     F[6, 19] = F[7, 20] = F[8, 21] = 1.0  # δg (true frame)
     F[8, 22], F[9, 22], F[11, 22] = k2, k1, -k3  # δh_c
     F[12, 22] = k4 * par.BETA_H_C  # k4/600 (erratum p. 21)
-    # F22 (Table C.7) and F55 (Table C.8)
-    for i in range(3):
-        F[13 + i, 13 + i] = -par.BETA_B_C
-        F[16 + i, 16 + i] = -par.BETA_NABLA_C
-        F[19 + i, 19 + i] = -v[_BDG]
-        F[69 + i, 69 + i] = -par.BETA_NABLA_Q
-        F[72 + i, 72 + i] = -par.BETA_B_Q
-    F[22, 22] = -par.BETA_H_C
+    if rows == N_STATES:  # F22 (Table C.7) and F55 (Table C.8)
+        F[_DIAG, _DIAG] = _diagonal(v)
     return F
