@@ -122,3 +122,52 @@ def test_maps_of_a_fixed_pattern_equal_the_dense_maps(monkeypatch):
     dense = run_covariance(p)
     assert fast.path == dense.path == "ud-carried"
     _assert_same(fast, dense, rtol=1e-12)
+
+
+@needs_numba
+def test_sparse_coupled_row_products_equal_the_dense_ones_bit_for_bit():
+    """The products that skip the zeros of X (all-zero rows, rows with few nonzeros, rows of
+    Pte zero on the inputs) give the dense forms' numbers exactly; the joint update's
+    k z^T + z k^T form equals the k c^T form to round-off and keeps Pee symmetric."""
+    from navsofe.estimation import _joint_kernels as jk
+
+    rng = np.random.default_rng(5)
+    nc, n, m = 5, 17, 4
+    cc = np.where(rng.random((nc, nc)) < 0.7, rng.normal(size=(nc, nc)), 0.0)
+    drv_cols = np.array([0, 3, 7, 11])
+    phi_drv = np.where(rng.random((nc, m)) < 0.7, rng.normal(size=(nc, m)), 0.0)
+    lam = np.where(rng.random(n - nc) < 0.5, 1.0, rng.uniform(0.5, 1.0, n - nc))
+    for density in (1.0, 0.3, 0.05):
+        X = np.where(rng.random((n, 9)) < density, rng.normal(size=(n, 9)), 0.0)
+        X[[1, nc + 3]] = 0.0  # all-zero input rows (a coupled one and a driving one)
+        dense, sparse = np.empty((nc, 9)), np.empty((nc, 9))
+        jk._coupled_rows(cc, phi_drv, drv_cols, X, dense)
+        jk._coupled_rows_sparse(cc, phi_drv, drv_cols, X, sparse)
+        np.testing.assert_array_equal(sparse, dense)
+        Y = X.T.copy()  # Y Phi^T: its coupled columns are (Phi_c Y^T)^T, the same sums
+        want = Y.copy()
+        want[:, :nc] = dense.T
+        want[:, nc:] *= lam
+        jk.phi_right_t_inplace(Y, cc, phi_drv, drv_cols, lam)
+        np.testing.assert_array_equal(Y, want)
+    # the joint update against its equations (dense NumPy)
+    nt, nf, r0 = 6, 5, 3
+    A = rng.normal(size=(nt + nf, nt + nf))
+    J = A @ A.T
+    Ptt, Pte, Pee = J[:nt, :nt].copy(), J[:nt, nt:].copy(), J[nt:, nt:].copy()
+    Wx, We = rng.normal(size=(nt, r0)), rng.normal(size=(nf, r0))
+    h, k, ht = rng.normal(size=nf), rng.normal(size=nf), rng.normal(size=nt)
+    k[2] = 0.0
+    M = rng.normal(size=(nf, nt))
+    ptr, col, val = sparse_rows([M])
+    g = ht - h @ M
+    c = Pee @ h + Pte.T @ g
+    alpha = h @ Pee @ h + g @ Ptt @ g + 2 * h @ Pte.T @ g + 0.7
+    want_ee = Pee - np.outer(k, c) - np.outer(c, k) + alpha * np.outer(k, k)
+    want_te = Pte - np.outer(Pte @ h + Ptt @ g, k)
+    work = [np.empty(nt), np.empty(nf), np.empty(nf), np.empty(nt), np.empty(nt), np.empty(r0)]
+    jk.joint_update(Ptt, Pte, Pee, Wx, We, h, k, ht, 0.7, ptr[0], col[0], val[0], work[0], work[1], work[2],
+                    work[3], work[4], work[5])
+    np.testing.assert_allclose(Pee, want_ee, rtol=0, atol=1e-13 * np.max(np.abs(want_ee)))
+    np.testing.assert_allclose(Pte, want_te, rtol=0, atol=1e-13 * np.max(np.abs(want_te)))
+    np.testing.assert_array_equal(Pee, Pee.T)
