@@ -8,6 +8,11 @@ Then, for each flight, a line with its time beside its static counterpart's (the
 on a static trajectory, ``STATIC_OF`` where the name does not say it) and their ratio.
 ``--rule RULE`` runs every scenario under that rule in time (``[time] rule``, e.g.
 ``adaptive``) instead of its own.
+
+A run shorter than ``SHORT_S`` (2 s) is repeated, every scenario alike, and the best of
+``REPEATS`` (3) runs, each from a freshly loaded scenario, is printed (``best of 3``): a
+single 0.35 s run varies by about ±10 % on a shared VM, which is the whole margin of the
+ratios the issues set; longer runs are timed once.
 """
 
 from __future__ import annotations
@@ -48,6 +53,10 @@ CASES = [
 #: the static counterpart of a flight whose name does not say it by "fighter" -> "static"
 STATIC_OF = {"ln93-fighter": "ln93-static-nav"}
 
+#: runs shorter than this [s] are repeated, and the best of REPEATS runs is reported
+SHORT_S = 2.0
+REPEATS = 3
+
 
 def main() -> None:
     args = sys.argv[1:]
@@ -78,9 +87,18 @@ def main() -> None:
             sc.time_rule = rule
         t_load = time.perf_counter() - t
         ds = navsofe.run(sc, mode=mode, runs=runs, progress=False)
-        times[name, mode] = float(ds.attrs["run_time_s"])
+        best = float(ds.attrs["run_time_s"])
+        note = ""
+        if best < SHORT_S:  # a short run: the best of REPEATS, every scenario alike
+            for _ in range(REPEATS - 1):  # each from a freshly loaded scenario (no model caches carried over)
+                again = navsofe.load_scenario(name)
+                if rule is not None:
+                    again.time_rule = rule
+                best = min(best, float(navsofe.run(again, mode=mode, runs=runs, progress=False).attrs["run_time_s"]))
+            note = f" (best of {REPEATS})"
+        times[name, mode] = best
         print(f"{name:<34} {kind:<7} {mode:<11} runs={runs:<5} run_time_s={times[name, mode]:8.3f} "
-              f"load_s={t_load:6.2f}")
+              f"load_s={t_load:6.2f}{note}")
     # each flight beside its static counterpart (the same models on a static trajectory)
     for (name, mode), t_flight in times.items():
         if "fighter" not in name:
