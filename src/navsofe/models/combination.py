@@ -110,6 +110,7 @@ class CombinationFilter(Dynamics):
         self.map = CombinationMap(self)
         self._rows: dict[tuple[float, bool], np.ndarray] = {}
         self._emb: dict[tuple[float, bool], np.ndarray] = {}
+        self._ecols: dict[tuple[float, bool], np.ndarray] = {}
         self._nc = nc
 
     # -- the map and its embedding --
@@ -165,18 +166,33 @@ class CombinationFilter(Dynamics):
         if hit is None:
             hit = np.zeros((self.n_truth, len(self.states)))
             hit[self.keep, np.arange(self.nk)] = 1.0
-            rows = self.combination_rows(t, before)
-            for j, c in enumerate(self.combos):
-                if c.embed is not None:
-                    v = np.asarray(c.embed(t, before), dtype=float)
-                else:
-                    nn = float(rows[j] @ rows[j])
-                    v = rows[j] / nn if nn > 0 else np.zeros(self.n_truth)
-                hit[:, self.nk + j] = v
+            hit[:, self.nk:] = self.combination_columns(t, before)
             hit.setflags(write=False)
             if len(self._emb) > 256:
                 self._emb.clear()
             self._emb[key] = hit
+        return hit
+
+    def combination_columns(self, t: float, before: bool = False) -> np.ndarray:
+        """The combination states' columns of E(t) (n_t, n_c), cached per time: the model's
+        ``embed`` or the minimum-norm v_j = m_jᵀ/|m_j|²."""
+        key = (round(float(t), 9), bool(before))
+        cache = self._ecols
+        hit = cache.get(key)
+        if hit is None:
+            hit = np.zeros((self.n_truth, self._nc))
+            rows = self.combination_rows(t, before)
+            for j, c in enumerate(self.combos):
+                if c.embed is not None:
+                    hit[:, j] = np.asarray(c.embed(t, before), dtype=float)
+                else:
+                    nn = float(rows[j] @ rows[j])
+                    if nn > 0:
+                        hit[:, j] = rows[j] / nn
+            hit.setflags(write=False)
+            if len(cache) > 256:
+                cache.clear()
+            cache[key] = hit
         return hit
 
     def embed_rows(self, rows: np.ndarray, t: float, before: bool = False) -> np.ndarray:
@@ -184,11 +200,10 @@ class CombinationFilter(Dynamics):
         unit vectors, so their part is a gather, rows[..., keep]; the combination columns a
         product (the same numbers as ``rows @ E`` to round-off)."""
         rows = np.asarray(rows, dtype=float)
-        E = self.embedding(t, before)
         kept = rows[..., self.keep]
         if not self._nc:
             return kept
-        return np.concatenate([kept, rows @ E[:, self.nk:]], axis=-1)
+        return np.concatenate([kept, rows @ self.combination_columns(t, before)], axis=-1)
 
     # -- Dynamics --
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
