@@ -64,18 +64,23 @@ class _Planned:
     def __init__(self, dynamics, structure, plan, dense: bool, window: int = 256) -> None:
         self.dynamics, self.structure, self.dense, self.window = dynamics, structure, dense, window
         self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
-        self.lo, self.items = 0, None
+        self.lo, self.items, self.index, self.cache = 0, None, np.zeros(0, dtype=np.int64), {}
 
     def __call__(self, k: int) -> tuple:
         """The arrays of step k of the plan: truth (phi_cc, phi_drv, drv, lam, qcc, qcd, qdd), or
         a filter's dense (Phi, Qd) (internal order)."""
-        if self.items is None or not (self.lo <= k < self.lo + len(self.items[0])):
+        if self.items is None or not (self.lo <= k < self.lo + len(self.index)):
             self._compute(k)
-        j = k - self.lo
-        if self.dense:
-            return self.items[0][j], self.items[1][j]
-        phi_cc, phi_drv, drv, lam, qcc, qcd, qdd = self.items
-        return phi_cc[j], phi_drv[j], drv, lam[j], qcc[j], qcd[j], qdd[j]
+        j = int(self.index[k - self.lo])
+        hit = self.cache.get(j)
+        if hit is None:
+            if self.dense:
+                hit = (self.items[0][j], self.items[1][j])
+            else:
+                phi_cc, phi_drv, drv, lam, qcc, qcd, qdd = self.items
+                hit = (phi_cc[j], phi_drv[j], drv, lam[j], qcc[j], qcd[j], qdd[j])
+            self.cache[j] = hit
+        return hit
 
     def _compute(self, k: int) -> None:
         from navsofe.estimation.batch_discretize import blocks_from_entries, discretize_blocks
@@ -83,8 +88,13 @@ class _Planned:
         steps = self.plan[k:k + self.window]
         h = np.ascontiguousarray(steps[:, 1])
         A, B, lam, Qcc, q = blocks_from_entries(self.dynamics.entries_at(steps[:, 0] + 0.5 * h), self.structure)
+        self.index = np.zeros(len(h), dtype=np.int64)
+        if not _all_equal((A, B, lam, Qcc, q, h)):
+            self.index = np.arange(len(h))
+        else:  # the same model and step throughout (a vehicle at rest): one step, the same numbers
+            A, B, lam, Qcc, q, h = (x[:1] for x in (A, B, lam, Qcc, q, h))
         b = discretize_blocks(A, B, lam, Qcc, q, h)
-        self.lo = k
+        self.lo, self.cache = k, {}
         c = self.structure.nc
         if self.dense:
             K, n = len(h), self.structure.n
@@ -104,6 +114,11 @@ class _Planned:
         self.items = (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
                       np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
                       np.ascontiguousarray(b.qd_dd))
+
+
+def _all_equal(arrays) -> bool:
+    """Whether every array (K, ...) holds the same values at every k."""
+    return all(bool(np.all(x == x[:1])) for x in arrays)
 
 
 def _step_plan(c) -> list[tuple[float, float]]:
