@@ -441,11 +441,12 @@ def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") 
         Truth, first filter (its problem) and second filter.
     progress : callable, optional
         Called with the current time [s].
-    path : {"auto", "compiled", "reference"}
+    path : {"auto", "compiled", "joint", "reference"}
         ``"reference"``: the covariance of [x; e1; e2] in NumPy (module docstring);
-        ``"compiled"``: that of [x; x1_hat; x2_hat] on compiled steps
-        (:mod:`navsofe.estimation.chain_fast`, the same outputs to round-off); ``"auto"``:
-        compiled when numba is there, else the reference.
+        ``"joint"``: the same on compiled steps (:mod:`navsofe.estimation.chain_fast`, the
+        same outputs to round-off); ``"compiled"``: split into the first filter's group and
+        the rest where the chain allows it (:mod:`navsofe.estimation.chain_split`), else
+        ``"joint"``; ``"auto"``: compiled when numba is there, else the reference.
 
     Returns
     -------
@@ -458,18 +459,18 @@ def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") 
     Maybeck (1979) §6.8 (true error covariance of a mismatched filter), applied to the
     augmented state of both filters' errors (module docstring); seed §1.2-1.3.
     """
-    if path not in ("auto", "compiled", "reference"):
-        raise ValueError(f"path must be 'auto', 'compiled' or 'reference', got {path!r}")
+    if path not in ("auto", "compiled", "joint", "reference"):
+        raise ValueError(f"path must be 'auto', 'compiled', 'joint' or 'reference', got {path!r}")
     if path == "auto":
         from navsofe._numba import HAVE_NUMBA
 
         path = "compiled" if HAVE_NUMBA else "reference"
     with blas_single_thread():
         c = _Chain(chain)
-        if path == "compiled":
+        if path in ("compiled", "joint"):
             from navsofe.estimation.chain_fast import run_fast
 
-            return run_fast(c, progress)
+            return run_fast(c, progress, split=path == "compiled")
         return _covariance(c, progress)
 
 

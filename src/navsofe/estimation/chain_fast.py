@@ -355,7 +355,7 @@ def _step_tables(c, plans, tab, nominal, k: int, ts: float, h: float) -> tuple:
     return tt, phi1, q1, phi2, q2, None if d1 is None else np.ascontiguousarray(d1, dtype=float)
 
 
-def run_fast(c, progress):
+def run_fast(c, progress, split: bool = True):
     """Covariance analysis of a prepared chain (:class:`navsofe.estimation.chain._Chain`) on
     compiled steps (module docstring), with the rows of both filters formed for the whole time
     line first (:class:`_FirstRows`, :class:`_SecondRows`).
@@ -366,6 +366,9 @@ def run_fast(c, progress):
         The chain's internal orders, maps and time line.
     progress : callable or None
         Called with the current time [s].
+    split : bool
+        Run the split covariance (:mod:`navsofe.estimation.chain_split`) where the chain has
+        one (the receiver group apart from the rest: a cascade), else the joint one below.
 
     Returns
     -------
@@ -375,17 +378,23 @@ def run_fast(c, progress):
     from navsofe.estimation.chain import _Outputs
 
     pr = c.prep
+    plan = _step_plan(c)
+    plans = _plans(c, plan)
+    nominal = _nominal_forcing(c, plan)
+    rows1 = _FirstRows(c)
+    rows2 = _SecondRows(c)
+    if split:
+        from navsofe.estimation.chain_split import run_split, split_layout
+
+        lay = split_layout(c, rows1)
+        if lay is not None:
+            return run_split(c, lay, plans, nominal, rows1, rows2, progress)
     J = _Joint(c)
     out = _Outputs(c)
     tab = _Tables()
     nonpos = 0
     t = pr.problem.t0
     blocks = J.blocks()
-    plan = _step_plan(c)
-    plans = _plans(c, plan)
-    nominal = _nominal_forcing(c, plan)
-    rows1 = _FirstRows(c)
-    rows2 = _SecondRows(c)
     zero_d1 = np.zeros(c.n1)
     k = 0
     for tev, ev, upd2 in c.events:
