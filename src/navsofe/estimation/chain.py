@@ -441,12 +441,13 @@ def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") 
         Truth, first filter (its problem) and second filter.
     progress : callable, optional
         Called with the current time [s].
-    path : {"auto", "compiled", "joint", "reference"}
+    path : {"auto", "compiled", "split", "reference"}
         ``"reference"``: the covariance of [x; e1; e2] in NumPy (module docstring);
-        ``"joint"``: the same on compiled steps (:mod:`navsofe.estimation.chain_fast`, the
-        same outputs to round-off); ``"compiled"``: split into the first filter's group and
-        the rest where the chain allows it (:mod:`navsofe.estimation.chain_split`), else
-        ``"joint"``; ``"auto"``: compiled when numba is there, else the reference.
+        ``"compiled"``: the same on compiled steps (:mod:`navsofe.estimation.chain_fast`, the
+        same outputs to round-off); ``"split"``: the first filter's group apart from the rest
+        where the chain has one (:mod:`navsofe.estimation.chain_split`; docs/architectures.md
+        §3: the same outputs, 4-9 % faster on the cascades, its kernels compiled at first
+        use), else ``"compiled"``; ``"auto"``: compiled when numba is there, else the reference.
 
     Returns
     -------
@@ -459,18 +460,18 @@ def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") 
     Maybeck (1979) §6.8 (true error covariance of a mismatched filter), applied to the
     augmented state of both filters' errors (module docstring); seed §1.2-1.3.
     """
-    if path not in ("auto", "compiled", "joint", "reference"):
-        raise ValueError(f"path must be 'auto', 'compiled', 'joint' or 'reference', got {path!r}")
+    if path not in ("auto", "compiled", "split", "reference"):
+        raise ValueError(f"path must be 'auto', 'compiled', 'split' or 'reference', got {path!r}")
     if path == "auto":
         from navsofe._numba import HAVE_NUMBA
 
         path = "compiled" if HAVE_NUMBA else "reference"
     with blas_single_thread():
         c = _Chain(chain)
-        if path in ("compiled", "joint"):
+        if path in ("compiled", "split"):
             from navsofe.estimation.chain_fast import run_fast
 
-            return run_fast(c, progress, split=path == "compiled")
+            return run_fast(c, progress, split=path == "split")
         return _covariance(c, progress)
 
 

@@ -355,7 +355,7 @@ def _step_tables(c, plans, tab, nominal, k: int, ts: float, h: float) -> tuple:
     return tt, phi1, q1, phi2, q2, None if d1 is None else np.ascontiguousarray(d1, dtype=float)
 
 
-def run_fast(c, progress, split: bool = True):
+def run_fast(c, progress, split: bool = False):
     """Covariance analysis of a prepared chain (:class:`navsofe.estimation.chain._Chain`) on
     compiled steps (module docstring), with the rows of both filters formed for the whole time
     line first (:class:`_FirstRows`, :class:`_SecondRows`).
@@ -368,7 +368,7 @@ def run_fast(c, progress, split: bool = True):
         Called with the current time [s].
     split : bool
         Run the split covariance (:mod:`navsofe.estimation.chain_split`) where the chain has
-        one (the receiver group apart from the rest: a cascade), else the joint one below.
+        one (the first filter's group apart from the rest: a cascade); else the joint one below.
 
     Returns
     -------

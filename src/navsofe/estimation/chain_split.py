@@ -90,6 +90,7 @@ class SplitLayout:
         self.GK = np.zeros((self.nF, n1))
         self.GK[self.o1:self.o2] = np.eye(n1)
         self.GK[self.o2:] = -self.TrF
+        self.gain_rows = np.flatnonzero(np.any(self.GK != 0, axis=1)).astype(np.int64)
         # E = [e1; e2] (the records) in the combined order [F; e2_L]
         pos2 = np.empty(c.n2, dtype=np.int64)
         pos2[e2F] = self.o2 + np.arange(self.n2F)
@@ -314,9 +315,19 @@ class _FTables:
         return j
 
     def arrays(self) -> tuple:
-        """(AF, QF, phi1, q1) stacked over the tables."""
+        """(A_F in sparse rows: ptr (T, nF + 1), col (T, m), val (T, m); QF, phi1, q1) stacked
+        over the tables."""
         if self.stacked is None:
-            self.stacked = tuple(np.ascontiguousarray(np.stack([it[k] for it in self.items])) for k in range(4))
+            from navsofe.estimation.chain_fast import _sparse_rows
+
+            sp = [_sparse_rows(it[0]) for it in self.items]
+            m = max(1, max(len(c) for _p, c, _v in sp))
+            col = np.zeros((len(sp), m), dtype=np.int64)
+            val = np.zeros((len(sp), m))
+            for i, (_p, c, v) in enumerate(sp):
+                col[i, :len(c)], val[i, :len(v)] = c, v
+            self.stacked = (np.ascontiguousarray(np.stack([p for p, _c, _v in sp])), col, val,
+                            *(np.ascontiguousarray(np.stack([it[k] for it in self.items])) for k in (1, 2, 3)))
         return self.stacked
 
 
@@ -385,12 +396,26 @@ def run_split(c, lay: SplitLayout, plans, nominal, rows1, rows2, progress):
     forcing: list = [np.zeros(lay.nF)]
     nonpos = 0
 
+    acc = (np.zeros((len(lay.cL), len(lay.cL))), np.zeros((len(lay.cL), len(lay.dL))), np.zeros(len(lay.dL)),
+           np.zeros((len(lay.cL), len(lay.cL))), np.zeros((len(lay.cL), len(lay.dL))), np.zeros(len(lay.dL)),
+           np.zeros((lay.n2L, lay.n2L)))
+    pending = 0
+
+    def step_L() -> None:
+        """L over its steps since its last event, in one transition (their product)."""
+        cc, cd, lam, qcc, qcd, qdd, p2 = acc
+        drv = np.flatnonzero(np.any(cd != 0, axis=0)).astype(np.int64)
+        tt = (cc, np.ascontiguousarray(cd[:, drv]), drv, lam, qcc, qcd, qdd)
+        kernels.propagate_chain(J.Pxx, J.PEx, J.PEE, J.mL, *tt, empty1, p2, emptyTr, *lay.maps_L, empty_d)
+        split_kernels.right_cross(J.CFx, J.CFe, *tt[:4], p2, *lay.maps_L)
+
     def flush() -> int:
         if not ops:
             return 0
-        AF, QF, P1s, Q1s = ftab.arrays()
-        bad = split_kernels.receiver_window(J.PFF, J.CFx, J.CFe, J.mF, J.P1, np.array(ops, dtype=np.int64), AF, QF,
-                                            np.array(forcing), P1s, Q1s, rA, rH, rrf, rrt, lay.GK)
+        a_ptr, a_col, a_val, QF, P1s, Q1s = ftab.arrays()
+        bad = split_kernels.receiver_window(J.PFF, J.CFx, J.CFe, J.mF, J.P1, np.array(ops, dtype=np.int64), a_ptr,
+                                            a_col, a_val, QF, np.array(forcing), P1s, Q1s, rA, rH, rrf, rrt, lay.GK,
+                                            lay.gain_rows)
         ops.clear()
         del forcing[1:]
         return bad
@@ -403,9 +428,8 @@ def run_split(c, lay: SplitLayout, plans, nominal, rows1, rows2, progress):
             tt, phi1, q1, phi2, q2, d1 = _step_tables(c, plans, tab, nominal, k, ts, h)
             ttL, PhiF, QtF = split_t(k, tt)
             p2L, p2F = split_2(k, (phi2, q2))
-            kernels.propagate_chain(J.Pxx, J.PEx, J.PEE, J.mL, *ttL, empty1, p2L, emptyTr, *lay.maps_L, empty_d)
-            split_kernels.right_cross(J.CFx, J.CFe, *ttL[:4], p2L, *lay.maps_L)
-            kernels.propagate_filter(J.P2, phi2, q2)
+            split_kernels.compose_step(*acc, pending == 0, *ttL, p2L, J.P2, phi2, q2)
+            pending += 1
             f = 0
             if d1 is not None:
                 f = len(forcing)
@@ -413,6 +437,9 @@ def run_split(c, lay: SplitLayout, plans, nominal, rows1, rows2, progress):
             ops.append((0, ftab.index(PhiF, QtF, phi1, q1, p2F), f))
             k += 1
         t = tev
+        if pending and (upd2 or (ev is not None and (ev.output is not None or ev.reset))):
+            step_L()
+            pending = 0
         if ev is not None and ev.reset:
             nonpos += flush()
             for idx, cov in pr.resets(tev)[0]:
@@ -436,6 +463,8 @@ def run_split(c, lay: SplitLayout, plans, nominal, rows1, rows2, progress):
             out.record(ev.output, tev, PEE, J.P1, J.P2, mE)
         if progress is not None:
             progress(tev)
+    if pending:
+        step_L()
     nonpos += flush()
     return out.result(nonpos, form="filter chain: split covariance (receiver group [x_F; e1; e2_F] in compiled "
                                    "windows, the rest [x_L; e2_L] on structured steps), Joseph-form filter updates")

@@ -251,7 +251,7 @@ class Prepared:
         self.matched = problem.filter.matched
         self.pairs = problem.active_measurements()
         self.output_times = problem.output_times()
-        self.events, self.scalars = self._timeline()
+        self.events = self._timeline()
         self._rows_cache: dict[int, tuple] = {}
         self.step_limit = problem.dt
         if problem.merge_steps and tdyn.time_invariant and fdyn.time_invariant:
@@ -295,7 +295,7 @@ class Prepared:
         return plan
 
     # ----- time line -----------------------------------------------------------------
-    def _timeline(self) -> tuple[list[Event], list[ScalarEvent]]:
+    def _timeline(self) -> list[Event]:
         p = self.problem
         table: dict[float, Event] = {}
 
@@ -319,11 +319,16 @@ class Prepared:
         for t in resets:
             if p.t0 < t <= p.t_end:
                 ev(t).reset = True
-        events = [table[t] for t in sorted(table)]
-        scalars = [
-            ScalarEvent(e.time, self.pairs[i][0].name, c) for e in events for i, comps in e.updates for c in comps
-        ]
-        return events, scalars
+        return [table[t] for t in sorted(table)]
+
+    @property
+    def scalars(self) -> list[ScalarEvent]:
+        """Every scalar update of the time line, in order (formed on first use)."""
+        got = self.__dict__.get("_scalars")
+        if got is None:
+            got = self._scalars = [ScalarEvent(e.time, self.pairs[i][0].name, c)
+                                   for e in self.events for i, comps in e.updates for c in comps]
+        return got
 
     # ----- model evaluation in internal order ----------------------------------------
     def transitions(self, t: float, h: float) -> tuple[Transition, Transition]:
