@@ -51,7 +51,7 @@ import numpy as np
 from navsofe._numba import HAVE_NUMBA, jit
 from navsofe.estimation.compose import compose_blocks
 from navsofe.estimation.discretize import Structure, Transition, discretize
-from navsofe.estimation.kernel_threads import run_split
+from navsofe.estimation.kernel_threads import prefetch_pool, run_split
 
 #: Taylor truncation target (relative, norm-wise): 2^-56, below the double round-off 2^-53
 _TOL = 2.0**-56
@@ -660,6 +660,12 @@ def _series_kernel_py(A, B, l, Qcc, q, h, noisy, quiet, phi_cc, phi_cd, lam, qd_
 _series_kernel = jit(_series_kernel_py)
 
 
+def midpoint_times(steps: np.ndarray) -> np.ndarray:
+    """The midpoints t + h/2 of the steps (K, 2) (start, length) [s], as the midpoint rule
+    evaluates the model."""
+    return steps[:, 0] + 0.5 * np.ascontiguousarray(steps[:, 1])
+
+
 def blocks_from_entries(entries, structure: Structure):
     """(A, B, l, Qcc, q) (see :func:`discretize_blocks`) of
     :class:`~navsofe.estimation.system.MatrixEntries` in internal order.
@@ -825,6 +831,7 @@ class PlannedDiscretizer:
         self.window = int(window)
         self._lo = 0
         self._items: list = []
+        self._ahead: tuple | None = None  # (first step, future) of the window being prefetched
 
     def _single(self, t: float, h: float):
         F, Q = self.dynamics.matrices(t + 0.5 * h)
@@ -844,8 +851,21 @@ class PlannedDiscretizer:
         return self._single(t, h) if tr is None else tr
 
     def _compute(self, i: int) -> None:
-        self._lo = i
-        self._items = self._effective(self.plan[i:i + self.window], self.method)
+        """The window of steps from i; the next one is started in the background
+        (:func:`~navsofe.estimation.kernel_threads.prefetch_pool`) for a model whose
+        ``entries_at`` touches no state (``Dynamics.pure_entries``): the same numbers, the
+        kernels and NumPy work of window i + 1 overlapping the engine's use of window i."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] == i:
+            items = ahead[1].result()
+        else:
+            items = self._effective(self.plan[i:i + self.window], self.method)
+        self._lo, self._items = i, items
+        j = i + len(items)
+        if j < len(self.plan) and getattr(self.dynamics, "pure_entries", False):
+            pool = prefetch_pool()
+            if pool is not None:
+                self._ahead = (j, pool.submit(self._effective, self.plan[j:j + self.window], self.method))
 
     def _effective(self, steps: np.ndarray, method: str) -> list:
         """Transitions of the steps (K, 2) under the time rule (None: a constant window, left
@@ -862,13 +882,15 @@ class PlannedDiscretizer:
         attach_noise_roots(batch, items)
         return items
 
-    def _rule_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
+    def _rule_batch(self, steps: np.ndarray, method: str, rule: str,
+                    blocks: tuple | None = None) -> TransitionBatch | None:
         """:class:`TransitionBatch` of the steps (K, 2) under ``rule``, sub-stepped ones
-        (:data:`RULE_SUBSTEPS`) composed (None: the model is constant over them)."""
+        (:data:`RULE_SUBSTEPS`) composed (None: the model is constant over them); ``blocks``
+        as in :meth:`_effective_batch` (a rule without sub-steps)."""
         K = len(steps)
         rule, sub = RULE_SUBSTEPS.get(rule, (rule, 1))
         if sub == 1:
-            return self._effective_batch(steps, method, rule)
+            return self._effective_batch(steps, method, rule, blocks)
         hs = steps[:, 1] / sub  # each step as ``sub`` equal sub-steps of the base rule, composed
         subs = np.stack([np.column_stack([steps[:, 0] + i * hs, hs]) for i in range(sub)], axis=1)
         parts = self._effective_batch(subs.reshape(-1, 2), method, rule)
@@ -880,14 +902,18 @@ class PlannedDiscretizer:
             acc = compose_blocks(acc, tuple(a[:, i] for a in arrs))
         return TransitionBatch(parts.nc, *(np.ascontiguousarray(a) for a in acc))
 
-    def _effective_batch(self, steps: np.ndarray, method: str, rule: str) -> TransitionBatch | None:
+    def _effective_batch(self, steps: np.ndarray, method: str, rule: str,
+                         blocks: tuple | None = None) -> TransitionBatch | None:
         """:class:`TransitionBatch` of the steps (K, 2) under the un-sub-stepped ``rule`` (None:
-        the model is constant over them)."""
+        the model is constant over them); ``blocks``: the model's (A, B, l, Qcc, q) at the
+        rule's nodes when the caller has them (:func:`midpoint_times` order)."""
         h = np.ascontiguousarray(steps[:, 1])
         K = len(steps)
         nodes = {"midpoint": (0.5,), "magnus4": GAUSS_NODES, "magnus6": GAUSS3}[rule]
-        tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
-        A, B, l, Qcc, q = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
+        if blocks is None:
+            tg = np.concatenate([steps[:, 0] + g * h for g in nodes])
+            blocks = blocks_from_entries(self.dynamics.entries_at(tg), self.structure)
+        A, B, l, Qcc, q = blocks
         if np.all(A == A[:1]) and np.all(l == l[:1]) and np.all(Qcc == Qcc[:1]) and np.all(q == q[:1]):
             return None
         at = [(A[j * K:(j + 1) * K], B[j * K:(j + 1) * K], l[j * K:(j + 1) * K], Qcc[j * K:(j + 1) * K],
@@ -990,17 +1016,23 @@ def _comb(*terms):
     return tuple(out)
 
 
-def magnus6_blocks(nodes, h):
+def magnus6_blocks(nodes, h, compiled: bool = True):
     """Sixth-order Magnus step from three Gauss points (Blanes, Casas & Ros 2000):
     a_i = h N(t + c_i h), c = 1/2 - sqrt(15)/10, 1/2, 1/2 + sqrt(15)/10;
     alpha1 = a2, alpha2 = sqrt(15)/3 (a3 - a1), alpha3 = 10/3 (a3 - 2 a2 + a1),
     C1 = [alpha1, alpha2], C2 = -1/60 [alpha1, 2 alpha3 + C1],
     Omega = alpha1 + alpha3/12 + 1/240 [-20 alpha1 - alpha3 + C1, alpha2 + C2].
     ``nodes``: three (A, B, l, Qcc, Qcd, q); returns the effective model Omega / h. The noise
-    blocks are carried on the noisy drivers' columns only (:func:`_bracket`), the same numbers."""
+    blocks are carried on the noisy drivers' columns only (:func:`_bracket`), the same numbers.
+    With numba and nodes without a C-D noise block (a model's own), ``compiled`` takes the
+    compiled form (:mod:`._magnus_kernels`, the same formulas, to rounding)."""
     h = np.asarray(h, dtype=float)
     noisy = np.flatnonzero(np.any([np.any(x[5] != 0, axis=0) | np.any(x[4] != 0, axis=(0, 1)) for x in nodes],
                                   axis=0))
+    if compiled and HAVE_NUMBA and not any(np.any(x[4]) for x in nodes):
+        from navsofe.estimation._magnus_kernels import magnus6_effective
+
+        return magnus6_effective([(A, B, l, Q, q) for A, B, l, Q, _C, q in nodes], h, noisy)
     nodes = [(A, B, l, Q, C[:, :, noisy], q[:, noisy]) for A, B, l, Q, C, q in nodes]
     a1, a2, a3 = (_comb((h, x)) for x in nodes)
     al1 = a2
