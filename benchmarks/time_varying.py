@@ -11,7 +11,7 @@ sixth-order step on three sub-steps, and the adaptive rule: the midpoint rule on
 three sixth-order sub-steps where F moves), the run at 1 s and at 0.5 s, their times and the
 largest relative difference 0.5 s / 1 s with the output and time where it falls; for the
 adaptive rule also its kernel against its ``"expm"`` reference and its share of moving steps.
-``--mc`` adds the 100-run Monte Carlo (the scenario's rule, and the adaptive one). Last line:
+``--mc`` adds the 100-run Monte Carlo (the midpoint rule, and the adaptive one: the scenario's). Last line:
 the midpoint rule's numbers, then the accurate rule's, then the adaptive rule's:
 ``series=<s> expm=<s> ratio=<expm/series> max_rel=<x> halved_rel=<x> accurate=magnus6x3
 accurate_s=<s> accurate_halved_rel=<x> adaptive_s=<s> adaptive_halved_rel=<x>
@@ -123,10 +123,9 @@ def main() -> None:
           f"expm {t_ad_ref:7.2f} s, series/expm {rel_ad_ref:.1e}; to magnus6x3 {max_rel(ad, acc['magnus6x3'][2]):.1e}; "
           f"moving steps {moving_share(sc):.1%}")
     if "--mc" in sys.argv:
-        for rule in (None, "adaptive"):
+        for rule in ("midpoint", "adaptive"):
             s2 = sc.copy()
-            if rule is not None:
-                s2.time_rule = rule
+            s2.time_rule = rule
             t = time.perf_counter()
             ds = navsofe.run(s2, mode="montecarlo", runs=100, progress=False)
             print(f"ln93-fighter Monte Carlo 100 runs ({s2.time_rule}) {time.perf_counter() - t:7.2f} s "
