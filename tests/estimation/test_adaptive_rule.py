@@ -8,7 +8,7 @@ import pytest
 import navsofe
 from navsofe.estimation import adaptive_rule
 from navsofe.estimation._kernels import HAVE_NUMBA
-from navsofe.estimation.batch_discretize import PlannedDiscretizer
+from navsofe.estimation.batch_discretize import PlannedDiscretizer, blocks_from_entries
 from navsofe.estimation.covariance import choose_path, run_covariance
 from navsofe.estimation.problem import Prepared
 
@@ -119,3 +119,24 @@ def test_adaptive_reference_discretisation(fighter):
     fast = _run(fighter, "adaptive", 1.0, 110.0)
     ref = _run(fighter, "adaptive", 1.0, 110.0, method="expm")
     assert _worst(fast, ref) < 1e-10
+
+
+def test_motion_test_on_consecutive_knots_equals_the_general_form(fighter):
+    """The differences taken once per knot (a regular plan) pick the same moving steps as the
+    four knots gathered per step; a plan whose knots are not consecutive takes the general
+    form."""
+    p = fighter.problem()
+    prep = Prepared(p)
+    dyn, st = p.truth.dynamics, prep.st
+    for plan in (np.array([(t, 1.0) for t in np.arange(2370.0, 2480.0)]),
+                 np.array([(t, 0.5) for t in np.arange(3600.0, 3640.0, 0.5)])):
+        scales = adaptive_rule.motion_scales(dyn, st, plan)
+        move, _mid = adaptive_rule.moving_mask(dyn, st, plan, scales)
+        uniq, back = adaptive_rule.motion_times(plan)
+        knots = blocks_from_entries(dyn.entries_at(uniq), st)
+        ref = adaptive_rule.moving_steps([tuple(x[back[j]] for x in knots[:2]) for j in range(4)], plan[:, 1],
+                                         *scales)
+        assert np.array_equal(move, ref) and move.any() and not move.all()
+    odd = np.array([(0.0, 1.0), (1.0, 0.25), (1.25, 1.0)]) + 2390.0
+    move, mid = adaptive_rule.moving_mask(dyn, st, odd, adaptive_rule.motion_scales(dyn, st, odd))
+    assert move.shape == (3,) and mid[0].shape[0] == 3

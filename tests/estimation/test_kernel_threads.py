@@ -47,3 +47,31 @@ def test_a_forked_child_makes_its_own_pool(rng, monkeypatch):
     with ctx.Pool(1) as pool:
         child = pool.apply_async(discretize_batch, (F, Q0, 0.5, st)).get(timeout=120)
     assert np.array_equal(child.qd_cc, parent.qd_cc)
+
+
+def test_prefetched_windows_are_the_same_transitions(monkeypatch):
+    """``ln93-fighter`` (``pure_entries``), 200 steps of the climb at 2390 s in windows of 32:
+    with the next window discretised in the background thread the transitions equal those
+    computed one window at a time, bit for bit, under the midpoint and the adaptive rule."""
+    import navsofe
+    from navsofe.estimation.batch_discretize import PlannedDiscretizer
+    from navsofe.estimation.problem import Prepared
+
+    p = navsofe.load_scenario("ln93-fighter").problem()
+    prep = Prepared(p)
+    dyn, st = p.truth.dynamics, prep.st
+    assert dyn.pure_entries
+    plan = np.array([(t, 1.0) for t in np.arange(2300.0, 2500.0)])
+    for rule in ("midpoint", "adaptive"):
+        got = {}
+        for env in ("1", "2"):
+            monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", env)
+            pd = PlannedDiscretizer(dyn, st, prep.disc_t, plan, window=32, rule=rule)
+            trs, ahead = [], 0
+            for t, h in plan.tolist():
+                trs.append(pd(t, h))
+                ahead += pd._ahead is not None
+            assert (ahead > 0) == (env == "2")
+            got[env] = trs
+        for a, b in zip(got["1"], got["2"], strict=True):
+            assert np.array_equal(a.phi(), b.phi()) and np.array_equal(a.qd(), b.qd())
