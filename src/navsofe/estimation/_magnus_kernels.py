@@ -104,29 +104,67 @@ def _bracket_py(W, dst, x, y, c, nd, noisy, acc):  # pragma: no cover - compiled
         qd[a] = 2.0 * (lx[g] * qy[a] - ly[g] * qx[a])
 
 
+def _layout_py(c, nd, nn):  # pragma: no cover - compiled
+    """Offsets (7,) of A (c, c), B (c, nd), l (nd), Q (c, c), C (c, nn), q (nn) in a flat work
+    element; the last is its length."""
+    o = np.zeros(7, dtype=np.int64)
+    sizes = (c * c, c * nd, nd, c * c, c * nn, nn)
+    for i in range(6):
+        o[i + 1] = o[i] + sizes[i]
+    return o
+
+
 _lin = jit(_lin_py)
 _bracket = jit(_bracket_py)
+_layout = jit(_layout_py)
 
 
-def _magnus6_kernel_py(X, h, c, nd, noisy, ops, wts, out):  # pragma: no cover - compiled
-    """Omega / h (K, L) of each step (module docstring) from the nodes X (K, 3, L), every
-    element flat (:func:`_layout`)."""
-    K, L = X.shape[0], X.shape[2]
-    W = np.zeros((11, L))
+def _magnus6_kernel_py(A, B, l, Q, q, kidx, h, noisy, ops, wts, oA, oB, ol, oQ, oC, oq):  # pragma: no cover
+    """Omega / h of the steps ``kidx`` (module docstring) from the nodes A (3, K, c, c), B (3, K,
+    c, nd), l (3, K, nd), Q (3, K, c, c), q (3, K, nd) (node-major, as the model was evaluated);
+    the outputs' row kk is step kidx[kk], with C and q on every driver (zero off the noisy
+    ones). The work elements are flat rows of W (:func:`_layout`)."""
+    c, nd = B.shape[2], B.shape[3]
+    nn = noisy.shape[0]
+    o = _layout(c, nd, nn)
+    W = np.zeros((11, o[6]))
     acc = np.zeros((c, c))
-    for k in range(K):
-        hk = h[k]
-        for n in range(3):  # a_n = h N(t + c_n h)
-            for j in range(L):
-                W[n, j] = hk * X[k, n, j]
-        for o in range(ops.shape[0]):  # the program (_PROGRAM): one call site of each helper
-            if ops[o, 0] == 0:
-                _lin(W, ops[o, 1], wts[o, 0], ops[o, 2], wts[o, 1], ops[o, 3], wts[o, 2], ops[o, 4])
+    for kk in range(kidx.shape[0]):
+        k = kidx[kk]
+        hk = h[kk]
+        for n in range(3):  # a_n = h N(t + c_n h); the nodes' C-D noise block is zero
+            for i in range(c):
+                for j in range(c):
+                    W[n, o[0] + i * c + j] = hk * A[n, k, i, j]
+                    W[n, o[3] + i * c + j] = hk * Q[n, k, i, j]
+                for j in range(nd):
+                    W[n, o[1] + i * nd + j] = hk * B[n, k, i, j]
+                for a in range(nn):
+                    W[n, o[4] + i * nn + a] = 0.0
+            for j in range(nd):
+                W[n, o[2] + j] = hk * l[n, k, j]
+            for a in range(nn):
+                W[n, o[5] + a] = hk * q[n, k, noisy[a]]
+        for p in range(ops.shape[0]):  # the program (_PROGRAM): one call site of each helper
+            if ops[p, 0] == 0:
+                _lin(W, ops[p, 1], wts[p, 0], ops[p, 2], wts[p, 1], ops[p, 3], wts[p, 2], ops[p, 4])
             else:
-                _bracket(W, ops[o, 1], ops[o, 2], ops[o, 3], c, nd, noisy, acc)
+                _bracket(W, ops[p, 1], ops[p, 2], ops[p, 3], c, nd, noisy, acc)
         w = 1.0 / hk
-        for j in range(L):
-            out[k, j] = w * W[_OM, j]
+        for i in range(c):
+            for j in range(c):
+                oA[kk, i, j] = w * W[_OM, o[0] + i * c + j]
+                oQ[kk, i, j] = w * W[_OM, o[3] + i * c + j]
+            for j in range(nd):
+                oB[kk, i, j] = w * W[_OM, o[1] + i * nd + j]
+                oC[kk, i, j] = 0.0
+            for a in range(nn):
+                oC[kk, i, noisy[a]] = w * W[_OM, o[4] + i * nn + a]
+        for j in range(nd):
+            ol[kk, j] = w * W[_OM, o[2] + j]
+            oq[kk, j] = 0.0
+        for a in range(nn):
+            oq[kk, noisy[a]] = w * W[_OM, o[5] + a]
 
 
 _magnus6_kernel = jit(_magnus6_kernel_py)
@@ -151,10 +189,6 @@ _OPS = np.array([p[:5] for p in _PROGRAM], dtype=np.int64)
 _WTS = np.array([p[5:] for p in _PROGRAM], dtype=float)
 
 
-def _layout(c: int, nd: int, nn: int) -> np.ndarray:
-    """Offsets of A (c, c), B (c, nd), l (nd), Q (c, c), C (c, nn), q (nn) in a flat element,
-    and its length."""
-    return np.cumsum([0, c * c, c * nd, nd, c * c, c * nn, nn])
 
 
 def magnus6_effective(nodes, h: np.ndarray, noisy: np.ndarray) -> tuple:
@@ -179,20 +213,24 @@ def magnus6_effective(nodes, h: np.ndarray, noisy: np.ndarray) -> tuple:
     """
     noisy = np.asarray(noisy, dtype=np.int64)
     K, c, nd = nodes[0][1].shape
-    nn = len(noisy)
-    o = _layout(c, nd, nn)
-    X = np.zeros((K, 3, o[-1]))
-    for n, (A, B, l, Q, q) in enumerate(nodes):  # the nodes' C-D noise block is zero
-        for i, part in enumerate((A, B, l, Q)):
-            X[:, n, o[i]:o[i + 1]] = part.reshape(K, -1)
-        X[:, n, o[5]:] = q[:, noisy]
-    out = np.empty((K, o[-1]))
-    run_split(_magnus6_kernel, K, (X, np.ascontiguousarray(h, dtype=float)), (c, nd, noisy, _OPS, _WTS), (out,),
-              lambda st, sh, ou: (*st, *sh, *ou))  # the steps are independent: chunks in threads
-    shapes = ((c, c), (c, nd), (nd,), (c, c))
-    A, B, l, Q = (out[:, o[i]:o[i + 1]].reshape((K,) + shapes[i]) for i in range(4))
-    C = np.zeros((K, c, nd))
-    C[:, :, noisy] = out[:, o[4]:o[5]].reshape(K, c, nn)
-    q = np.zeros((K, nd))
-    q[:, noisy] = out[:, o[5]:]
-    return A, B, l, Q, C, q
+    A, B, l, Q, q = (_node_major([n[i] for n in nodes]) for i in range(5))
+    out = (np.empty((K, c, c)), np.empty((K, c, nd)), np.empty((K, nd)), np.empty((K, c, c)),
+           np.empty((K, c, nd)), np.empty((K, nd)))
+    run_split(_magnus6_kernel, K, (np.arange(K, dtype=np.int64), np.ascontiguousarray(h, dtype=float)),
+              (A, B, l, Q, q, noisy, _OPS, _WTS), out,
+              lambda st, sh, ou: (*sh[:5], *st, *sh[5:], *ou))  # the steps are independent: chunks in threads
+    return out
+
+
+def _node_major(parts: list) -> np.ndarray:
+    """The three nodes' arrays (K, ...) as one (3, K, ...) array: a view where they are
+    consecutive slices of one C-contiguous evaluation (as :meth:`PlannedDiscretizer._effective_batch`
+    makes them), else stacked."""
+    base = parts[0].base
+    K = parts[0].shape[0]
+    if (base is not None and base.flags.c_contiguous and all(p.base is base for p in parts)
+            and base.shape[0] == 3 * K and base.shape[1:] == parts[0].shape[1:]
+            and all(p.__array_interface__["data"][0] == base[j * K:].__array_interface__["data"][0]
+                    for j, p in enumerate(parts))):
+        return base.reshape((3,) + parts[0].shape)
+    return np.ascontiguousarray(np.stack(parts))
