@@ -127,5 +127,8 @@ def detection_times(faults: list[Fault], truth: System, scalar_times, scalar_typ
 class ZeroStream:
     """A stand-in for a run's random stream that draws zeros (the noise-free fault response)."""
 
-    def standard_normal(self, size=None):
+    def standard_normal(self, size=None, out=None):
+        if out is not None:  # as numpy's Generator: fill ``out`` in place
+            out[...] = 0.0
+            return out
         return np.zeros(size if size is not None else ())

@@ -270,9 +270,12 @@ class _NoisePlan:
     def next_xi(self) -> np.ndarray:
         """Standard normals (runs, n_t) for one propagation step."""
         if self._pos >= NOISE_CHUNK:
-            self._buf = np.stack([s[1].standard_normal((NOISE_CHUNK, self.nt)) for s in self.streams], axis=1)
+            if self._buf is None:
+                self._buf = np.empty((len(self.streams), NOISE_CHUNK, self.nt))
+            for r, s in enumerate(self.streams):  # each run's chunk drawn in place (no stacked copy)
+                s[1].standard_normal(out=self._buf[r])
             self._pos = 0
-        xi = self._buf[self._pos]
+        xi = np.ascontiguousarray(self._buf[:, self._pos])
         self._pos += 1
         return xi
 
