@@ -826,8 +826,10 @@ class PlannedDiscretizer:
         self.method = method
         self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
         self.index: dict[tuple[float, float], int] = {}
-        for i, (t, h) in enumerate(self.plan.tolist()):
+        self._rows = [tuple(r) for r in self.plan.tolist()]
+        for i, (t, h) in enumerate(self._rows):
             self.index.setdefault((round(t, 9), round(h, 12)), i)
+        self._next = 0  # the step after the last one asked for (steps come in plan order)
         self.window = int(window)
         self._lo = 0
         self._items: list = []
@@ -842,9 +844,12 @@ class PlannedDiscretizer:
         return self._single(t, h) if tr is None else tr
 
     def __call__(self, t: float, h: float):
-        i = self.index.get((round(t, 9), round(h, 12)))
+        i = self._next
+        if not (i < len(self._rows) and self._rows[i] == (t, h)):  # else the lookup by rounded time
+            i = self.index.get((round(t, 9), round(h, 12)))
         if i is None:
             return self._single(t, h) if self.rule == "midpoint" else self._single_magnus(t, h)
+        self._next = i + 1
         if not (self._lo <= i < self._lo + len(self._items)):
             self._compute(i)
         tr = self._items[i - self._lo]
