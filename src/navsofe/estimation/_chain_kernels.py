@@ -284,14 +284,44 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
 
 
 @jit
-def propagate_filter(P, phi, qd):  # pragma: no cover - compiled
-    """A filter's own covariance over one step, in place: P+ = Phi P Phi^T + Qd (symmetrised)."""
-    N = np.dot(np.dot(phi, P), phi.T)
+def sym_add(P, N, Q):  # pragma: no cover - compiled
+    """P <- 0.5 (N + N^T) + Q (Q symmetric; N not P's storage)."""
     for i in range(P.shape[0]):
         for j in range(i + 1):
             x = 0.5 * (N[i, j] + N[j, i])
-            P[i, j] = x + qd[i, j]
-            P[j, i] = x + qd[j, i]
+            P[i, j] = x + Q[i, j]
+            P[j, i] = x + Q[j, i]
+
+
+@jit
+def propagate_filter(P, phi, qd):  # pragma: no cover - compiled
+    """A filter's own covariance over one step, in place: P+ = Phi P Phi^T + Qd (symmetrised)."""
+    sym_add(P, np.dot(np.dot(phi, P), phi.T), qd)
+
+
+@jit
+def scalar_joseph(Pf, Hf, q, r, uf):  # pragma: no cover - compiled
+    """A filter's scalar Joseph update with row q of Hf and noise variance r, in place:
+    uf = P h^T, s = h uf + r and, when s > 0, P <- P - k uf^T - uf k^T + s k k^T (k = uf / s,
+    the optimal gain). Returns s (no update when s <= 0)."""
+    nf = Pf.shape[0]
+    s = r
+    for i in range(nf):
+        x = 0.0
+        for j in range(nf):
+            x += Pf[i, j] * Hf[q, j]
+        uf[i] = x
+        s += Hf[q, i] * x
+    if not s > 0.0:
+        return s
+    for i in range(nf):
+        ki = uf[i] / s
+        for j in range(i + 1):
+            kj = uf[j] / s
+            x = Pf[i, j] - ki * uf[j] - uf[i] * kj + s * ki * kj
+            Pf[i, j] = x
+            Pf[j, i] = x
+    return s
 
 
 @jit
@@ -328,26 +358,12 @@ def update_chain(Pxx, PEx, PEE, m, Pf, off, A, Hf, rf, rt, res, res_true):  # pr
     bad = 0
     uf = np.empty(nf)
     for q in range(A.shape[0]):
-        s = rf[q]
-        for i in range(nf):
-            x = 0.0
-            for j in range(nf):
-                x += Pf[i, j] * Hf[q, j]
-            uf[i] = x
-            s += Hf[q, i] * x
+        s = scalar_joseph(Pf, Hf, q, rf[q], uf)
         if not s > 0.0:
             bad += 1
             res[q] = np.nan
             res_true[q] = np.nan
             continue
-        # Joseph form with the optimal gain k = uf / s: P - k uf^T - uf k^T + s k k^T
-        for i in range(nf):
-            ki = uf[i] / s
-            for j in range(i + 1):
-                kj = uf[j] / s
-                x = Pf[i, j] - ki * uf[j] - uf[i] * kj + s * ki * kj
-                Pf[i, j] = x
-                Pf[j, i] = x
         # u = P a^T over the joint state
         UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A[q:q + 1])
         ux = UxT[0]
@@ -430,25 +446,19 @@ def _cholesky(S, L):  # pragma: no cover - compiled
 
 
 @jit
-def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - compiled
-    """The first filter's vector update (diagonal R = diag(rf)) and the joint one, in place.
-
-    The gain K = P1 H^T S^-1 (S = H P1 H^T + R, by its Cholesky factor), Joseph form
-    P1+ = (I - K H) P1 (I - K H)^T + K R K^T; KE = [K; -Tr K], U = P a^T, S_t = a U + diag(rt),
-    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Returns 1 when
-    S is not positive definite (nothing updated), else 0.
-    """
+def first_gain(P1, H, rf):  # pragma: no cover - compiled
+    """The first filter's vector update of its own covariance, in place: K = P1 H^T S^-1 from the
+    Cholesky factor of S = H P1 H^T + diag(rf), Joseph form P1+ = (I - K H) P1 (I - K H)^T + K R K^T.
+    Returns K (n1, q), or an empty (n1, 0) array when S is not positive definite (nothing updated)."""
     q = H.shape[0]
     n1 = P1.shape[0]
-    nt = Pxx.shape[0]
-    nE = PEE.shape[0]
     HP = np.dot(H, P1)
     S = np.dot(HP, H.T)
     for i in range(q):
         S[i, i] += rf[i]
     L = np.empty((q, q))
     if not _cholesky(S, L):
-        return 1
+        return np.empty((n1, 0))
     Y = np.empty((q, n1))  # L^-1 H P1, then L^-T of it: K^T
     for i in range(q):
         for j in range(n1):
@@ -479,6 +489,25 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
             x = 0.5 * (Pn[i, j] + Pn[j, i])
             P1[i, j] = x
             P1[j, i] = x
+    return K
+
+
+@jit
+def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - compiled
+    """The first filter's vector update (diagonal R = diag(rf)) and the joint one, in place.
+
+    The gain K = P1 H^T S^-1 (S = H P1 H^T + R, by its Cholesky factor), Joseph form
+    P1+ = (I - K H) P1 (I - K H)^T + K R K^T; KE = [K; -Tr K], U = P a^T, S_t = a U + diag(rt),
+    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Returns 1 when
+    S is not positive definite (nothing updated), else 0.
+    """
+    q = H.shape[0]
+    n1 = P1.shape[0]
+    nt = Pxx.shape[0]
+    nE = PEE.shape[0]
+    K = first_gain(P1, H, rf)
+    if K.shape[1] == 0:
+        return 1
     KE = np.empty((nE, q))
     TK = np.dot(Tr, K)
     for j in range(q):

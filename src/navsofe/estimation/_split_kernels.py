@@ -22,22 +22,15 @@ from navsofe._numba import jit
 from navsofe.estimation._chain_kernels import (
     _any_nonzero,
     _transpose,
+    first_gain,
     map_left,
     phi_right_t,
     propagate_filter,
+    scalar_joseph,
+    sym_add,
 )
 
 __all__ = ["compose_step", "receiver_window", "right_cross", "update_split"]
-
-
-@jit
-def _sym_add(P, N, Q):  # pragma: no cover - compiled
-    """P <- 0.5 (N + N^T) + Q (Q symmetric; N not P's storage)."""
-    for i in range(P.shape[0]):
-        for j in range(i + 1):
-            x = 0.5 * (N[i, j] + N[j, i])
-            P[i, j] = x + Q[i, j]
-            P[j, i] = x + Q[j, i]
 
 
 @jit
@@ -56,61 +49,6 @@ def _rows(M, r0, r1):  # pragma: no cover - compiled
         for j in range(M.shape[1]):
             out[i, j] = M[r0 + i, j]
     return out
-
-
-@jit
-def _vector_gain(P1, H, rf):  # pragma: no cover - compiled
-    """The first filter's vector update of its own covariance, in place (as
-    :func:`~navsofe.estimation._chain_kernels.update_first`): K = P1 H^T S^-1 from the Cholesky
-    factor of S = H P1 H^T + diag(rf), Joseph form. Returns K (n1, q), or an empty (n1, 0)
-    array when S is not positive definite (nothing updated)."""
-    q = H.shape[0]
-    n1 = P1.shape[0]
-    HP = np.dot(H, P1)
-    S = np.dot(HP, H.T)
-    for i in range(q):
-        S[i, i] += rf[i]
-    L = np.zeros((q, q))
-    for j in range(q):  # Cholesky
-        v = S[j, j]
-        for k in range(j):
-            v -= L[j, k] * L[j, k]
-        if not v > 0.0:
-            return np.empty((n1, 0))
-        L[j, j] = np.sqrt(v)
-        for i in range(j + 1, q):
-            w = S[i, j]
-            for k in range(j):
-                w -= L[i, k] * L[j, k]
-            L[i, j] = w / L[j, j]
-    Y = np.empty((q, n1))  # L^-1 H P1, then L^-T of it: K^T
-    for i in range(q):
-        for j in range(n1):
-            x = HP[i, j]
-            for k in range(i):
-                x -= L[i, k] * Y[k, j]
-            Y[i, j] = x / L[i, i]
-    for i in range(q - 1, -1, -1):
-        for j in range(n1):
-            x = Y[i, j]
-            for k in range(i + 1, q):
-                x -= L[k, i] * Y[k, j]
-            Y[i, j] = x / L[i, i]
-    K = np.ascontiguousarray(Y.T)
-    IKH = -np.dot(K, H)
-    for i in range(n1):
-        IKH[i, i] += 1.0
-    KR = np.empty((n1, q))
-    for i in range(n1):
-        for j in range(q):
-            KR[i, j] = K[i, j] * rf[j]
-    Pn = np.dot(np.dot(IKH, P1), IKH.T) + np.dot(KR, Y)
-    for i in range(n1):
-        for j in range(i + 1):
-            x = 0.5 * (Pn[i, j] + Pn[j, i])
-            P1[i, j] = x
-            P1[j, i] = x
-    return K
 
 
 @jit
@@ -165,7 +103,7 @@ def receiver_window(PFF, CFx, CFe, mF, P1, ops, a_ptr, a_col, a_val, QF, dF, phi
         if ops[o, 0] == 0:
             j, f = ops[o, 1], ops[o, 2]
             ptr, col, val = a_ptr[j], a_col[j], a_val[j]
-            _sym_add(PFF, _sparse_right_t(_sparse_left(ptr, col, val, PFF), ptr, col, val), QF[j])
+            sym_add(PFF, _sparse_right_t(_sparse_left(ptr, col, val, PFF), ptr, col, val), QF[j])
             _copy(CFx, _sparse_left(ptr, col, val, CFx))
             _copy(CFe, _sparse_left(ptr, col, val, CFe))
             m = np.zeros(nF)
@@ -179,7 +117,7 @@ def receiver_window(PFF, CFx, CFe, mF, P1, ops, a_ptr, a_col, a_val, QF, dF, phi
         r0, r1 = ops[o, 1], ops[o, 2]
         q = r1 - r0
         a = _rows(rA, r0, r1)
-        K = _vector_gain(P1, _rows(rH, r0, r1), rrf[r0:r1])
+        K = first_gain(P1, _rows(rH, r0, r1), rrf[r0:r1])
         if K.shape[1] == 0:
             bad += 1
             continue
@@ -253,6 +191,29 @@ def right_cross(CFx, CFe, phi_cc, phi_drv, drv, lam, phi2, wx_ptr, wx_col, wx_va
 
 
 @jit
+def _add_row(u, M, j, w):  # pragma: no cover - compiled
+    """u += w M[j, :]."""
+    for i in range(u.shape[0]):
+        u[i] += M[j, i] * w
+
+
+@jit
+def _add_column(ux, ue, uF, Mx, Me, MF, j, w, x_first):  # pragma: no cover - compiled
+    """Column j of P over (x_L, e2_L, F) times w into (ux, ue, uF): for an x_L state
+    (``x_first``) the rows j of Pxx, the column j of PEx and of C_Fx; for an e2_L state the
+    row j of PEx, of PEE, the column j of C_Fe."""
+    if x_first:
+        _add_row(ux, Mx, j, w)
+        for i in range(ue.shape[0]):
+            ue[i] += Me[i, j] * w
+    else:
+        _add_row(ux, Mx, j, w)
+        _add_row(ue, Me, j, w)
+    for i in range(uF.shape[0]):
+        uF[i] += MF[i, j] * w
+
+
+@jit
 def update_split(Pxx, PEx, PEE, mL, PFF, CFx, CFe, mF, P2, AL, AF, H2, rf, rt, iL, fpos, eF, res,
                  res_true):  # pragma: no cover - compiled
     """The second filter's sequential scalar updates on every block, in place.
@@ -293,25 +254,12 @@ def update_split(Pxx, PEx, PEE, mL, PFF, CFx, CFe, mF, P2, AL, AF, H2, rf, rt, i
     ue = np.empty(ne)
     uF = np.empty(nF)
     for q in range(AL.shape[0]):
-        s = rf[q]
-        for i in range(n2):
-            x = 0.0
-            for j in range(n2):
-                x += P2[i, j] * H2[q, j]
-            uf[i] = x
-            s += H2[q, i] * x
+        s = scalar_joseph(P2, H2, q, rf[q], uf)
         if not s > 0.0:
             bad += 1
             res[q] = np.nan
             res_true[q] = np.nan
             continue
-        for i in range(n2):
-            ki = uf[i] / s
-            for j in range(i + 1):
-                kj = uf[j] / s
-                x = P2[i, j] - ki * uf[j] - uf[i] * kj + s * ki * kj
-                P2[i, j] = x
-                P2[j, i] = x
         for e in range(ne):
             kL[e] = uf[iL[e]] / s
         for e in range(fpos.shape[0]):
@@ -325,36 +273,23 @@ def update_split(Pxx, PEx, PEE, mL, PFF, CFx, CFe, mF, P2, AL, AF, H2, rf, rt, i
             uF[i] = 0.0
         alpha = rt[q]
         rm = 0.0
-        for j in range(nx):
+        for j in range(nx):  # column j of P over (x_L, e2_L, F): rows of Pxx, columns of PEx, C_Fx
             w = AL[q, j]
             if w != 0.0:
                 rm += w * mL[j]
-                for i in range(nx):
-                    ux[i] += Pxx[j, i] * w
-                for i in range(ne):
-                    ue[i] += PEx[i, j] * w
-                for i in range(nF):
-                    uF[i] += CFx[i, j] * w
+                _add_column(ux, ue, uF, Pxx, PEx, CFx, j, w, True)
         for j in range(ne):
             w = AL[q, nx + j]
             if w != 0.0:
                 rm += w * mL[nx + j]
-                for i in range(nx):
-                    ux[i] += PEx[j, i] * w
-                for i in range(ne):
-                    ue[i] += PEE[j, i] * w
-                for i in range(nF):
-                    uF[i] += CFe[i, j] * w
+                _add_column(ux, ue, uF, PEx, PEE, CFe, j, w, False)
         for j in range(nF):
             w = AF[q, j]
             if w != 0.0:
                 rm += w * mF[j]
-                for i in range(nx):
-                    ux[i] += CFx[j, i] * w
-                for i in range(ne):
-                    ue[i] += CFe[j, i] * w
-                for i in range(nF):
-                    uF[i] += PFF[j, i] * w
+                _add_row(ux, CFx, j, w)
+                _add_row(ue, CFe, j, w)
+                _add_row(uF, PFF, j, w)
         for i in range(nx):
             alpha += AL[q, i] * ux[i]
         for i in range(ne):
