@@ -1,5 +1,7 @@
-"""The split covariance analysis of a filter chain: the receiver group and the rest apart
-(docs/architectures.md §3, "The split chain"; the default of the compiled chain where it applies).
+"""The split covariance analysis of a filter chain: the first filter's group and the rest apart
+(docs/architectures.md §3, "The split chain"; ``run_chain_covariance(..., path="split")``, opt-in:
+the same outputs as the joint compiled chain, 4-9 % faster on the cascades, its kernels compiled
+at first use).
 
 The joint state zeta = [x; e1; e2] of :mod:`navsofe.estimation.chain` falls apart into
 
@@ -21,8 +23,9 @@ Phi_2]] on F's rows (the chain's equations restricted) and A_L the chain's [[Phi
 [Tx Phi_t - Phi_2 S, Phi_2]] on L. F's operations act on P_FL from the left, L's from the
 right, and they commute: the receiver's 1 s steps and updates of a window between the second
 filter's events run in one compiled call on the ~30-state F (:func:`~navsofe.estimation.
-_split_kernels.receiver_window`), L's steps are the chain kernel on [x_L; e2_L] alone plus a
-right product of the cross block, and a second-filter update (whose rows and gain may span
+_split_kernels.receiver_window`), L's steps between its events are multiplied together
+(:func:`~navsofe.estimation._split_kernels.compose_step`) and applied once (the chain kernel on
+[x_L; e2_L] alone plus a right product of the cross block), and a second-filter update (whose rows and gain may span
 both) updates every block (:func:`~navsofe.estimation._split_kernels.update_split`). No block
 is assumed zero: P_FL is carried whole (for a cascade Cov(x_L, x_F) and Cov(x_L, e1) stay zero,
 docs/architectures.md §3; the Markov design's e2_F correlates with x_L after its updates).
