@@ -135,3 +135,24 @@ def test_no_split_without_a_second_group():
 
     res = run_chain_covariance(_chain(20.0), path="split")  # every truth state reaches the first filter
     assert "split" not in res.form
+
+
+def test_affine_window_equals_every_step_discretised():
+    # a vehicle at rest: only the LN-93 trend columns of F_cd move (as t) along a window of the
+    # static cascade's truth and INS filter; two discretisations give all 64 steps
+    from navsofe.estimation.batch_discretize import blocks_from_entries, discretize_blocks
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import _affine_quiet, _plans, _step_plan
+
+    c = _Chain(_cascade("gps-ins-cascaded-static", "120 s", "300 s"))
+    planned = [p for p in _plans(c, _step_plan(c)) if p is not None]
+    assert len(planned) == 2  # the truth and the INS filter
+    for p in planned:
+        steps = p.plan[100:164]
+        h = np.ascontiguousarray(steps[:, 1])
+        blocks = blocks_from_entries(p.dynamics.entries_at(steps[:, 0] + 0.5 * h), p.structure)
+        fast, ref = _affine_quiet(*blocks, h), discretize_blocks(*blocks, h)
+        assert fast is not None and np.any(ref.phi_cd[0] != ref.phi_cd[-1])
+        for name in ("phi_cc", "phi_cd", "lam", "qd_cc", "qd_cd", "qd_dd"):
+            a, b = getattr(fast, name), getattr(ref, name)
+            assert np.max(np.abs(a - b)) <= 1e-13 * np.max(np.abs(b)), name

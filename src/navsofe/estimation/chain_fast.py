@@ -89,11 +89,13 @@ class _Planned:
         h = np.ascontiguousarray(steps[:, 1])
         A, B, lam, Qcc, q = blocks_from_entries(self.dynamics.entries_at(steps[:, 0] + 0.5 * h), self.structure)
         self.index = np.zeros(len(h), dtype=np.int64)
-        if not _all_equal((A, B, lam, Qcc, q, h)):
+        if _all_equal((A, B, lam, Qcc, q, h)):  # the same model and step throughout: one step
+            b = discretize_blocks(*(x[:1] for x in (A, B, lam, Qcc, q, h)))
+        else:
             self.index = np.arange(len(h))
-        else:  # the same model and step throughout (a vehicle at rest): one step, the same numbers
-            A, B, lam, Qcc, q, h = (x[:1] for x in (A, B, lam, Qcc, q, h))
-        b = discretize_blocks(A, B, lam, Qcc, q, h)
+            b = _affine_quiet(A, B, lam, Qcc, q, h)
+            if b is None:
+                b = discretize_blocks(A, B, lam, Qcc, q, h)
         self.lo, self.cache = k, {}
         c = self.structure.nc
         if self.dense:
@@ -114,6 +116,38 @@ class _Planned:
         self.items = (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
                       np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
                       np.ascontiguousarray(b.qd_dd))
+
+
+def _affine_quiet(A, B, lam, Qcc, q, h):
+    """The window's transitions from two discretisations where only F_cd varies, affinely along
+    the window, in the columns of noise-free drivers (a vehicle at rest with the LN-93 trend
+    states, whose columns of F grow as t): there Phi_cd[:, j] = Psi(lambda_j) F_cd[:, j] with
+    Psi fixed by F_cc and lambda_j, and Qd does not involve those drivers
+    (:mod:`~navsofe.estimation.batch_discretize`, step 4), so every step's Phi_cd is the first
+    step's plus c_k times the difference of the last step's (c_k: the step's place on the line;
+    the same numbers to round-off). None where that does not hold."""
+    from navsofe.estimation.batch_discretize import TransitionBatch, discretize_blocks
+
+    K = len(h)
+    if K < 3 or not _all_equal((A, lam, Qcc, q, h)):
+        return None
+    D = B - B[:1]
+    moving = np.any(D != 0, axis=(0, 1))
+    if np.any(q[0, moving] != 0):  # a noisy driver's column moves: Qd would too
+        return None
+    B1 = D[-1]
+    nn = float(np.sum(B1 * B1))
+    if not nn > 0:
+        return None
+    ck = np.einsum("kij,ij->k", D, B1) / nn
+    if np.max(np.abs(D - ck[:, None, None] * B1)) > 1e-13 * np.max(np.abs(B)):
+        return None
+    two = discretize_blocks(A[:2], np.stack([B[0], B[-1]]), lam[:2], Qcc[:2], q[:2], h[:2])
+    if not all(np.array_equal(x[0], x[1]) for x in (two.phi_cc, two.lam, two.qd_cc, two.qd_cd, two.qd_dd)):
+        return None
+    phi_cd = two.phi_cd[:1] + ck[:, None, None] * (two.phi_cd[1] - two.phi_cd[0])[None]
+    same = [np.repeat(x[:1], K, axis=0) for x in (two.phi_cc, two.lam, two.qd_cc, two.qd_cd, two.qd_dd)]
+    return TransitionBatch(two.nc, same[0], phi_cd, *same[1:])
 
 
 def _all_equal(arrays) -> bool:
