@@ -98,3 +98,15 @@ def test_default_workers_one_process_for_a_time_varying_study_in_one_group(monke
     assert executors.default_workers(problem(True), two) == 2
     assert executors.default_workers(problem(False), many) == 2
     assert executors.default_workers(problem(False), two, (Prepared, lambda *a: None)) == 2
+
+
+@pytest.mark.parametrize("n_steps", [None, 600, 513])
+def test_noise_drawn_ahead_on_a_thread_equals_the_streams_drawn_at_once(n_steps):
+    from navsofe.estimation import montecarlo
+    from navsofe.estimation.montecarlo import _NoisePlan, run_streams
+
+    streams = [run_streams(9, r) for r in range(3)]
+    plan = _NoisePlan(streams, 0, 4, n_steps)
+    got = np.stack([plan.next_xi() for _ in range(600)], axis=1)  # (runs, steps, n): 600 > 2 chunks
+    ref = np.stack([run_streams(9, r)[1].standard_normal((3 * montecarlo.NOISE_CHUNK, 4))[:600] for r in range(3)])
+    np.testing.assert_array_equal(got, ref)

@@ -17,7 +17,9 @@ shared by all runs). Residual monitoring rejects |r| > k sqrt(h P h^T + R) per r
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -175,7 +177,8 @@ class _BlockRun:
     """One block's state in :func:`run_blocks`: its runs' streams, truth and estimates, filters,
     noise and sums."""
 
-    def __init__(self, prep: Prepared, seed: int, runs: range, block: int, noise_free: bool, shared=None) -> None:
+    def __init__(self, prep: Prepared, seed: int, runs: range, block: int, noise_free: bool, shared=None,
+                 n_steps: int | None = None) -> None:
         problem = prep.problem
         self.runs, self.block = runs, block
         # A block of one run is simulated twice over: matrix products of one row take other BLAS
@@ -196,7 +199,7 @@ class _BlockRun:
         else:
             self.filt = _SharedFilter(Pf0, design.update, design.dtype)
         self.Xh = Xh.astype(design.dtype)
-        self.noise = _NoisePlan(self.streams, len(prep.scalars), prep.nt)
+        self.noise = _NoisePlan(self.streams, len(prep.scalars), prep.nt, n_steps)
         self.sums = _BlockSums(prep, runs)
         self.relin = relinearization(prep) if design.linearization == "estimate" else None
         if self.relin is not None:
@@ -206,9 +209,13 @@ class _BlockRun:
 
 def _run_lockstep(problem: Problem, seed: int, blocks, prepared: Prepared | None, noise_free: bool) -> list[BlockResult]:
     prep = prepared or Prepared(problem)
-    lead = _BlockRun(prep, seed, blocks[0][1], blocks[0][0], noise_free)
+    n_steps, t = 0, problem.t0
+    for ev in prep.events:  # the propagation steps of the study (the process-noise draws it needs)
+        n_steps += len(substeps(t, ev.time, prep.step_limit))
+        t = ev.time
+    lead = _BlockRun(prep, seed, blocks[0][1], blocks[0][0], noise_free, None, n_steps)
     shared = lead.filt if isinstance(lead.filt, _SharedFilter) else None
-    group = [lead] + [_BlockRun(prep, seed, runs, b, noise_free, shared) for b, runs in blocks[1:]]
+    group = [lead] + [_BlockRun(prep, seed, runs, b, noise_free, shared, n_steps) for b, runs in blocks[1:]]
     t = problem.t0
     for ev in prep.events:
         for ts, h in substeps(t, ev.time, prep.step_limit):
@@ -258,26 +265,53 @@ def _initial_draws(prep: Prepared, streams) -> tuple[np.ndarray, np.ndarray, np.
 class _NoisePlan:
     """Standard normals of the runs: measurement noise for every scalar event, drawn up front,
     and process noise in chunks of :data:`NOISE_CHUNK` steps (the chunking does not change
-    the streams)."""
+    the streams). Given the study's number of steps ``n_steps``, the next chunk is drawn on a
+    background thread while the current one is used (numpy's generators release the GIL while
+    they fill an array; each run's process-noise stream is drawn by that thread alone, in
+    order, so the numbers are the same), never beyond the last step."""
 
-    def __init__(self, streams, n_scalars: int, nt: int) -> None:
+    def __init__(self, streams, n_scalars: int, nt: int, n_steps: int | None = None) -> None:
         self.streams, self.nt = streams, nt
         B = len(streams)
         self.v_std = np.stack([s[2].standard_normal(n_scalars) for s in streams]) if n_scalars else np.zeros((B, 0))
         self._buf = None
         self._pos = NOISE_CHUNK
+        self._chunks = -(-n_steps // NOISE_CHUNK) if n_steps is not None else None  # chunks the study needs
+        self._drawn = 0
+        self._pending = None
+
+    def _fill(self, buf: np.ndarray | None) -> np.ndarray:
+        if buf is None:
+            buf = np.empty((len(self.streams), NOISE_CHUNK, self.nt))
+        for r, s in enumerate(self.streams):  # each run's chunk drawn in place (no stacked copy)
+            s[1].standard_normal(out=buf[r])
+        return buf
 
     def next_xi(self) -> np.ndarray:
         """Standard normals (runs, n_t) for one propagation step."""
         if self._pos >= NOISE_CHUNK:
-            if self._buf is None:
-                self._buf = np.empty((len(self.streams), NOISE_CHUNK, self.nt))
-            for r, s in enumerate(self.streams):  # each run's chunk drawn in place (no stacked copy)
-                s[1].standard_normal(out=self._buf[r])
+            spare = self._buf
+            self._buf = self._pending.result() if self._pending is not None else self._fill(None)
+            self._pending = None
+            self._drawn += 1
+            if self._chunks is not None and self._drawn < self._chunks:
+                self._pending = _noise_pool().submit(self._fill, spare)
             self._pos = 0
-        xi = np.ascontiguousarray(self._buf[:, self._pos])
+        xi = self._buf[:, self._pos].copy()
         self._pos += 1
         return xi
+
+
+_NOISE_POOL: dict[int, ThreadPoolExecutor] = {}
+
+
+def _noise_pool() -> ThreadPoolExecutor:
+    """This process's one background thread for the process-noise draws (a forked child makes
+    its own)."""
+    pool = _NOISE_POOL.get(os.getpid())
+    if pool is None:
+        pool = _NOISE_POOL[os.getpid()] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="navsofe-noise")
+    return pool
 
 
 def _truth_step(prep: Prepared, ts: float, h: float, tr_t, X, noise: _NoisePlan, truth_nl=None):
