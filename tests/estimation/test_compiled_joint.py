@@ -140,10 +140,12 @@ def test_sparse_coupled_row_products_equal_the_dense_ones_bit_for_bit():
     for density in (1.0, 0.3, 0.05):
         X = np.where(rng.random((n, 9)) < density, rng.normal(size=(n, 9)), 0.0)
         X[[1, nc + 3]] = 0.0  # all-zero input rows (a coupled one and a driving one)
-        dense, sparse = np.empty((nc, 9)), np.empty((nc, 9))
+        dense = np.empty((nc, 9))
         jk._coupled_rows(cc, phi_drv, drv_cols, X, dense)
-        jk._coupled_rows_sparse(cc, phi_drv, drv_cols, X, sparse)
-        np.testing.assert_array_equal(sparse, dense)
+        for lists in (True, False):  # nonzeros as lists, or rows whole
+            sparse = np.empty((nc, 9))
+            jk._coupled_rows_sparse(cc, phi_drv, drv_cols, X, sparse, lists)
+            np.testing.assert_array_equal(sparse, dense)
         Y = X.T.copy()  # Y Phi^T: its coupled columns are (Phi_c Y^T)^T, the same sums
         want = Y.copy()
         want[:, :nc] = dense.T

@@ -73,24 +73,32 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                         out[i, j] += w * X[r, j]
 
     @_jit
-    def _coupled_rows_sparse(phi_cc, phi_drv, drv, X, out):
+    def _coupled_rows_sparse(phi_cc, phi_drv, drv, X, out, lists):
         """out[:nc] = Phi_c X as :func:`_coupled_rows`, each entry the same sum in the same order,
-        the zeros of X skipped too (they add nothing): an input row of X that is all zeros costs
-        a scan, one with few nonzeros (under a quarter) is used on them only. The truth's noise
-        part (the rows of its noiseless random constants stay zero), the initial-condition
-        factor W (one entry a row on most states) and the error rows the updates never reach
-        are mostly zeros."""
+        the zeros of X skipped too (they add nothing): an input row of X that is all zeros is
+        skipped; with ``lists``, a row with few nonzeros (under a quarter) is used on them only
+        (for the truth's noise part, whose noiseless random constants keep their rows at zero,
+        and the initial-condition factor W_x, one entry a row on most states); without, a
+        nonzero row is used whole (the error blocks the updates fill: the scan stops at the
+        row's first nonzero).
+        """
         nc = phi_cc.shape[0]
         k = X.shape[1]
         m = drv.shape[0] if nc > 0 else 0
         cnt = np.zeros(nc + m, dtype=np.int64)
-        cols = np.empty((nc + m, k), dtype=np.int64)
+        cols = np.empty((nc + m, k if lists else 1), dtype=np.int64)
         for p in range(nc + m):
             r = p if p < nc else nc + drv[p - nc]
             c = 0
-            for j in range(k):  # branch-free: the column is written, kept where the entry is nonzero
-                cols[p, c] = j
-                c += X[r, j] != 0.0
+            if lists:
+                for j in range(k):  # branch-free: the column is written, kept where the entry is nonzero
+                    cols[p, c] = j
+                    c += X[r, j] != 0.0
+            else:
+                for j in range(k):
+                    if X[r, j] != 0.0:
+                        c = k
+                        break
             cnt[p] = c
         for i in range(nc):
             for j in range(k):
@@ -123,12 +131,13 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         return out[:n]
 
     @_jit
-    def phi_left_inplace(phi_cc, phi_drv, drv, lam, X, top):
+    def phi_left_inplace(phi_cc, phi_drv, drv, lam, X, top, lists):
         """X <- Phi X for X (n, k), in place (``top`` (nc, k) a work array): the same numbers
-        as :func:`phi_left`, the rows with lam = 1 left as they are."""
+        as :func:`phi_left`, the rows with lam = 1 left as they are (``lists``: X mostly zeros,
+        :func:`_coupled_rows_sparse`)."""
         nc = phi_cc.shape[0]
         n, k = X.shape
-        _coupled_rows_sparse(phi_cc, phi_drv, drv, X, top)
+        _coupled_rows_sparse(phi_cc, phi_drv, drv, X, top, lists)
         for i in range(n - nc):
             li = lam[i]
             if li != 1.0:
@@ -217,12 +226,13 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 out[r, nc + j] = X[r, nc + j] * lam[j]
 
     @_jit
-    def phi_sandwich(P, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise):
-        """P <- Phi P Phi^T (+ Qd in block form when ``noise``), P symmetric (n, n), in place."""
+    def phi_sandwich(P, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise, lists):
+        """P <- Phi P Phi^T (+ Qd in block form when ``noise``), P symmetric (n, n), in place
+        (``lists``: P mostly zeros, :func:`_coupled_rows_sparse`)."""
         nc = phi_cc.shape[0]
         R = np.empty((nc, P.shape[0]))
         if nc > 0:
-            _coupled_rows_sparse(phi_cc, phi_drv, drv, P, R)  # R = Phi_c P
+            _coupled_rows_sparse(phi_cc, phi_drv, drv, P, R, lists)  # R = Phi_c P
         sandwich_from_rows(P, R, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, noise)
 
     @_jit
@@ -417,9 +427,9 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                     Yt[r, a] += dv * Ptt[c, a]
         for which in range(2):  # one call site: Phi_f Pee Phi_f^T, then Phi_t Ptt Phi_t^T + Qt
             if which == 0:
-                phi_sandwich(Pee, fphi_cc, fphi_drv, fdrv, flam, qcc, qcd, qdd, False)
+                phi_sandwich(Pee, fphi_cc, fphi_drv, fdrv, flam, qcc, qcd, qdd, False, False)
             else:
-                phi_sandwich(Ptt, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd, True)
+                phi_sandwich(Ptt, tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd, True, True)
         for r in range(nr):
             i = rows[r]
             for p in range(dptr[i], dptr[i + 1]):
@@ -447,11 +457,11 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             i = rows[r]
             for a in range(nt):
                 Z[a, i] += Yt[r, a]
-        phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Pte, np.empty((nct, nf)))  # Pte = Phi_t Z
+        phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Pte, np.empty((nct, nf)), False)  # Pte = Phi_t Z
         # the initial-condition factor: W_e+ = D W_x + Phi_f W_e, W_x+ = Phi_t W_x
         r0 = Wx.shape[1]
         if r0 > 0:
-            phi_left_inplace(fphi_cc, fphi_drv, fdrv, flam, We, np.empty((ncf, r0)))
+            phi_left_inplace(fphi_cc, fphi_drv, fdrv, flam, We, np.empty((ncf, r0)), False)
             for r in range(nr):
                 i = rows[r]
                 for p in range(dptr[i], dptr[i + 1]):
@@ -459,7 +469,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                     dv = dval[p]
                     for b in range(r0):
                         We[i, b] += dv * Wx[c, b]
-            phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Wx, np.empty((nct, r0)))
+            phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Wx, np.empty((nct, r0)), True)
         add_map_noise(Pte, Pee, qcc, qcd, qdd, p1, c1, v1, cp1, cr1, cv1, qi, qv)  # + Qt M1^T, M1 Qt M1^T
 
     @_jit
