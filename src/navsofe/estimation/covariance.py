@@ -114,7 +114,10 @@ def run_covariance(problem: Problem, progress=None) -> CovarianceResult:
     Maybeck (1979) §6.8 (true error covariance of a mismatched filter); seed §2.6
     (eqs 2.24–2.43), MSOFE's covariance mode.
     """
-    return _run_covariance(problem, progress)
+    from navsofe.estimation.heap import long_lived_frozen
+
+    with long_lived_frozen():  # no full scans of the caller's objects during the run
+        return _run_covariance(problem, progress)
 
 
 def choose_path(problem: Problem, requested: str | None = None) -> str:
