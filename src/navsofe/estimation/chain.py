@@ -446,7 +446,7 @@ def run_chain_covariance(chain: FilterChain, progress=None, path: str = "auto") 
         ``"compiled"``: the same on compiled steps (:mod:`navsofe.estimation.chain_fast`, the
         same outputs to round-off); ``"split"``: the first filter's group apart from the rest
         where the chain has one (:mod:`navsofe.estimation.chain_split`; docs/architectures.md
-        §3: the same outputs, 4-9 % faster on the cascades, its kernels compiled at first
+        §3: the same outputs, 4-15 % faster on the cascades, its kernels compiled at first
         use), else ``"compiled"``; ``"auto"``: compiled when numba is there, else the reference.
 
     Returns

@@ -1,6 +1,6 @@
 """The split covariance analysis of a filter chain: the first filter's group and the rest apart
 (docs/architectures.md §3, "The split chain"; ``run_chain_covariance(..., path="split")``, opt-in:
-the same outputs as the joint compiled chain, 4-9 % faster on the cascades, its kernels compiled
+the same outputs as the joint compiled chain, 4-15 % faster on the cascades, its kernels compiled
 at first use).
 
 The joint state zeta = [x; e1; e2] of :mod:`navsofe.estimation.chain` falls apart into
