@@ -7,6 +7,7 @@ compiled at its first use (it is not the default path)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from tests.estimation.test_chain import _First
 from tests.estimation.test_chain_fast import _spec
 
@@ -137,6 +138,7 @@ def test_no_split_without_a_second_group():
     assert "split" not in res.form
 
 
+@pytest.mark.skipif(not HAVE_NUMBA, reason="the planned windows exist on the compiled path only (chain_fast._plans: no numba, the step-by-step path)")
 def test_affine_window_equals_every_step_discretised():
     # a vehicle at rest: only the LN-93 trend columns of F_cd move (as t) along a window of the
     # static cascade's truth and INS filter; two discretisations give all 64 steps
