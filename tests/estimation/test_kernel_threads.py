@@ -75,3 +75,33 @@ def test_prefetched_windows_are_the_same_transitions(monkeypatch):
             got[env] = trs
         for a, b in zip(got["1"], got["2"], strict=True):
             assert np.array_equal(a.phi(), b.phi()) and np.array_equal(a.qd(), b.qd())
+
+
+def test_gps_ins_truth_prefetches_the_same_transitions(monkeypatch):
+    """``gps-ins-fighter``'s truth (LN-93 and the GPS error model side by side, no couplings)
+    declares ``pure_entries``, so its windows are discretised ahead too: 64 steps of the flight
+    in windows of 16, bit for bit equal with and without the background thread; a composite
+    with couplings does not declare it (its F comes from ``matrices()``, whose Qc is cached)."""
+    import navsofe
+    from navsofe.estimation.batch_discretize import PlannedDiscretizer
+    from navsofe.estimation.problem import Prepared
+    from navsofe.models.base import CompositeDynamics
+
+    p = navsofe.load_scenario("gps-ins-fighter").problem()
+    prep = Prepared(p)
+    dyn, st = p.truth.dynamics, prep.st
+    assert dyn.pure_entries and all(part.pure_entries for part in dyn.parts)
+    assert not CompositeDynamics(dyn.parts, couplings={(0, 1): lambda t: 0.0}).pure_entries
+    plan = np.array([(t, 2.0) for t in np.arange(2300.0, 2428.0, 2.0)])
+    got = {}
+    for env in ("1", "2"):
+        monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", env)
+        pd = PlannedDiscretizer(dyn, st, prep.disc_t, plan, window=16)
+        trs, ahead = [], 0
+        for t, h in plan.tolist():
+            trs.append(pd(t, h))
+            ahead += pd._ahead is not None
+        assert (ahead > 0) == (env == "2")
+        got[env] = trs
+    for a, b in zip(got["1"], got["2"], strict=True):
+        assert np.array_equal(a.phi(), b.phi()) and np.array_equal(a.qd(), b.qd())

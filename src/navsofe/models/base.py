@@ -53,6 +53,9 @@ class CompositeDynamics(Dynamics):
         self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         self.couplings = dict(couplings or {})
         self.time_invariant = all(p.time_invariant for p in self.parts) and not self.couplings
+        #: the parts' entries_at concatenated, pure when every part's is (no couplings: those
+        #: come from matrices(), whose Qc cache is state)
+        self.pure_entries = all(p.pure_entries for p in self.parts) and not self.couplings
 
     def _slice(self, k: int) -> slice:
         return slice(self.offsets[k], self.offsets[k + 1])

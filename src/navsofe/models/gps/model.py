@@ -85,6 +85,8 @@ class GPSErrorDynamics(Dynamics):
     """
 
     time_invariant = True
+    #: matrices() returns the stored F and Qc: entries_at touches no state
+    pure_entries = True
 
     def __init__(
         self,
