@@ -9,10 +9,11 @@ on a static trajectory, ``STATIC_OF`` where the name does not say it) and their 
 ``--rule RULE`` runs every scenario under that rule in time (``[time] rule``, e.g.
 ``adaptive``) instead of its own.
 
-A run shorter than ``SHORT_S`` (2 s) is repeated, every scenario alike, and the best of
-``REPEATS`` (3) runs, each from a freshly loaded scenario, is printed (``best of 3``): a
-single 0.35 s run varies by about ±10 % on a shared VM, which is the whole margin of the
-ratios the issues set; longer runs are timed once.
+Every covariance analysis is repeated, every scenario alike, and the best of ``REPEATS`` (3)
+runs, each from a freshly loaded scenario, is printed (``best of 3``): a single 0.35 s run
+varies by about ±10 % on a shared VM, which is the whole margin of the ratios the issues set,
+and a ratio of a repeated run to a single one would lean one way; a Monte Carlo study, long,
+is timed once.
 """
 
 from __future__ import annotations
@@ -53,8 +54,7 @@ CASES = [
 #: the static counterpart of a flight whose name does not say it by "fighter" -> "static"
 STATIC_OF = {"ln93-fighter": "ln93-static-nav"}
 
-#: runs shorter than this [s] are repeated, and the best of REPEATS runs is reported
-SHORT_S = 2.0
+#: every covariance analysis is run REPEATS times, and the best is reported
 REPEATS = 3
 
 
@@ -89,7 +89,7 @@ def main() -> None:
         ds = navsofe.run(sc, mode=mode, runs=runs, progress=False)
         best = float(ds.attrs["run_time_s"])
         note = ""
-        if best < SHORT_S:  # a short run: the best of REPEATS, every scenario alike
+        if mode == "covariance":  # the best of REPEATS, every scenario alike
             for _ in range(REPEATS - 1):  # each from a freshly loaded scenario (no model caches carried over)
                 again = navsofe.load_scenario(name)
                 if rule is not None:
