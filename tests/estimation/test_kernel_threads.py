@@ -49,12 +49,31 @@ def test_a_forked_child_makes_its_own_pool(rng, monkeypatch):
     assert np.array_equal(child.qd_cc, parent.qd_cc)
 
 
+def _assert_prefetch_changes_nothing(monkeypatch, dyn, st, disc_t, plan, **kw) -> None:
+    """The plan's transitions one window at a time (one kernel thread) and with the next window
+    discretised in the background (two): the background thread runs only with two, and the
+    transitions are equal bit for bit."""
+    from navsofe.estimation.batch_discretize import PlannedDiscretizer
+
+    got = {}
+    for env in ("1", "2"):
+        monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", env)
+        pd = PlannedDiscretizer(dyn, st, disc_t, plan, **kw)
+        trs, ahead = [], 0
+        for t, h in plan.tolist():
+            trs.append(pd(t, h))
+            ahead += pd._ahead is not None
+        assert (ahead > 0) == (env == "2")
+        got[env] = trs
+    for a, b in zip(got["1"], got["2"], strict=True):
+        assert np.array_equal(a.phi(), b.phi()) and np.array_equal(a.qd(), b.qd())
+
+
 def test_prefetched_windows_are_the_same_transitions(monkeypatch):
     """``ln93-fighter`` (``pure_entries``), 200 steps of the climb at 2390 s in windows of 32:
     with the next window discretised in the background thread the transitions equal those
     computed one window at a time, bit for bit, under the midpoint and the adaptive rule."""
     import navsofe
-    from navsofe.estimation.batch_discretize import PlannedDiscretizer
     from navsofe.estimation.problem import Prepared
 
     p = navsofe.load_scenario("ln93-fighter").problem()
@@ -63,18 +82,7 @@ def test_prefetched_windows_are_the_same_transitions(monkeypatch):
     assert dyn.pure_entries
     plan = np.array([(t, 1.0) for t in np.arange(2300.0, 2500.0)])
     for rule in ("midpoint", "adaptive"):
-        got = {}
-        for env in ("1", "2"):
-            monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", env)
-            pd = PlannedDiscretizer(dyn, st, prep.disc_t, plan, window=32, rule=rule)
-            trs, ahead = [], 0
-            for t, h in plan.tolist():
-                trs.append(pd(t, h))
-                ahead += pd._ahead is not None
-            assert (ahead > 0) == (env == "2")
-            got[env] = trs
-        for a, b in zip(got["1"], got["2"], strict=True):
-            assert np.array_equal(a.phi(), b.phi()) and np.array_equal(a.qd(), b.qd())
+        _assert_prefetch_changes_nothing(monkeypatch, dyn, st, prep.disc_t, plan, window=32, rule=rule)
 
 
 def test_gps_ins_truth_prefetches_the_same_transitions(monkeypatch):
@@ -83,7 +91,6 @@ def test_gps_ins_truth_prefetches_the_same_transitions(monkeypatch):
     in windows of 16, bit for bit equal with and without the background thread; a composite
     with couplings does not declare it (its F comes from ``matrices()``, whose Qc is cached)."""
     import navsofe
-    from navsofe.estimation.batch_discretize import PlannedDiscretizer
     from navsofe.estimation.problem import Prepared
     from navsofe.models.base import CompositeDynamics
 
@@ -93,15 +100,4 @@ def test_gps_ins_truth_prefetches_the_same_transitions(monkeypatch):
     assert dyn.pure_entries and all(part.pure_entries for part in dyn.parts)
     assert not CompositeDynamics(dyn.parts, couplings={(0, 1): lambda t: 0.0}).pure_entries
     plan = np.array([(t, 2.0) for t in np.arange(2300.0, 2428.0, 2.0)])
-    got = {}
-    for env in ("1", "2"):
-        monkeypatch.setenv("NAVSOFE_KERNEL_THREADS", env)
-        pd = PlannedDiscretizer(dyn, st, prep.disc_t, plan, window=16)
-        trs, ahead = [], 0
-        for t, h in plan.tolist():
-            trs.append(pd(t, h))
-            ahead += pd._ahead is not None
-        assert (ahead > 0) == (env == "2")
-        got[env] = trs
-    for a, b in zip(got["1"], got["2"], strict=True):
-        assert np.array_equal(a.phi(), b.phi()) and np.array_equal(a.qd(), b.qd())
+    _assert_prefetch_changes_nothing(monkeypatch, dyn, st, prep.disc_t, plan, window=16)

@@ -67,7 +67,7 @@ def test_block_groups():
     assert block_groups([]) == []
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="the carried U-D factors are compiled-only")
+@pytest.mark.skipif(not HAVE_NUMBA, reason="without numba the EKF runs in covariance form (ekf_ud.carried_applies), so there are no carried U-D kernels to split over threads")
 def test_ekf_kernels_split_over_threads_give_the_numbers_of_one_call(monkeypatch):
     sc = navsofe.load_scenario("demo")
     sc.t_end = 40.0
