@@ -89,6 +89,11 @@ class LinkedMeasurement:
     filter_noise : callable, optional
         ``filter_noise(t, p_first) -> R (m, m)``: the R of :attr:`filter_rows` alone. With
         ``rows_many`` the compiled chain forms the rows of all epochs together and only R per epoch.
+    noise_form : callable, optional
+        ``noise_form(times) -> (s, G (K, m, n_1), R0 (K, m, m))``: :attr:`filter_noise` as a
+        linear map of the first filter's covariance, R = 0.5 (Q + Q^T) + R0 with Q = s G p_first
+        G^T (model order), at many times; with it (and a zero true noise) the compiled chain
+        forms and whitens R in its kernel.
     """
 
     name: str
@@ -100,6 +105,7 @@ class LinkedMeasurement:
     constant: bool = False
     rows_many: Callable | None = None
     filter_noise: Callable | None = None
+    noise_form: Callable | None = None
 
 
 @dataclass
@@ -603,6 +609,41 @@ class _Outputs:
         self.scal_c.append(comp)
         self.rs.append(np.sqrt(s) if np.isfinite(s) else np.nan)
         self.rs_t.append(np.sqrt(max(alpha, 0.0)) if np.isfinite(alpha) else np.nan)
+
+    def scalars_many(self, times, names: list, comps: list, s: np.ndarray, alpha: np.ndarray) -> None:
+        """All scalar updates of the second filter at once, as :meth:`scalar` one by one."""
+        ok_s, ok_a = np.isfinite(s), np.isfinite(alpha)
+        self.scal_t, self.scal_ty, self.scal_c = list(times), list(names), list(comps)
+        self.rs = np.where(ok_s, np.sqrt(np.where(ok_s, np.abs(s), 0.0)), np.nan)
+        self.rs_t = np.where(ok_a, np.sqrt(np.maximum(np.where(ok_a, alpha, 0.0), 0.0)), np.nan)
+
+    def record_many(self, ks, times, PEE: np.ndarray, P1: np.ndarray, P2: np.ndarray, mE: np.ndarray) -> None:
+        """Outputs ks at ``times`` at once (stacked PEE (k, n_E, n_E), P1, P2, mE (k, n_E)), as
+        :meth:`record` one by one (the derived outputs' quadratic forms batched)."""
+        c = self.c
+        n1 = c.n1
+        sl2 = slice(n1, n1 + c.n2)
+        Pe2, Pe1, m2 = PEE[:, sl2, sl2], PEE[:, :n1, :n1], mE[:, sl2]
+        inv = c.s2.inverse
+        self.st_true[ks] = _sig(np.diagonal(Pe2, axis1=1, axis2=2))[:, inv]
+        self.st_filt[ks] = _sig(np.diagonal(P2, axis1=1, axis2=2))[:, inv]
+        self.st_mean[ks] = m2[:, inv]
+        rows2: dict = {}
+        rows1: dict = {}
+        for q, t in enumerate(times):
+            d2, d1 = c.derived(float(t))
+            for table, rows in ((rows2, d2), (rows1, d1)):
+                for name, unit, row in rows:
+                    table.setdefault(name, (unit, []))[1].append((q, row))
+        for table, der, P, Pe, mm in ((rows2, self.der, P2, Pe2, m2), (rows1, self.der1, P1, Pe1, mE[:, :n1])):
+            for name, (unit, qr) in table.items():
+                q = np.array([a for a, _r in qr], dtype=np.int64)
+                R = np.array([r for _a, r in qr], dtype=float)
+                e = der.setdefault(name, (unit, np.zeros(self.K), np.zeros(self.K), np.zeros(self.K)))
+                k = np.asarray(ks)[q]
+                e[1][k] = _sig(np.einsum("ki,kij,kj->k", R, Pe[q], R))
+                e[2][k] = _sig(np.einsum("ki,kij,kj->k", R, P[q], R))
+                e[3][k] = np.einsum("ki,ki->k", R, mm[q])
 
     def record(self, k: int, t: float, PEE: np.ndarray, P1: np.ndarray, P2: np.ndarray, mE: np.ndarray) -> None:
         """Output k at t from the errors' covariance PEE and mean mE ([e1; e2], internal orders)

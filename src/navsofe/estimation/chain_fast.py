@@ -243,11 +243,14 @@ class _FirstRows:
 
 
 class _SecondRows:
-    """The second filter's rows at its updates: for a measurement with ``rows_many`` and
-    ``filter_noise`` (the INS filter's receiver-output rows) the rows of all its epochs formed
-    together, unwhitened, a0 = [Cx + Cr T1 - h2 S, h2 Tr - Cr, h2]; at each epoch only its R
-    (from the first filter's covariance then) and the whitening (as ``_whiten``); the others
-    by :meth:`~navsofe.estimation.chain._Chain.second_rows`."""
+    """The second filter's rows at its updates, in one table (``A2``, ``H2``, ``G2``, ``R02``,
+    ``rt2``, ``rf2``: the kernel's, :mod:`navsofe.estimation._chain_driver`). For a measurement
+    with ``rows_many`` and ``filter_noise`` (the INS filter's receiver-output rows) the rows of
+    all its epochs formed together, unwhitened, a0 = [Cx + Cr T1 - h2 S, h2 Tr - Cr, h2]; at each
+    epoch only its R (from the first filter's covariance then) and the whitening (as
+    ``_whiten``; in the kernel where it declares ``noise_form`` and its true noise is zero:
+    R = 0.5 (Q + Q^T) + R0, Q = s G P1 G^T, G and R0 per epoch). A constant measurement's rows,
+    whitened once, lead the table; the others by :meth:`~navsofe.estimation.chain._Chain.second_rows`."""
 
     def __init__(self, c) -> None:
         self.c = c
@@ -255,19 +258,53 @@ class _SecondRows:
         for tev, _ev, upd2 in c.events:
             for j, _comps in upd2:
                 times.setdefault(j, []).append(tev)
-        self.tab: dict = {}
+        heads, blocks = {}, []
         for j, ts in times.items():
             m = c.sec.measurements[j]
-            if m.constant or m.rows_many is None or m.filter_noise is None:
+            if m.constant:  # rows and R never change: whitened once (at the first filter's prior)
+                heads[j] = c.second_rows(j, ts[0], c.prep.filter_initial())[:4]
+                continue
+            if m.rows_many is None or m.filter_noise is None:
                 continue
             Cx, Cr, Rt, h2 = (np.asarray(x, dtype=float) for x in m.rows_many(ts))
-            Cx, Cr, h2 = Cx[..., c.o_t], Cr[..., c.o_1], h2[..., c.o_2]
-            a0 = np.zeros(h2.shape[:2] + (c.n,))
+            blocks.append((j, ts, m, Cx[..., c.o_t], Cr[..., c.o_1], Rt, h2[..., c.o_2]))
+        nh = sum(len(x[2]) for x in heads.values())
+        total = nh + sum(b[6].shape[0] * b[6].shape[1] for b in blocks)
+        mmax = max([b[6].shape[1] for b in blocks], default=1)
+        self.A2, self.H2 = np.zeros((total, c.n)), np.zeros((total, c.n2))
+        self.G2, self.R02 = np.zeros((total, c.n1)), np.zeros((total, mmax))
+        self.rt2, self.rf2 = np.zeros(total), np.zeros(total)
+        self.tab: dict = {}
+        self._span: dict = {}
+        lo = 0
+        for j, (a, h2, rt, rf) in heads.items():
+            sl = slice(lo, lo + len(rt))
+            self.A2[sl], self.H2[sl], self.rt2[sl], self.rf2[sl] = a, h2, rt, rf
+            self._span[j] = (lo, lo + len(rt), 0, 0.0)
+            lo += len(rt)
+        for j, ts, m, Cx, Cr, Rt, h2 in blocks:
+            K, q = h2.shape[:2]
+            a0 = self.A2[lo:lo + K * q].reshape(K, q, c.n)
             a0[..., :c.nt] = Cx + Cr @ c.T1 - h2 @ c.S
             a0[..., c.nt:c.nt + c.n1] = h2 @ c.Tr - Cr
             a0[..., c.nt + c.n1:] = h2
+            self.H2[lo:lo + K * q].reshape(K, q, c.n2)[:] = h2
+            form = getattr(m, "noise_form", None)
+            form = form(ts) if form is not None and not np.any(Rt) else None
             for k, t in enumerate(ts):
                 self.tab[j, t] = (a0[k], h2[k], Rt[k], m)
+                if form is not None:
+                    self._span[j, t] = (lo + k * q, lo + (k + 1) * q, 1, float(form[0]))
+            if form is not None:
+                self.G2[lo:lo + K * q].reshape(K, q, c.n1)[:] = np.asarray(form[1], dtype=float)[..., c.o_1]
+                self.R02[lo:lo + K * q].reshape(K, q, mmax)[..., :q] = form[2]
+            lo += K * q
+
+    def kernel_rows(self, j: int, t: float):
+        """(q0, q1, mode, s) of measurement j's update at t in the table (mode 0: whitened rows,
+        1: R formed in the kernel with factor s), or None (its R by the measurement's callback)."""
+        hit = self._span.get(j)
+        return hit if hit is not None else self._span.get((j, t))
 
     def rows(self, j: int, t: float, P1: np.ndarray) -> tuple:
         """(a, h2, r_t, r_f) of measurement j at t given the first filter's covariance P1 (internal order)."""
@@ -389,10 +426,11 @@ def _step_tables(c, plans, tab, nominal, k: int, ts: float, h: float) -> tuple:
     return tt, phi1, q1, phi2, q2, None if d1 is None else np.ascontiguousarray(d1, dtype=float)
 
 
-def run_fast(c, progress, split: bool = False):
+def run_fast(c, progress, split: bool = False, steps: bool = False):
     """Covariance analysis of a prepared chain (:class:`navsofe.estimation.chain._Chain`) on
     compiled steps (module docstring), with the rows of both filters formed for the whole time
-    line first (:class:`_FirstRows`, :class:`_SecondRows`).
+    line first (:class:`_FirstRows`, :class:`_SecondRows`), the time line run by few compiled
+    calls (:func:`navsofe.estimation.chain_driver.run_driver`).
 
     Parameters
     ----------
@@ -403,6 +441,9 @@ def run_fast(c, progress, split: bool = False):
     split : bool
         Run the split covariance (:mod:`navsofe.estimation.chain_split`) where the chain has
         one (the first filter's group apart from the rest: a cascade); else the joint one below.
+    steps : bool
+        Run the joint one step by step from Python (:func:`run_steps`, the same numbers to
+        round-off) instead of by compiled segments.
 
     Returns
     -------
@@ -410,8 +451,8 @@ def run_fast(c, progress, split: bool = False):
         The same outputs as the reference path (to round-off).
     """
     from navsofe.estimation.chain import _Outputs
+    from navsofe.estimation.chain_driver import run_driver
 
-    pr = c.prep
     plan = _step_plan(c)
     plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
@@ -423,6 +464,40 @@ def run_fast(c, progress, split: bool = False):
         lay = split_layout(c, rows1)
         if lay is not None:
             return run_split(c, lay, plans, nominal, rows1, rows2, progress)
+    if steps:
+        return run_steps(c, progress, plans, nominal, rows1, rows2)
+    J = _Joint(c)
+    out = _Outputs(c)
+    nonpos = run_driver(c, J, out, plans, nominal, rows1, rows2, _Tables(), progress)
+    return out.result(nonpos, form=_FORM)
+
+
+#: how the compiled chain computes (the result's ``form``)
+_FORM = "filter chain: joint [x; e1; e2] covariance on compiled structured steps, Joseph-form scalar filter updates"
+
+
+def run_steps(c, progress, plans, nominal, rows1, rows2):
+    """The joint covariance of :func:`run_fast` step by step: Python calls the compiled step,
+    update and record at every step and epoch (the driver's reference; the same numbers to
+    round-off).
+
+    Parameters
+    ----------
+    c : _Chain
+        The chain.
+    progress : callable or None
+        Called with the current time [s].
+    plans, nominal, rows1, rows2
+        As :func:`run_fast` forms them.
+
+    Returns
+    -------
+    ChainResult
+        The outputs.
+    """
+    from navsofe.estimation.chain import _Outputs
+
+    pr = c.prep
     J = _Joint(c)
     out = _Outputs(c)
     tab = _Tables()
@@ -456,8 +531,7 @@ def run_fast(c, progress, split: bool = False):
             out.record(ev.output, tev, J.PEE, J.P1, J.P2, J.m[c.nt:])
         if progress is not None:
             progress(tev)
-    return out.result(nonpos, form="filter chain: joint [x; e1; e2] covariance on compiled structured steps, "
-                                    "Joseph-form scalar filter updates")
+    return out.result(nonpos, form=_FORM)
 
 
 def _c(x) -> np.ndarray:

@@ -538,6 +538,19 @@ class ReceiverOutput:
             return 0.5 * (R + R.T) + 1e-12 * np.eye(3)
         return self.sigma ** 2 * np.eye(3)
 
+    def noise_form(self, times) -> tuple:
+        """:meth:`filter_noise` as a linear map of the receiver's covariance at many times:
+        (s, G (K, 3, n_first), R0 (K, 3, 3)) with R = 0.5 (Q + Q^T) + R0, Q = s G P_first G^T
+        (G = C_en on the receiver's position or velocity, s = ``r_scale``, R0 = 1e-12 I; or
+        s = 0, R0 = sigma^2 I)."""
+        K = len(times)
+        G = np.zeros((K, 3, self.n_first))
+        if self.r_mode == "receiver":
+            off = 0 if self.quantity == "position" else 3
+            G[:, :, off:off + 3] = np.array([self._geometry(t)[0] for t in times]).reshape(-1, 3, 3)
+            return self.r_scale, G, np.repeat(1e-12 * np.eye(3)[None], K, axis=0)
+        return 0.0, G, np.repeat(self.sigma ** 2 * np.eye(3)[None], K, axis=0)
+
     def rows_many(self, times) -> tuple:
         """:meth:`truth_rows` and :meth:`filter_rows`' rows at many times, stacked: (Cx (K, 3, n_t),
         Cr (K, 3, n_first), R_t (K, 3, 3), h (K, 3, n_filter))."""
@@ -569,7 +582,7 @@ def receiver_output_measurement(name: str, out: ReceiverOutput, schedule: Schedu
     if out.schedule is None:
         out.schedule = schedule
     return LinkedMeasurement(name, schedule, lambda t: ["east", "north", "up"], out.truth_rows, out.filter_rows, unit,
-                             rows_many=out.rows_many, filter_noise=out.filter_noise)
+                             rows_many=out.rows_many, filter_noise=out.filter_noise, noise_form=out.noise_form)
 
 
 def truth_measurement_link(m: Measurement, keep: Sequence[int], n_filter: int) -> LinkedMeasurement:
