@@ -43,7 +43,8 @@ _PACKAGE = Path(__file__).resolve().parent
 #: The modules that define compiled kernels (their sources key the stamp).
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
                   "estimation/_budget_kernels.py", "estimation/_ekf_kernels.py",
-                  "estimation/_joint_kernels.py", "estimation/_chain_kernels.py", "estimation/_split_kernels.py",
+                  "estimation/_joint_kernels.py", "estimation/_chain_kernels.py", "estimation/_chain_driver.py",
+                  "estimation/_split_kernels.py",
                   "estimation/batch_discretize.py", "estimation/_magnus_kernels.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 

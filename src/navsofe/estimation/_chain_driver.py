@@ -67,10 +67,24 @@ def whiten_rows(A, H, G, R0, s, P1, a, h, rf):  # pragma: no cover - compiled
         for j in range(m):
             R[i, j] = 0.0
     if s != 0.0:
-        Q = np.dot(np.dot(G, P1), G.T)
+        n1 = P1.shape[0]
+        T = np.zeros((m, n1))  # G P1, over G's nonzero entries
+        for i in range(m):
+            for k in range(n1):
+                g = G[i, k]
+                if g != 0.0:
+                    for j in range(n1):
+                        T[i, j] += g * P1[k, j]
+        Q = np.zeros((m, m))
         for i in range(m):
             for j in range(m):
-                R[i, j] = 0.5 * (s * Q[i, j] + s * Q[j, i])
+                x = 0.0
+                for k in range(n1):
+                    x += T[i, k] * G[j, k]
+                Q[i, j] = s * x
+        for i in range(m):
+            for j in range(m):
+                R[i, j] = 0.5 * (Q[i, j] + Q[j, i])
     diagonal = True
     for i in range(m):
         for j in range(m):
@@ -101,6 +115,25 @@ def whiten_rows(A, H, G, R0, s, P1, a, h, rf):  # pragma: no cover - compiled
                 x -= L[i, k] * h[k, j]
             h[i, j] = x / L[i, i]
     return True
+
+
+@jit
+def _rows(X, r0, r1):  # pragma: no cover - compiled
+    """X[r0:r1] (2-D) as a new contiguous array (loops, which compile faster than slices)."""
+    out = np.empty((r1 - r0, X.shape[1]))
+    for i in range(r1 - r0):
+        for j in range(X.shape[1]):
+            out[i, j] = X[r0 + i, j]
+    return out
+
+
+@jit
+def _part(x, r0, r1):  # pragma: no cover - compiled
+    """x[r0:r1] (1-D) as a new array."""
+    out = np.empty(r1 - r0)
+    for i in range(r1 - r0):
+        out[i] = x[r0 + i]
+    return out
 
 
 @jit
@@ -165,7 +198,7 @@ def run_ops(ops, o0, o1, Pxx, PEx, PEE, m, P1, P2, Tr, wx_ptr, wx_col, wx_val, w
             j1 = tab[k - k0, 1]
             j2 = tab[k - k0, 2]
             f1 = phi1[j1]
-            if d1_mode == 1:
+            if d1_mode == 1:  # Phi_1 s0 as NumPy forms it (BLAS): s is large, d1 its small difference
                 d1 = s1[k] - np.dot(f1, s0[k])
             elif d1_mode == 2:
                 d1 = s1[k].copy()
@@ -182,24 +215,21 @@ def run_ops(ops, o0, o1, Pxx, PEx, PEE, m, P1, P2, Tr, wx_ptr, wx_col, wx_val, w
                     a[i, j] = ax[r0 + i, j]
                 for j in range(n1):
                     a[i, nt + j] = hf[r0 + i, j]
-            nonpos += update_first(Pxx, PEx, PEE, m, P1, Tr, a, hf[r0:r1].copy(), rf1[r0:r1].copy(),
-                                   rt1[r0:r1].copy())
+            nonpos += update_first(Pxx, PEx, PEE, m, P1, Tr, a, _rows(hf, r0, r1), _part(rf1, r0, r1),
+                                   _part(rt1, r0, r1))
         elif code == 2:
             u = ops[o, 1]
             q0 = items[u, 0]
             q1_ = items[u, 1]
             w = items[u, 3]
             mq = q1_ - q0
-            a = A2[q0:q1_].copy()
-            h = H2[q0:q1_].copy()
-            rf = rf2[q0:q1_].copy()
-            rt = rt2[q0:q1_].copy()
+            a = _rows(A2, q0, q1_)
+            h = _rows(H2, q0, q1_)
+            rf = _part(rf2, q0, q1_)
+            rt = _part(rt2, q0, q1_)
             if items[u, 2] == 1:
-                R0 = np.empty((mq, mq))
-                for i in range(mq):
-                    for j in range(mq):
-                        R0[i, j] = R02[q0 + i, j]
-                if not whiten_rows(A2[q0:q1_].copy(), H2[q0:q1_].copy(), G2[q0:q1_].copy(), R0, scale[u], P1,
+                R0 = _rows(R02, q0, q1_)
+                if not whiten_rows(_rows(A2, q0, q1_), _rows(H2, q0, q1_), _rows(G2, q0, q1_), R0, scale[u], P1,
                                    a, h, rf):
                     return nonpos, o
             r_s = np.empty(mq)
