@@ -7,7 +7,7 @@ W_s = [T1; S] (both sparse) and B_h = [[Phi_1, 0], [-Tr Phi_1, Phi_2]],
 
     A_Ex = W_x Phi_t - B_h W_s,      A_EE = [[Phi_1, 0], [Phi_2 Tr - Tr Phi_1, Phi_2]],
 
-so that for any rows M over E and N over W_s (:func:`_apply_h`)
+so that for any rows M over E and N over W_s (:func:`_h_into`)
 
     A_EE M - B_h N = [Phi_1 D1;  Phi_2 (Tr M1 + M2 - N2) - Tr Phi_1 D1],   D1 = M1 - N1.
 
@@ -25,10 +25,14 @@ gain K = [0; KE] (KE = [k1; -Tr k1] for the first filter, [0; k2] for the second
 the E rows: u = P a^T, alpha = a u + r_t, PEx -= KE u_x^T, PEE -= KE u_E^T + u_E KE^T -
 alpha KE KE^T, m_E -= KE (a m). The filters' own covariances take scalar Joseph updates.
 
-The products with Phi_t in block form are the primitives of the mismatched filter's joint
-covariance (:mod:`navsofe.estimation._joint_kernels`: ``phi_left``, ``phi_right_t``,
-``sandwich_from_rows``); without numba (``NAVSOFE_NO_NUMBA``) they have NumPy forms here and this module's functions run
-as plain Python/NumPy (slow, the same numbers: CI's no-numba leg runs them on a small chain).
+The products with Phi_t in block form are loops over its coupled rows (their nonzero columns:
+the coupled and driving states, :func:`_coupled_t`) that skip the operand's exact zeros, which a
+cascade has in whole blocks (Cov(x_ins, x_gps) = 0, Cov(e1, x_ins) = 0, the truth's
+uncorrelated Markov and constant states: docs/architectures.md §3), and Phi_1, Phi_2's
+nonzeros; the truth's own sandwich is the mismatched filter's (:mod:`navsofe.estimation.
+_joint_kernels`: ``sandwich_from_rows``). Without numba (``NAVSOFE_NO_NUMBA``) the block-form
+primitives have NumPy forms here and this module's functions run as plain Python/NumPy (slow,
+the same numbers: CI's no-numba leg runs them on a small chain).
 """
 
 from __future__ import annotations
@@ -38,14 +42,8 @@ import numpy as np
 from navsofe._numba import HAVE_NUMBA, jit
 
 if HAVE_NUMBA:  # the block-form primitives of the mismatched filter's joint covariance
-    from navsofe.estimation._joint_kernels import phi_left, phi_right_t, sandwich_from_rows
+    from navsofe.estimation._joint_kernels import phi_right_t, sandwich_from_rows
 else:  # pragma: no cover - the same products in NumPy (NAVSOFE_NO_NUMBA)
-
-    def phi_left(phi_cc, phi_drv, drv, lam, X, out):
-        """out = Phi X (see :mod:`navsofe.estimation._joint_kernels`)."""
-        nc = phi_cc.shape[0]
-        out[:nc] = phi_cc @ X[:nc] + phi_drv @ X[nc + drv]
-        out[nc:] = lam[:, None] * X[nc:]
 
     def phi_right_t(X, phi_cc, phi_drv, drv, lam, out):
         """out = X Phi^T."""
@@ -80,28 +78,6 @@ def map_left(ptr, col, val, X, out):  # pragma: no cover - compiled
 
 
 @jit
-def noise_times_map_t(qcc, qcd, qdd, ptr, col, val, out):  # pragma: no cover - compiled
-    """out = Qd M^T (n, nr) for Qd in block form (qcc, qcd, diag qdd) and M in sparse rows."""
-    nc = qcc.shape[0]
-    nd = qdd.shape[0]
-    for a in range(nc + nd):
-        for i in range(ptr.shape[0] - 1):
-            out[a, i] = 0.0
-    for i in range(ptr.shape[0] - 1):
-        for p in range(ptr[i], ptr[i + 1]):
-            j, w = col[p], val[p]
-            if j < nc:
-                for a in range(nc):
-                    out[a, i] += w * qcc[a, j]
-                for b in range(nd):
-                    out[nc + b, i] += w * qcd[j, b]
-            else:
-                for a in range(nc):
-                    out[a, i] += w * qcd[a, j - nc]
-                out[j, i] += w * qdd[j - nc]
-
-
-@jit
 def _add(A, B, f):  # pragma: no cover - compiled
     """A += f B (2-D, in place; loops, which compile faster than array expressions)."""
     for i in range(A.shape[0]):
@@ -120,16 +96,6 @@ def _transpose(M):  # pragma: no cover - compiled
 
 
 @jit
-def _block(M, r0, r1, c0, c1):  # pragma: no cover - compiled
-    """M[r0:r1, c0:c1] as a new (contiguous) array."""
-    out = np.empty((r1 - r0, c1 - c0))
-    for i in range(r1 - r0):
-        for j in range(c1 - c0):
-            out[i, j] = M[r0 + i, c0 + j]
-    return out
-
-
-@jit
 def _any_nonzero(M):  # pragma: no cover - compiled
     """Whether M (2-D) has a nonzero entry."""
     for i in range(M.shape[0]):
@@ -140,75 +106,176 @@ def _any_nonzero(M):  # pragma: no cover - compiled
 
 
 @jit
-def _coupled_rows(phi):  # pragma: no cover - compiled
-    """c such that rows c: of phi hold only their diagonal entry (a filter's decoupled Markov
-    states, last in its internal order)."""
-    n = phi.shape[0]
-    c = n
-    while c > 0:
-        i = c - 1
-        for j in range(n):
-            if j != i and phi[i, j] != 0.0:
-                return c
-        c -= 1
-    return c
+def _coupled_t(phi_cc, phi_drv, drv):  # pragma: no cover - compiled
+    """(PT, idx): row p of PT (nc + m, nc) is column idx[p] of Phi_c = [Phi_cc, Phi_cd] (the
+    coupled and the driving columns of the truth's coupled rows)."""
+    nc = phi_cc.shape[0]
+    m = drv.shape[0] if nc > 0 else 0
+    PT = np.empty((nc + m, nc))
+    idx = np.empty(nc + m, dtype=np.int64)
+    for p in range(nc):
+        idx[p] = p
+        for i in range(nc):
+            PT[p, i] = phi_cc[i, p]
+    for a in range(m):
+        idx[nc + a] = nc + drv[a]
+        for i in range(nc):
+            PT[nc + a, i] = phi_drv[i, a]
+    return PT, idx
 
 
 @jit
-def _phi_left_rows(phi, D):  # pragma: no cover - compiled
-    """phi D with the rows of phi's decoupled states (:func:`_coupled_rows`) as scalings: the
-    product's zero terms skipped."""
-    c = _coupled_rows(phi)
-    n, k = D.shape
-    out = np.empty((n, k))
-    if c > 0:
-        G = np.dot(_block(phi, 0, c, 0, n), D)
-        for i in range(c):
-            for j in range(k):
-                out[i, j] = G[i, j]
-    for i in range(c, n):
-        f = phi[i, i]
+def _coupled_right(X, PT, idx, out):  # pragma: no cover - compiled
+    """out (r, nc) = X Phi_c^T for X (r, n): the coupled columns of X Phi^T, each entry the sum
+    over idx in order with X's zero entries skipped (a skipped term adds 0: the receiver's
+    error rows on the INS states, the truth's uncorrelated Markov states), the nonzeros of a
+    row listed first without branches."""
+    nc = PT.shape[1]
+    n_in = idx.shape[0]
+    acc = np.empty(nc)
+    live = np.empty(n_in, dtype=np.int64)
+    for r in range(X.shape[0]):
+        c = 0
+        for p in range(n_in):
+            live[c] = p
+            c += X[r, idx[p]] != 0.0
+        for i in range(nc):
+            acc[i] = 0.0
+        for e in range(c):
+            p = live[e]
+            x = X[r, idx[p]]
+            for i in range(nc):
+                acc[i] += PT[p, i] * x
+        for i in range(nc):
+            out[r, i] = acc[i]
+
+
+@jit
+def _map_rows(ptr, col, val, X, out):  # pragma: no cover - compiled
+    """out (nr, k) = M X for M in sparse rows: as :func:`map_left`, row-axpy (contiguous rows)."""
+    k = X.shape[1]
+    for i in range(ptr.shape[0] - 1):
         for j in range(k):
-            out[i, j] = f * D[i, j]
-    return out
+            out[i, j] = 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            c, w = col[p], val[p]
+            for j in range(k):
+                out[i, j] += w * X[c, j]
 
 
 @jit
-def _apply_h(M, N, phi1, phi2, Tr):  # pragma: no cover - compiled
-    """A_EE M - B_h N (module docstring) for M, N (n1 + n2, k); the Tr terms skipped when Tr
-    is zero (the second filter does not estimate the first filter's output errors) and Phi_2's
-    decoupled rows applied as scalings."""
+def _map_cols(ptr, col, val, X, out):  # pragma: no cover - compiled
+    """out (nr, r) = M X^T for M in sparse rows and X (r, n): out[i, a] = sum_p val X[a, col]."""
+    for i in range(ptr.shape[0] - 1):
+        for a in range(X.shape[0]):
+            x = 0.0
+            for p in range(ptr[i], ptr[i + 1]):
+                x += val[p] * X[a, col[p]]
+            out[i, a] = x
+
+
+@jit
+def _axpy_rows(phi, D, r0, out, o0, n):  # pragma: no cover - compiled
+    """out[o0 + i] = sum_p phi[i, p] D[r0 + p] (i, p < n), row-axpy, phi's zeros skipped."""
+    k = D.shape[1]
+    for i in range(n):
+        for j in range(k):
+            out[o0 + i, j] = 0.0
+        for p in range(n):
+            w = phi[i, p]
+            if w != 0.0:
+                for j in range(k):
+                    out[o0 + i, j] += w * D[r0 + p, j]
+
+
+@jit
+def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
+    """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
+    shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
+    Tr terms only when ``linked``: the second filter estimates the first filter's outputs)."""
     nE, k = M.shape
     n1 = phi1.shape[0]
-    D1 = np.empty((n1, k))
+    n2 = nE - n1
     for i in range(n1):
         for j in range(k):
-            D1[i, j] = M[i, j] - N[i, j]
-    F1 = np.dot(phi1, D1)
-    linked = _any_nonzero(Tr)
-    D2 = np.dot(Tr, _block(M, 0, n1, 0, k)) if linked else np.zeros((nE - n1, k))
-    for i in range(nE - n1):
+            D[i, j] = M[i, j] - N[i, j]
+    _axpy_rows(phi1, D, 0, out, 0, n1)
+    for i in range(n2):
         for j in range(k):
-            D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
-    G2 = _phi_left_rows(phi2, D2)
+            D[n1 + i, j] = 0.0
+        if linked:
+            for p in range(n1):
+                w = Tr[i, p]
+                if w != 0.0:
+                    for j in range(k):
+                        D[n1 + i, j] += w * M[p, j]
+        for j in range(k):
+            D[n1 + i, j] += M[n1 + i, j] - N[n1 + i, j]
+    _axpy_rows(phi2, D, n1, out, n1, n2)
     if linked:
-        _add(G2, np.dot(Tr, F1), -1.0)
-    out = np.empty((nE, k))
-    for i in range(n1):
-        for j in range(k):
-            out[i, j] = F1[i, j]
-    for i in range(nE - n1):
-        for j in range(k):
-            out[n1 + i, j] = G2[i, j]
-    return out
+        acc = np.empty(k)
+        for i in range(n2):
+            for j in range(k):
+                acc[j] = 0.0
+            for p in range(n1):
+                w = Tr[i, p]
+                if w != 0.0:
+                    for j in range(k):
+                        acc[j] += w * out[p, j]
+            for j in range(k):
+                out[n1 + i, j] -= acc[j]
 
 
 @jit
-def _sparse_left(ptr, col, val, X, k):  # pragma: no cover - compiled
-    """M X (k rows) for M in sparse rows."""
-    out = np.empty((k, X.shape[1]))
-    map_left(ptr, col, val, X, out)
-    return out
+def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - compiled
+    """out += W_x (Phi_t Pxx) from its coupled rows Yc and the scaled rows lam_d Pxx[d] (the
+    decoupled rows of Phi_t Pxx, not formed)."""
+    nc = Yc.shape[0]
+    k = Pxx.shape[1]
+    for i in range(ptr.shape[0] - 1):
+        for p in range(ptr[i], ptr[i + 1]):
+            c, w = col[p], val[p]
+            if c < nc:
+                for j in range(k):
+                    out[i, j] += w * Yc[c, j]
+            else:
+                f = lam[c - nc]
+                for j in range(k):
+                    out[i, j] += w * (f * Pxx[c, j])
+
+
+@jit
+def _times_phi_t(X, PT, idx, lam, out):  # pragma: no cover - compiled
+    """out = X Phi_t^T for X (r, n) (out distinct from X): the coupled columns by
+    :func:`_coupled_right`, the others scaled."""
+    nc = PT.shape[1]
+    r, n = X.shape
+    Uc = np.empty((r, nc))
+    _coupled_right(X, PT, idx, Uc)
+    for a in range(r):
+        for i in range(nc):
+            out[a, i] = Uc[a, i]
+        for j in range(n - nc):
+            out[a, nc + j] = X[a, nc + j] * lam[j]
+
+
+@jit
+def _add_map_noise_rows(ptr, col, val, qcc, qcd, qdd, out):  # pragma: no cover - compiled
+    """out (nr, n) += W_x Qd for Qd in block form (qcc, qcd, diag qdd) and W_x in sparse rows."""
+    nc = qcc.shape[0]
+    nd = qdd.shape[0]
+    for i in range(ptr.shape[0] - 1):
+        for p in range(ptr[i], ptr[i + 1]):
+            j, w = col[p], val[p]
+            if j < nc:
+                for a in range(nc):
+                    out[i, a] += w * qcc[j, a]
+                for b in range(nd):
+                    out[i, nc + b] += w * qcd[j, b]
+            else:
+                for a in range(nc):
+                    out[i, a] += w * qcd[a, j - nc]
+                out[i, j] += w * qdd[j - nc]
 
 
 @jit
@@ -232,55 +299,95 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
         W_x and W_s in sparse rows (row i: columns and values ``[ptr[i]:ptr[i + 1]]``).
     d1 : ndarray, shape (n1,)
         The first filter's nominal forcing (zeros when none): e1 += d1, e2 -= Tr d1.
+
+    Notes
+    -----
+    Every product is a loop on the nonzero structure: the truth's coupled rows
+    (:func:`_coupled_left`, :func:`_coupled_right`: only Phi_c's columns, the zeros of the
+    operand skipped, so that the exact zeros of the cascade's blocks, Cov(x_ins, x_gps) and
+    Cov(e1, x_ins), cost nothing), the maps' entries, and Phi_1, Phi_2's nonzeros.
     """
     nt = Pxx.shape[0]
     nE = PEE.shape[0]
     n1 = phi1.shape[0]
-    Y = np.empty((nt, nt))
-    phi_left(phi_cc, phi_drv, drv, lam, Pxx, Y)  # Phi_t Pxx
-    X = _apply_h(PEx, _sparse_left(ws_ptr, ws_col, ws_val, Pxx, nE), phi1, phi2, Tr)
-    _add(X, _sparse_left(wx_ptr, wx_col, wx_val, Y, nE), 1.0)
-    U = np.empty((nE, nt))
-    phi_right_t(PEx, phi_cc, phi_drv, drv, lam, U)  # PEx Phi_t^T
-    V = _apply_h(PEE, _sparse_left(ws_ptr, ws_col, ws_val, _transpose(PEx), nE), phi1, phi2, Tr)
-    _add(V, _sparse_left(wx_ptr, wx_col, wx_val, _transpose(U), nE), 1.0)
+    nc = phi_cc.shape[0]
+    linked = _any_nonzero(Tr)
+    PT, idx = _coupled_t(phi_cc, phi_drv, drv)
+    YcT = np.empty((nt, nc))  # (Phi_c Pxx)^T = Pxx Phi_c^T (Pxx symmetric), Pxx's zeros skipped
+    _coupled_right(Pxx, PT, idx, YcT)
+    Yc = _transpose(YcT)  # the coupled rows of Phi_t Pxx
+    Wk = np.empty((nE, nt))  # W_s Pxx, then W_s (the maps' products)
+    D = np.empty((nE, nt))
+    X = np.empty((nE, nt))
+    # X = W_x (Phi_t Pxx) + h(PEx, W_s Pxx)
+    _map_rows(ws_ptr, ws_col, ws_val, Pxx, Wk)
+    _h_into(PEx, Wk, phi1, phi2, Tr, linked, D, X)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X)
+    # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
+    Uc = np.empty((nE, nc))
+    _coupled_right(PEx, PT, idx, Uc)
+    Ws = np.empty((nE, nE))
+    _map_cols(ws_ptr, ws_col, ws_val, PEx, Ws)
+    DE = np.empty((nE, nE))
+    V = np.empty((nE, nE))
+    _h_into(PEE, Ws, phi1, phi2, Tr, linked, DE, V)
+    for i in range(wx_ptr.shape[0] - 1):
+        for p in range(wx_ptr[i], wx_ptr[i + 1]):
+            c, w = wx_col[p], wx_val[p]
+            if c < nc:
+                for a in range(nE):
+                    V[i, a] += w * Uc[a, c]
+            else:
+                f = lam[c - nc]
+                for a in range(nE):
+                    V[i, a] += w * (PEx[a, c] * f)
     # PEx+ = X Phi_t^T + W_x Qd
-    phi_right_t(X, phi_cc, phi_drv, drv, lam, PEx)
-    QW = np.empty((nt, nE))
-    noise_times_map_t(qcc, qcd, qdd, wx_ptr, wx_col, wx_val, QW)  # Qd W_x^T
-    for i in range(nE):
-        for j in range(nt):
-            PEx[i, j] += QW[j, i]
+    _times_phi_t(X, PT, idx, lam, PEx)
+    _add_map_noise_rows(wx_ptr, wx_col, wx_val, qcc, qcd, qdd, PEx)
     # PEE+ = PEx+ W_x^T + h(V^T, W_s X^T)^T
-    R = _apply_h(_transpose(V), _sparse_left(ws_ptr, ws_col, ws_val, _transpose(X), nE), phi1, phi2, Tr)
-    N = _sparse_left(wx_ptr, wx_col, wx_val, _transpose(PEx), nE)  # (PEx+ W_x^T)^T
+    VT = _transpose(V)
+    _map_cols(ws_ptr, ws_col, ws_val, X, Ws)
+    R = np.empty((nE, nE))
+    _h_into(VT, Ws, phi1, phi2, Tr, linked, DE, R)
+    N = np.empty((nE, nE))
+    _map_cols(wx_ptr, wx_col, wx_val, PEx, N)  # (PEx+ W_x^T)^T
     for i in range(nE):
         for j in range(i + 1):
             x = 0.5 * (N[j, i] + R[j, i] + N[i, j] + R[i, j])
             PEE[i, j] = x
             PEE[j, i] = x
-    # Pxx+ = Phi_t Pxx Phi_t^T + Qd from Y's coupled rows (Phi_c Pxx, computed once)
-    sandwich_from_rows(Pxx, _block(Y, 0, phi_cc.shape[0], 0, nt), phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)
-    # mean
+    # Pxx+ = Phi_t Pxx Phi_t^T + Qd from the coupled rows Yc
+    sandwich_from_rows(Pxx, Yc, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, True)
+    # mean: the same maps on one column
     mx = np.empty((nt, 1))
     mE = np.empty((nE, 1))
     for i in range(nt):
         mx[i, 0] = m[i]
     for i in range(nE):
         mE[i, 0] = m[nt + i]
-    y = np.empty((nt, 1))
-    phi_left(phi_cc, phi_drv, drv, lam, mx, y)
-    new = _apply_h(mE, _sparse_left(ws_ptr, ws_col, ws_val, mx, nE), phi1, phi2, Tr)
-    _add(new, _sparse_left(wx_ptr, wx_col, wx_val, y, nE), 1.0)
-    td = np.dot(Tr, d1)
-    for i in range(nt):
-        m[i] = y[i, 0]
+    yc = np.empty((1, nc))
+    _coupled_right(_transpose(mx), PT, idx, yc)  # Phi_c m_x, as a row
+    yc = _transpose(yc)
+    w1 = np.empty((nE, 1))
+    _map_rows(ws_ptr, ws_col, ws_val, mx, w1)
+    d = np.empty((nE, 1))
+    new = np.empty((nE, 1))
+    _h_into(mE, w1, phi1, phi2, Tr, linked, d, new)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new)
+    for i in range(nc):
+        m[i] = yc[i, 0]
+    for i in range(nt - nc):
+        m[nc + i] = lam[i] * mx[nc + i, 0]
     for i in range(nE):
         m[nt + i] = new[i, 0]
     for i in range(n1):
         m[nt + i] += d1[i]
-    for i in range(nE - n1):
-        m[nt + n1 + i] -= td[i]
+    if linked:
+        for i in range(nE - n1):
+            x = 0.0
+            for p in range(n1):
+                x += Tr[i, p] * d1[p]
+            m[nt + n1 + i] -= x
 
 
 @jit
