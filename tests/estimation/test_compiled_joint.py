@@ -173,3 +173,28 @@ def test_sparse_coupled_row_products_equal_the_dense_ones_bit_for_bit():
     np.testing.assert_allclose(Pee, want_ee, rtol=0, atol=1e-13 * np.max(np.abs(want_ee)))
     np.testing.assert_allclose(Pte, want_te, rtol=0, atol=1e-13 * np.max(np.abs(want_te)))
     np.testing.assert_array_equal(Pee, Pee.T)
+
+
+@needs_numba
+@pytest.mark.parametrize("case", ["combination", "gps-ins-fighter-compact"])
+def test_chunks_run_in_the_background_give_the_same_numbers_bit_for_bit(monkeypatch, case):
+    """The compiled call of a chunk in the pipeline thread while the next chunk is built (the
+    default with two cores) gives the numbers of the calls made in turn, bit for bit, across
+    short chunks and the reset (and jump of M) of the combination case."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from navsofe.estimation import compiled_joint
+
+    if case == "combination":
+        problem, _fd = _combination_module().small_problem()
+        problem.filter.update = "ud"
+    else:
+        problem = _segment(case, 10.0)
+    monkeypatch.setattr(compiled_joint, "CHUNK_EVENTS", 4)
+    runs = []
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for background in (False, True):
+            monkeypatch.setattr(compiled_joint, "pipeline_pool", lambda b=background: pool if b else None)
+            runs.append(run_covariance(problem))
+    assert runs[0].path == runs[1].path == "ud-carried"
+    _assert_same(runs[1], runs[0], rtol=0.0)

@@ -23,6 +23,7 @@ import numpy as np
 from navsofe.estimation.compiled_covariance import DecorrelatedRows, _Chunk, _State, kernel_order
 from navsofe.estimation.covariance import CovarianceResult, _apply_resets, initial_joint
 from navsofe.estimation.discretize import _psd_sqrt
+from navsofe.estimation.kernel_threads import pipeline_pool
 from navsofe.estimation.problem import Prepared, Problem, substeps
 
 __all__ = ["JointFallbackError", "initial_factor", "pattern_maps", "run_joint", "sparse_maps", "sparse_rows"]
@@ -308,6 +309,10 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
             kcache[key] = hit
         return maps.add(hit)
 
+    # the compiled call of a chunk runs in the background while the next chunk is built (the
+    # tables need no covariance; the covariance arrays are touched here only after join())
+    pool = pipeline_pool()
+    running: dict = {"job": None}
     steps: dict[str, list] = {"m0": [], "m1": []}
     sc: dict[str, list] = {"HT": [], "RT": [], "map": []}
     counter = {"isc": 0}
@@ -325,13 +330,27 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         RT = np.array(sc["RT"], dtype=float)
         tr_ptr, f_ids, sc_ptr, H, R, out = ev
         t_ids = np.array(tchunk.tr_ids, dtype=i64)
-        bad["n"] += kernels.run_events_joint(
-            Ptt, Pte, Pee, Wx, We, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
-            np.array(steps["m1"], dtype=i64), *ttab, *ftab, *mp, sc_ptr, H, R, HT, RT,
-            np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
-            fchunk.sc_offset)
+        args = (Ptt, Pte, Pee, Wx, We, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
+                np.array(steps["m1"], dtype=i64), *ttab, *ftab, *mp, sc_ptr, H, R, HT, RT,
+                np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
+                fchunk.sc_offset)
+        join()  # the previous chunk's covariance is this one's start
+        if pool is None:
+            bad["n"] += kernels.run_events_joint(*args)
+            check()
+        else:
+            running["job"] = pool.submit(kernels.run_events_joint, *args)
+
+    def check() -> None:
         if not state.sound():
             raise JointFallbackError("U-D factors out of range")
+
+    def join() -> None:
+        """Wait for the chunk in the background (if any): its count, its factors checked."""
+        job, running["job"] = running["job"], None
+        if job is not None:
+            bad["n"] += job.result()
+            check()
 
     def flush() -> None:
         if fchunk.n_events:
@@ -368,40 +387,46 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         state.set(Pf[np.ix_(q, q)])
 
     t = problem.t0
-    for ev in prep.events:
-        for ts, h in substeps(t, ev.time, prep.step_limit):
-            tr_t, tr_f = prep.transitions(ts, h)
-            fchunk.add_transition(tr_f)
-            tchunk.add_transition(tr_t)
-            steps["m0"].append(kernel_map(ts))
-            steps["m1"].append(kernel_map(ts + h, before=True))
-        t = ev.time
-        jump = False
-        if varying and not ev.reset and prep.map_may_jump(t):
-            jump = not np.array_equal(prep.mapping_at(t, before=True), prep.mapping_at(t))
-        if ev.reset or jump:
-            fchunk.end_event(-1)
-            flush()
-            rt, rf = prep.resets(t) if ev.reset else ([], [])
-            dense_transform(prep.mapping_at(t), prep.mapping_at(t, before=True), rt, rf)
-        for i, comps in ev.updates:
-            Ht, rt_vec, Hs, rs = rows_of(i, t)
-            km = kernel_map(t)
-            for j in range(len(comps)):
-                fchunk.add_scalar(Hs[j], rs[j])
-                sc["HT"].append(Ht[j])
-                sc["RT"].append(rt_vec[j])
-                sc["map"].append(km)
-                counter["isc"] += 1
-        if ev.output is not None:
-            for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
-                drows[ev.output, j] = np.asarray(row)[q]
-        fchunk.end_event(-1 if ev.output is None else ev.output)
-        if fchunk.n_events >= CHUNK_EVENTS or fchunk.n_tables >= CHUNK_EVENTS:
-            flush()
-            if progress is not None:
-                progress(t)
-    flush()
+    try:
+        for ev in prep.events:
+            for ts, h in substeps(t, ev.time, prep.step_limit):
+                tr_t, tr_f = prep.transitions(ts, h)
+                fchunk.add_transition(tr_f)
+                tchunk.add_transition(tr_t)
+                steps["m0"].append(kernel_map(ts))
+                steps["m1"].append(kernel_map(ts + h, before=True))
+            t = ev.time
+            jump = False
+            if varying and not ev.reset and prep.map_may_jump(t):
+                jump = not np.array_equal(prep.mapping_at(t, before=True), prep.mapping_at(t))
+            if ev.reset or jump:
+                fchunk.end_event(-1)
+                flush()
+                join()
+                rt, rf = prep.resets(t) if ev.reset else ([], [])
+                dense_transform(prep.mapping_at(t), prep.mapping_at(t, before=True), rt, rf)
+            for i, comps in ev.updates:
+                Ht, rt_vec, Hs, rs = rows_of(i, t)
+                km = kernel_map(t)
+                for j in range(len(comps)):
+                    fchunk.add_scalar(Hs[j], rs[j])
+                    sc["HT"].append(Ht[j])
+                    sc["RT"].append(rt_vec[j])
+                    sc["map"].append(km)
+                    counter["isc"] += 1
+            if ev.output is not None:
+                for j, (_n, _u, row) in enumerate(prep.derived_rows(t)):
+                    drows[ev.output, j] = np.asarray(row)[q]
+            fchunk.end_event(-1 if ev.output is None else ev.output)
+            if fchunk.n_events >= CHUNK_EVENTS or fchunk.n_tables >= CHUNK_EVENTS:
+                flush()
+                if progress is not None:
+                    progress(t)
+        flush()
+        join()
+    finally:  # an error on the way: the chunk in the background finishes before the caller goes on
+        if running["job"] is not None:
+            running["job"].exception()
     if progress is not None:
         progress(t)
 

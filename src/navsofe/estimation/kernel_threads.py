@@ -16,7 +16,7 @@ import multiprocessing
 import os
 from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["MIN_STEPS_PER_THREAD", "kernel_threads", "prefetch_pool", "run_split"]
+__all__ = ["MIN_STEPS_PER_THREAD", "kernel_threads", "pipeline_pool", "prefetch_pool", "run_split"]
 
 #: fewest steps a thread is given (below this the stack runs in one call)
 MIN_STEPS_PER_THREAD = 32
@@ -83,3 +83,17 @@ def run_split(kernel, k: int, stacked: tuple, shared: tuple, outputs: tuple, ord
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
     for job in jobs:
         job.result()
+
+
+def pipeline_pool() -> ThreadPoolExecutor | None:
+    """One background thread (per process, apart from :func:`prefetch_pool`'s) in which an
+    event loop's compiled kernel runs one chunk of events while the main thread builds the
+    next chunk's tables (:func:`~navsofe.estimation.compiled_joint.run_joint`); None where the
+    kernels get no threads (:func:`kernel_threads`)."""
+    if kernel_threads(1 << 30) <= 1:
+        return None
+    key = (os.getpid(), -1)
+    pool = _POOL.get(key)
+    if pool is None:
+        pool = _POOL[key] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="navsofe-pipeline")
+    return pool
