@@ -605,8 +605,10 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
 
     The gain K = P1 H^T S^-1 (S = H P1 H^T + R, by its Cholesky factor), Joseph form
     P1+ = (I - K H) P1 (I - K H)^T + K R K^T; KE = [K; -Tr K], U = P a^T, S_t = a U + diag(rt),
-    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Returns 1 when
-    S is not positive definite (nothing updated), else 0.
+    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Only the rows
+    of E that KE reaches (the first filter's, and the second filter's that Tr links to it)
+    change, and those rows and columns of PEE. Returns 1 when S is not positive definite
+    (nothing updated), else 0.
     """
     q = H.shape[0]
     n1 = P1.shape[0]
@@ -615,13 +617,31 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
     K = first_gain(P1, H, rf)
     if K.shape[1] == 0:
         return 1
-    KE = np.empty((nE, q))
-    TK = np.dot(Tr, K)
-    for j in range(q):
-        for i in range(n1):
-            KE[i, j] = K[i, j]
-        for i in range(nE - n1):
-            KE[n1 + i, j] = -TK[i, j]
+    rows = np.empty(nE, dtype=np.int64)  # the rows of KE that may be nonzero, and their places
+    pos = np.full(nE, -1, dtype=np.int64)
+    nl = 0
+    for i in range(nE):
+        reach = i < n1
+        if not reach:
+            for p in range(n1):
+                if Tr[i - n1, p] != 0.0:
+                    reach = True
+                    break
+        if reach:
+            rows[nl] = i
+            pos[i] = nl
+            nl += 1
+    KE = np.empty((nl, q))
+    for a in range(nl):
+        i = rows[a]
+        for j in range(q):
+            if i < n1:
+                KE[a, j] = K[i, j]
+            else:
+                x = 0.0
+                for p in range(n1):
+                    x += Tr[i - n1, p] * K[p, j]
+                KE[a, j] = -x
     UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A)  # (P a^T)^T: x and E parts, (q, nt), (q, nE)
     St = np.empty((q, q))
     for i in range(q):
@@ -633,21 +653,33 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
                 x += A[i, nt + p] * UE_T[j, p]
             St[i, j] = x
         St[i, i] += rt[i]
-    _add(PEx, np.dot(KE, UxT), -1.0)
-    KU = np.dot(KE, UE_T)
-    KS = np.dot(np.dot(KE, St), _transpose(KE))
+    KX = np.dot(KE, UxT)  # the products as before, on KE's rows (the same rounding)
+    for a in range(nl):  # PEx -= KE U_x^T
+        i = rows[a]
+        for j in range(nt):
+            PEx[i, j] -= KX[a, j]
+    KU = np.dot(KE, UE_T)  # (nl, nE)
+    KS = np.dot(np.dot(KE, St), _transpose(KE))  # (nl, nl)
     for i in range(nE):
+        pi = pos[i]
         for j in range(i + 1):
-            x = PEE[i, j] - 0.5 * (KU[i, j] + KU[j, i] + KU[j, i] + KU[i, j]) + 0.5 * (KS[i, j] + KS[j, i])
+            pj = pos[j]
+            if pi < 0 and pj < 0:
+                continue
+            kij = KU[pi, j] if pi >= 0 else 0.0
+            kji = KU[pj, i] if pj >= 0 else 0.0
+            sij = KS[pi, pj] if pi >= 0 and pj >= 0 else 0.0
+            sji = KS[pj, pi] if pi >= 0 and pj >= 0 else 0.0
+            x = PEE[i, j] - 0.5 * (kij + kji + kji + kij) + 0.5 * (sij + sji)
             PEE[i, j] = x
             PEE[j, i] = x
     r = np.zeros(q)
     for i in range(q):
         for j in range(nt + nE):
             r[i] += A[i, j] * m[j]
-    for i in range(nE):
+    for a in range(nl):
         x = 0.0
         for j in range(q):
-            x += KE[i, j] * r[j]
-        m[nt + i] -= x
+            x += KE[a, j] * r[j]
+        m[nt + rows[a]] -= x
     return 0
