@@ -192,38 +192,63 @@ def _axpy_rows(phi, D, r0, out, o0, n):  # pragma: no cover - compiled
 def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
     """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
     shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
-    Tr terms only when ``linked``: the second filter estimates the first filter's outputs)."""
+    Tr terms only when ``linked``: the second filter estimates the first filter's outputs);
+    Phi_2's decoupled rows (:func:`_coupled_rows`) as scalings, the dense products by np.dot."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     n2 = nE - n1
+    D1 = np.empty((n1, k))
     for i in range(n1):
         for j in range(k):
-            D[i, j] = M[i, j] - N[i, j]
-    _axpy_rows(phi1, D, 0, out, 0, n1)
+            D1[i, j] = M[i, j] - N[i, j]
+    F1 = np.dot(phi1, D1)
+    D2 = np.dot(Tr, _rows(M, 0, n1)) if linked else np.zeros((n2, k))
     for i in range(n2):
         for j in range(k):
-            D[n1 + i, j] = 0.0
-        if linked:
-            for p in range(n1):
-                w = Tr[i, p]
-                if w != 0.0:
-                    for j in range(k):
-                        D[n1 + i, j] += w * M[p, j]
+            D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
+    c = _coupled_rows(phi2)
+    if c > 0:
+        G = np.dot(_rows(phi2, 0, c), D2)
+        for i in range(c):
+            for j in range(k):
+                out[n1 + i, j] = G[i, j]
+    for i in range(c, n2):
+        f = phi2[i, i]
         for j in range(k):
-            D[n1 + i, j] += M[n1 + i, j] - N[n1 + i, j]
-    _axpy_rows(phi2, D, n1, out, n1, n2)
+            out[n1 + i, j] = f * D2[i, j]
     if linked:
-        acc = np.empty(k)
+        TF = np.dot(Tr, F1)
         for i in range(n2):
             for j in range(k):
-                acc[j] = 0.0
-            for p in range(n1):
-                w = Tr[i, p]
-                if w != 0.0:
-                    for j in range(k):
-                        acc[j] += w * out[p, j]
-            for j in range(k):
-                out[n1 + i, j] -= acc[j]
+                out[n1 + i, j] += -1.0 * TF[i, j]
+    for i in range(n1):
+        for j in range(k):
+            out[i, j] = F1[i, j]
+
+
+@jit
+def _rows(M, r0, r1):  # pragma: no cover - compiled
+    """M[r0:r1] as a new (contiguous) array."""
+    out = np.empty((r1 - r0, M.shape[1]))
+    for i in range(r1 - r0):
+        for j in range(M.shape[1]):
+            out[i, j] = M[r0 + i, j]
+    return out
+
+
+@jit
+def _coupled_rows(phi):  # pragma: no cover - compiled
+    """c such that rows c: of phi hold only their diagonal entry (a filter's decoupled Markov
+    states, last in its internal order)."""
+    n = phi.shape[0]
+    c = n
+    while c > 0:
+        i = c - 1
+        for j in range(n):
+            if j != i and phi[i, j] != 0.0:
+                return c
+        c -= 1
+    return c
 
 
 @jit

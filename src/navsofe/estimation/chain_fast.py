@@ -59,12 +59,24 @@ class _Planned:
     window at a time from its vectorised entries (:func:`~navsofe.estimation.batch_discretize.
     discretize_blocks`, the compiled series: the reference's planned discretiser computes the
     same steps one :class:`~navsofe.estimation.discretize.Transition` at a time, and the
-    step-by-step Van Loan one where only the driver columns change: equal to round-off)."""
+    step-by-step Van Loan one where only the driver columns change: equal to round-off).
+
+    For a model whose ``entries_at`` touches no state (``Dynamics.pure_entries``) the windows
+    are computed ahead in the background (:func:`~navsofe.estimation.kernel_threads.
+    prefetch_pool`): the first one from construction on (while the chain's rows are formed),
+    the next one whenever a window is taken up, so that the discretisation overlaps the
+    compiled steps on the second core (the same numbers: a window is a pure function of its
+    steps)."""
 
     def __init__(self, dynamics, structure, plan, dense: bool, window: int = 256) -> None:
+        from navsofe.estimation.kernel_threads import prefetch_pool
+
         self.dynamics, self.structure, self.dense, self.window = dynamics, structure, dense, window
         self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
         self.lo, self.items, self.index, self.cache = 0, None, np.zeros(0, dtype=np.int64), {}
+        self._pool = prefetch_pool() if getattr(dynamics, "pure_entries", False) else None
+        self._ahead: tuple | None = None  # (first step, future) of the window computed ahead
+        self._start(0)
 
     def __call__(self, k: int) -> tuple:
         """The arrays of step k of the plan: truth (phi_cc, phi_drv, drv, lam, qcc, qcd, qdd), or
@@ -82,24 +94,41 @@ class _Planned:
             self.cache[j] = hit
         return hit
 
+    def _start(self, k: int) -> None:
+        """Start the window from step k in the background (where there is one)."""
+        if self._pool is not None and k < len(self.plan):
+            self._ahead = (k, self._pool.submit(self._window, k))
+
     def _compute(self, k: int) -> None:
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] == k:
+            index, items = ahead[1].result()
+        else:
+            if ahead is not None:  # a window not asked for (steps out of plan order): let it finish
+                ahead[1].result()
+            index, items = self._window(k)
+        self.lo, self.index, self.items, self.cache = k, index, items, {}
+        self._start(k + len(index))
+
+    def _window(self, k: int) -> tuple:
+        """(index, items) of the window from step k: the step -> item map and the kernel arrays
+        (a pure function of the plan's steps: safe in a background thread)."""
         from navsofe.estimation.batch_discretize import blocks_from_entries, discretize_blocks
 
         steps = self.plan[k:k + self.window]
         h = np.ascontiguousarray(steps[:, 1])
         A, B, lam, Qcc, q = blocks_from_entries(self.dynamics.entries_at(steps[:, 0] + 0.5 * h), self.structure)
-        self.index = np.zeros(len(h), dtype=np.int64)
+        index = np.zeros(len(h), dtype=np.int64)
         if _all_equal((A, B, lam, Qcc, q, h)):  # the same model and step throughout: one step
             b = discretize_blocks(*(x[:1] for x in (A, B, lam, Qcc, q, h)))
         else:
-            self.index = np.arange(len(h))
+            index = np.arange(len(h))
             b = _affine_quiet(A, B, lam, Qcc, q, h)
             if b is None:
                 b = discretize_blocks(A, B, lam, Qcc, q, h)
-        self.lo, self.cache = k, {}
         c = self.structure.nc
         if self.dense:
-            K, n = len(h), self.structure.n
+            K, n = len(b.lam), self.structure.n
             Phi = np.zeros((K, n, n))
             Qd = np.zeros((K, n, n))
             Phi[:, :c, :c] = b.phi_cc
@@ -110,12 +139,11 @@ class _Planned:
             Qd[:, :c, c:] = b.qd_cd
             Qd[:, c:, :c] = np.swapaxes(b.qd_cd, 1, 2)
             Qd[:, d, d] = b.qd_dd
-            self.items = (Phi, Qd)
-            return
+            return index, (Phi, Qd)
         drv = np.flatnonzero(np.any(b.phi_cd != 0, axis=(0, 1))).astype(np.int64)
-        self.items = (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
-                      np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
-                      np.ascontiguousarray(b.qd_dd))
+        return index, (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
+                       np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
+                       np.ascontiguousarray(b.qd_dd))
 
 
 def _affine_quiet(A, B, lam, Qcc, q, h):

@@ -351,6 +351,7 @@ class AugmentedMarkov(Dynamics):
         self.lam = np.array([-1.0 / tau for _n, _u, tau, _s in extra])
         self.var = np.array([s * s for _n, _u, _t, s in extra])
         self.time_invariant = base.time_invariant
+        self.pure_entries = bool(getattr(base, "pure_entries", False))  # entries_at reads fixed arrays only
 
     def _pad(self, F, Q):
         n = self.nb + len(self.lam)

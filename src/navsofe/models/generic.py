@@ -137,6 +137,7 @@ class ReducedFilter(Dynamics):
         self.q_add = np.zeros(n) if q_add is None else np.asarray(q_add, float)
         self.p0_override = dict(p0_override or {})
         self.time_invariant = parent.time_invariant
+        self.pure_entries = bool(getattr(parent, "pure_entries", False))  # entries_at reads fixed arrays only
         self._ix = np.ix_(self.keep, self.keep)
         sq = np.sqrt(self.q_scale)
         self._qmul = np.outer(sq, sq)
