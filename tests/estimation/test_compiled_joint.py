@@ -198,3 +198,26 @@ def test_chunks_run_in_the_background_give_the_same_numbers_bit_for_bit(monkeypa
             runs.append(run_covariance(problem))
     assert runs[0].path == runs[1].path == "ud-carried"
     _assert_same(runs[1], runs[0], rtol=0.0)
+
+
+#: composed steps against step by step: the same equations, the products in another order
+COMPOSE_RTOL = 1e-12
+
+
+@needs_numba
+@pytest.mark.parametrize(("name", "t_end"), [
+    ("gps-ins-fighter-reduced-los", 20.0),  # a restriction of the truth, M(t) moving at every step
+    ("gps-ins-fighter-compact", 20.0),  # its own discretisation (added Q), combination states
+])
+def test_an_events_steps_composed_equal_the_steps_one_by_one(monkeypatch, name, t_end):
+    """The two 1 s steps between the fighter's 2 s updates as one joint step of their composed
+    transitions (COMPOSE_STEPS, the default) give the step-by-step numbers to 1e-12."""
+    from navsofe.estimation import compiled_joint
+
+    p = _segment(name, t_end)
+    composed = run_covariance(p)
+    monkeypatch.setattr(compiled_joint, "COMPOSE_STEPS", False)
+    steps = run_covariance(p)
+    assert composed.path == steps.path == "ud-carried"
+    _assert_same(composed, steps, rtol=COMPOSE_RTOL)
+    assert not np.array_equal(composed.sigma_true, steps.sigma_true)  # the composed path was taken

@@ -27,7 +27,12 @@ identity and diagonal rows cost nothing.
            = Pee + k z^T + z k^T,   z = alpha k / 2 - c;
 
 * :func:`run_events_joint`: a block of events (propagations, scalar updates on the joint
-  covariance and on the filter's U-D factors by Bierman's update, output records) in one call.
+  covariance and on the filter's U-D factors by Bierman's update, output records) in one call;
+  with ``compose``, the steps of one event (the fighter's two 1 s steps between its 2 s
+  updates) are one joint step of their composed transitions (:func:`_compose_phi`,
+  :func:`_compose_noise`: Phi = Phi_2 Phi_1, Qd = Phi_2 Qd_1 Phi_2^T + Qd_2, the algebra of
+  :func:`~navsofe.estimation.compose.compose_blocks`; exact, the products in another order:
+  within 2e-13 of step by step), the filter's U-D factors still stepped one step at a time.
 
 The NumPy event loop of :mod:`navsofe.estimation.covariance` computes the same and is the
 reference (and the path without numba).
@@ -287,6 +292,14 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         return nto
 
     @_jit
+    def _row_nonzero(X, c):
+        """1 if row c of X has a nonzero entry, else 0."""
+        for a in range(X.shape[1]):
+            if X[c, a] != 0.0:
+                return 1
+        return 0
+
+    @_jit
     def _qt_column(qcc, qcd, qdd, j, out_idx, out_val):
         """The nonzero entries of column j of Qd (block form); returns their count."""
         nc = qcc.shape[0]
@@ -417,11 +430,25 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         dptr[nf] = nnz
         Z = Pte
         phi_right_t_inplace(Z, fphi_cc, fphi_drv, fdrv, flam)  # Z = Pte Phi_f^T (old Pte not needed again)
+        # D's columns are mostly the truth's random constants a reduced filter drops (no noise:
+        # their rows of the noise parts Ptt and Z are zero; one entry a row of W_x): the rows of
+        # Ptt, Z and W_x that D reaches are classified once (-1: not yet), the zero terms skipped
+        pz = mark  # Ptt row: 0 zero, 1 nonzero (``mark`` is cleared at the next step's start)
+        zz = qi  # Z row: the same
+        for j in range(nt):
+            pz[j] = -1
+            zz[j] = -1
         Yt = np.zeros((max(nr, 1), nt))  # (Ptt D^T)^T on D's rows (Ptt symmetric: its rows), old Ptt
+        ylive = np.zeros(max(nr, 1), dtype=np.bool_)
         for r in range(nr):
             i = rows[r]
             for p in range(dptr[i], dptr[i + 1]):
                 c = dcol[p]
+                if pz[c] < 0:
+                    pz[c] = _row_nonzero(Ptt, c)
+                if pz[c] == 0:
+                    continue
+                ylive[r] = True
                 dv = dval[p]
                 for a in range(nt):
                     Yt[r, a] += dv * Ptt[c, a]
@@ -434,6 +461,10 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             i = rows[r]
             for p in range(dptr[i], dptr[i + 1]):
                 c = dcol[p]
+                if zz[c] < 0:
+                    zz[c] = _row_nonzero(Z, c)
+                if zz[c] == 0:
+                    continue
                 dv = dval[p]
                 for j in range(nf):  # D Pte Phi_f^T and its transpose
                     x = dv * Z[c, j]
@@ -442,6 +473,8 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         for r in range(nr):  # D Ptt D^T, symmetrised
             i = rows[r]
             for s2 in range(r, nr):
+                if not (ylive[r] or ylive[s2]):
+                    continue  # both products zero
                 i2 = rows[s2]
                 acc1 = 0.0
                 for p in range(dptr[i], dptr[i + 1]):
@@ -454,23 +487,157 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                 if s2 != r:
                     Pee[i2, i] += v
         for r in range(nr):
-            i = rows[r]
-            for a in range(nt):
-                Z[a, i] += Yt[r, a]
+            if ylive[r]:
+                i = rows[r]
+                for a in range(nt):
+                    Z[a, i] += Yt[r, a]
         phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Pte, np.empty((nct, nf)), False)  # Pte = Phi_t Z
         # the initial-condition factor: W_e+ = D W_x + Phi_f W_e, W_x+ = Phi_t W_x
         r0 = Wx.shape[1]
         if r0 > 0:
             phi_left_inplace(fphi_cc, fphi_drv, fdrv, flam, We, np.empty((ncf, r0)), False)
+            wn = pz  # W_x row: its count of nonzeros (-1: not yet), listed in wcols where few
+            for j in range(nt):
+                wn[j] = -1
+            wcols = np.empty((nt, r0), dtype=np.int64) if nr > 0 else np.empty((1, 1), dtype=np.int64)
             for r in range(nr):
                 i = rows[r]
                 for p in range(dptr[i], dptr[i + 1]):
                     c = dcol[p]
+                    if wn[c] < 0:
+                        n_c = 0
+                        for b in range(r0):  # branch-free: the column is written, kept where nonzero
+                            wcols[c, n_c] = b
+                            n_c += Wx[c, b] != 0.0
+                        wn[c] = n_c
+                    n_c = wn[c]
+                    if n_c == 0:
+                        continue
                     dv = dval[p]
-                    for b in range(r0):
-                        We[i, b] += dv * Wx[c, b]
+                    if 4 * n_c < r0:
+                        for e in range(n_c):
+                            b = wcols[c, e]
+                            We[i, b] += dv * Wx[c, b]
+                    else:
+                        for b in range(r0):
+                            We[i, b] += dv * Wx[c, b]
             phi_left_inplace(tphi_cc, tphi_drv, tdrv, tlam, Wx, np.empty((nct, r0)), True)
         add_map_noise(Pte, Pee, qcc, qcd, qdd, p1, c1, v1, cp1, cr1, cv1, qi, qv)  # + Qt M1^T, M1 Qt M1^T
+
+    @_jit
+    def _dense_cd(phi_drv, drv, out):
+        """out (nc, nd) = Phi_cd from its driver columns (padding adds zeros to column 0)."""
+        nc, nd = out.shape
+        for i in range(nc):
+            for j in range(nd):
+                out[i, j] = 0.0
+        m = drv.shape[0] if nc > 0 else 0
+        for a in range(m):
+            j = drv[a]
+            for i in range(nc):
+                out[i, j] += phi_drv[i, a]
+
+    @_jit
+    def _compose_phi(A1, B1, l1, A2, B2, l2, A, B, lam):
+        """Phi_2 Phi_1 in block form (:func:`~navsofe.estimation.compose.compose_blocks`):
+        A = A2 A1, B = A2 B1 + B2 diag(l1), lam = l2 l1 (B1, B2, B dense (nc, nd)); each
+        column the same sum in the same order whatever the others (row-axpy form), so that
+        two models sharing a column compose it to the same bits."""
+        nc, nd = B.shape
+        for i in range(nc):
+            for j in range(nc):
+                A[i, j] = 0.0
+            for j in range(nd):
+                B[i, j] = 0.0
+            for p in range(nc):
+                w = A2[i, p]
+                if w != 0.0:
+                    for j in range(nc):
+                        A[i, j] += w * A1[p, j]
+                    for j in range(nd):
+                        B[i, j] += w * B1[p, j]
+            for j in range(nd):
+                B[i, j] += B2[i, j] * l1[j]
+        for j in range(nd):
+            lam[j] = l2[j] * l1[j]
+
+    @_jit
+    def _compose_noise(A2, B2, l2, Q1, S1, d1, Q2, S2, d2, Q, S, d, X, Y):
+        """Qd of step 1 then step 2: Phi_2 Qd_1 Phi_2^T + Qd_2 in block form (Q: CC, S: CD,
+        d: DD diagonal; :func:`~navsofe.estimation.compose.compose_blocks`), with
+        X = A2 Q1 + B2 S1^T, Y = A2 S1 + B2 diag(d1) (work arrays (nc, nc), (nc, nd)):
+        Q = X A2^T + Y B2^T + Q2 (symmetrised), S = Y diag(l2) + S2, d = l2^2 d1 + d2; the
+        diagonal states without noise in step 1 (a zero column of Y) skipped."""
+        nc, nd = S.shape
+        noisy = np.empty(nd, dtype=np.int64)
+        nn = 0
+        for j in range(nd):
+            live = d1[j] != 0.0
+            if not live:
+                for i in range(nc):
+                    if S1[i, j] != 0.0:
+                        live = True
+                        break
+            if live:
+                noisy[nn] = j
+                nn += 1
+        for i in range(nc):
+            for k in range(nc):
+                acc = 0.0
+                for p in range(nc):
+                    acc += A2[i, p] * Q1[p, k]
+                for e in range(nn):
+                    j = noisy[e]
+                    acc += B2[i, j] * S1[k, j]
+                X[i, k] = acc
+            for j in range(nd):
+                Y[i, j] = 0.0
+            for p in range(nc):
+                w = A2[i, p]
+                if w != 0.0:
+                    for e in range(nn):
+                        j = noisy[e]
+                        Y[i, j] += w * S1[p, j]
+            for e in range(nn):
+                j = noisy[e]
+                Y[i, j] += B2[i, j] * d1[j]
+        for i in range(nc):
+            for k in range(nc):
+                acc = 0.0
+                for p in range(nc):
+                    acc += X[i, p] * A2[k, p]
+                for e in range(nn):
+                    j = noisy[e]
+                    acc += Y[i, j] * B2[k, j]
+                Q[i, k] = acc
+        for i in range(nc):
+            for k in range(i, nc):
+                v = 0.5 * (Q[i, k] + Q[k, i]) + 0.5 * (Q2[i, k] + Q2[k, i])
+                Q[i, k] = v
+                Q[k, i] = v
+            for j in range(nd):
+                S[i, j] = Y[i, j] * l2[j] + S2[i, j]
+        for j in range(nd):
+            d[j] = l2[j] * l2[j] * d1[j] + d2[j]
+
+    @_jit
+    def _drivers(B):
+        """(phi_drv, drv) of a dense Phi_cd (nc, nd): its nonzero columns."""
+        nc, nd = B.shape
+        cols = np.empty(nd, dtype=np.int64)
+        m = 0
+        for j in range(nd):
+            for i in range(nc):
+                if B[i, j] != 0.0:
+                    cols[m] = j
+                    m += 1
+                    break
+        drv = cols[:m].copy()
+        out = np.empty((nc, m))
+        for a in range(m):
+            for i in range(nc):
+                out[i, a] = B[i, drv[a]]
+        return out, drv
 
     @_jit
     def joint_update(Ptt, Pte, Pee, Wx, We, h, k, ht, rt, ptr, col, val, g, u, w, pg, ph, vw):
@@ -550,7 +717,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
                          tphi_cc, tphi_drv, tdrv, tlam, qcc, qcd, qdd,
                          fphi_cc, fphi_drv, fdrv, flam, ilam, S, G, gq, nS,
                          mptr, mcol, mval, mcptr, mcrow, mcval, sc_ptr, H, R, HT, RT, sc_map,
-                         out_idx, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true, sc_offset):
+                         out_idx, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true, sc_offset, compose):
         """Events e = 0..E-1: steps tr_ptr[e]:tr_ptr[e+1] (truth table t_ids, filter table
         f_ids, maps m0_ids / m1_ids at the step's ends), then scalar updates sc_ptr[e]:
         sc_ptr[e+1] (filter rows H, R in kernel order, truth rows HT, RT, the map sc_map at
@@ -576,17 +743,81 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
         vw = np.empty(max(Wx.shape[1], 1))
         acc = np.empty(nf)
         bad = 0
+        nct = tphi_cc.shape[1]
+        ndt = tlam.shape[1]
+        ncf = fphi_cc.shape[1]
+        ndf = flam.shape[1]
+        # the composed transitions of an event's steps (two sets: the running one and the next)
+        cA = np.empty((2, nct, nct))
+        cB = np.empty((2, nct, ndt))
+        cl = np.empty((2, ndt))
+        cQ = np.empty((2, nct, nct))
+        cS = np.empty((2, nct, ndt))
+        cd = np.empty((2, ndt))
+        fA = np.empty((2, ncf, ncf))
+        fB = np.empty((2, ncf, ndf))
+        fl = np.empty((2, ndf))
+        Bt = np.empty((nct, ndt))
+        Bf = np.empty((ncf, ndf))
+        Xw = np.empty((nct, nct))
+        Yw = np.empty((nct, ndt))
         for e in range(tr_ptr.shape[0] - 1):
-            for s in range(tr_ptr[e], tr_ptr[e + 1]):
-                tt = t_ids[s]
-                ft = f_ids[s]
-                k0 = m0_ids[s]
-                k1 = m1_ids[s]
-                joint_step(Ptt, Pte, Pee, Wx, We, tphi_cc[tt], tphi_drv[tt], tdrv[tt], tlam[tt], qcc[tt], qcd[tt], qdd[tt],
-                           fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], mptr[k0], mcol[k0], mval[k0],
+            s_lo = tr_ptr[e]
+            s_hi = tr_ptr[e + 1]
+            if compose and s_hi - s_lo > 1:
+                # one joint step over the event's steps (no update, output or jump of M between
+                # them: e(t_end) = M_end x - x_hat is D x + Phi_f e + M_end w with D = M_end Phi_t
+                # - Phi_f M_start of the composed Phi_t, Phi_f, Qt); the filter's U-D factors step by step
+                cur = 0
+                for s in range(s_lo, s_hi):
+                    tt = t_ids[s]
+                    ft = f_ids[s]
+                    if s == s_lo:
+                        for i in range(nct):
+                            for j in range(nct):
+                                cA[0, i, j] = tphi_cc[tt, i, j]
+                                cQ[0, i, j] = qcc[tt, i, j]
+                            for j in range(ndt):
+                                cS[0, i, j] = qcd[tt, i, j]
+                        _dense_cd(tphi_drv[tt], tdrv[tt], cB[0])
+                        for j in range(ndt):
+                            cl[0, j] = tlam[tt, j]
+                            cd[0, j] = qdd[tt, j]
+                        for i in range(ncf):
+                            for j in range(ncf):
+                                fA[0, i, j] = fphi_cc[ft, i, j]
+                        _dense_cd(fphi_drv[ft], fdrv[ft], fB[0])
+                        for j in range(ndf):
+                            fl[0, j] = flam[ft, j]
+                    else:
+                        nxt = 1 - cur
+                        _dense_cd(tphi_drv[tt], tdrv[tt], Bt)
+                        _compose_noise(tphi_cc[tt], Bt, tlam[tt], cQ[cur], cS[cur], cd[cur], qcc[tt], qcd[tt], qdd[tt],
+                                       cQ[nxt], cS[nxt], cd[nxt], Xw, Yw)
+                        _compose_phi(cA[cur], cB[cur], cl[cur], tphi_cc[tt], Bt, tlam[tt], cA[nxt], cB[nxt], cl[nxt])
+                        _dense_cd(fphi_drv[ft], fdrv[ft], Bf)
+                        _compose_phi(fA[cur], fB[cur], fl[cur], fphi_cc[ft], Bf, flam[ft], fA[nxt], fB[nxt], fl[nxt])
+                        cur = nxt
+                    _ud_time_update(L, d, nc, fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], ilam[ft], S[ft], G[ft],
+                                    gq[ft], nS[ft], a)
+                t_drv_v, t_drv = _drivers(cB[cur])
+                f_drv_v, f_drv = _drivers(fB[cur])
+                k0 = m0_ids[s_lo]
+                k1 = m1_ids[s_hi - 1]
+                joint_step(Ptt, Pte, Pee, Wx, We, cA[cur], t_drv_v, t_drv, cl[cur], cQ[cur], cS[cur], cd[cur],
+                           fA[cur], f_drv_v, f_drv, fl[cur], mptr[k0], mcol[k0], mval[k0],
                            mptr[k1], mcol[k1], mval[k1], mcptr[k1], mcrow[k1], mcval[k1], work, iwork)
-                _ud_time_update(L, d, nc, fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], ilam[ft], S[ft], G[ft],
-                                gq[ft], nS[ft], a)
+            else:
+                for s in range(s_lo, s_hi):
+                    tt = t_ids[s]
+                    ft = f_ids[s]
+                    k0 = m0_ids[s]
+                    k1 = m1_ids[s]
+                    joint_step(Ptt, Pte, Pee, Wx, We, tphi_cc[tt], tphi_drv[tt], tdrv[tt], tlam[tt], qcc[tt], qcd[tt],
+                               qdd[tt], fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], mptr[k0], mcol[k0], mval[k0],
+                               mptr[k1], mcol[k1], mval[k1], mcptr[k1], mcrow[k1], mcval[k1], work, iwork)
+                    _ud_time_update(L, d, nc, fphi_cc[ft], fphi_drv[ft], fdrv[ft], flam[ft], ilam[ft], S[ft], G[ft],
+                                    gq[ft], nS[ft], a)
             for s in range(sc_ptr[e], sc_ptr[e + 1]):
                 val = bierman_rows(L, d, H[s], R[s], f, v, b, nz)
                 if val <= 0.0:

@@ -30,6 +30,9 @@ __all__ = ["JointFallbackError", "initial_factor", "pattern_maps", "run_joint", 
 
 #: events per compiled call
 CHUNK_EVENTS = 256
+#: the steps of one event (no update, output or jump between them) taken as one joint step of
+#: their composed transitions (docs/engine.md, "The compiled joint loop"); False: step by step
+COMPOSE_STEPS = True
 
 
 class JointFallbackError(Exception):
@@ -333,7 +336,7 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         args = (Ptt, Pte, Pee, Wx, We, state.L, state.d, c, tr_ptr, t_ids, f_ids, np.array(steps["m0"], dtype=i64),
                 np.array(steps["m1"], dtype=i64), *ttab, *ftab, *mp, sc_ptr, H, R, HT, RT,
                 np.array(sc["map"], dtype=i64), out, drows, sig_f, sig_t, dsig_f, dsig_t, res_sig, res_true,
-                fchunk.sc_offset)
+                fchunk.sc_offset, COMPOSE_STEPS)
         join()  # the previous chunk's covariance is this one's start
         if pool is None:
             bad["n"] += kernels.run_events_joint(*args)
