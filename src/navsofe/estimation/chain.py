@@ -235,19 +235,29 @@ class _Chain:
         self.step_limit = p1.dt
         if p1.merge_steps and tdyn.time_invariant and p1.filter.system.dynamics.time_invariant and d2.time_invariant:
             self.step_limit = float("inf")
-        self.planned2 = None
-        if p1.discretization == "series" and not d2.time_invariant:
+        #: the second filter's planned discretiser, made at the first :meth:`second_transition`
+        #: (the compiled path discretises along its own plan and never asks)
+        self._planned2_pending = p1.discretization == "series" and not d2.time_invariant
+        self._planned2 = None
+        self.derived2 = None
+
+    @property
+    def planned2(self):
+        """The second filter's :class:`~navsofe.estimation.batch_discretize.PlannedDiscretizer`
+        along the chain's steps (a time-varying model, numba), else None; made on first use."""
+        if self._planned2_pending:
+            self._planned2_pending = False
             from navsofe._numba import HAVE_NUMBA
             from navsofe.estimation.batch_discretize import PlannedDiscretizer
 
             if HAVE_NUMBA:
                 plan = []
-                t = p1.t0
+                t = self.prep.problem.t0
                 for tev, *_ in self.events:
                     plan.extend(substeps(t, tev, self.step_limit))
                     t = tev
-                self.planned2 = PlannedDiscretizer(d2, self.s2, self.disc2, plan)
-        self.derived2 = None
+                self._planned2 = PlannedDiscretizer(self.d2, self.s2, self.disc2, plan)
+        return self._planned2
 
     def _timeline(self):
         """[(time, Event of the first problem or None, [(j, comps)] of the second filter)]."""

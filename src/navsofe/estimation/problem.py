@@ -266,8 +266,9 @@ class Prepared:
         #: the filter's transitions cut from the truth's (a reduced filter without retuning)
         self.shared = RestrictedTransitions.build(problem, self.st, self.sf)
         planned = problem.discretization == "series" or problem.time_rule != "midpoint"
-        if planned and not (tdyn.time_invariant and fdyn.time_invariant):
-            self._plan_time_varying(tdyn, fdyn)
+        #: the planned discretisers are made at the first :meth:`transitions` (a chain's compiled
+        #: path discretises along its own plan and never asks)
+        self._plan_pending = planned and not (tdyn.time_invariant and fdyn.time_invariant)
 
     def _plan_time_varying(self, tdyn, fdyn) -> None:
         """Discretise the time-varying models a window of planned steps at a time (compiled;
@@ -309,10 +310,10 @@ class Prepared:
         for k, t in enumerate(self.output_times.tolist()):
             ev(t).output = k
         for i, (mt, _mf) in enumerate(self.pairs):
-            for t in mt.schedule.times_in(p.t0, p.t_end).tolist():
-                if t <= p.t0 + 1e-9 and t < p.t_end:  # no update at the initial instant
-                    continue
-                comps = mt.components(t)
+            times = [t for t in mt.schedule.times_in(p.t0, p.t_end).tolist()
+                     if not (t <= p.t0 + 1e-9 and t < p.t_end)]  # no update at the initial instant
+            many = getattr(mt, "components_at", None)  # all epochs at once (the GPS channels)
+            for t, comps in zip(times, many(times) if many is not None else map(mt.components, times), strict=True):
                 if comps:
                     ev(t).updates.append((i, comps))
         resets = set(p.truth.dynamics.reset_times()) | set(p.filter.system.dynamics.reset_times())
@@ -334,6 +335,9 @@ class Prepared:
     def transitions(self, t: float, h: float) -> tuple[Transition, Transition]:
         """Truth and filter transitions over [t, t+h], models evaluated at the midpoint."""
         tm = t + 0.5 * h
+        if self._plan_pending:
+            self._plan_pending = False
+            self._plan_time_varying(self.problem.truth.dynamics, self.problem.filter.system.dynamics)
         if self._planned_t is not None:
             tr_t = self._planned_t(t, h)
         else:

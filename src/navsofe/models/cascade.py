@@ -175,11 +175,16 @@ def _indicated_pinv(nominal: NominalTrajectory, times) -> np.ndarray:
     last = nominal.__dict__.get("_indicated_pinv")
     if last is not None and last[0] == key:
         return last[1]
-    rows = np.array([nominal.at(float(t)) for t in times]).reshape(-1, 7)
-    _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
+    _r, _v, J_r, J_v = ins_indicated_nominal_many(nominal.at_many(times))
     pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))
     nominal._indicated_pinv = (key, pinv)
     return pinv
+
+
+def _parent_components_at(parent: Measurement, times) -> list[list[str]]:
+    """The parent's components at many times (its ``components_at`` where it has it)."""
+    many = getattr(parent, "components_at", None)
+    return many(times) if many is not None else [parent.components(t) for t in times]
 
 
 def _padded_parent_rows(parent: Measurement, times):
@@ -187,6 +192,18 @@ def _padded_parent_rows(parent: Measurement, times):
     where it has no such batch."""
     f = getattr(parent, "padded_jacobians", None)
     return None if f is None else f(times)
+
+
+def _padded_parent_mask(parent: Measurement, times, padded: tuple) -> np.ndarray:
+    """(K, n_channels) True at the active channels of the parent's padded rows ``padded`` (its
+    ``padded_mask`` where it has it)."""
+    f = getattr(parent, "padded_mask", None)
+    if f is not None:
+        return f(times)
+    mask = np.zeros(padded[0].shape[:2], dtype=bool)
+    for k, ch in enumerate(padded[1]):
+        mask[k, ch] = True
+    return mask
 
 
 class ReceiverTruthMeasurement(Measurement):
@@ -204,6 +221,10 @@ class ReceiverTruthMeasurement(Measurement):
 
     def components(self, t: float) -> list[str]:
         return self.parent.components(t)
+
+    def components_at(self, times) -> list[list[str]]:
+        """:meth:`components` at many times (the parent's ``components_at`` where it has it)."""
+        return _parent_components_at(self.parent, times)
 
     def jacobian(self, x, t):
         H = np.array(_parent_rows(self.parent, t))
@@ -266,6 +287,10 @@ class ReceiverMeasurement(Measurement):
     def components(self, t: float) -> list[str]:
         return self.parent.components(t)
 
+    def components_at(self, times) -> list[list[str]]:
+        """:meth:`components` at many times (the parent's ``components_at`` where it has it)."""
+        return _parent_components_at(self.parent, times)
+
     def jacobian(self, x, t):
         H = np.atleast_2d(_parent_rows(self.parent, t))
         out = np.zeros((H.shape[0], 8))
@@ -298,11 +323,8 @@ class ReceiverMeasurement(Measurement):
         padded = _padded_parent_rows(self.parent, times)
         if padded is None:
             return None
-        H, active = padded
-        mask = np.zeros(H.shape[:2], dtype=bool)
-        for k, ch in enumerate(active):
-            mask[k, ch] = True
-        return self._padded_rows(H, times)[mask], np.array([len(ch) for ch in active], dtype=np.int64)
+        mask = _padded_parent_mask(self.parent, times, padded)
+        return self._padded_rows(padded[0], times)[mask], mask.sum(axis=1).astype(np.int64)
 
     def stacked_noise(self, times) -> np.ndarray | None:
         """The stacked noise diagonals (None where the parent has none)."""

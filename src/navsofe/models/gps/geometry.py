@@ -97,6 +97,31 @@ class NominalTrajectory:
         self._cache[t] = row
         return row
 
+    def at_many(self, times) -> np.ndarray:
+        """:meth:`at` at many times at once, (k, 7): the same values (the same interpolation,
+        elementwise), without filling :meth:`at`'s cache.
+
+        Parameters
+        ----------
+        times : array_like
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            (lat, lon, alt, alpha, Vx, Vy, Vz) per time.
+        """
+        t = np.asarray(times, dtype=float).reshape(-1)
+        if len(self.t) == 1:
+            return np.repeat(self._cols[:1], len(t), axis=0)
+        i = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
+        w = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
+        rows = (1.0 - w)[:, None] * self._cols[i] + w[:, None] * self._cols[i + 1]
+        rows = np.where((w == 0.0)[:, None], self._cols[i], rows)
+        rows[t <= self.t[0]] = self._cols[0]
+        rows[t >= self.t[-1]] = self._cols[-1]
+        return rows
+
     def ecef(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True receiver position and Earth-relative velocity in GPS ECEF at t [m, m/s]."""
         row = self.at(t)
@@ -116,7 +141,23 @@ class NominalTrajectory:
     def ecef_many(self, times) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`ecef` at many times at once, (r (k, 3), v (k, 3)) [m, m/s]: the same values
         (elementwise and stacked 3x3 products), and the rows enter :meth:`ecef`'s cache."""
-        rows = np.array([self.at(float(t)) for t in times]).reshape(-1, 7)
+        return self.ecef_of_rows(np.array([self.at(float(t)) for t in times]).reshape(-1, 7))
+
+    def ecef_of_rows(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`ecef_many` of nominal rows (k, 7) (:meth:`at` or :meth:`at_many`), the rows
+        entering :meth:`ecef`'s cache alike.
+
+        Parameters
+        ----------
+        rows : numpy.ndarray
+            (lat, lon, alt, alpha, Vx, Vy, Vz) per time.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            r (k, 3) [m], v (k, 3) [m/s], read-only.
+        """
+        rows = np.asarray(rows, dtype=float).reshape(-1, 7)
         r = earth.geodetic_to_ecef(rows[:, 0], rows[:, 1], rows[:, 2])
         v = (dcm_gps_from_true(rows[:, 0], rows[:, 1], rows[:, 3]) @ rows[:, 4:7, None])[:, :, 0]
         r.setflags(write=False)

@@ -51,6 +51,7 @@ from navsofe.gnss.geometry import elevation_azimuth
 from navsofe.models.base import LinearMeasurement
 
 from . import parameters as par
+from .channel_geometry import ChannelGeometry
 from .geometry import INS_LOCAL, ins_indicated, ins_indicated_nominal, ins_indicated_nominal_many
 from .model import GPSErrorDynamics
 
@@ -106,52 +107,33 @@ class ChannelMeasurement(Measurement):
             np.array([states.index(f"{gps_prefix}.ch{k}.bias") for k in range(1, nc + 1)])
             if gps.bias_drift else None
         )
-        #: t -> geometry, shared by the channel measurements of one GPS model (it depends on t only)
+        #: the channel geometry at schedule epochs, as arrays over epochs, and t -> the
+        #: geometry tuple: shared by the channel measurements of one GPS model (t only)
+        self._table: ChannelGeometry = gps.__dict__.get("_channel_table") or gps.__dict__.setdefault(
+            "_channel_table", ChannelGeometry(gps))
         self._geo: dict[float, tuple] = gps.__dict__.setdefault("_channel_geometry", {})
         self._h_nominal: dict[float, np.ndarray] = {}
 
     # -- geometry at one time, cached --
-    #: schedule epochs whose geometry is computed together on a cache miss
-    PREFETCH = 256
-    #: epochs whose geometry is kept (a run's epochs are visited by its time line, then by the rows)
+    #: epochs whose geometry tuple is kept (a run's epochs are visited by its time line, then by the rows)
     GEOMETRY_CACHE = 16384
 
     def geometry(self, t: float) -> tuple:
-        """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t."""
+        """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t: from the model's
+        :class:`~navsofe.models.gps.channel_geometry.ChannelGeometry` at a schedule epoch (the
+        next epochs computed together on a miss), else computed alone."""
         t = float(t)
         hit = self._geo.get(t)
         if hit is not None:
             return hit
-        self._prefetch(t)
-        hit = self._geo.get(t)
-        if hit is not None:
-            return hit
-        return self._geometry_one(t)
-
-    def _prefetch(self, t: float) -> None:
-        """Geometry of the next schedule epochs from t on (t among them), satellites in one
-        vectorised call (:meth:`GPSErrorDynamics.satellites_many`)."""
-        nom = self.gps.nominal
-        period = self.schedule.period
-        if self.schedule.times is not None or not period:
-            return
-        times = self.schedule.times_in(t, min(nom.end, t + period * (self.PREFETCH - 1)))
-        times = [float(x) for x in times if x >= t - 1e-9]
-        if not times or abs(times[0] - t) > 1e-9:
-            return
-        times[0] = t
-        sats = np.array([self.gps.channel_satellites(x) for x in times])
-        rows = [nom.at(x) for x in times]
-        r_all, v_all = nom.ecef_many(times)
-        rv = list(zip(r_all, v_all, strict=True))
-        r = np.array(r_all)
-        s_all, sd_all = self.gps.satellites_many(np.array(times), sats, r)
+        k = self._table.find(t, self.schedule)
+        if k is None:
+            return self._geometry_one(t)
+        hit = self._table.epoch(k)
         if len(self._geo) > self.GEOMETRY_CACHE:
             self._geo.clear()
-        for k, x in enumerate(times):
-            ch = np.nonzero(sats[k] >= 0)[0]
-            geo = (ch, rows[k], rv[k][0], rv[k][1], s_all[k, ch], sd_all[k, ch])
-            self._geo[x] = self._geo[round(x, 9)] = geo  # the engine's event times are rounded
+        self._geo[t] = hit
+        return hit
 
     def _geometry_one(self, t: float) -> tuple:
         sats = self.gps.channel_satellites(t)
@@ -167,6 +149,31 @@ class ChannelMeasurement(Measurement):
 
     def components(self, t: float) -> list[str]:
         return [f"ch{c + 1}" for c in self.geometry(t)[0]]
+
+    def components_at(self, times) -> list[list[str]]:
+        """:meth:`components` at many times (the time line), from the geometry tables.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s], visited in order.
+
+        Returns
+        -------
+        list of list of str
+            The active channels' names at each time.
+        """
+        times = [float(t) for t in times]
+        idx = self._table.rows_of(times, self.schedule)
+        if not len(idx):
+            return []
+        active = self._table.tables()[0][idx] >= 0
+        codes = (active * (1 << np.arange(active.shape[1]))).sum(axis=1)
+        names: dict[int, list[str]] = {}
+        for c in np.unique(codes).tolist():
+            names[c] = [f"ch{j + 1}" for j in range(active.shape[1]) if c >> j & 1]
+        return [list(names[c]) if k >= 0 else self.components(t)
+                for t, k, c in zip(times, idx.tolist(), codes.tolist(), strict=True)]
 
     def mapping_factors(self, t: float) -> dict[str, np.ndarray]:
         """g(E) of the elevation-mapped states (iono, tropo, mp) for the active channels at t."""
@@ -304,14 +311,16 @@ class ChannelMeasurement(Measurement):
     def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
         """The rows of :meth:`jacobians_at` stacked, (H (R, n), rows per time (K,)), or None where
         :attr:`batch_rows` is False."""
-        padded = self.padded_jacobians(times)
-        if padded is None:
+        mask = self.padded_mask(times)
+        if mask is None:
             return None
-        H, active = padded
-        return H[_active_mask(H, active)], np.array([len(ch) for ch in active], dtype=np.int64)
+        return self._last_padded[1][0][mask], mask.sum(axis=1).astype(np.int64)
 
     def stacked_noise(self, times) -> np.ndarray:
         """The diagonals of :meth:`diagonal_noise_at` stacked (R,) [m^2]."""
+        mask = self.padded_mask(times)
+        if mask is not None:
+            return np.full(int(mask.sum()), self.noise_variance())
         return np.concatenate(self.diagonal_noise_at(times)) if len(times) else np.zeros(0)
 
     def diagonal_noise_at(self, times) -> list[np.ndarray]:
@@ -333,30 +342,43 @@ class ChannelMeasurement(Measurement):
         if last is not None and last[0] == key:
             return last[1]
         nch, K = self.gps.n_channels, len(times)
-        s, sd = np.zeros((K, nch, 3)), np.zeros((K, nch, 3))
-        rows = np.empty((K, 7))
-        active = []
-        for k, t in enumerate(times):
-            ch, row, _r, _v, sk, sdk = self.geometry(t)
-            s[k, ch], sd[k, ch], rows[k] = sk, sdk, row
-            active.append(ch)
+        idx = self._table.rows_of(times, self.schedule)
+        if K and np.all(idx >= 0):  # every epoch in the tables: gathered at once
+            sats, rows, _r, _v, s, sd = (x[idx] for x in self._table.tables())
+            idle = sats < 0
+            sd[idle] = 0.0
+        else:
+            s, sd = np.zeros((K, nch, 3)), np.zeros((K, nch, 3))
+            rows = np.empty((K, 7))
+            idle = np.ones((K, nch), dtype=bool)
+            for k, t in enumerate(times):
+                ch, row, _r, _v, sk, sdk = self.geometry(t)
+                s[k, ch], sd[k, ch], rows[k], idle[k, ch] = sk, sdk, row, False
+        active = [np.flatnonzero(~m) for m in idle]
         r_ins, v_ins, J_r, J_v = ins_indicated_nominal_many(rows)
-        idle = np.ones((K, nch), dtype=bool)
-        for k, ch in enumerate(active):
-            idle[k, ch] = False
         s[idle] = (2.0 * r_ins[:, None, :] + 1.0).repeat(nch, axis=1)[idle]  # any finite direction (dropped)
         H_ins, hs = self._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, 0.0, None)
         out = (self._assemble(H_ins, hs, np.arange(nch), (K,), times[0] if K else 0.0), active)
-        self._last_padded = (key, out)
+        self._last_padded = (key, out, ~idle)
         return out
 
+    def padded_mask(self, times) -> np.ndarray | None:
+        """(K, n_channels) True at the active channels of each time: the rows of
+        :meth:`padded_jacobians` kept (None where :attr:`batch_rows` is False).
 
-def _active_mask(H: np.ndarray, active: list[np.ndarray]) -> np.ndarray:
-    """(K, n_channels) True at the active channels of each time (rows of a padded H)."""
-    mask = np.zeros(H.shape[:2], dtype=bool)
-    for k, ch in enumerate(active):
-        mask[k, ch] = True
-    return mask
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray or None
+            The mask.
+        """
+        if self.padded_jacobians(times) is None:
+            return None
+        return self._last_padded[2]
 
 
 class Pseudorange(ChannelMeasurement):

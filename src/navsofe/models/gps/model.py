@@ -320,6 +320,23 @@ class GPSErrorDynamics(Dynamics):
         """Constellation index of the satellite on each channel at t (-1: idle)."""
         return self.sat_index[self._grid_index(t)]
 
+    def channel_satellites_many(self, times) -> np.ndarray:
+        """:meth:`channel_satellites` at many times at once (k, n_channels), the same grid rule.
+
+        Parameters
+        ----------
+        times : array_like
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Constellation index per time and channel (-1: idle).
+        """
+        x = (np.asarray(times, dtype=float).reshape(-1) - self.grid_t0) / self.grid_dt
+        k = np.clip(np.floor(x + 1e-6).astype(int), 0, len(self.grid) - 1)
+        return self.sat_index[k]
+
     def channel_prns(self, t: float) -> np.ndarray:
         return self.selection["prn"].values[self._grid_index(t)]
 
