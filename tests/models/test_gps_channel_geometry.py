@@ -82,3 +82,34 @@ def test_components_of_many_times(fighter):
         if hasattr(m, "components_at"):
             times = [float(t) for t in m.schedule.times_in(800.0, 900.0)] + [850.5]
             assert m.components_at(times) == [m.components(t) for t in times]
+
+
+def test_compact_rows_equal_the_assembled_rows():
+    """The rows of many epochs on the columns they touch (``compact_rows``, ``stacked_columns``)
+    equal, bit for bit, every channel's full row assembled as before (``_assemble``), and the
+    cascade receiver's rows on them equal its dense stacked rows."""
+    from navsofe.models.gps.geometry import ins_indicated_nominal_many
+    from navsofe.scenarios.cascade import build_chain
+
+    chain = build_chain(navsofe.load_scenario("gps-ins-cascaded-fighter"))
+    for mt, mf in chain.first.active_measurements():
+        m = mt.parent
+        times = [float(t) for t in m.schedule.times_in(840.0, 900.0)]  # a satellite change at 862 s
+        cols, V, active = m.compact_rows(times)
+        geo = [m.geometry(t) for t in times]
+        nch = m.gps.n_channels
+        s, sd = np.zeros((len(times), nch, 3)), np.zeros((len(times), nch, 3))
+        idle = np.ones((len(times), nch), dtype=bool)
+        for k, (ch, _row, _r, _v, sk, sdk) in enumerate(geo):
+            s[k, ch], sd[k, ch], idle[k, ch] = sk, sdk, False
+        r_ins, v_ins, J_r, J_v = ins_indicated_nominal_many(np.array([g[1] for g in geo]))
+        s[idle] = (2.0 * r_ins[:, None, :] + 1.0).repeat(nch, axis=1)[idle]
+        H_ins, hs = m._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, 0.0, None)
+        H = m._assemble(H_ins, hs, np.arange(nch), (len(times),), times[0])
+        assert np.array_equal(active, ~idle)
+        assert not np.any(np.delete(H, cols, axis=-1)) and np.array_equal(H[..., cols], V)
+        for w in (mt, mf):
+            c, rows, counts = w.stacked_columns(times)
+            dense, counts2 = w.stacked_jacobians(times)
+            assert np.array_equal(counts, counts2) and not np.any(np.delete(dense, c, axis=1))
+            assert np.array_equal(dense[:, c], rows)

@@ -217,20 +217,27 @@ class _FirstRows:
             mt, mf = pr.pairs[i]
             if _constant(mt) and _constant(mf):  # one row set for every epoch
                 a, hf, rt, rf = c.first_rows(i, ts[0])
-                parts.append((a[:, :c.nt], hf, rt, rf))
+                parts.append((None, a[:, :c.nt], hf, rt, rf))
                 self.span.update({(i, t): (lo, lo + len(rt)) for t in ts})
                 lo += len(rt)
                 continue
-            ax, hf, rt, rf, counts = _pair_rows(c, mt, mf, ts)
-            parts.append((ax, hf, rt, rf))
+            cols, ax, hf, rt, rf, counts = _pair_rows(c, mt, mf, ts)
+            parts.append((cols, ax, hf, rt, rf))
             ends = (lo + np.cumsum(counts)).tolist()
             self.span.update({(i, t): (a, b) for t, a, b in zip(ts, [lo, *ends[:-1]], ends, strict=True)})
             lo += len(rt)
+        self.ax = np.zeros((lo, c.nt))  # the truth part of every row, filled on the columns each pair touches
+        lo = 0
+        for cols, ax, *_rest in parts:
+            if cols is None:
+                self.ax[lo:lo + len(ax)] = ax
+            else:
+                self.ax[lo:lo + len(ax), cols] = ax
+            lo += len(ax)
         if parts:
-            self.ax, self.hf, self.rt, self.rf = (np.ascontiguousarray(np.concatenate([p[k] for p in parts]))
-                                                  for k in range(4))
+            self.hf, self.rt, self.rf = (np.ascontiguousarray(np.concatenate([p[k] for p in parts])) for k in (2, 3, 4))
         else:
-            self.ax, self.hf, self.rt, self.rf = np.zeros((0, c.nt)), np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
+            self.hf, self.rt, self.rf = np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
 
     def rows(self, i: int, t: float) -> tuple:
         """(a (m, n), h1, r_t, r_f) of pair i at t, as ``first_rows``."""
@@ -282,11 +289,18 @@ class _SecondRows:
 
 
 def _pair_rows(c, mt, mf, ts: list) -> tuple:
-    """(H_t - h1 T1, h1, r_t, r_f, rows per epoch) of a measurement pair at the epochs ts
-    (internal orders, whitened)."""
+    """(cols, H_t - h1 T1, h1, r_t, r_f, rows per epoch) of a measurement pair at the epochs ts
+    (internal orders, whitened): the truth part on its internal columns ``cols`` only where the
+    measurements give their rows on the columns they touch (``stacked_columns``: the receiver's
+    few per channel), else on every column (cols None)."""
     from navsofe.estimation.chain import _whiten
 
     pr = c.prep
+    ct, cf = _stacked_columns(mt, ts), _stacked_columns(mf, ts)
+    if ct is not None and cf is not None and np.array_equal(ct[2], cf[2]):
+        dt, df = _stacked_noise(mt, ts), _stacked_noise(mf, ts)
+        if dt is not None and df is not None:  # diagonal R: no whitening
+            return (*_columns_minus_filter(c, ct, cf), dt.astype(float), df.astype(float), ct[2].tolist())
     st, sf = _stacked(mt, ts), _stacked(mf, ts)
     if st is not None and sf is not None and np.array_equal(st[1], sf[1]):  # all epochs' rows in one array
         Ht, Hf, counts = st[0][:, pr.st.order], sf[0][:, pr.sf.order], st[1].tolist()
@@ -310,7 +324,30 @@ def _pair_rows(c, mt, mf, ts: list) -> tuple:
             Ht[sl], Hf[sl], rt[sl], rf[sl] = _whiten(Ht[sl], Hf[sl], Rt, Rf)
             lo += m
     Ht -= Hf @ c.T1
-    return Ht, Hf, rt, rf, counts
+    return None, Ht, Hf, rt, rf, counts
+
+
+def _columns_minus_filter(c, ct, cf) -> tuple:
+    """(cols, H_t - h1 T1 on cols, h1) in internal orders from the truth's and the filter's rows
+    on the columns they touch (``stacked_columns``): cols are the truth's and those of T1's
+    nonzero columns, every other column of H_t - h1 T1 zero."""
+    pr = c.prep
+    Hf = np.zeros((len(cf[1]), c.n1))
+    Hf[:, pr.sf.inverse[cf[0]]] = cf[1]
+    tcols = pr.st.inverse[ct[0]]
+    mcols = np.flatnonzero(np.any(c.T1 != 0, axis=0))
+    cols = np.union1d(tcols, mcols)
+    V = np.zeros((len(Hf), len(cols)))
+    V[:, np.searchsorted(cols, tcols)] = ct[1]
+    if len(mcols):
+        V[:, np.searchsorted(cols, mcols)] -= Hf @ c.T1[:, mcols]
+    return cols, V, Hf
+
+
+def _stacked_columns(m, times):
+    """``stacked_columns(times)`` (cols (q,), rows (R, q), rows per time) of a measurement, or None."""
+    f = getattr(m, "stacked_columns", None)
+    return None if f is None else f(times)
 
 
 def _rows_at(m, times) -> list:

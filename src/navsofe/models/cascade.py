@@ -194,16 +194,33 @@ def _padded_parent_rows(parent: Measurement, times):
     return None if f is None else f(times)
 
 
-def _padded_parent_mask(parent: Measurement, times, padded: tuple) -> np.ndarray:
-    """(K, n_channels) True at the active channels of the parent's padded rows ``padded`` (its
-    ``padded_mask`` where it has it)."""
-    f = getattr(parent, "padded_mask", None)
+def _parent_compact(parent: Measurement, times):
+    """The parent's rows of every channel at ``times`` on the columns they touch, (cols, values
+    (K, n_channels, q), active (K, n_channels)): its ``compact_rows``, or its padded rows on
+    every column; None where it has neither."""
+    f = getattr(parent, "compact_rows", None)
     if f is not None:
         return f(times)
-    mask = np.zeros(padded[0].shape[:2], dtype=bool)
-    for k, ch in enumerate(padded[1]):
+    padded = _padded_parent_rows(parent, times)
+    if padded is None:
+        return None
+    H, active = padded
+    mask = np.zeros(H.shape[:2], dtype=bool)
+    for k, ch in enumerate(active):
         mask[k, ch] = True
-    return mask
+    return np.arange(H.shape[-1]), H, mask
+
+
+def _columns(cols: np.ndarray, V: np.ndarray, wanted) -> np.ndarray:
+    """Columns ``wanted`` of rows given on the columns ``cols`` (sorted) only, (..., len(wanted)):
+    zero where a wanted column is not among them."""
+    wanted = np.asarray(wanted, dtype=int).reshape(-1)
+    pos = np.minimum(np.searchsorted(cols, wanted), max(len(cols) - 1, 0))
+    out = V[..., pos]
+    absent = cols[pos] != wanted if len(cols) else np.ones(len(wanted), dtype=bool)
+    if np.any(absent):
+        out[..., absent] = 0.0
+    return out
 
 
 class ReceiverTruthMeasurement(Measurement):
@@ -249,13 +266,47 @@ class ReceiverTruthMeasurement(Measurement):
 
     def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
         """The rows of :meth:`jacobians_at` stacked (rows (R, n), rows per time), or None."""
-        f = getattr(self.parent, "stacked_jacobians", None)
-        got = None if f is None else f(times)
+        if getattr(self.parent, "stacked_columns", None) is None:  # a parent with dense rows only
+            f = getattr(self.parent, "stacked_jacobians", None)
+            got = None if f is None else f(times)
+            if got is None:
+                return None
+            H = got[0].copy()
+            H[:, self.ins_idx] = 0.0
+            return H, got[1]
+        got = self.stacked_columns(times)
         if got is None:
             return None
-        H = got[0].copy()
-        H[:, self.ins_idx] = 0.0
-        return H, got[1]
+        cols, V, counts = got
+        H = np.zeros((len(V), self.parent.n))  # a channel measurement's state count
+        H[:, cols] = V
+        return H, counts
+
+    def stacked_columns(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The rows of :meth:`stacked_jacobians` on the columns they touch: (cols (q,), values
+        (R, q), rows per time), the parent's without its INS columns; or None.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            The columns, the stacked rows on them, the rows per time.
+        """
+        f = getattr(self.parent, "stacked_columns", None)
+        got = None if f is None else f(times)
+        if got is None:
+            g = getattr(self.parent, "stacked_jacobians", None)
+            dense = None if g is None else g(times)
+            if dense is None:
+                return None
+            got = (np.arange(dense[0].shape[1]), dense[0], dense[1])
+        cols, V, counts = got
+        keep = ~np.isin(cols, self.ins_idx)
+        return cols[keep], V[:, keep], counts
 
     def stacked_noise(self, times) -> np.ndarray | None:
         """The parent's stacked noise diagonals (None where it has none)."""
@@ -308,23 +359,39 @@ class ReceiverMeasurement(Measurement):
         H, active = padded
         return [r[ch] for r, ch in zip(self._padded_rows(H, times), active, strict=True)]
 
-    def _padded_rows(self, H: np.ndarray, times) -> np.ndarray:
-        """(K, n_channels, 8) from the parent's padded rows: [a_p, a_v] by the batched
-        pseudo-inverses of the INS Jacobians, H_b, H_d."""
+    def _padded_rows(self, H: np.ndarray, times, cols: np.ndarray | None = None) -> np.ndarray:
+        """(K, n_channels, 8) from the parent's padded rows H (on its columns ``cols``; None:
+        all): [a_p, a_v] by the batched pseudo-inverses of the INS Jacobians, H_b, H_d."""
+        cols = np.arange(H.shape[-1]) if cols is None else cols
         pinv = _indicated_pinv(self.nominal, times)
         out = np.zeros(H.shape[:2] + (8,))
-        out[..., 0:6] = H[..., self.ins_idx] @ pinv
-        out[..., 6] = H[..., self.i_bias]
-        out[..., 7] = H[..., self.i_drift]
+        out[..., 0:6] = _columns(cols, H, self.ins_idx) @ pinv
+        out[..., 6:8] = _columns(cols, H, [self.i_bias, self.i_drift])
         return out
 
     def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
         """The rows of :meth:`jacobians_at` stacked (rows (R, 8), rows per time), or None."""
-        padded = _padded_parent_rows(self.parent, times)
-        if padded is None:
+        got = self.stacked_columns(times)
+        return None if got is None else (got[1], got[2])
+
+    def stacked_columns(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`stacked_jacobians` as (cols (8,), rows (R, 8), rows per time), or None.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            Every column, the stacked rows, the rows per time.
+        """
+        got = _parent_compact(self.parent, times)
+        if got is None:
             return None
-        mask = _padded_parent_mask(self.parent, times, padded)
-        return self._padded_rows(padded[0], times)[mask], mask.sum(axis=1).astype(np.int64)
+        cols, V, mask = got
+        return np.arange(8), self._padded_rows(V, times, cols)[mask], mask.sum(axis=1).astype(np.int64)
 
     def stacked_noise(self, times) -> np.ndarray | None:
         """The stacked noise diagonals (None where the parent has none)."""

@@ -311,34 +311,83 @@ class ChannelMeasurement(Measurement):
     def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
         """The rows of :meth:`jacobians_at` stacked, (H (R, n), rows per time (K,)), or None where
         :attr:`batch_rows` is False."""
-        mask = self.padded_mask(times)
-        if mask is None:
+        got = self.stacked_columns(times)
+        if got is None:
             return None
-        return self._last_padded[1][0][mask], mask.sum(axis=1).astype(np.int64)
+        cols, V, counts = got
+        H = np.zeros((len(V), self.n))
+        H[:, cols] = V
+        return H, counts
+
+    def stacked_columns(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The rows of :meth:`stacked_jacobians` on the columns they may touch: (cols (q,),
+        values (R, q), rows per time (K,)), the other columns zero; None where
+        :attr:`batch_rows` is False.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            The columns, the stacked rows on them, the rows per time.
+        """
+        got = self.compact_rows(times)
+        if got is None:
+            return None
+        cols, V, mask = got
+        return cols, V[mask], mask.sum(axis=1).astype(np.int64)
 
     def stacked_noise(self, times) -> np.ndarray:
         """The diagonals of :meth:`diagonal_noise_at` stacked (R,) [m^2]."""
-        mask = self.padded_mask(times)
-        if mask is not None:
-            return np.full(int(mask.sum()), self.noise_variance())
+        got = self.compact_rows(times)
+        if got is not None:
+            return np.full(int(got[2].sum()), self.noise_variance())
         return np.concatenate(self.diagonal_noise_at(times)) if len(times) else np.zeros(0)
 
     def diagonal_noise_at(self, times) -> list[np.ndarray]:
         """The diagonal of ``noise(t)`` at many times (a list of (m_t,)) [m^2]."""
-        padded = self.padded_jacobians(times)
-        active = padded[1] if padded is not None else [self.geometry(t)[0] for t in times]
+        got = self.compact_rows(times)
+        counts = got[2].sum(axis=1).tolist() if got is not None else [len(self.geometry(t)[0]) for t in times]
         var = self.noise_variance()
-        return [np.full(len(ch), var) for ch in active]
+        return [np.full(m, var) for m in counts]
 
     def padded_jacobians(self, times) -> tuple[np.ndarray, list[np.ndarray]] | None:
         """Nominal rows of every channel at every time, (H (K, n_channels, n), the active
-        channels at each time), or None where :attr:`batch_rows` is False. The last call is
-        kept (the receiver's true and modelled rows share it)."""
+        channels at each time), or None where :attr:`batch_rows` is False (from
+        :meth:`compact_rows`)."""
+        got = self.compact_rows(times)
+        if got is None:
+            return None
+        cols, V, mask = got
+        H = np.zeros(V.shape[:2] + (self.n,))
+        H[..., cols] = V
+        return H, [np.flatnonzero(m) for m in mask]
+
+    def compact_rows(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Nominal rows of every channel at every time on the columns they may touch: (cols
+        (q,), values (K, n_channels, q), active (K, n_channels) bool), or None where
+        :attr:`batch_rows` is False. The geometric columns (INS, satellite states) from the
+        geometry tables of all the times at once, the others constant (:meth:`_fixed_columns`
+        at every channel). The last call is kept (the receiver's true and modelled rows share it).
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            The columns, the rows on them, the active channels.
+        """
         if not self.batch_rows:
             return None
         times = [float(t) for t in times]
         key = np.asarray(times).tobytes()
-        last = self.__dict__.get("_last_padded")
+        last = self.__dict__.get("_last_compact")
         if last is not None and last[0] == key:
             return last[1]
         nch, K = self.gps.n_channels, len(times)
@@ -354,31 +403,21 @@ class ChannelMeasurement(Measurement):
             for k, t in enumerate(times):
                 ch, row, _r, _v, sk, sdk = self.geometry(t)
                 s[k, ch], sd[k, ch], rows[k], idle[k, ch] = sk, sdk, row, False
-        active = [np.flatnonzero(~m) for m in idle]
         r_ins, v_ins, J_r, J_v = ins_indicated_nominal_many(rows)
         s[idle] = (2.0 * r_ins[:, None, :] + 1.0).repeat(nch, axis=1)[idle]  # any finite direction (dropped)
         H_ins, hs = self._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, 0.0, None)
-        out = (self._assemble(H_ins, hs, np.arange(nch), (K,), times[0] if K else 0.0), active)
-        self._last_padded = (key, out, ~idle)
+        fixed = np.zeros((nch, self.n))
+        self._fixed_columns(fixed, np.arange(nch), None)  # constant where batch_rows (no mapped states)
+        cols = np.union1d(np.union1d(self.ins_idx, self.i_sat), np.flatnonzero(np.any(fixed != 0, axis=0)))
+        V = np.empty((K, nch, len(cols)))
+        V[:] = fixed[:, cols]
+        V[..., np.searchsorted(cols, self.ins_idx)] = H_ins
+        chans = np.arange(nch)
+        for a in range(3):
+            V[:, chans, np.searchsorted(cols, self.i_sat[:, a])] = hs[..., a]
+        out = (cols, V, ~idle)
+        self._last_compact = (key, out)
         return out
-
-    def padded_mask(self, times) -> np.ndarray | None:
-        """(K, n_channels) True at the active channels of each time: the rows of
-        :meth:`padded_jacobians` kept (None where :attr:`batch_rows` is False).
-
-        Parameters
-        ----------
-        times : sequence of float
-            Times [s].
-
-        Returns
-        -------
-        numpy.ndarray or None
-            The mask.
-        """
-        if self.padded_jacobians(times) is None:
-            return None
-        return self._last_padded[2]
 
 
 class Pseudorange(ChannelMeasurement):
