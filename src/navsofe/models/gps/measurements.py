@@ -51,6 +51,7 @@ from navsofe.gnss.geometry import elevation_azimuth
 from navsofe.models.base import LinearMeasurement
 
 from . import parameters as par
+from .channel_geometry import ChannelGeometry
 from .geometry import INS_LOCAL, ins_indicated, ins_indicated_nominal, ins_indicated_nominal_many
 from .model import GPSErrorDynamics
 
@@ -106,52 +107,33 @@ class ChannelMeasurement(Measurement):
             np.array([states.index(f"{gps_prefix}.ch{k}.bias") for k in range(1, nc + 1)])
             if gps.bias_drift else None
         )
-        #: t -> geometry, shared by the channel measurements of one GPS model (it depends on t only)
+        #: the channel geometry at schedule epochs, as arrays over epochs, and t -> the
+        #: geometry tuple: shared by the channel measurements of one GPS model (t only)
+        self._table: ChannelGeometry = gps.__dict__.get("_channel_table") or gps.__dict__.setdefault(
+            "_channel_table", ChannelGeometry(gps))
         self._geo: dict[float, tuple] = gps.__dict__.setdefault("_channel_geometry", {})
         self._h_nominal: dict[float, np.ndarray] = {}
 
     # -- geometry at one time, cached --
-    #: schedule epochs whose geometry is computed together on a cache miss
-    PREFETCH = 256
-    #: epochs whose geometry is kept (a run's epochs are visited by its time line, then by the rows)
+    #: epochs whose geometry tuple is kept (a run's epochs are visited by its time line, then by the rows)
     GEOMETRY_CACHE = 16384
 
     def geometry(self, t: float) -> tuple:
-        """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t."""
+        """(active channels, nominal row, r, v, s (m, 3), ṡ (m, 3)) at t: from the model's
+        :class:`~navsofe.models.gps.channel_geometry.ChannelGeometry` at a schedule epoch (the
+        next epochs computed together on a miss), else computed alone."""
         t = float(t)
         hit = self._geo.get(t)
         if hit is not None:
             return hit
-        self._prefetch(t)
-        hit = self._geo.get(t)
-        if hit is not None:
-            return hit
-        return self._geometry_one(t)
-
-    def _prefetch(self, t: float) -> None:
-        """Geometry of the next schedule epochs from t on (t among them), satellites in one
-        vectorised call (:meth:`GPSErrorDynamics.satellites_many`)."""
-        nom = self.gps.nominal
-        period = self.schedule.period
-        if self.schedule.times is not None or not period:
-            return
-        times = self.schedule.times_in(t, min(nom.end, t + period * (self.PREFETCH - 1)))
-        times = [float(x) for x in times if x >= t - 1e-9]
-        if not times or abs(times[0] - t) > 1e-9:
-            return
-        times[0] = t
-        sats = np.array([self.gps.channel_satellites(x) for x in times])
-        rows = [nom.at(x) for x in times]
-        r_all, v_all = nom.ecef_many(times)
-        rv = list(zip(r_all, v_all, strict=True))
-        r = np.array(r_all)
-        s_all, sd_all = self.gps.satellites_many(np.array(times), sats, r)
+        k = self._table.find(t, self.schedule)
+        if k is None:
+            return self._geometry_one(t)
+        hit = self._table.epoch(k)
         if len(self._geo) > self.GEOMETRY_CACHE:
             self._geo.clear()
-        for k, x in enumerate(times):
-            ch = np.nonzero(sats[k] >= 0)[0]
-            geo = (ch, rows[k], rv[k][0], rv[k][1], s_all[k, ch], sd_all[k, ch])
-            self._geo[x] = self._geo[round(x, 9)] = geo  # the engine's event times are rounded
+        self._geo[t] = hit
+        return hit
 
     def _geometry_one(self, t: float) -> tuple:
         sats = self.gps.channel_satellites(t)
@@ -167,6 +149,31 @@ class ChannelMeasurement(Measurement):
 
     def components(self, t: float) -> list[str]:
         return [f"ch{c + 1}" for c in self.geometry(t)[0]]
+
+    def components_at(self, times) -> list[list[str]]:
+        """:meth:`components` at many times (the time line), from the geometry tables.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s], visited in order.
+
+        Returns
+        -------
+        list of list of str
+            The active channels' names at each time.
+        """
+        times = [float(t) for t in times]
+        idx = self._table.rows_of(times, self.schedule)
+        if not len(idx):
+            return []
+        active = self._table.tables()[0][idx] >= 0
+        codes = (active * (1 << np.arange(active.shape[1]))).sum(axis=1)
+        names: dict[int, list[str]] = {}
+        for c in np.unique(codes).tolist():
+            names[c] = [f"ch{j + 1}" for j in range(active.shape[1]) if c >> j & 1]
+        return [list(names[c]) if k >= 0 else self.components(t)
+                for t, k, c in zip(times, idx.tolist(), codes.tolist(), strict=True)]
 
     def mapping_factors(self, t: float) -> dict[str, np.ndarray]:
         """g(E) of the elevation-mapped states (iono, tropo, mp) for the active channels at t."""
@@ -304,59 +311,113 @@ class ChannelMeasurement(Measurement):
     def stacked_jacobians(self, times) -> tuple[np.ndarray, np.ndarray] | None:
         """The rows of :meth:`jacobians_at` stacked, (H (R, n), rows per time (K,)), or None where
         :attr:`batch_rows` is False."""
-        padded = self.padded_jacobians(times)
-        if padded is None:
+        got = self.stacked_columns(times)
+        if got is None:
             return None
-        H, active = padded
-        return H[_active_mask(H, active)], np.array([len(ch) for ch in active], dtype=np.int64)
+        cols, V, counts = got
+        H = np.zeros((len(V), self.n))
+        H[:, cols] = V
+        return H, counts
+
+    def stacked_columns(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The rows of :meth:`stacked_jacobians` on the columns they may touch: (cols (q,),
+        values (R, q), rows per time (K,)), the other columns zero; None where
+        :attr:`batch_rows` is False.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            The columns, the stacked rows on them, the rows per time.
+        """
+        got = self.compact_rows(times)
+        if got is None:
+            return None
+        cols, V, mask = got
+        return cols, V[mask], mask.sum(axis=1).astype(np.int64)
 
     def stacked_noise(self, times) -> np.ndarray:
         """The diagonals of :meth:`diagonal_noise_at` stacked (R,) [m^2]."""
+        got = self.compact_rows(times)
+        if got is not None:
+            return np.full(int(got[2].sum()), self.noise_variance())
         return np.concatenate(self.diagonal_noise_at(times)) if len(times) else np.zeros(0)
 
     def diagonal_noise_at(self, times) -> list[np.ndarray]:
         """The diagonal of ``noise(t)`` at many times (a list of (m_t,)) [m^2]."""
-        padded = self.padded_jacobians(times)
-        active = padded[1] if padded is not None else [self.geometry(t)[0] for t in times]
+        got = self.compact_rows(times)
+        counts = got[2].sum(axis=1).tolist() if got is not None else [len(self.geometry(t)[0]) for t in times]
         var = self.noise_variance()
-        return [np.full(len(ch), var) for ch in active]
+        return [np.full(m, var) for m in counts]
 
     def padded_jacobians(self, times) -> tuple[np.ndarray, list[np.ndarray]] | None:
         """Nominal rows of every channel at every time, (H (K, n_channels, n), the active
-        channels at each time), or None where :attr:`batch_rows` is False. The last call is
-        kept (the receiver's true and modelled rows share it)."""
+        channels at each time), or None where :attr:`batch_rows` is False (from
+        :meth:`compact_rows`)."""
+        got = self.compact_rows(times)
+        if got is None:
+            return None
+        cols, V, mask = got
+        H = np.zeros(V.shape[:2] + (self.n,))
+        H[..., cols] = V
+        return H, [np.flatnonzero(m) for m in mask]
+
+    def compact_rows(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Nominal rows of every channel at every time on the columns they may touch: (cols
+        (q,), values (K, n_channels, q), active (K, n_channels) bool), or None where
+        :attr:`batch_rows` is False. The geometric columns (INS, satellite states) from the
+        geometry tables of all the times at once, the others constant (:meth:`_fixed_columns`
+        at every channel). The last call is kept (the receiver's true and modelled rows share it).
+
+        Parameters
+        ----------
+        times : sequence of float
+            Times [s].
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            The columns, the rows on them, the active channels.
+        """
         if not self.batch_rows:
             return None
         times = [float(t) for t in times]
         key = np.asarray(times).tobytes()
-        last = self.__dict__.get("_last_padded")
+        last = self.__dict__.get("_last_compact")
         if last is not None and last[0] == key:
             return last[1]
         nch, K = self.gps.n_channels, len(times)
-        s, sd = np.zeros((K, nch, 3)), np.zeros((K, nch, 3))
-        rows = np.empty((K, 7))
-        active = []
-        for k, t in enumerate(times):
-            ch, row, _r, _v, sk, sdk = self.geometry(t)
-            s[k, ch], sd[k, ch], rows[k] = sk, sdk, row
-            active.append(ch)
+        idx = self._table.rows_of(times, self.schedule)
+        if K and np.all(idx >= 0):  # every epoch in the tables: gathered at once
+            sats, rows, _r, _v, s, sd = (x[idx] for x in self._table.tables())
+            idle = sats < 0
+            sd[idle] = 0.0
+        else:
+            s, sd = np.zeros((K, nch, 3)), np.zeros((K, nch, 3))
+            rows = np.empty((K, 7))
+            idle = np.ones((K, nch), dtype=bool)
+            for k, t in enumerate(times):
+                ch, row, _r, _v, sk, sdk = self.geometry(t)
+                s[k, ch], sd[k, ch], rows[k], idle[k, ch] = sk, sdk, row, False
         r_ins, v_ins, J_r, J_v = ins_indicated_nominal_many(rows)
-        idle = np.ones((K, nch), dtype=bool)
-        for k, ch in enumerate(active):
-            idle[k, ch] = False
         s[idle] = (2.0 * r_ins[:, None, :] + 1.0).repeat(nch, axis=1)[idle]  # any finite direction (dropped)
         H_ins, hs = self._geometric_rows(s, sd, r_ins, v_ins, J_r, J_v, 0.0, None)
-        out = (self._assemble(H_ins, hs, np.arange(nch), (K,), times[0] if K else 0.0), active)
-        self._last_padded = (key, out)
+        fixed = np.zeros((nch, self.n))
+        self._fixed_columns(fixed, np.arange(nch), None)  # constant where batch_rows (no mapped states)
+        cols = np.union1d(np.union1d(self.ins_idx, self.i_sat), np.flatnonzero(np.any(fixed != 0, axis=0)))
+        V = np.empty((K, nch, len(cols)))
+        V[:] = fixed[:, cols]
+        V[..., np.searchsorted(cols, self.ins_idx)] = H_ins
+        chans = np.arange(nch)
+        for a in range(3):
+            V[:, chans, np.searchsorted(cols, self.i_sat[:, a])] = hs[..., a]
+        out = (cols, V, ~idle)
+        self._last_compact = (key, out)
         return out
-
-
-def _active_mask(H: np.ndarray, active: list[np.ndarray]) -> np.ndarray:
-    """(K, n_channels) True at the active channels of each time (rows of a padded H)."""
-    mask = np.zeros(H.shape[:2], dtype=bool)
-    for k, ch in enumerate(active):
-        mask[k, ch] = True
-    return mask
 
 
 class Pseudorange(ChannelMeasurement):
