@@ -223,8 +223,13 @@ def _chain_kernels_warm_up() -> None:
     second = SecondFilter(LinearTimeInvariant(space("i", 2), np.array([[0.0, 0.0], [0.0, -0.1]]), np.eye(2) * 1e-3,
                                               np.eye(2)), np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
                           np.array([[0.0, 0.0], [1.0, 0.0]]), [link])
-    run_chain_covariance(FilterChain(Problem(truth, FilterDesign(first, np.array([[1.0, 0, 0], [0, 1, 0]])), 0.0,
-                                             6.0, 1.0, 2.0), second), path="compiled")
+    chain = FilterChain(Problem(truth, FilterDesign(first, np.array([[1.0, 0, 0], [0, 1, 0]])), 0.0, 6.0, 1.0, 2.0),
+                        second)
+    run_chain_covariance(chain, path="compiled")  # the time line by compiled segments (chain_driver)
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import run_fast
+
+    run_fast(_Chain(chain), None, steps=True)  # the same kernels called one by one (the split chain's)
 
 
 def _ins_kernels() -> None:

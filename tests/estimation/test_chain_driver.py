@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from tests.estimation.test_chain_fast import _close, _spec
 
+from navsofe._numba import HAVE_NUMBA
 from navsofe.estimation.chain import _Chain
 from navsofe.estimation.chain_fast import run_fast
 from navsofe.estimation.problem import blas_single_thread
@@ -52,6 +53,22 @@ def _equal(ref, seg):
             _close(v[i], seg.first_derived[name][i], RTOL, f"receiver_{i}_{name}")
 
 
+def test_small_chain_segments():
+    """Measurements whose R only their callback gives (Python between the segments), a step plan
+    without discretisation windows (time-invariant models: one table per step length)."""
+    from tests.estimation.test_chain import _chain as small
+
+    calls = []
+    ref, seg = _both(small(), calls.append)
+    _equal(ref, seg)
+    assert calls[-1] == ref.times[-1]
+
+
+#: the kernels as plain Python on the 115-state truth take minutes (the small chain runs there)
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="no numba: the compiled steps run as Python (slow)")
+
+
+@needs_numba
 @pytest.mark.parametrize("name, align, nav, ins", [
     ("gps-ins-cascaded-fighter", "120 s", "480 s", {}),  # moving: the windows vary, the nominal forcing on
     ("gps-ins-cascaded-static-1s", "120 s", "200 s", {}),
@@ -65,6 +82,7 @@ def test_segments_equal_the_step_by_step_loop(name, align, nav, ins):
     assert calls and calls[-1] == ref.times[-1] and calls == sorted(calls)
 
 
+@needs_numba
 def test_outage_and_satellite_change_segments():
     spec = _spec("gps-ins-cascaded-static-outage", "180 s", "720 s")  # a satellite change at 862 s
     for m in spec["measurements"]:
