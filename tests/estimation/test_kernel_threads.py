@@ -101,3 +101,18 @@ def test_gps_ins_truth_prefetches_the_same_transitions(monkeypatch):
     assert not CompositeDynamics(dyn.parts, couplings={(0, 1): lambda t: 0.0}).pure_entries
     plan = np.array([(t, 2.0) for t in np.arange(2300.0, 2428.0, 2.0)])
     _assert_prefetch_changes_nothing(monkeypatch, dyn, st, prep.disc_t, plan, window=16)
+
+
+def test_a_retuned_reduced_filter_prefetches_the_same_transitions(monkeypatch):
+    """``gps-ins-fighter-compact``'s filter (kept truth states with added Q and combination
+    states: its own discretisation) has the truth's ``pure_entries``, so its windows are
+    discretised ahead too: 32 steps of the flight in windows of 8, bit for bit equal."""
+    import navsofe
+    from navsofe.estimation.problem import Prepared
+
+    p = navsofe.load_scenario("gps-ins-fighter-compact").problem()
+    prep = Prepared(p)
+    dyn = p.filter.system.dynamics
+    assert dyn.pure_entries and dyn.base.pure_entries and prep.shared is None
+    plan = np.array([(t, 1.0) for t in np.arange(2300.0, 2332.0)])
+    _assert_prefetch_changes_nothing(monkeypatch, dyn, prep.sf, prep.disc_f, plan, window=8)

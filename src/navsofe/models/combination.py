@@ -112,6 +112,8 @@ class CombinationFilter(Dynamics):
         self._emb: dict[tuple[float, bool], np.ndarray] = {}
         self._ecols: dict[tuple[float, bool], np.ndarray] = {}
         self._nc = nc
+        #: :meth:`entries_at` reads the kept states' (the parent's) and constants only
+        self.pure_entries = self.base.pure_entries
 
     # -- the map and its embedding --
     def combination_rows(self, t: float, before: bool = False) -> np.ndarray:
