@@ -192,38 +192,63 @@ def _axpy_rows(phi, D, r0, out, o0, n):  # pragma: no cover - compiled
 def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
     """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
     shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
-    Tr terms only when ``linked``: the second filter estimates the first filter's outputs)."""
+    Tr terms only when ``linked``: the second filter estimates the first filter's outputs);
+    Phi_2's decoupled rows (:func:`_coupled_rows`) as scalings, the dense products by np.dot."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     n2 = nE - n1
+    D1 = np.empty((n1, k))
     for i in range(n1):
         for j in range(k):
-            D[i, j] = M[i, j] - N[i, j]
-    _axpy_rows(phi1, D, 0, out, 0, n1)
+            D1[i, j] = M[i, j] - N[i, j]
+    F1 = np.dot(phi1, D1)
+    D2 = np.dot(Tr, _rows(M, 0, n1)) if linked else np.zeros((n2, k))
     for i in range(n2):
         for j in range(k):
-            D[n1 + i, j] = 0.0
-        if linked:
-            for p in range(n1):
-                w = Tr[i, p]
-                if w != 0.0:
-                    for j in range(k):
-                        D[n1 + i, j] += w * M[p, j]
+            D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
+    c = _coupled_rows(phi2)
+    if c > 0:
+        G = np.dot(_rows(phi2, 0, c), D2)
+        for i in range(c):
+            for j in range(k):
+                out[n1 + i, j] = G[i, j]
+    for i in range(c, n2):
+        f = phi2[i, i]
         for j in range(k):
-            D[n1 + i, j] += M[n1 + i, j] - N[n1 + i, j]
-    _axpy_rows(phi2, D, n1, out, n1, n2)
+            out[n1 + i, j] = f * D2[i, j]
     if linked:
-        acc = np.empty(k)
+        TF = np.dot(Tr, F1)
         for i in range(n2):
             for j in range(k):
-                acc[j] = 0.0
-            for p in range(n1):
-                w = Tr[i, p]
-                if w != 0.0:
-                    for j in range(k):
-                        acc[j] += w * out[p, j]
-            for j in range(k):
-                out[n1 + i, j] -= acc[j]
+                out[n1 + i, j] += -1.0 * TF[i, j]
+    for i in range(n1):
+        for j in range(k):
+            out[i, j] = F1[i, j]
+
+
+@jit
+def _rows(M, r0, r1):  # pragma: no cover - compiled
+    """M[r0:r1] as a new (contiguous) array."""
+    out = np.empty((r1 - r0, M.shape[1]))
+    for i in range(r1 - r0):
+        for j in range(M.shape[1]):
+            out[i, j] = M[r0 + i, j]
+    return out
+
+
+@jit
+def _coupled_rows(phi):  # pragma: no cover - compiled
+    """c such that rows c: of phi hold only their diagonal entry (a filter's decoupled Markov
+    states, last in its internal order)."""
+    n = phi.shape[0]
+    c = n
+    while c > 0:
+        i = c - 1
+        for j in range(n):
+            if j != i and phi[i, j] != 0.0:
+                return c
+        c -= 1
+    return c
 
 
 @jit
@@ -605,8 +630,10 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
 
     The gain K = P1 H^T S^-1 (S = H P1 H^T + R, by its Cholesky factor), Joseph form
     P1+ = (I - K H) P1 (I - K H)^T + K R K^T; KE = [K; -Tr K], U = P a^T, S_t = a U + diag(rt),
-    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Returns 1 when
-    S is not positive definite (nothing updated), else 0.
+    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Only the rows
+    of E that KE reaches (the first filter's, and the second filter's that Tr links to it)
+    change, and those rows and columns of PEE. Returns 1 when S is not positive definite
+    (nothing updated), else 0.
     """
     q = H.shape[0]
     n1 = P1.shape[0]
@@ -615,13 +642,31 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
     K = first_gain(P1, H, rf)
     if K.shape[1] == 0:
         return 1
-    KE = np.empty((nE, q))
-    TK = np.dot(Tr, K)
-    for j in range(q):
-        for i in range(n1):
-            KE[i, j] = K[i, j]
-        for i in range(nE - n1):
-            KE[n1 + i, j] = -TK[i, j]
+    rows = np.empty(nE, dtype=np.int64)  # the rows of KE that may be nonzero, and their places
+    pos = np.full(nE, -1, dtype=np.int64)
+    nl = 0
+    for i in range(nE):
+        reach = i < n1
+        if not reach:
+            for p in range(n1):
+                if Tr[i - n1, p] != 0.0:
+                    reach = True
+                    break
+        if reach:
+            rows[nl] = i
+            pos[i] = nl
+            nl += 1
+    KE = np.empty((nl, q))
+    for a in range(nl):
+        i = rows[a]
+        for j in range(q):
+            if i < n1:
+                KE[a, j] = K[i, j]
+            else:
+                x = 0.0
+                for p in range(n1):
+                    x += Tr[i - n1, p] * K[p, j]
+                KE[a, j] = -x
     UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A)  # (P a^T)^T: x and E parts, (q, nt), (q, nE)
     St = np.empty((q, q))
     for i in range(q):
@@ -633,21 +678,33 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
                 x += A[i, nt + p] * UE_T[j, p]
             St[i, j] = x
         St[i, i] += rt[i]
-    _add(PEx, np.dot(KE, UxT), -1.0)
-    KU = np.dot(KE, UE_T)
-    KS = np.dot(np.dot(KE, St), _transpose(KE))
+    KX = np.dot(KE, UxT)  # the products as before, on KE's rows (the same rounding)
+    for a in range(nl):  # PEx -= KE U_x^T
+        i = rows[a]
+        for j in range(nt):
+            PEx[i, j] -= KX[a, j]
+    KU = np.dot(KE, UE_T)  # (nl, nE)
+    KS = np.dot(np.dot(KE, St), _transpose(KE))  # (nl, nl)
     for i in range(nE):
+        pi = pos[i]
         for j in range(i + 1):
-            x = PEE[i, j] - 0.5 * (KU[i, j] + KU[j, i] + KU[j, i] + KU[i, j]) + 0.5 * (KS[i, j] + KS[j, i])
+            pj = pos[j]
+            if pi < 0 and pj < 0:
+                continue
+            kij = KU[pi, j] if pi >= 0 else 0.0
+            kji = KU[pj, i] if pj >= 0 else 0.0
+            sij = KS[pi, pj] if pi >= 0 and pj >= 0 else 0.0
+            sji = KS[pj, pi] if pi >= 0 and pj >= 0 else 0.0
+            x = PEE[i, j] - 0.5 * (kij + kji + kji + kij) + 0.5 * (sij + sji)
             PEE[i, j] = x
             PEE[j, i] = x
     r = np.zeros(q)
     for i in range(q):
         for j in range(nt + nE):
             r[i] += A[i, j] * m[j]
-    for i in range(nE):
+    for a in range(nl):
         x = 0.0
         for j in range(q):
-            x += KE[i, j] * r[j]
-        m[nt + i] -= x
+            x += KE[a, j] * r[j]
+        m[nt + rows[a]] -= x
     return 0

@@ -59,12 +59,24 @@ class _Planned:
     window at a time from its vectorised entries (:func:`~navsofe.estimation.batch_discretize.
     discretize_blocks`, the compiled series: the reference's planned discretiser computes the
     same steps one :class:`~navsofe.estimation.discretize.Transition` at a time, and the
-    step-by-step Van Loan one where only the driver columns change: equal to round-off)."""
+    step-by-step Van Loan one where only the driver columns change: equal to round-off).
+
+    For a model whose ``entries_at`` touches no state (``Dynamics.pure_entries``) the windows
+    are computed ahead in the background (:func:`~navsofe.estimation.kernel_threads.
+    prefetch_pool`): the first one from construction on (while the chain's rows are formed),
+    the next one whenever a window is taken up, so that the discretisation overlaps the
+    compiled steps on the second core (the same numbers: a window is a pure function of its
+    steps)."""
 
     def __init__(self, dynamics, structure, plan, dense: bool, window: int = 256) -> None:
+        from navsofe.estimation.kernel_threads import prefetch_pool
+
         self.dynamics, self.structure, self.dense, self.window = dynamics, structure, dense, window
         self.plan = np.asarray(plan, dtype=float).reshape(-1, 2)
         self.lo, self.items, self.index, self.cache = 0, None, np.zeros(0, dtype=np.int64), {}
+        self._pool = prefetch_pool() if getattr(dynamics, "pure_entries", False) else None
+        self._ahead: tuple | None = None  # (first step, future) of the window computed ahead
+        self._start(0)
 
     def __call__(self, k: int) -> tuple:
         """The arrays of step k of the plan: truth (phi_cc, phi_drv, drv, lam, qcc, qcd, qdd), or
@@ -82,24 +94,41 @@ class _Planned:
             self.cache[j] = hit
         return hit
 
+    def _start(self, k: int) -> None:
+        """Start the window from step k in the background (where there is one)."""
+        if self._pool is not None and k < len(self.plan):
+            self._ahead = (k, self._pool.submit(self._window, k))
+
     def _compute(self, k: int) -> None:
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] == k:
+            index, items = ahead[1].result()
+        else:
+            if ahead is not None:  # a window not asked for (steps out of plan order): let it finish
+                ahead[1].result()
+            index, items = self._window(k)
+        self.lo, self.index, self.items, self.cache = k, index, items, {}
+        self._start(k + len(index))
+
+    def _window(self, k: int) -> tuple:
+        """(index, items) of the window from step k: the step -> item map and the kernel arrays
+        (a pure function of the plan's steps: safe in a background thread)."""
         from navsofe.estimation.batch_discretize import blocks_from_entries, discretize_blocks
 
         steps = self.plan[k:k + self.window]
         h = np.ascontiguousarray(steps[:, 1])
         A, B, lam, Qcc, q = blocks_from_entries(self.dynamics.entries_at(steps[:, 0] + 0.5 * h), self.structure)
-        self.index = np.zeros(len(h), dtype=np.int64)
+        index = np.zeros(len(h), dtype=np.int64)
         if _all_equal((A, B, lam, Qcc, q, h)):  # the same model and step throughout: one step
             b = discretize_blocks(*(x[:1] for x in (A, B, lam, Qcc, q, h)))
         else:
-            self.index = np.arange(len(h))
+            index = np.arange(len(h))
             b = _affine_quiet(A, B, lam, Qcc, q, h)
             if b is None:
                 b = discretize_blocks(A, B, lam, Qcc, q, h)
-        self.lo, self.cache = k, {}
         c = self.structure.nc
         if self.dense:
-            K, n = len(h), self.structure.n
+            K, n = len(b.lam), self.structure.n
             Phi = np.zeros((K, n, n))
             Qd = np.zeros((K, n, n))
             Phi[:, :c, :c] = b.phi_cc
@@ -110,12 +139,11 @@ class _Planned:
             Qd[:, :c, c:] = b.qd_cd
             Qd[:, c:, :c] = np.swapaxes(b.qd_cd, 1, 2)
             Qd[:, d, d] = b.qd_dd
-            self.items = (Phi, Qd)
-            return
+            return index, (Phi, Qd)
         drv = np.flatnonzero(np.any(b.phi_cd != 0, axis=(0, 1))).astype(np.int64)
-        self.items = (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
-                      np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
-                      np.ascontiguousarray(b.qd_dd))
+        return index, (np.ascontiguousarray(b.phi_cc), np.ascontiguousarray(b.phi_cd[:, :, drv]), drv,
+                       np.ascontiguousarray(b.lam), np.ascontiguousarray(b.qd_cc), np.ascontiguousarray(b.qd_cd),
+                       np.ascontiguousarray(b.qd_dd))
 
 
 def _affine_quiet(A, B, lam, Qcc, q, h):
@@ -217,20 +245,27 @@ class _FirstRows:
             mt, mf = pr.pairs[i]
             if _constant(mt) and _constant(mf):  # one row set for every epoch
                 a, hf, rt, rf = c.first_rows(i, ts[0])
-                parts.append((a[:, :c.nt], hf, rt, rf))
+                parts.append((None, a[:, :c.nt], hf, rt, rf))
                 self.span.update({(i, t): (lo, lo + len(rt)) for t in ts})
                 lo += len(rt)
                 continue
-            ax, hf, rt, rf, counts = _pair_rows(c, mt, mf, ts)
-            parts.append((ax, hf, rt, rf))
+            cols, ax, hf, rt, rf, counts = _pair_rows(c, mt, mf, ts)
+            parts.append((cols, ax, hf, rt, rf))
             ends = (lo + np.cumsum(counts)).tolist()
             self.span.update({(i, t): (a, b) for t, a, b in zip(ts, [lo, *ends[:-1]], ends, strict=True)})
             lo += len(rt)
+        self.ax = np.zeros((lo, c.nt))  # the truth part of every row, filled on the columns each pair touches
+        lo = 0
+        for cols, ax, *_rest in parts:
+            if cols is None:
+                self.ax[lo:lo + len(ax)] = ax
+            else:
+                self.ax[lo:lo + len(ax), cols] = ax
+            lo += len(ax)
         if parts:
-            self.ax, self.hf, self.rt, self.rf = (np.ascontiguousarray(np.concatenate([p[k] for p in parts]))
-                                                  for k in range(4))
+            self.hf, self.rt, self.rf = (np.ascontiguousarray(np.concatenate([p[k] for p in parts])) for k in (2, 3, 4))
         else:
-            self.ax, self.hf, self.rt, self.rf = np.zeros((0, c.nt)), np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
+            self.hf, self.rt, self.rf = np.zeros((0, c.n1)), np.zeros(0), np.zeros(0)
 
     def rows(self, i: int, t: float) -> tuple:
         """(a (m, n), h1, r_t, r_f) of pair i at t, as ``first_rows``."""
@@ -282,11 +317,18 @@ class _SecondRows:
 
 
 def _pair_rows(c, mt, mf, ts: list) -> tuple:
-    """(H_t - h1 T1, h1, r_t, r_f, rows per epoch) of a measurement pair at the epochs ts
-    (internal orders, whitened)."""
+    """(cols, H_t - h1 T1, h1, r_t, r_f, rows per epoch) of a measurement pair at the epochs ts
+    (internal orders, whitened): the truth part on its internal columns ``cols`` only where the
+    measurements give their rows on the columns they touch (``stacked_columns``: the receiver's
+    few per channel), else on every column (cols None)."""
     from navsofe.estimation.chain import _whiten
 
     pr = c.prep
+    ct, cf = _stacked_columns(mt, ts), _stacked_columns(mf, ts)
+    if ct is not None and cf is not None and np.array_equal(ct[2], cf[2]):
+        dt, df = _stacked_noise(mt, ts), _stacked_noise(mf, ts)
+        if dt is not None and df is not None:  # diagonal R: no whitening
+            return (*_columns_minus_filter(c, ct, cf), dt.astype(float), df.astype(float), ct[2].tolist())
     st, sf = _stacked(mt, ts), _stacked(mf, ts)
     if st is not None and sf is not None and np.array_equal(st[1], sf[1]):  # all epochs' rows in one array
         Ht, Hf, counts = st[0][:, pr.st.order], sf[0][:, pr.sf.order], st[1].tolist()
@@ -310,7 +352,30 @@ def _pair_rows(c, mt, mf, ts: list) -> tuple:
             Ht[sl], Hf[sl], rt[sl], rf[sl] = _whiten(Ht[sl], Hf[sl], Rt, Rf)
             lo += m
     Ht -= Hf @ c.T1
-    return Ht, Hf, rt, rf, counts
+    return None, Ht, Hf, rt, rf, counts
+
+
+def _columns_minus_filter(c, ct, cf) -> tuple:
+    """(cols, H_t - h1 T1 on cols, h1) in internal orders from the truth's and the filter's rows
+    on the columns they touch (``stacked_columns``): cols are the truth's and those of T1's
+    nonzero columns, every other column of H_t - h1 T1 zero."""
+    pr = c.prep
+    Hf = np.zeros((len(cf[1]), c.n1))
+    Hf[:, pr.sf.inverse[cf[0]]] = cf[1]
+    tcols = pr.st.inverse[ct[0]]
+    mcols = np.flatnonzero(np.any(c.T1 != 0, axis=0))
+    cols = np.union1d(tcols, mcols)
+    V = np.zeros((len(Hf), len(cols)))
+    V[:, np.searchsorted(cols, tcols)] = ct[1]
+    if len(mcols):
+        V[:, np.searchsorted(cols, mcols)] -= Hf @ c.T1[:, mcols]
+    return cols, V, Hf
+
+
+def _stacked_columns(m, times):
+    """``stacked_columns(times)`` (cols (q,), rows (R, q), rows per time) of a measurement, or None."""
+    f = getattr(m, "stacked_columns", None)
+    return None if f is None else f(times)
 
 
 def _rows_at(m, times) -> list:
