@@ -58,10 +58,16 @@ def test_small_chain_segments():
     without discretisation windows (time-invariant models: one table per step length)."""
     from tests.estimation.test_chain import _chain as small
 
+    from navsofe.estimation.chain_driver import step_plan
+    from navsofe.estimation.chain_fast import _step_plan
+
     calls = []
     ref, seg = _both(small(), calls.append)
     _equal(ref, seg)
     assert calls[-1] == ref.times[-1]
+    c = _Chain(small())
+    plan, counts = step_plan(c)
+    assert plan == [list(s) for s in _step_plan(c)] and int(counts.sum()) == len(plan)  # the same numbers
 
 
 #: the kernels as plain Python on the 115-state truth take minutes (the small chain runs there)

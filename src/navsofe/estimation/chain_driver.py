@@ -23,9 +23,8 @@ import numpy as np
 
 from navsofe.estimation import _chain_driver as driver
 from navsofe.estimation import _chain_kernels as kernels
-from navsofe.estimation.problem import substeps
 
-__all__ = ["run_driver"]
+__all__ = ["run_driver", "step_plan"]
 
 #: operations that Python runs between the compiled segments
 _RESET, _PY_SECOND = 4, 5
@@ -34,33 +33,52 @@ _RESET, _PY_SECOND = 4, 5
 _SEGMENT = 512
 
 
+def step_plan(c) -> tuple[list, np.ndarray]:
+    """The chain's propagation steps [(start, length)] [s] (as
+    :func:`~navsofe.estimation.problem.substeps` between its events, the same numbers, formed
+    together) and the number of steps before each event (E,)."""
+    t_ev = np.array([0.0] + [tev for tev, *_ in c.events], dtype=float)
+    t_ev[0] = c.prep.problem.t0
+    t_prev, span = t_ev[:-1], t_ev[1:] - t_ev[:-1]
+    dt = c.step_limit
+    if np.isfinite(dt):
+        n = np.maximum(1, np.ceil(span / dt - 1e-9)).astype(np.int64)
+    else:
+        n = np.ones(len(span), dtype=np.int64)
+    n[span <= 1e-12] = 0
+    h = span / np.maximum(n, 1)
+    e = np.repeat(np.arange(len(n)), n)
+    k = np.arange(len(e)) - np.repeat(np.cumsum(n) - n, n)
+    plan = np.stack([t_prev[e] + k * h[e], h[e]], axis=1)
+    return plan.tolist(), n
+
+
 class _Ops:
     """The chain's time line as operations (``ops`` (N, 3): code, a, b), the time of each, the
     step plan, and the second filter's updates (``items`` (U, 4): rows q0, q1 of the second
     filter's tables, mode (0: rows as they are, 1: R formed in the kernel), first residual)."""
 
-    def __init__(self, c, rows1, rows2) -> None:
+    def __init__(self, c, rows1, rows2, counts: np.ndarray) -> None:
         ops: list[tuple[int, int, int]] = []
         times: list[float] = []
-        plan: list[tuple[float, float]] = []
         items: list[tuple[int, int, int, int]] = []
         scale: list[float] = []
         #: per second-filter update in time-line order: (t, name, comps, item or -1, python key)
         self.scal: list[tuple] = []
         w = 0
-        t = c.prep.problem.t0
-        for e, (tev, ev, upd2) in enumerate(c.events):
-            for ts, h in substeps(t, tev, c.step_limit):
-                ops.append((driver.PROPAGATE, len(plan), 0))
-                plan.append((ts, h))
-            t = tev
+        k = 0
+        span2 = rows2.kernel_rows
+        for e, ((tev, ev, upd2), n) in enumerate(zip(c.events, counts.tolist(), strict=True)):
+            if n:
+                ops.extend([(driver.PROPAGATE, q, 0) for q in range(k, k + n)])
+                k += n
             if ev is not None and ev.reset:
                 ops.append((_RESET, e, 0))
             for i, _comps in (ev.updates if ev is not None else ()):
                 ops.append((driver.FIRST, *rows1.span[i, tev]))
             for p, (j, comps) in enumerate(upd2):
                 name = c.sec.measurements[j].name
-                span = rows2.kernel_rows(j, tev)
+                span = span2(j, tev)
                 if span is None:  # its R only by the measurement's callback: Python
                     ops.append((_PY_SECOND, e, p))
                     self.scal.append((tev, name, comps, -1, (e, p)))
@@ -76,7 +94,6 @@ class _Ops:
             times.extend([tev] * (len(ops) - len(times)))
         self.ops = np.array(ops, dtype=np.int64).reshape(-1, 3)
         self.times = times
-        self.plan = plan
         self.items = np.array(items, dtype=np.int64).reshape(-1, 4)
         self.scale = np.array(scale, dtype=float)
         self.n_res = w
@@ -209,7 +226,7 @@ class _Steps:
             z((0, 3), dtype=np.int64)
 
 
-def run_driver(c, J, out, plans, nominal, rows1, rows2, tab, progress) -> int:
+def run_driver(c, J, out, plan, counts, plans, nominal, rows1, rows2, tab, progress) -> int:
     """Run the chain's time line on the joint covariance ``J`` (:class:`~navsofe.estimation.
     chain_fast._Joint`, in place) by compiled segments (module docstring), recording into
     ``out`` (:class:`~navsofe.estimation.chain._Outputs`).
@@ -222,6 +239,8 @@ def run_driver(c, J, out, plans, nominal, rows1, rows2, tab, progress) -> int:
         Its joint covariance, mean and the filters' own covariances at the start.
     out : _Outputs
         Takes the records and the residual sigmas.
+    plan, counts : list, ndarray
+        The steps and the number before each event (:func:`step_plan`).
     plans : tuple
         The :class:`_Planned` tables (or None) of truth, first and second filter.
     nominal : tuple or None
@@ -238,8 +257,8 @@ def run_driver(c, J, out, plans, nominal, rows1, rows2, tab, progress) -> int:
     int
         The number of updates met with h P h^T + r <= 0.
     """
-    ops = _Ops(c, rows1, rows2)
-    steps = _Steps(c, plans, tab, ops.plan, nominal)
+    ops = _Ops(c, rows1, rows2, counts)
+    steps = _Steps(c, plans, tab, plan, nominal)
     K, N = steps.K, len(ops.ops)
     nE = c.n1 + c.n2
     ko = len(c.prep.output_times)

@@ -302,44 +302,54 @@ class _SecondRows:
             if m.rows_many is None or m.filter_noise is None:
                 continue
             Cx, Cr, Rt, h2 = (np.asarray(x, dtype=float) for x in m.rows_many(ts))
-            blocks.append((j, ts, m, Cx[..., c.o_t], Cr[..., c.o_1], Rt, h2[..., c.o_2]))
+            blocks.append((j, ts, m, Cx, Cr[..., c.o_1], Rt, h2[..., c.o_2]))
         nh = sum(len(x[2]) for x in heads.values())
         total = nh + sum(b[6].shape[0] * b[6].shape[1] for b in blocks)
         mmax = max([b[6].shape[1] for b in blocks], default=1)
         self.A2, self.H2 = np.zeros((total, c.n)), np.zeros((total, c.n2))
         self.G2, self.R02 = np.zeros((total, c.n1)), np.zeros((total, mmax))
         self.rt2, self.rf2 = np.zeros(total), np.zeros(total)
+        #: (j, t) -> (epoch k of j's block, its first row in the table)
         self.tab: dict = {}
-        self._span: dict = {}
+        self._heads: dict = {}
+        self._blocks: dict = {}
         lo = 0
         for j, (a, h2, rt, rf) in heads.items():
             sl = slice(lo, lo + len(rt))
             self.A2[sl], self.H2[sl], self.rt2[sl], self.rf2[sl] = a, h2, rt, rf
-            self._span[j] = (lo, lo + len(rt), 0, 0.0)
+            self._heads[j] = (lo, lo + len(rt), 0, 0.0)
             lo += len(rt)
         for j, ts, m, Cx, Cr, Rt, h2 in blocks:
             K, q = h2.shape[:2]
-            a0 = self.A2[lo:lo + K * q].reshape(K, q, c.n)
-            a0[..., :c.nt] = Cx + Cr @ c.T1 - h2 @ c.S
-            a0[..., c.nt:c.nt + c.n1] = h2 @ c.Tr - Cr
-            a0[..., c.nt + c.n1:] = h2
-            self.H2[lo:lo + K * q].reshape(K, q, c.n2)[:] = h2
+            a0 = self.A2[lo:lo + K * q]
+            Cr2, h22, Cx2 = Cr.reshape(K * q, c.n1), h2.reshape(K * q, c.n2), Cx.reshape(K * q, c.nt)
+            # the truth part on the columns that Cx (model order), T1 or S touch (the rest zero)
+            U = np.flatnonzero(np.any(c.T1 != 0, axis=0) | np.any(c.S != 0, axis=0)
+                               | np.any(Cx2 != 0, axis=0)[c.o_t])
+            a0[:, U] = Cx2[:, c.o_t[U]] + Cr2 @ c.T1[:, U] - h22 @ c.S[:, U]
+            a0[:, c.nt:c.nt + c.n1] = h22 @ c.Tr - Cr2
+            a0[:, c.nt + c.n1:] = h22
+            self.H2[lo:lo + K * q] = h22
             form = getattr(m, "noise_form", None)
             form = form(ts) if form is not None and not np.any(Rt) else None
-            for k, t in enumerate(ts):
-                self.tab[j, t] = (a0[k], h2[k], Rt[k], m)
-                if form is not None:
-                    self._span[j, t] = (lo + k * q, lo + (k + 1) * q, 1, float(form[0]))
+            self.tab.update(zip(((j, t) for t in ts), zip(range(K), range(lo, lo + K * q, q), strict=True), strict=True))
+            self._blocks[j] = (a0.reshape(K, q, c.n), h2, Rt, m, None if form is None else float(form[0]))
             if form is not None:
-                self.G2[lo:lo + K * q].reshape(K, q, c.n1)[:] = np.asarray(form[1], dtype=float)[..., c.o_1]
-                self.R02[lo:lo + K * q].reshape(K, q, mmax)[..., :q] = form[2]
+                self.G2[lo:lo + K * q] = np.asarray(form[1], dtype=float)[..., c.o_1].reshape(K * q, c.n1)
+                self.R02[lo:lo + K * q, :q] = np.asarray(form[2], dtype=float).reshape(K * q, q)
             lo += K * q
 
     def kernel_rows(self, j: int, t: float):
         """(q0, q1, mode, s) of measurement j's update at t in the table (mode 0: whitened rows,
         1: R formed in the kernel with factor s), or None (its R by the measurement's callback)."""
-        hit = self._span.get(j)
-        return hit if hit is not None else self._span.get((j, t))
+        hit = self._heads.get(j)
+        if hit is not None:
+            return hit
+        hit = self.tab.get((j, t))
+        if hit is None:
+            return None
+        b = self._blocks[j]
+        return None if b[4] is None else (hit[1], hit[1] + b[1].shape[1], 1, b[4])
 
     def rows(self, j: int, t: float, P1: np.ndarray) -> tuple:
         """(a, h2, r_t, r_f) of measurement j at t given the first filter's covariance P1 (internal order)."""
@@ -348,9 +358,10 @@ class _SecondRows:
         hit = self.tab.get((j, t))
         if hit is None:
             return self.c.second_rows(j, t, P1)[:4]
-        a0, h2, Rt, m = hit
+        k = hit[0]
+        a0, h2, Rt, m, _s = self._blocks[j]
         inv = self.c.inv_1
-        return _whiten(a0, h2, Rt, m.filter_noise(t, P1[np.ix_(inv, inv)]))
+        return _whiten(a0[k], h2[k], Rt[k], m.filter_noise(t, P1[np.ix_(inv, inv)]))
 
 
 def _pair_rows(c, mt, mf, ts: list) -> tuple:
@@ -516,9 +527,9 @@ def run_fast(c, progress, split: bool = False, steps: bool = False):
         The same outputs as the reference path (to round-off).
     """
     from navsofe.estimation.chain import _Outputs
-    from navsofe.estimation.chain_driver import run_driver
+    from navsofe.estimation.chain_driver import run_driver, step_plan
 
-    plan = _step_plan(c)
+    plan, counts = step_plan(c)
     plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
     rows1 = _FirstRows(c)
@@ -533,7 +544,7 @@ def run_fast(c, progress, split: bool = False, steps: bool = False):
         return run_steps(c, progress, plans, nominal, rows1, rows2)
     J = _Joint(c)
     out = _Outputs(c)
-    nonpos = run_driver(c, J, out, plans, nominal, rows1, rows2, _Tables(), progress)
+    nonpos = run_driver(c, J, out, plan, counts, plans, nominal, rows1, rows2, _Tables(), progress)
     return out.result(nonpos, form=_FORM)
 
 

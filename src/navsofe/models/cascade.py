@@ -628,6 +628,18 @@ class ReceiverOutput:
             return 0.5 * (R + R.T) + 1e-12 * np.eye(3)
         return self.sigma ** 2 * np.eye(3)
 
+    def _many(self, times) -> tuple:
+        """(C_en (K, 3, 3), J (K, 3, 7)) at many times (:meth:`_geometry`), the last ones kept
+        (:meth:`rows_many` and :meth:`noise_form` ask for the same)."""
+        times = [float(t) for t in times]
+        last = self.__dict__.get("_last_many")
+        if last is not None and last[0] == times:
+            return last[1]
+        geo = [self._geometry(t) for t in times]
+        out = (np.array([g[0] for g in geo]).reshape(-1, 3, 3), np.array([g[1] for g in geo]).reshape(-1, 3, 7))
+        self._last_many = (times, out)
+        return out
+
     def noise_form(self, times) -> tuple:
         """:meth:`filter_noise` as a linear map of the receiver's covariance at many times:
         (s, G (K, 3, n_first), R0 (K, 3, 3)) with R = 0.5 (Q + Q^T) + R0, Q = s G P_first G^T
@@ -637,18 +649,15 @@ class ReceiverOutput:
         G = np.zeros((K, 3, self.n_first))
         if self.r_mode == "receiver":
             off = 0 if self.quantity == "position" else 3
-            G[:, :, off:off + 3] = np.array([self._geometry(t)[0] for t in times]).reshape(-1, 3, 3)
+            G[:, :, off:off + 3] = self._many(times)[0]
             return self.r_scale, G, np.repeat(1e-12 * np.eye(3)[None], K, axis=0)
         return 0.0, G, np.repeat(self.sigma ** 2 * np.eye(3)[None], K, axis=0)
 
     def rows_many(self, times) -> tuple:
         """:meth:`truth_rows` and :meth:`filter_rows`' rows at many times, stacked: (Cx (K, 3, n_t),
         Cr (K, 3, n_first), R_t (K, 3, 3), h (K, 3, n_filter))."""
-        geo = [self._geometry(t) for t in times]
-        C = np.array([g[0] for g in geo]).reshape(-1, 3, 3)
-        J = np.array([g[1] for g in geo]).reshape(-1, 3, 7)
-        Cx, Cr, h = self._rows(C, J)
-        return Cx, Cr, np.zeros((len(C), 3, 3)), h
+        Cx, Cr, h = self._rows(*self._many(times))
+        return Cx, Cr, np.zeros((len(Cx), 3, 3)), h
 
 
 def receiver_output_measurement(name: str, out: ReceiverOutput, schedule: Schedule) -> LinkedMeasurement:
