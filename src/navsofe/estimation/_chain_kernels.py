@@ -175,20 +175,6 @@ def _map_cols(ptr, col, val, X, out):  # pragma: no cover - compiled
 
 
 @jit
-def _axpy_rows(phi, D, r0, out, o0, n):  # pragma: no cover - compiled
-    """out[o0 + i] = sum_p phi[i, p] D[r0 + p] (i, p < n), row-axpy, phi's zeros skipped."""
-    k = D.shape[1]
-    for i in range(n):
-        for j in range(k):
-            out[o0 + i, j] = 0.0
-        for p in range(n):
-            w = phi[i, p]
-            if w != 0.0:
-                for j in range(k):
-                    out[o0 + i, j] += w * D[r0 + p, j]
-
-
-@jit
 def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
     """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
     shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
@@ -668,14 +654,21 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
                     x += Tr[i - n1, p] * K[p, j]
                 KE[a, j] = -x
     UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A)  # (P a^T)^T: x and E parts, (q, nt), (q, nE)
+    nzp = np.empty((q, nt + nE), dtype=np.int64)  # the nonzero entries of each row a (a skipped term adds 0)
+    nzc = np.zeros(q, dtype=np.int64)
+    for i in range(q):
+        c = 0
+        for p in range(nt + nE):
+            nzp[i, c] = p
+            c += A[i, p] != 0.0
+        nzc[i] = c
     St = np.empty((q, q))
     for i in range(q):
         for j in range(q):
             x = 0.0
-            for p in range(nt):
-                x += A[i, p] * UxT[j, p]
-            for p in range(nE):
-                x += A[i, nt + p] * UE_T[j, p]
+            for e in range(nzc[i]):
+                p = nzp[i, e]
+                x += A[i, p] * (UxT[j, p] if p < nt else UE_T[j, p - nt])
             St[i, j] = x
         St[i, i] += rt[i]
     KX = np.dot(KE, UxT)  # the products as before, on KE's rows (the same rounding)
@@ -700,7 +693,8 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
             PEE[j, i] = x
     r = np.zeros(q)
     for i in range(q):
-        for j in range(nt + nE):
+        for e in range(nzc[i]):
+            j = nzp[i, e]
             r[i] += A[i, j] * m[j]
     for a in range(nl):
         x = 0.0
