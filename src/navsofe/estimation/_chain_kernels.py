@@ -151,6 +151,28 @@ def _coupled_right(X, PT, idx, out):  # pragma: no cover - compiled
 
 
 @jit
+def _coupled_right_t(X, PT, idx, outT):  # pragma: no cover - compiled
+    """outT (nc, r) = (X Phi_c^T)^T for X (r, n) with few rows (the errors' blocks): row-axpy
+    over the gathered coupled and driving columns of X, the zeros of Phi skipped (each entry
+    the same sum in the same order as :func:`_coupled_right`)."""
+    nc = PT.shape[1]
+    r = X.shape[0]
+    n_in = idx.shape[0]
+    Xt = np.empty((n_in, r))
+    for a in range(r):
+        for p in range(n_in):
+            Xt[p, a] = X[a, idx[p]]
+    for i in range(nc):
+        for a in range(r):
+            outT[i, a] = 0.0
+        for p in range(n_in):
+            w = PT[p, i]
+            if w != 0.0:
+                for a in range(r):
+                    outT[i, a] += w * Xt[p, a]
+
+
+@jit
 def _map_rows(ptr, col, val, X, out):  # pragma: no cover - compiled
     """out (nr, k) = M X for M in sparse rows: as :func:`map_left`, row-axpy (contiguous rows)."""
     k = X.shape[1]
@@ -258,14 +280,14 @@ def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - com
 @jit
 def _times_phi_t(X, PT, idx, lam, out):  # pragma: no cover - compiled
     """out = X Phi_t^T for X (r, n) (out distinct from X): the coupled columns by
-    :func:`_coupled_right`, the others scaled."""
+    :func:`_coupled_right_t`, the others scaled."""
     nc = PT.shape[1]
     r, n = X.shape
-    Uc = np.empty((r, nc))
-    _coupled_right(X, PT, idx, Uc)
+    UcT = np.empty((nc, r))
+    _coupled_right_t(X, PT, idx, UcT)
     for a in range(r):
         for i in range(nc):
-            out[a, i] = Uc[a, i]
+            out[a, i] = UcT[i, a]
         for j in range(n - nc):
             out[a, nc + j] = X[a, nc + j] * lam[j]
 
@@ -335,8 +357,8 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     _h_into(PEx, Wk, phi1, phi2, Tr, linked, D, X)
     _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X)
     # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
-    Uc = np.empty((nE, nc))
-    _coupled_right(PEx, PT, idx, Uc)
+    UcT = np.empty((nc, nE))
+    _coupled_right_t(PEx, PT, idx, UcT)
     Ws = np.empty((nE, nE))
     _map_cols(ws_ptr, ws_col, ws_val, PEx, Ws)
     DE = np.empty((nE, nE))
@@ -347,7 +369,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
             c, w = wx_col[p], wx_val[p]
             if c < nc:
                 for a in range(nE):
-                    V[i, a] += w * Uc[a, c]
+                    V[i, a] += w * UcT[c, a]
             else:
                 f = lam[c - nc]
                 for a in range(nE):
