@@ -15,10 +15,7 @@ import numpy as np
 import pytest
 
 from navsofe._numba import HAVE_NUMBA
-from navsofe.config import read_toml
 from navsofe.estimation.chain import run_chain_covariance
-from navsofe.scenarios.cascade import build_chain
-from navsofe.scenarios.loader import build_scenario, resolve_scenario_path
 
 DATA = Path(__file__).parent / "data" / "chain_f795b95.npz"
 
@@ -35,17 +32,9 @@ RTOL = 1e-12
 
 
 def _chain(name: str):
-    scenario, align, nav, outage = CASES[name]
-    spec = read_toml(resolve_scenario_path(scenario))
-    spec["stages"][0]["duration"] = align
-    spec["stages"][1]["duration"] = nav
-    spec["cascade"]["ins"]["start"] = align
-    if outage is not None:
-        for m in spec["measurements"]:
-            if "outages" in m:
-                m["outages"] = [outage]
-        spec["cascade"]["ins"]["outages"] = [outage]
-    return build_chain(build_scenario(spec, source=scenario))
+    from tests.estimation.test_chain_split import _cascade
+
+    return _cascade(*CASES[name])
 
 
 def _series(res) -> dict[str, np.ndarray]:

@@ -260,11 +260,12 @@ def _coupled_rows(phi):  # pragma: no cover - compiled
 
 
 @jit
-def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - compiled
+def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out, by_column):  # pragma: no cover - compiled
     """out += W_x (Phi_t Pxx) from its coupled rows Yc and the scaled rows lam_d Pxx[d] (the
-    decoupled rows of Phi_t Pxx, not formed)."""
+    decoupled rows of Phi_t Pxx, not formed); ``by_column``: of Phi_t Pxx^T (Pxx's columns:
+    W_x (PEx Phi_t^T)^T for Pxx = PEx, Yc its coupled columns as rows)."""
     nc = Yc.shape[0]
-    k = Pxx.shape[1]
+    k = Pxx.shape[0] if by_column else Pxx.shape[1]
     for i in range(ptr.shape[0] - 1):
         for p in range(ptr[i], ptr[i + 1]):
             c, w = col[p], val[p]
@@ -273,8 +274,12 @@ def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - com
                     out[i, j] += w * Yc[c, j]
             else:
                 f = lam[c - nc]
-                for j in range(k):
-                    out[i, j] += w * (f * Pxx[c, j])
+                if by_column:
+                    for j in range(k):
+                        out[i, j] += w * (Pxx[j, c] * f)
+                else:
+                    for j in range(k):
+                        out[i, j] += w * (f * Pxx[c, j])
 
 
 @jit
@@ -355,7 +360,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     # X = W_x (Phi_t Pxx) + h(PEx, W_s Pxx)
     _map_rows(ws_ptr, ws_col, ws_val, Pxx, Wk)
     _h_into(PEx, Wk, phi1, phi2, Tr, linked, D, X)
-    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X, False)
     # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
     UcT = np.empty((nc, nE))
     _coupled_right_t(PEx, PT, idx, UcT)
@@ -364,16 +369,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     DE = np.empty((nE, nE))
     V = np.empty((nE, nE))
     _h_into(PEE, Ws, phi1, phi2, Tr, linked, DE, V)
-    for i in range(wx_ptr.shape[0] - 1):
-        for p in range(wx_ptr[i], wx_ptr[i + 1]):
-            c, w = wx_col[p], wx_val[p]
-            if c < nc:
-                for a in range(nE):
-                    V[i, a] += w * UcT[c, a]
-            else:
-                f = lam[c - nc]
-                for a in range(nE):
-                    V[i, a] += w * (PEx[a, c] * f)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, UcT, PEx, lam, V, True)
     # PEx+ = X Phi_t^T + W_x Qd
     _times_phi_t(X, PT, idx, lam, PEx)
     _add_map_noise_rows(wx_ptr, wx_col, wx_val, qcc, qcd, qdd, PEx)
@@ -406,7 +402,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     d = np.empty((nE, 1))
     new = np.empty((nE, 1))
     _h_into(mE, w1, phi1, phi2, Tr, linked, d, new)
-    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new, False)
     for i in range(nc):
         m[i] = yc[i, 0]
     for i in range(nt - nc):
