@@ -191,7 +191,6 @@ def test_chunks_run_in_the_background_give_the_same_numbers_bit_for_bit(monkeypa
     else:
         problem = _segment(case, 10.0)
     monkeypatch.setattr(compiled_joint, "CHUNK_EVENTS", 4)
-    monkeypatch.setattr(compiled_joint, "PIPELINE_ALWAYS", True)  # the combination case is time-invariant
     runs = []
     with ThreadPoolExecutor(max_workers=1) as pool:
         for background in (False, True):

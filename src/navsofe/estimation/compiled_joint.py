@@ -33,8 +33,6 @@ CHUNK_EVENTS = 256
 #: the steps of one event (no update, output or jump between them) taken as one joint step of
 #: their composed transitions (docs/engine.md, "The compiled joint loop"); False: step by step
 COMPOSE_STEPS = True
-#: the background compiled call (:func:`run_joint`) for time-invariant models too (tests)
-PIPELINE_ALWAYS = False
 
 
 class JointFallbackError(Exception):
@@ -315,12 +313,8 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
         return maps.add(hit)
 
     # the compiled call of a chunk runs in the background while the next chunk is built (the
-    # tables need no covariance; the covariance arrays are touched here only after join()), for
-    # time-varying models (a new transition at every step: the fighter's kernel, 0.7-1.2 s, is
-    # as long as the Python); a static design's kernel (0.04-0.16 s) does not pay for the
-    # hand-overs on a loaded machine (+2-11 % measured at load 5-6)
-    tv = not (problem.truth.dynamics.time_invariant and problem.filter.system.dynamics.time_invariant)
-    pool = pipeline_pool() if tv or PIPELINE_ALWAYS else None
+    # tables need no covariance; the covariance arrays are touched here only after join())
+    pool = pipeline_pool()
     running: dict = {"job": None}
     steps: dict[str, list] = {"m0": [], "m1": []}
     sc: dict[str, list] = {"HT": [], "RT": [], "map": []}
