@@ -197,11 +197,11 @@ def _map_cols(ptr, col, val, X, out):  # pragma: no cover - compiled
 
 
 @jit
-def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
-    """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
-    shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
-    Tr terms only when ``linked``: the second filter estimates the first filter's outputs);
-    Phi_2's decoupled rows (:func:`_coupled_rows`) as scalings, the dense products by np.dot."""
+def _h_into(M, N, phi1, phi2, phi2c, Tr, linked, out):  # pragma: no cover - compiled
+    """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k): D1 = M1 - N1,
+    out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the Tr terms only when
+    ``linked``: the second filter estimates the first filter's outputs); Phi_2's coupled rows
+    ``phi2c`` (:func:`_coupled_rows`) by np.dot, its decoupled rows as scalings."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     n2 = nE - n1
@@ -214,9 +214,9 @@ def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compile
     for i in range(n2):
         for j in range(k):
             D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
-    c = _coupled_rows(phi2)
+    c = phi2c.shape[0]
     if c > 0:
-        G = np.dot(_rows(phi2, 0, c), D2)
+        G = np.dot(phi2c, D2)
         for i in range(c):
             for j in range(k):
                 out[n1 + i, j] = G[i, j]
@@ -350,25 +350,24 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     n1 = phi1.shape[0]
     nc = phi_cc.shape[0]
     linked = _any_nonzero(Tr)
+    phi2c = _rows(phi2, 0, _coupled_rows(phi2))  # Phi_2's coupled rows
     PT, idx = _coupled_t(phi_cc, phi_drv, drv)
     YcT = np.empty((nt, nc))  # (Phi_c Pxx)^T = Pxx Phi_c^T (Pxx symmetric), Pxx's zeros skipped
     _coupled_right(Pxx, PT, idx, YcT)
     Yc = _transpose(YcT)  # the coupled rows of Phi_t Pxx
     Wk = np.empty((nE, nt))  # W_s Pxx, then W_s (the maps' products)
-    D = np.empty((nE, nt))
     X = np.empty((nE, nt))
     # X = W_x (Phi_t Pxx) + h(PEx, W_s Pxx)
     _map_rows(ws_ptr, ws_col, ws_val, Pxx, Wk)
-    _h_into(PEx, Wk, phi1, phi2, Tr, linked, D, X)
+    _h_into(PEx, Wk, phi1, phi2, phi2c, Tr, linked, X)
     _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X, False)
     # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
     UcT = np.empty((nc, nE))
     _coupled_right_t(PEx, PT, idx, UcT)
     Ws = np.empty((nE, nE))
     _map_cols(ws_ptr, ws_col, ws_val, PEx, Ws)
-    DE = np.empty((nE, nE))
     V = np.empty((nE, nE))
-    _h_into(PEE, Ws, phi1, phi2, Tr, linked, DE, V)
+    _h_into(PEE, Ws, phi1, phi2, phi2c, Tr, linked, V)
     _add_map_of_phi(wx_ptr, wx_col, wx_val, UcT, PEx, lam, V, True)
     # PEx+ = X Phi_t^T + W_x Qd
     _times_phi_t(X, PT, idx, lam, PEx)
@@ -377,7 +376,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     VT = _transpose(V)
     _map_cols(ws_ptr, ws_col, ws_val, X, Ws)
     R = np.empty((nE, nE))
-    _h_into(VT, Ws, phi1, phi2, Tr, linked, DE, R)
+    _h_into(VT, Ws, phi1, phi2, phi2c, Tr, linked, R)
     N = np.empty((nE, nE))
     _map_cols(wx_ptr, wx_col, wx_val, PEx, N)  # (PEx+ W_x^T)^T
     for i in range(nE):
@@ -399,9 +398,8 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     yc = _transpose(yc)
     w1 = np.empty((nE, 1))
     _map_rows(ws_ptr, ws_col, ws_val, mx, w1)
-    d = np.empty((nE, 1))
     new = np.empty((nE, 1))
-    _h_into(mE, w1, phi1, phi2, Tr, linked, d, new)
+    _h_into(mE, w1, phi1, phi2, phi2c, Tr, linked, new)
     _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new, False)
     for i in range(nc):
         m[i] = yc[i, 0]
