@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navsofe.estimation.discretize import Discretizer, Structure
-from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, substeps
+from navsofe.estimation.problem import Prepared, Problem, blas_single_thread, gc_paused, substeps
 from navsofe.estimation.system import Dynamics, Schedule
 
 __all__ = [
@@ -230,7 +230,8 @@ class _Chain:
         self.d2 = d2
         self.nominal = getattr(p1.filter.system.dynamics, "nominal_state", None)
         self.n = self.nt + self.n1 + self.n2
-        self.events = self._timeline()
+        with gc_paused():  # the joint time line's many small lasting objects
+            self.events = self._timeline()
         tdyn = p1.truth.dynamics
         self.step_limit = p1.dt
         if p1.merge_steps and tdyn.time_invariant and p1.filter.system.dynamics.time_invariant and d2.time_invariant:

@@ -203,6 +203,12 @@ class _FirstRows:
     per-time ``jacobian`` otherwise)."""
 
     def __init__(self, c) -> None:
+        from navsofe.estimation.problem import gc_paused
+
+        with gc_paused():  # the span table: a key and a value per epoch
+            self._build(c)
+
+    def _build(self, c) -> None:
         from navsofe.estimation.problem import _constant
 
         self.c = c

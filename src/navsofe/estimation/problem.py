@@ -7,6 +7,8 @@ states are "true minus indicated"; the estimation error is "true minus estimated
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -251,7 +253,8 @@ class Prepared:
         self.matched = problem.filter.matched
         self.pairs = problem.active_measurements()
         self.output_times = problem.output_times()
-        self.events = self._timeline()
+        with gc_paused():  # tens of thousands of small lasting objects (the events)
+            self.events = self._timeline()
         self._rows_cache: dict[int, tuple] = {}
         self.step_limit = problem.dt
         if problem.merge_steps and tdyn.time_invariant and fdyn.time_invariant:
@@ -474,6 +477,21 @@ def _force(dyn) -> np.ndarray | None:
     mask = np.zeros(len(dyn.states), dtype=bool)
     mask[list(f() if callable(f) else f)] = True
     return mask
+
+
+@contextlib.contextmanager
+def gc_paused():
+    """Context without the cyclic garbage collector: for building many small objects that all
+    last (a time line's events, a row table's index), where its full passes over the heap,
+    triggered by the allocations alone, find nothing to free (about 0.1 s of a fighter
+    cascade's set-up). Restores the collector's previous state."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def blas_single_thread():

@@ -575,7 +575,7 @@ class ReceiverOutput:
             if sch is not None and sch.times is None and sch.period:
                 ahead = sch.times_in(t, t + sch.period * (self.PREFETCH - 1))
                 times += [float(x) for x in ahead if x > t + 1e-9]
-            rows = np.array([self.nominal.at(x) for x in times])
+            rows = self.nominal.at_many(times)
             C = frames.dcm_nav_from_gps(rows[:, 0], rows[:, 1])
             _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
             J = J_r if self.quantity == "position" else J_v

@@ -141,7 +141,7 @@ class NominalTrajectory:
     def ecef_many(self, times) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`ecef` at many times at once, (r (k, 3), v (k, 3)) [m, m/s]: the same values
         (elementwise and stacked 3x3 products), and the rows enter :meth:`ecef`'s cache."""
-        return self.ecef_of_rows(np.array([self.at(float(t)) for t in times]).reshape(-1, 7))
+        return self.ecef_of_rows(self.at_many(times))
 
     def ecef_of_rows(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`ecef_many` of nominal rows (k, 7) (:meth:`at` or :meth:`at_many`), the rows
@@ -170,7 +170,7 @@ class NominalTrajectory:
 
     def ecef_grid(self, times: np.ndarray) -> np.ndarray:
         """True receiver positions (nt, 3) in GPS ECEF at ``times``."""
-        rows = np.array([self.at(float(t)) for t in times])
+        rows = self.at_many(times)
         return earth.geodetic_to_ecef(rows[:, 0], rows[:, 1], rows[:, 2])
 
 
