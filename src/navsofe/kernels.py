@@ -43,7 +43,8 @@ _PACKAGE = Path(__file__).resolve().parent
 #: The modules that define compiled kernels (their sources key the stamp).
 KERNEL_MODULES = ("_numba.py", "estimation/_kernels.py", "estimation/_matched_kernels.py",
                   "estimation/_budget_kernels.py", "estimation/_ekf_kernels.py",
-                  "estimation/_joint_kernels.py", "estimation/_chain_kernels.py", "estimation/_split_kernels.py",
+                  "estimation/_joint_kernels.py", "estimation/_chain_kernels.py", "estimation/_chain_driver.py",
+                  "estimation/_split_kernels.py",
                   "estimation/batch_discretize.py", "estimation/_magnus_kernels.py",
                   "trajectory/_strapdown_kernels.py", "ins/_kernels.py", "kernels.py")
 
@@ -222,8 +223,13 @@ def _chain_kernels_warm_up() -> None:
     second = SecondFilter(LinearTimeInvariant(space("i", 2), np.array([[0.0, 0.0], [0.0, -0.1]]), np.eye(2) * 1e-3,
                                               np.eye(2)), np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
                           np.array([[0.0, 0.0], [1.0, 0.0]]), [link])
-    run_chain_covariance(FilterChain(Problem(truth, FilterDesign(first, np.array([[1.0, 0, 0], [0, 1, 0]])), 0.0,
-                                             6.0, 1.0, 2.0), second), path="compiled")
+    chain = FilterChain(Problem(truth, FilterDesign(first, np.array([[1.0, 0, 0], [0, 1, 0]])), 0.0, 6.0, 1.0, 2.0),
+                        second)
+    run_chain_covariance(chain, path="compiled")  # the time line by compiled segments (chain_driver)
+    from navsofe.estimation.chain import _Chain
+    from navsofe.estimation.chain_fast import run_fast
+
+    run_fast(_Chain(chain), None, steps=True)  # the same kernels called one by one (the split chain's)
 
 
 def _ins_kernels() -> None:

@@ -151,6 +151,28 @@ def _coupled_right(X, PT, idx, out):  # pragma: no cover - compiled
 
 
 @jit
+def _coupled_right_t(X, PT, idx, outT):  # pragma: no cover - compiled
+    """outT (nc, r) = (X Phi_c^T)^T for X (r, n) with few rows (the errors' blocks): row-axpy
+    over the gathered coupled and driving columns of X, the zeros of Phi skipped (each entry
+    the same sum in the same order as :func:`_coupled_right`)."""
+    nc = PT.shape[1]
+    r = X.shape[0]
+    n_in = idx.shape[0]
+    Xt = np.empty((n_in, r))
+    for a in range(r):
+        for p in range(n_in):
+            Xt[p, a] = X[a, idx[p]]
+    for i in range(nc):
+        for a in range(r):
+            outT[i, a] = 0.0
+        for p in range(n_in):
+            w = PT[p, i]
+            if w != 0.0:
+                for a in range(r):
+                    outT[i, a] += w * Xt[p, a]
+
+
+@jit
 def _map_rows(ptr, col, val, X, out):  # pragma: no cover - compiled
     """out (nr, k) = M X for M in sparse rows: as :func:`map_left`, row-axpy (contiguous rows)."""
     k = X.shape[1]
@@ -175,63 +197,75 @@ def _map_cols(ptr, col, val, X, out):  # pragma: no cover - compiled
 
 
 @jit
-def _axpy_rows(phi, D, r0, out, o0, n):  # pragma: no cover - compiled
-    """out[o0 + i] = sum_p phi[i, p] D[r0 + p] (i, p < n), row-axpy, phi's zeros skipped."""
-    k = D.shape[1]
-    for i in range(n):
-        for j in range(k):
-            out[o0 + i, j] = 0.0
-        for p in range(n):
-            w = phi[i, p]
-            if w != 0.0:
-                for j in range(k):
-                    out[o0 + i, j] += w * D[r0 + p, j]
-
-
-@jit
 def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
     """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
     shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
-    Tr terms only when ``linked``: the second filter estimates the first filter's outputs)."""
+    Tr terms only when ``linked``: the second filter estimates the first filter's outputs);
+    Phi_2's decoupled rows (:func:`_coupled_rows`) as scalings, the dense products by np.dot."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     n2 = nE - n1
+    D1 = np.empty((n1, k))
     for i in range(n1):
         for j in range(k):
-            D[i, j] = M[i, j] - N[i, j]
-    _axpy_rows(phi1, D, 0, out, 0, n1)
+            D1[i, j] = M[i, j] - N[i, j]
+    F1 = np.dot(phi1, D1)
+    D2 = np.dot(Tr, _rows(M, 0, n1)) if linked else np.zeros((n2, k))
     for i in range(n2):
         for j in range(k):
-            D[n1 + i, j] = 0.0
-        if linked:
-            for p in range(n1):
-                w = Tr[i, p]
-                if w != 0.0:
-                    for j in range(k):
-                        D[n1 + i, j] += w * M[p, j]
+            D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
+    c = _coupled_rows(phi2)
+    if c > 0:
+        G = np.dot(_rows(phi2, 0, c), D2)
+        for i in range(c):
+            for j in range(k):
+                out[n1 + i, j] = G[i, j]
+    for i in range(c, n2):
+        f = phi2[i, i]
         for j in range(k):
-            D[n1 + i, j] += M[n1 + i, j] - N[n1 + i, j]
-    _axpy_rows(phi2, D, n1, out, n1, n2)
+            out[n1 + i, j] = f * D2[i, j]
     if linked:
-        acc = np.empty(k)
+        TF = np.dot(Tr, F1)
         for i in range(n2):
             for j in range(k):
-                acc[j] = 0.0
-            for p in range(n1):
-                w = Tr[i, p]
-                if w != 0.0:
-                    for j in range(k):
-                        acc[j] += w * out[p, j]
-            for j in range(k):
-                out[n1 + i, j] -= acc[j]
+                out[n1 + i, j] += -1.0 * TF[i, j]
+    for i in range(n1):
+        for j in range(k):
+            out[i, j] = F1[i, j]
 
 
 @jit
-def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - compiled
+def _rows(M, r0, r1):  # pragma: no cover - compiled
+    """M[r0:r1] as a new (contiguous) array."""
+    out = np.empty((r1 - r0, M.shape[1]))
+    for i in range(r1 - r0):
+        for j in range(M.shape[1]):
+            out[i, j] = M[r0 + i, j]
+    return out
+
+
+@jit
+def _coupled_rows(phi):  # pragma: no cover - compiled
+    """c such that rows c: of phi hold only their diagonal entry (a filter's decoupled Markov
+    states, last in its internal order)."""
+    n = phi.shape[0]
+    c = n
+    while c > 0:
+        i = c - 1
+        for j in range(n):
+            if j != i and phi[i, j] != 0.0:
+                return c
+        c -= 1
+    return c
+
+
+@jit
+def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out, by_column):  # pragma: no cover - compiled
     """out += W_x (Phi_t Pxx) from its coupled rows Yc and the scaled rows lam_d Pxx[d] (the
-    decoupled rows of Phi_t Pxx, not formed)."""
+    decoupled rows of Phi_t Pxx, not formed); ``by_column``: of Phi_t Pxx^T (Pxx's columns:
+    W_x (PEx Phi_t^T)^T for Pxx = PEx, Yc its coupled columns as rows)."""
     nc = Yc.shape[0]
-    k = Pxx.shape[1]
+    k = Pxx.shape[0] if by_column else Pxx.shape[1]
     for i in range(ptr.shape[0] - 1):
         for p in range(ptr[i], ptr[i + 1]):
             c, w = col[p], val[p]
@@ -240,21 +274,25 @@ def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - com
                     out[i, j] += w * Yc[c, j]
             else:
                 f = lam[c - nc]
-                for j in range(k):
-                    out[i, j] += w * (f * Pxx[c, j])
+                if by_column:
+                    for j in range(k):
+                        out[i, j] += w * (Pxx[j, c] * f)
+                else:
+                    for j in range(k):
+                        out[i, j] += w * (f * Pxx[c, j])
 
 
 @jit
 def _times_phi_t(X, PT, idx, lam, out):  # pragma: no cover - compiled
     """out = X Phi_t^T for X (r, n) (out distinct from X): the coupled columns by
-    :func:`_coupled_right`, the others scaled."""
+    :func:`_coupled_right_t`, the others scaled."""
     nc = PT.shape[1]
     r, n = X.shape
-    Uc = np.empty((r, nc))
-    _coupled_right(X, PT, idx, Uc)
+    UcT = np.empty((nc, r))
+    _coupled_right_t(X, PT, idx, UcT)
     for a in range(r):
         for i in range(nc):
-            out[a, i] = Uc[a, i]
+            out[a, i] = UcT[i, a]
         for j in range(n - nc):
             out[a, nc + j] = X[a, nc + j] * lam[j]
 
@@ -322,25 +360,16 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     # X = W_x (Phi_t Pxx) + h(PEx, W_s Pxx)
     _map_rows(ws_ptr, ws_col, ws_val, Pxx, Wk)
     _h_into(PEx, Wk, phi1, phi2, Tr, linked, D, X)
-    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X, False)
     # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
-    Uc = np.empty((nE, nc))
-    _coupled_right(PEx, PT, idx, Uc)
+    UcT = np.empty((nc, nE))
+    _coupled_right_t(PEx, PT, idx, UcT)
     Ws = np.empty((nE, nE))
     _map_cols(ws_ptr, ws_col, ws_val, PEx, Ws)
     DE = np.empty((nE, nE))
     V = np.empty((nE, nE))
     _h_into(PEE, Ws, phi1, phi2, Tr, linked, DE, V)
-    for i in range(wx_ptr.shape[0] - 1):
-        for p in range(wx_ptr[i], wx_ptr[i + 1]):
-            c, w = wx_col[p], wx_val[p]
-            if c < nc:
-                for a in range(nE):
-                    V[i, a] += w * Uc[a, c]
-            else:
-                f = lam[c - nc]
-                for a in range(nE):
-                    V[i, a] += w * (PEx[a, c] * f)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, UcT, PEx, lam, V, True)
     # PEx+ = X Phi_t^T + W_x Qd
     _times_phi_t(X, PT, idx, lam, PEx)
     _add_map_noise_rows(wx_ptr, wx_col, wx_val, qcc, qcd, qdd, PEx)
@@ -373,7 +402,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     d = np.empty((nE, 1))
     new = np.empty((nE, 1))
     _h_into(mE, w1, phi1, phi2, Tr, linked, d, new)
-    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new, False)
     for i in range(nc):
         m[i] = yc[i, 0]
     for i in range(nt - nc):
@@ -605,8 +634,10 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
 
     The gain K = P1 H^T S^-1 (S = H P1 H^T + R, by its Cholesky factor), Joseph form
     P1+ = (I - K H) P1 (I - K H)^T + K R K^T; KE = [K; -Tr K], U = P a^T, S_t = a U + diag(rt),
-    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Returns 1 when
-    S is not positive definite (nothing updated), else 0.
+    PEx -= KE U_x^T, PEE -= KE U_E^T + U_E KE^T - KE S_t KE^T, m_E -= KE (a m). Only the rows
+    of E that KE reaches (the first filter's, and the second filter's that Tr links to it)
+    change, and those rows and columns of PEE. Returns 1 when S is not positive definite
+    (nothing updated), else 0.
     """
     q = H.shape[0]
     n1 = P1.shape[0]
@@ -615,39 +646,77 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
     K = first_gain(P1, H, rf)
     if K.shape[1] == 0:
         return 1
-    KE = np.empty((nE, q))
-    TK = np.dot(Tr, K)
-    for j in range(q):
-        for i in range(n1):
-            KE[i, j] = K[i, j]
-        for i in range(nE - n1):
-            KE[n1 + i, j] = -TK[i, j]
+    rows = np.empty(nE, dtype=np.int64)  # the rows of KE that may be nonzero, and their places
+    pos = np.full(nE, -1, dtype=np.int64)
+    nl = 0
+    for i in range(nE):
+        reach = i < n1
+        if not reach:
+            for p in range(n1):
+                if Tr[i - n1, p] != 0.0:
+                    reach = True
+                    break
+        if reach:
+            rows[nl] = i
+            pos[i] = nl
+            nl += 1
+    KE = np.empty((nl, q))
+    for a in range(nl):
+        i = rows[a]
+        for j in range(q):
+            if i < n1:
+                KE[a, j] = K[i, j]
+            else:
+                x = 0.0
+                for p in range(n1):
+                    x += Tr[i - n1, p] * K[p, j]
+                KE[a, j] = -x
     UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A)  # (P a^T)^T: x and E parts, (q, nt), (q, nE)
+    nzp = np.empty((q, nt + nE), dtype=np.int64)  # the nonzero entries of each row a (a skipped term adds 0)
+    nzc = np.zeros(q, dtype=np.int64)
+    for i in range(q):
+        c = 0
+        for p in range(nt + nE):
+            nzp[i, c] = p
+            c += A[i, p] != 0.0
+        nzc[i] = c
     St = np.empty((q, q))
     for i in range(q):
         for j in range(q):
             x = 0.0
-            for p in range(nt):
-                x += A[i, p] * UxT[j, p]
-            for p in range(nE):
-                x += A[i, nt + p] * UE_T[j, p]
+            for e in range(nzc[i]):
+                p = nzp[i, e]
+                x += A[i, p] * (UxT[j, p] if p < nt else UE_T[j, p - nt])
             St[i, j] = x
         St[i, i] += rt[i]
-    _add(PEx, np.dot(KE, UxT), -1.0)
-    KU = np.dot(KE, UE_T)
-    KS = np.dot(np.dot(KE, St), _transpose(KE))
+    KX = np.dot(KE, UxT)  # the products as before, on KE's rows (the same rounding)
+    for a in range(nl):  # PEx -= KE U_x^T
+        i = rows[a]
+        for j in range(nt):
+            PEx[i, j] -= KX[a, j]
+    KU = np.dot(KE, UE_T)  # (nl, nE)
+    KS = np.dot(np.dot(KE, St), _transpose(KE))  # (nl, nl)
     for i in range(nE):
+        pi = pos[i]
         for j in range(i + 1):
-            x = PEE[i, j] - 0.5 * (KU[i, j] + KU[j, i] + KU[j, i] + KU[i, j]) + 0.5 * (KS[i, j] + KS[j, i])
+            pj = pos[j]
+            if pi < 0 and pj < 0:
+                continue
+            kij = KU[pi, j] if pi >= 0 else 0.0
+            kji = KU[pj, i] if pj >= 0 else 0.0
+            sij = KS[pi, pj] if pi >= 0 and pj >= 0 else 0.0
+            sji = KS[pj, pi] if pi >= 0 and pj >= 0 else 0.0
+            x = PEE[i, j] - 0.5 * (kij + kji + kji + kij) + 0.5 * (sij + sji)
             PEE[i, j] = x
             PEE[j, i] = x
     r = np.zeros(q)
     for i in range(q):
-        for j in range(nt + nE):
+        for e in range(nzc[i]):
+            j = nzp[i, e]
             r[i] += A[i, j] * m[j]
-    for i in range(nE):
+    for a in range(nl):
         x = 0.0
         for j in range(q):
-            x += KE[i, j] * r[j]
-        m[nt + i] -= x
+            x += KE[a, j] * r[j]
+        m[nt + rows[a]] -= x
     return 0

@@ -137,11 +137,14 @@ class ReducedFilter(Dynamics):
         self.q_add = np.zeros(n) if q_add is None else np.asarray(q_add, float)
         self.p0_override = dict(p0_override or {})
         self.time_invariant = parent.time_invariant
+        self.pure_entries = bool(getattr(parent, "pure_entries", False))  # entries_at reads fixed arrays only
         self._ix = np.ix_(self.keep, self.keep)
         sq = np.sqrt(self.q_scale)
         self._qmul = np.outer(sq, sq)
         self._flat = (self.keep[:, None] * len(ps) + self.keep[None, :]).ravel()
         self._q_cache: tuple | None = None
+        #: :meth:`entries_at` reads the parent's and constants only: as pure as the parent's
+        self.pure_entries = bool(getattr(parent, "pure_entries", False))
 
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         F, Q = self.parent.matrices(t)
