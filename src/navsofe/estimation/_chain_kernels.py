@@ -151,6 +151,28 @@ def _coupled_right(X, PT, idx, out):  # pragma: no cover - compiled
 
 
 @jit
+def _coupled_right_t(X, PT, idx, outT):  # pragma: no cover - compiled
+    """outT (nc, r) = (X Phi_c^T)^T for X (r, n) with few rows (the errors' blocks): row-axpy
+    over the gathered coupled and driving columns of X, the zeros of Phi skipped (each entry
+    the same sum in the same order as :func:`_coupled_right`)."""
+    nc = PT.shape[1]
+    r = X.shape[0]
+    n_in = idx.shape[0]
+    Xt = np.empty((n_in, r))
+    for a in range(r):
+        for p in range(n_in):
+            Xt[p, a] = X[a, idx[p]]
+    for i in range(nc):
+        for a in range(r):
+            outT[i, a] = 0.0
+        for p in range(n_in):
+            w = PT[p, i]
+            if w != 0.0:
+                for a in range(r):
+                    outT[i, a] += w * Xt[p, a]
+
+
+@jit
 def _map_rows(ptr, col, val, X, out):  # pragma: no cover - compiled
     """out (nr, k) = M X for M in sparse rows: as :func:`map_left`, row-axpy (contiguous rows)."""
     k = X.shape[1]
@@ -175,25 +197,11 @@ def _map_cols(ptr, col, val, X, out):  # pragma: no cover - compiled
 
 
 @jit
-def _axpy_rows(phi, D, r0, out, o0, n):  # pragma: no cover - compiled
-    """out[o0 + i] = sum_p phi[i, p] D[r0 + p] (i, p < n), row-axpy, phi's zeros skipped."""
-    k = D.shape[1]
-    for i in range(n):
-        for j in range(k):
-            out[o0 + i, j] = 0.0
-        for p in range(n):
-            w = phi[i, p]
-            if w != 0.0:
-                for j in range(k):
-                    out[o0 + i, j] += w * D[r0 + p, j]
-
-
-@jit
-def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compiled
-    """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k), D a work array of their
-    shape: D1 = M1 - N1, out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the
-    Tr terms only when ``linked``: the second filter estimates the first filter's outputs);
-    Phi_2's decoupled rows (:func:`_coupled_rows`) as scalings, the dense products by np.dot."""
+def _h_into(M, N, phi1, phi2, phi2c, Tr, linked, out):  # pragma: no cover - compiled
+    """out = A_EE M - B_h N (module docstring) for M, N (n1 + n2, k): D1 = M1 - N1,
+    out1 = Phi_1 D1, D2 = Tr M1 + M2 - N2, out2 = Phi_2 D2 - Tr out1 (the Tr terms only when
+    ``linked``: the second filter estimates the first filter's outputs); Phi_2's coupled rows
+    ``phi2c`` (:func:`_coupled_rows`) by np.dot, its decoupled rows as scalings."""
     nE, k = M.shape
     n1 = phi1.shape[0]
     n2 = nE - n1
@@ -206,9 +214,9 @@ def _h_into(M, N, phi1, phi2, Tr, linked, D, out):  # pragma: no cover - compile
     for i in range(n2):
         for j in range(k):
             D2[i, j] += M[n1 + i, j] - N[n1 + i, j]
-    c = _coupled_rows(phi2)
+    c = phi2c.shape[0]
     if c > 0:
-        G = np.dot(_rows(phi2, 0, c), D2)
+        G = np.dot(phi2c, D2)
         for i in range(c):
             for j in range(k):
                 out[n1 + i, j] = G[i, j]
@@ -252,11 +260,12 @@ def _coupled_rows(phi):  # pragma: no cover - compiled
 
 
 @jit
-def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - compiled
+def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out, by_column):  # pragma: no cover - compiled
     """out += W_x (Phi_t Pxx) from its coupled rows Yc and the scaled rows lam_d Pxx[d] (the
-    decoupled rows of Phi_t Pxx, not formed)."""
+    decoupled rows of Phi_t Pxx, not formed); ``by_column``: of Phi_t Pxx^T (Pxx's columns:
+    W_x (PEx Phi_t^T)^T for Pxx = PEx, Yc its coupled columns as rows)."""
     nc = Yc.shape[0]
-    k = Pxx.shape[1]
+    k = Pxx.shape[0] if by_column else Pxx.shape[1]
     for i in range(ptr.shape[0] - 1):
         for p in range(ptr[i], ptr[i + 1]):
             c, w = col[p], val[p]
@@ -265,21 +274,25 @@ def _add_map_of_phi(ptr, col, val, Yc, Pxx, lam, out):  # pragma: no cover - com
                     out[i, j] += w * Yc[c, j]
             else:
                 f = lam[c - nc]
-                for j in range(k):
-                    out[i, j] += w * (f * Pxx[c, j])
+                if by_column:
+                    for j in range(k):
+                        out[i, j] += w * (Pxx[j, c] * f)
+                else:
+                    for j in range(k):
+                        out[i, j] += w * (f * Pxx[c, j])
 
 
 @jit
 def _times_phi_t(X, PT, idx, lam, out):  # pragma: no cover - compiled
     """out = X Phi_t^T for X (r, n) (out distinct from X): the coupled columns by
-    :func:`_coupled_right`, the others scaled."""
+    :func:`_coupled_right_t`, the others scaled."""
     nc = PT.shape[1]
     r, n = X.shape
-    Uc = np.empty((r, nc))
-    _coupled_right(X, PT, idx, Uc)
+    UcT = np.empty((nc, r))
+    _coupled_right_t(X, PT, idx, UcT)
     for a in range(r):
         for i in range(nc):
-            out[a, i] = Uc[a, i]
+            out[a, i] = UcT[i, a]
         for j in range(n - nc):
             out[a, nc + j] = X[a, nc + j] * lam[j]
 
@@ -337,35 +350,25 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     n1 = phi1.shape[0]
     nc = phi_cc.shape[0]
     linked = _any_nonzero(Tr)
+    phi2c = _rows(phi2, 0, _coupled_rows(phi2))  # Phi_2's coupled rows
     PT, idx = _coupled_t(phi_cc, phi_drv, drv)
     YcT = np.empty((nt, nc))  # (Phi_c Pxx)^T = Pxx Phi_c^T (Pxx symmetric), Pxx's zeros skipped
     _coupled_right(Pxx, PT, idx, YcT)
     Yc = _transpose(YcT)  # the coupled rows of Phi_t Pxx
     Wk = np.empty((nE, nt))  # W_s Pxx, then W_s (the maps' products)
-    D = np.empty((nE, nt))
     X = np.empty((nE, nt))
     # X = W_x (Phi_t Pxx) + h(PEx, W_s Pxx)
     _map_rows(ws_ptr, ws_col, ws_val, Pxx, Wk)
-    _h_into(PEx, Wk, phi1, phi2, Tr, linked, D, X)
-    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X)
+    _h_into(PEx, Wk, phi1, phi2, phi2c, Tr, linked, X)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X, False)
     # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
-    Uc = np.empty((nE, nc))
-    _coupled_right(PEx, PT, idx, Uc)
+    UcT = np.empty((nc, nE))
+    _coupled_right_t(PEx, PT, idx, UcT)
     Ws = np.empty((nE, nE))
     _map_cols(ws_ptr, ws_col, ws_val, PEx, Ws)
-    DE = np.empty((nE, nE))
     V = np.empty((nE, nE))
-    _h_into(PEE, Ws, phi1, phi2, Tr, linked, DE, V)
-    for i in range(wx_ptr.shape[0] - 1):
-        for p in range(wx_ptr[i], wx_ptr[i + 1]):
-            c, w = wx_col[p], wx_val[p]
-            if c < nc:
-                for a in range(nE):
-                    V[i, a] += w * Uc[a, c]
-            else:
-                f = lam[c - nc]
-                for a in range(nE):
-                    V[i, a] += w * (PEx[a, c] * f)
+    _h_into(PEE, Ws, phi1, phi2, phi2c, Tr, linked, V)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, UcT, PEx, lam, V, True)
     # PEx+ = X Phi_t^T + W_x Qd
     _times_phi_t(X, PT, idx, lam, PEx)
     _add_map_noise_rows(wx_ptr, wx_col, wx_val, qcc, qcd, qdd, PEx)
@@ -373,7 +376,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     VT = _transpose(V)
     _map_cols(ws_ptr, ws_col, ws_val, X, Ws)
     R = np.empty((nE, nE))
-    _h_into(VT, Ws, phi1, phi2, Tr, linked, DE, R)
+    _h_into(VT, Ws, phi1, phi2, phi2c, Tr, linked, R)
     N = np.empty((nE, nE))
     _map_cols(wx_ptr, wx_col, wx_val, PEx, N)  # (PEx+ W_x^T)^T
     for i in range(nE):
@@ -395,10 +398,9 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     yc = _transpose(yc)
     w1 = np.empty((nE, 1))
     _map_rows(ws_ptr, ws_col, ws_val, mx, w1)
-    d = np.empty((nE, 1))
     new = np.empty((nE, 1))
-    _h_into(mE, w1, phi1, phi2, Tr, linked, d, new)
-    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new)
+    _h_into(mE, w1, phi1, phi2, phi2c, Tr, linked, new)
+    _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new, False)
     for i in range(nc):
         m[i] = yc[i, 0]
     for i in range(nt - nc):
@@ -668,14 +670,21 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
                     x += Tr[i - n1, p] * K[p, j]
                 KE[a, j] = -x
     UxT, UE_T = _joint_times_rows(Pxx, PEx, PEE, A)  # (P a^T)^T: x and E parts, (q, nt), (q, nE)
+    nzp = np.empty((q, nt + nE), dtype=np.int64)  # the nonzero entries of each row a (a skipped term adds 0)
+    nzc = np.zeros(q, dtype=np.int64)
+    for i in range(q):
+        c = 0
+        for p in range(nt + nE):
+            nzp[i, c] = p
+            c += A[i, p] != 0.0
+        nzc[i] = c
     St = np.empty((q, q))
     for i in range(q):
         for j in range(q):
             x = 0.0
-            for p in range(nt):
-                x += A[i, p] * UxT[j, p]
-            for p in range(nE):
-                x += A[i, nt + p] * UE_T[j, p]
+            for e in range(nzc[i]):
+                p = nzp[i, e]
+                x += A[i, p] * (UxT[j, p] if p < nt else UE_T[j, p - nt])
             St[i, j] = x
         St[i, i] += rt[i]
     KX = np.dot(KE, UxT)  # the products as before, on KE's rows (the same rounding)
@@ -700,7 +709,8 @@ def update_first(Pxx, PEx, PEE, m, P1, Tr, A, H, rf, rt):  # pragma: no cover - 
             PEE[j, i] = x
     r = np.zeros(q)
     for i in range(q):
-        for j in range(nt + nE):
+        for e in range(nzc[i]):
+            j = nzp[i, e]
             r[i] += A[i, j] * m[j]
     for a in range(nl):
         x = 0.0
