@@ -27,6 +27,7 @@ import numpy as np
 from navsofe._numba import jit
 from navsofe.estimation._chain_kernels import (
     _cholesky,
+    _rows,
     propagate_chain,
     propagate_filter,
     update_chain,
@@ -115,16 +116,6 @@ def whiten_rows(A, H, G, R0, s, P1, a, h, rf):  # pragma: no cover - compiled
                 x -= L[i, k] * h[k, j]
             h[i, j] = x / L[i, i]
     return True
-
-
-@jit
-def _rows(X, r0, r1):  # pragma: no cover - compiled
-    """X[r0:r1] (2-D) as a new contiguous array (loops, which compile faster than slices)."""
-    out = np.empty((r1 - r0, X.shape[1]))
-    for i in range(r1 - r0):
-        for j in range(X.shape[1]):
-            out[i, j] = X[r0 + i, j]
-    return out
 
 
 @jit

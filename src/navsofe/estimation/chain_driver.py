@@ -257,6 +257,13 @@ def run_driver(c, J, out, plan, counts, plans, nominal, rows1, rows2, tab, progr
     int
         The number of updates met with h P h^T + r <= 0.
     """
+    from navsofe.estimation.problem import gc_paused
+
+    with gc_paused():  # the time line's many small lasting objects (operations, records)
+        return _run(c, J, out, plan, counts, plans, nominal, rows1, rows2, tab, progress)
+
+
+def _run(c, J, out, plan, counts, plans, nominal, rows1, rows2, tab, progress) -> int:
     ops = _Ops(c, rows1, rows2, counts)
     steps = _Steps(c, plans, tab, plan, nominal)
     K, N = steps.K, len(ops.ops)

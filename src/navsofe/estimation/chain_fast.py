@@ -534,12 +534,14 @@ def run_fast(c, progress, split: bool = False, steps: bool = False):
     """
     from navsofe.estimation.chain import _Outputs
     from navsofe.estimation.chain_driver import run_driver, step_plan
+    from navsofe.estimation.problem import gc_paused
 
     plan, counts = step_plan(c)
     plans = _plans(c, plan)
     nominal = _nominal_forcing(c, plan)
     rows1 = _FirstRows(c)
-    rows2 = _SecondRows(c)
+    with gc_paused():  # a key and a value per epoch
+        rows2 = _SecondRows(c)
     if split:
         from navsofe.estimation.chain_split import run_split, split_layout
 
