@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -464,7 +465,7 @@ def substeps(t: float, t_next: float, dt: float) -> list[tuple[float, float]]:
     span = t_next - t
     if span <= 1e-12:
         return []
-    n = 1 if not np.isfinite(dt) else max(1, int(np.ceil(span / dt - 1e-9)))
+    n = 1 if not math.isfinite(dt) else max(1, math.ceil(span / dt - 1e-9))  # math: the same, without NumPy scalars
     h = span / n
     return [(t + k * h, h) for k in range(n)]
 

@@ -175,8 +175,9 @@ def _indicated_pinv(nominal: NominalTrajectory, times) -> np.ndarray:
     last = nominal.__dict__.get("_indicated_pinv")
     if last is not None and last[0] == key:
         return last[1]
-    _r, _v, J_r, J_v = ins_indicated_nominal_many(nominal.at_many(times))
-    pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))
+    rows, first = np.unique(nominal.at_many(times), axis=0, return_inverse=True)  # a vehicle at rest: one row
+    _r, _v, J_r, J_v = ins_indicated_nominal_many(rows)
+    pinv = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))[first.reshape(-1)]  # each matrix's own SVD
     nominal._indicated_pinv = (key, pinv)
     return pinv
 
