@@ -562,6 +562,21 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             lam[j] = l2[j] * l1[j]
 
     @_jit
+    def _two_products(L1, R1, L2, R2, cols, ncols, out):
+        """out (n, n) = L1 R1^T + L2[:, cols] R2[:, cols]^T (the first ``ncols`` of ``cols``)."""
+        n = out.shape[0]
+        m = L1.shape[1]
+        for i in range(n):
+            for k in range(n):
+                acc = 0.0
+                for p in range(m):
+                    acc += L1[i, p] * R1[k, p]
+                for e in range(ncols):
+                    j = cols[e]
+                    acc += L2[i, j] * R2[k, j]
+                out[i, k] = acc
+
+    @_jit
     def _compose_noise(A2, B2, l2, Q1, S1, d1, Q2, S2, d2, Q, S, d, X, Y):
         """Qd of step 1 then step 2: Phi_2 Qd_1 Phi_2^T + Qd_2 in block form (Q: CC, S: CD,
         d: DD diagonal; :func:`~navsofe.estimation.compose.compose_blocks`), with
@@ -581,15 +596,8 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             if live:
                 noisy[nn] = j
                 nn += 1
+        _two_products(A2, Q1, B2, S1, noisy, nn, X)  # X = A2 Q1 + B2 S1^T (Q1 symmetric)
         for i in range(nc):
-            for k in range(nc):
-                acc = 0.0
-                for p in range(nc):
-                    acc += A2[i, p] * Q1[p, k]
-                for e in range(nn):
-                    j = noisy[e]
-                    acc += B2[i, j] * S1[k, j]
-                X[i, k] = acc
             for j in range(nd):
                 Y[i, j] = 0.0
             for p in range(nc):
@@ -601,15 +609,7 @@ if HAVE_NUMBA:  # pragma: no cover - compiled code is exercised through run_cova
             for e in range(nn):
                 j = noisy[e]
                 Y[i, j] += B2[i, j] * d1[j]
-        for i in range(nc):
-            for k in range(nc):
-                acc = 0.0
-                for p in range(nc):
-                    acc += X[i, p] * A2[k, p]
-                for e in range(nn):
-                    j = noisy[e]
-                    acc += Y[i, j] * B2[k, j]
-                Q[i, k] = acc
+        _two_products(X, A2, Y, B2, noisy, nn, Q)  # X A2^T + Y B2^T
         for i in range(nc):
             for k in range(i, nc):
                 v = 0.5 * (Q[i, k] + Q[k, i]) + 0.5 * (Q2[i, k] + Q2[k, i])
