@@ -392,12 +392,20 @@ def run_joint(problem: Problem, prep: Prepared, progress) -> CovarianceResult:
     t = problem.t0
     try:
         for ev in prep.events:
-            for ts, h in substeps(t, ev.time, prep.step_limit):
+            sub = substeps(t, ev.time, prep.step_limit)
+            last = len(sub) - 1
+            for j, (ts, h) in enumerate(sub):
                 tr_t, tr_f = prep.transitions(ts, h)
                 fchunk.add_transition(tr_f)
                 tchunk.add_transition(tr_t)
-                steps["m0"].append(kernel_map(ts))
-                steps["m1"].append(kernel_map(ts + h, before=True))
+                if COMPOSE_STEPS and 0 < j:  # composed: only the first step's M0 and the last's M1 are read
+                    steps["m0"].append(steps["m0"][-1])
+                else:
+                    steps["m0"].append(kernel_map(ts))
+                if COMPOSE_STEPS and j < last:
+                    steps["m1"].append(steps["m0"][-1])
+                else:
+                    steps["m1"].append(kernel_map(ts + h, before=True))
             t = ev.time
             jump = False
             if varying and not ev.reset and prep.map_may_jump(t):
