@@ -321,7 +321,20 @@ def _record(c, out, ops, rec, res, res_t, py_res) -> None:
     ks = ops.ops[sel, 1]
     times = np.asarray(ops.times, dtype=float)[sel]
     out.record_many(ks, times, rec[0][ks], rec[1][ks], rec[2][ks], rec[3][ks])
-    t_, ty, co, s, st = [], [], [], [], []
+    t_: list = []
+    ty: list = []
+    co: list = []
+    if not py_res:  # every update in the kernel: its residuals in time-line order already
+        s, st = res, res_t
+        m_of = (ops.items[:, 1] - ops.items[:, 0]).tolist()
+        for tev, name, comps, u, _key in ops.scal:
+            m = m_of[u]
+            t_ += [tev] * m
+            ty += [name] * m
+            co += comps[:m] if len(comps) >= m else [comps[q] if q < len(comps) else str(q) for q in range(m)]
+        out.scalars_many(t_, ty, co, s, st)
+        return
+    s, st = [], []
     for tev, name, comps, u, key in ops.scal:
         if u >= 0:
             q0, q1, _mode, w = ops.items[u]
@@ -333,9 +346,9 @@ def _record(c, out, ops, rec, res, res_t, py_res) -> None:
             m = len(r)
             s.append(r)
             st.append(r_t)
-        t_.extend([tev] * m)
-        ty.extend([name] * m)
-        co.extend(comps[q] if q < len(comps) else str(q) for q in range(m))
+        t_ += [tev] * m
+        ty += [name] * m
+        co += [comps[q] if q < len(comps) else str(q) for q in range(m)]
     s = np.concatenate(s) if s else np.zeros(0)
     st = np.concatenate(st) if st else np.zeros(0)
     out.scalars_many(t_, ty, co, s, st)
