@@ -28,9 +28,11 @@ alpha KE KE^T, m_E -= KE (a m). The filters' own covariances take scalar Joseph 
 The products with Phi_t in block form are loops over its coupled rows (their nonzero columns:
 the coupled and driving states, :func:`_coupled_t`) that skip the operand's exact zeros, which a
 cascade has in whole blocks (Cov(x_ins, x_gps) = 0, Cov(e1, x_ins) = 0, the truth's
-uncorrelated Markov and constant states: docs/architectures.md §3), and Phi_1, Phi_2's
-nonzeros; the truth's own sandwich is the mismatched filter's (:mod:`navsofe.estimation.
-_joint_kernels`: ``sandwich_from_rows``). Without numba (``NAVSOFE_NO_NUMBA``) the block-form
+uncorrelated Markov and constant states: docs/architectures.md §3: the same sums, bit for
+bit); the filters' Phi_1 and Phi_2's coupled rows multiply by ``np.dot``, as before (loops would
+round differently, which the receiver's cancelling clock-bias prior amplifies); the truth's own
+sandwich is the mismatched filter's (:mod:`navsofe.estimation._joint_kernels`:
+``sandwich_from_rows``). The first filter's update works on the rows of E its gain reaches. Without numba (``NAVSOFE_NO_NUMBA``) the block-form
 primitives have NumPy forms here and this module's functions run as plain Python/NumPy (slow,
 the same numbers: CI's no-numba leg runs them on a small chain).
 """
@@ -170,19 +172,6 @@ def _coupled_right_t(X, PT, idx, outT):  # pragma: no cover - compiled
             if w != 0.0:
                 for a in range(r):
                     outT[i, a] += w * Xt[p, a]
-
-
-@jit
-def _map_rows(ptr, col, val, X, out):  # pragma: no cover - compiled
-    """out (nr, k) = M X for M in sparse rows: as :func:`map_left`, row-axpy (contiguous rows)."""
-    k = X.shape[1]
-    for i in range(ptr.shape[0] - 1):
-        for j in range(k):
-            out[i, j] = 0.0
-        for p in range(ptr[i], ptr[i + 1]):
-            c, w = col[p], val[p]
-            for j in range(k):
-                out[i, j] += w * X[c, j]
 
 
 @jit
@@ -358,7 +347,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     Wk = np.empty((nE, nt))  # W_s Pxx, then W_s (the maps' products)
     X = np.empty((nE, nt))
     # X = W_x (Phi_t Pxx) + h(PEx, W_s Pxx)
-    _map_rows(ws_ptr, ws_col, ws_val, Pxx, Wk)
+    map_left(ws_ptr, ws_col, ws_val, Pxx, Wk)
     _h_into(PEx, Wk, phi1, phi2, phi2c, Tr, linked, X)
     _add_map_of_phi(wx_ptr, wx_col, wx_val, Yc, Pxx, lam, X, False)
     # V = W_x (PEx Phi_t^T)^T + h(PEE, W_s PEx^T): only the columns of PEx Phi_t^T that W_x reads
@@ -397,7 +386,7 @@ def propagate_chain(Pxx, PEx, PEE, m, phi_cc, phi_drv, drv, lam, qcc, qcd, qdd, 
     _coupled_right(_transpose(mx), PT, idx, yc)  # Phi_c m_x, as a row
     yc = _transpose(yc)
     w1 = np.empty((nE, 1))
-    _map_rows(ws_ptr, ws_col, ws_val, mx, w1)
+    map_left(ws_ptr, ws_col, ws_val, mx, w1)
     new = np.empty((nE, 1))
     _h_into(mE, w1, phi1, phi2, phi2c, Tr, linked, new)
     _add_map_of_phi(wx_ptr, wx_col, wx_val, yc, mx, lam, new, False)
