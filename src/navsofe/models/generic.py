@@ -143,8 +143,6 @@ class ReducedFilter(Dynamics):
         self._qmul = np.outer(sq, sq)
         self._flat = (self.keep[:, None] * len(ps) + self.keep[None, :]).ravel()
         self._q_cache: tuple | None = None
-        #: :meth:`entries_at` reads the parent's and constants only: as pure as the parent's
-        self.pure_entries = bool(getattr(parent, "pure_entries", False))
 
     def matrices(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         F, Q = self.parent.matrices(t)
