@@ -2,10 +2,10 @@
 compiled chain gave before they were restructured (main at f795b95, stored in
 data/chain_f795b95.npz: ``python -m tests.estimation.test_chain_kernels`` wrote it there), on
 shortened cascades: static, fighter (the vehicle moving), the Markov design and the outage
-with a satellite change. Every output series agrees to 1e-12 of its largest value: the loops
-sum the same products as before, some in another order (np.dot against loops), and skip exact
-zeros. Without numba the reference path (chain.py's NumPy loop) is held to the tolerances of
-test_chain_fast instead."""
+with a satellite change. Every output series agrees to 1e-12 of its largest value (the loops
+sum the same products in the same order as before and skip exact zeros: equal bit for bit when
+they landed; the tolerance leaves room for reordered sums elsewhere, 9e-14 since). Without numba the reference path (chain.py's NumPy loop) is held to the tolerances of
+test_chain_fast instead, on the Markov case (test_chain_fast compares it on the others)."""
 
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def _worst(a: np.ndarray, b: np.ndarray) -> float:
     return worst
 
 
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name", list(CASES) if HAVE_NUMBA else ["markov"])  # the NumPy path: test_chain_fast's
 def test_compiled_chain_equals_the_stored_compiled_numbers(name):
     stored = np.load(DATA)
     res = _series(run_chain_covariance(_chain(name), path="auto"))
