@@ -128,3 +128,20 @@ def test_receiver_pinv_of_repeated_rows_is_each_rows_own():
     _r, _v, J_r, J_v = ins_indicated_nominal_many(nom.at_many(times))
     want = np.linalg.pinv(np.concatenate([J_r, J_v], axis=1))
     assert np.array_equal(got, want)
+
+
+def test_tables_start_anew_beyond_their_capacity_with_the_same_values(fighter):
+    _problem, pr = fighter
+    times = [float(t) for t in pr.schedule.times_in(10.0, 7000.0)]
+    full = ChannelGeometry(pr.gps)
+    small = ChannelGeometry(pr.gps)
+    small.CAPACITY = 100
+    rows_full = full.rows_of(times, pr.schedule)
+    rows_small = small.rows_of(times, pr.schedule)  # one walk: past its capacity, still valid
+    assert len(small.index) > small.CAPACITY
+    for a, b in zip(full.tables(), small.tables(), strict=True):
+        assert np.array_equal(a[rows_full], b[rows_small], equal_nan=True)
+    again = small.rows_of(times[:50], pr.schedule)  # past the capacity: the tables start anew
+    assert len(small.index) <= 2 * small.PREFETCH
+    for a, b in zip(full.tables(), small.tables(), strict=True):
+        assert np.array_equal(a[rows_full[:50]], b[again], equal_nan=True)

@@ -36,7 +36,8 @@ class ChannelGeometry:
 
     #: schedule epochs computed together on a miss
     PREFETCH = 256
-    #: epochs kept (beyond, the tables start anew)
+    #: epochs kept (beyond, the tables start anew at the next miss outside a walk of
+    #: :meth:`rows_of`, whose rows stay valid through it)
     CAPACITY = 16384
 
     def __init__(self, gps) -> None:
@@ -68,8 +69,11 @@ class ChannelGeometry:
             The row.
         """
         k = self.index.get(t)
-        if k is None and self._compute(t, schedule):
-            k = self.index.get(t)
+        if k is None:
+            if len(self.index) > self.CAPACITY:
+                self.clear()
+            if self._compute(t, schedule):
+                k = self.index.get(t)
         return k
 
     def rows_of(self, times, schedule) -> np.ndarray:
@@ -89,11 +93,13 @@ class ChannelGeometry:
             Rows (k,) int.
         """
         out = np.empty(len(times), dtype=np.int64)
+        if len(self.index) > self.CAPACITY:  # before the walk: the rows it returns stay valid
+            self.clear()
         get = self.index.get
         for j, t in enumerate(times):
             k = get(t)
             if k is None:
-                k = self.find(float(t), schedule)
+                k = get(t) if self._compute(float(t), schedule) else None
             out[j] = -1 if k is None else k
         return out
 
@@ -143,8 +149,6 @@ class ChannelGeometry:
         if not len(times) or abs(times[0] - t) > 1e-9:
             return False
         times[0] = t
-        if len(self.index) > self.CAPACITY:
-            self.clear()
         sats = gps.channel_satellites_many(times)
         rows = nom.at_many(times)
         r, v = nom.ecef_of_rows(rows)
