@@ -115,14 +115,13 @@ def test_compact_rows_equal_the_assembled_rows():
             assert np.array_equal(dense[:, c], rows)
 
 
-def test_receiver_pinv_of_repeated_rows_is_each_rows_own():
+def test_receiver_pinv_of_repeated_rows_is_each_rows_own(fighter):
     """The receiver rows' pseudo-inverses of [J_r; J_v], computed once per distinct nominal row
     (a vehicle at rest repeats one), equal each epoch's own, bit for bit."""
     from navsofe.models.cascade import _indicated_pinv
     from navsofe.models.gps.geometry import ins_indicated_nominal_many
 
-    problem = navsofe.load_scenario("gps-ins-fighter").problem()
-    nom = next(m for m in problem.truth.measurements if type(m).__name__ == "Pseudorange").gps.nominal
+    nom = fighter[1].gps.nominal
     times = np.concatenate([np.arange(100.0, 110.0), np.arange(600.0, 640.0, 3.0), [105.0, 603.0]])
     got = _indicated_pinv(nom, times)
     _r, _v, J_r, J_v = ins_indicated_nominal_many(nom.at_many(times))
