@@ -103,19 +103,22 @@ def whiten_rows(A, H, G, R0, s, P1, a, h, rf):  # pragma: no cover - compiled
     L = np.empty((m, m))
     if not _cholesky(R, L):
         return False
-    for i in range(m):  # forward substitution: L a = A, L h = H
+    for i in range(m):
         rf[i] = 1.0
-        for j in range(A.shape[1]):
-            x = A[i, j]
-            for k in range(i):
-                x -= L[i, k] * a[k, j]
-            a[i, j] = x / L[i, i]
-        for j in range(H.shape[1]):
-            x = H[i, j]
-            for k in range(i):
-                x -= L[i, k] * h[k, j]
-            h[i, j] = x / L[i, i]
+    _forward(L, A, a)
+    _forward(L, H, h)
     return True
+
+
+@jit
+def _forward(L, B, X):  # pragma: no cover - compiled
+    """X = L^-1 B for a lower-triangular L, by forward substitution."""
+    for i in range(L.shape[0]):
+        for j in range(B.shape[1]):
+            x = B[i, j]
+            for k in range(i):
+                x -= L[i, k] * X[k, j]
+            X[i, j] = x / L[i, i]
 
 
 @jit
