@@ -225,11 +225,10 @@ def _chain_kernels_warm_up() -> None:
                           np.array([[0.0, 0.0], [1.0, 0.0]]), [link])
     chain = FilterChain(Problem(truth, FilterDesign(first, np.array([[1.0, 0, 0], [0, 1, 0]])), 0.0, 6.0, 1.0, 2.0),
                         second)
-    run_chain_covariance(chain, path="compiled")  # the time line by compiled segments (chain_driver)
-    from navsofe.estimation.chain import _Chain
-    from navsofe.estimation.chain_fast import run_fast
-
-    run_fast(_Chain(chain), None, steps=True)  # the same kernels called one by one (the split chain's)
+    # the time line by compiled segments (chain_driver.run_ops, which links the chain's kernels in);
+    # the kernels called one by one (the opt-in split chain, the tests' step-by-step reference)
+    # compile at their first use (2.5 s of CPU kept out of here: docs/benchmarks.md, phase 8 p-chainloop)
+    run_chain_covariance(chain, path="compiled")
 
 
 def _ins_kernels() -> None:
