@@ -71,7 +71,9 @@ def test_small_chain_segments():
 
 
 #: the kernels as plain Python on the 115-state truth take minutes (the small chain runs there)
-needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="no numba: the compiled steps run as Python (slow)")
+needs_numba = pytest.mark.skipif(
+    not HAVE_NUMBA, reason="NAVSOFE_NO_NUMBA=1: the 115-state cascades' kernels as plain Python take minutes; "
+                           "test_small_chain_segments runs the same driver there")
 
 
 @needs_numba

@@ -21,6 +21,7 @@ import numpy as np
 from navsofe._numba import jit
 from navsofe.estimation._chain_kernels import (
     _any_nonzero,
+    _rows,
     _transpose,
     first_gain,
     map_left,
@@ -39,16 +40,6 @@ def _copy(dst, src):  # pragma: no cover - compiled
     for i in range(dst.shape[0]):
         for j in range(dst.shape[1]):
             dst[i, j] = src[i, j]
-
-
-@jit
-def _rows(M, r0, r1):  # pragma: no cover - compiled
-    """M[r0:r1] as a new array."""
-    out = np.empty((r1 - r0, M.shape[1]))
-    for i in range(r1 - r0):
-        for j in range(M.shape[1]):
-            out[i, j] = M[r0 + i, j]
-    return out
 
 
 @jit
